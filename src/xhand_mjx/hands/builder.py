@@ -183,7 +183,7 @@ def build_spec(name_or_path: str | Path) -> BuiltSpec:
                 joints=tuple(joint_names),
                 middle=PointRef(bodies[mid_link], (0.0, 0.0, float(mid.get("at", 0.5)) * float(links[mid_link]["length"]))),
                 tip=PointRef(bodies[-1], (0.0, 0.0, float(links[-1]["length"]) - radius)),
-                palmar_axis=(1.0, 0.0, 0.0),
+                palmar_axis=tuple(float(v) for v in palmar),
             )
         )
 

@@ -45,8 +45,9 @@ class FingerMap:
       joints: every joint of the chain, base -> tip, coupled followers included.
       middle: the middle-phalanx keypoint.
       tip: the fingertip keypoint.
-      palmar_axis: unit vector in the frame of each body of this finger that points to its palmar
-        (inner) side. None: use the palm normal expressed in each body's frame at the rest pose.
+      palmar_axis: the direction the finger's palmar (inner) side faces at the rest pose, in the
+        palm body's frame; each body of the finger keeps it fixed in its own frame. None: the palm
+        normal (right for fingers; thumbs usually face the fingers instead).
     """
 
     type: str

@@ -125,6 +125,9 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
     for b in ancestors:
         for g in list(b.geoms):
             spec.delete(g)
+        # A forearm is not part of a floating hand: keep its frame, drop its weight and inertia.
+        b.explicitinertial = True
+        b.mass, b.inertia, b.ipos = 1e-4, [1e-9, 1e-9, 1e-9], [0.0, 0.0, 0.0]
     root = ancestors[-1] if ancestors else palm
     for b in list(world.bodies):
         if b.name != root.name:
@@ -164,7 +167,12 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
             g.friction = HAND_FRICTION
             g.margin, g.gap = 0.0, 0.0
             g.group = 0
+            g.material = ""
             g.rgba = FINGER_RGBA[components[component_of[b.name]]]
+
+    for seq in (spec.meshes, spec.textures, spec.materials, spec.hfields, spec.skins):
+        for el in list(seq):  # nothing refers to them any more: the MJCF needs no files
+            spec.delete(el)
 
     # --- canonical palm frame body, keypoint sites, the free root and the wrist weld.
     rot = mapping.palm_frame_matrix()
@@ -211,6 +219,16 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
         eq.data = np.array([c.offset, c.ratio] + [0.0] * 10, float)
         eq.solref = [0.01, 1.0]
 
+    # Every hand gets the same solver settings, whatever its source file said (the mjx test
+    # Shadow hand, e.g., ships iterations=1 and a cap of 15 geom pairs for its own benchmark).
+    default = mujoco.MjSpec().option
+    for field in ("iterations", "ls_iterations", "impratio", "tolerance", "ls_tolerance",
+                  "solver", "cone", "jacobian", "noslip_iterations", "ccd_iterations",
+                  "disableflags", "enableflags", "gravity", "o_margin"):
+        setattr(spec.option, field, getattr(default, field))
+    for seq in (spec.numerics, spec.texts, spec.tuples):
+        for el in list(seq):
+            spec.delete(el)
     spec.option.timestep = TIMESTEP
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
 
@@ -266,20 +284,16 @@ def _sidecar(model, mapping: HandMapping, components, component_of, removed_join
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("rest").id)
     mujoco.mj_kinematics(model, data)
-    palm_frame_rot = data.xmat[model.body("palm_frame").id].reshape(3, 3)
-    palm_normal_world = palm_frame_rot[:, 0]
+    palm_rot = data.xmat[model.body(mapping.palm_body).id].reshape(3, 3)
     finger_of = {f.type: f for f in mapping.fingers}
 
     palmar_axis = {}
     for body, comp in component_of.items():
-        bid = model.body(body).id
-        rot = data.xmat[bid].reshape(3, 3)
-        axis = None
-        if comp > 0:
-            axis = finger_of[components[comp]].palmar_axis
-        if axis is None:
-            axis = rot.T @ palm_normal_world
-        axis = np.asarray(axis, float)
+        axis_palm = finger_of[components[comp]].palmar_axis if comp > 0 else None
+        if axis_palm is None:
+            axis_palm = mapping.palm_normal
+        rot = data.xmat[model.body(body).id].reshape(3, 3)
+        axis = rot.T @ palm_rot @ np.asarray(axis_palm, float)
         palmar_axis[body] = [round(float(v), 9) for v in axis / np.linalg.norm(axis)]
 
     geom_component = {}

@@ -39,6 +39,7 @@ def _quat(rot) -> np.ndarray:
 def _set_capsule(g, a, b, radius) -> None:
     g.type = GT.mjGEOM_CAPSULE
     g.meshname = ""
+    g.pos, g.quat = [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]  # fromto alone places the capsule
     g.fromto = np.concatenate([a, b])
     g.size = [radius, 0, 0]
 

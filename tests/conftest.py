@@ -1,0 +1,46 @@
+"""Shared fixtures: CPU JAX with a persistent compile cache, and the hands every test uses."""
+
+import os
+from pathlib import Path
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+jax.config.update("jax_compilation_cache_dir", str(REPO / ".cache" / "jax"))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+from xhand_mjx import hands  # noqa: E402
+from xhand_mjx.hands.external import load_mjx_shadow  # noqa: E402
+
+from urdf_hand import write_urdf_hand  # noqa: E402
+
+# The paper's Table 1: independent finger DoF, pinky -> thumb.
+TABLE1 = {
+    "shadow": (4, 3, 3, 3, 5),
+    "schunk": (4, 4, 3, 4, 4),
+    "mano": (4, 4, 4, 4, 4),
+    "rutgers": (4, 4, 4, 4, 3),
+    "allegro": (4, 4, 4, 4),
+}
+
+
+@pytest.fixture(scope="session")
+def urdf_hand_files(tmp_path_factory):
+    return write_urdf_hand(tmp_path_factory.mktemp("urdf_hand"))
+
+
+@pytest.fixture(scope="session")
+def all_hands(urdf_hand_files):
+    """The five built-in hands, the mujoco-mjx Shadow hand and the test-written URDF hand."""
+    out = {name: hands.build(name) for name in hands.builtin_names()}
+    out["mjx_shadow"] = load_mjx_shadow()
+    urdf, mapping = urdf_hand_files
+    out["urdf_hand"] = hands.load_external(urdf, mapping)
+    return out
+
+
+HAND_NAMES = list(TABLE1) + ["mjx_shadow", "urdf_hand"]
