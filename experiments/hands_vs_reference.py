@@ -27,6 +27,14 @@ from xhand_mjx import hands
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_ASSETS = REPO.parent / "shared/assets/hands"
+
+
+def _shown(path: Path) -> str:
+    """The assets path as a reader can reproduce it: relative to the repo when it can be."""
+    try:
+        return os.path.relpath(Path(path).resolve(), REPO)
+    except ValueError:
+        return str(path)
 SAME_ANCHOR = 2e-4  # m: joints closer than this share one anchor
 LEN_TOL, RANGE_TOL = 0.10, 5.0  # flag: relative length difference, degrees at a range end
 STRIP = ("right_hand_", "rh_", "j_")  # reference name prefixes dropped in the tables
@@ -261,7 +269,7 @@ def main() -> int:
     argv = [os.path.relpath(sys.executable), os.path.relpath(__file__), *sys.argv[1:]]
     head = ["# Built-in hands vs their reference models", "",
             f"- date: {datetime.date.today().isoformat()}", f"- command: `{' '.join(argv)}`",
-            f"- mujoco {mujoco.__version__}; reference models from `{args.assets}`", "", NOTE, ""]
+            f"- mujoco {mujoco.__version__}; reference models from `{_shown(args.assets)}`", "", NOTE, ""]
     summary, body = [], []
     for name in names:
         path, select = paths[name], REFERENCES[name][1]

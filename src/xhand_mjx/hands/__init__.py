@@ -55,7 +55,7 @@ def build_all(out_dir: Path = REPO_HANDS_DIR) -> list[Path]:
 
 
 def load_external(model_path: str | Path, mapping_path: str | Path) -> Hand:
-    """Loads an MJCF or URDF hand with a mapping TOML file (see docs/hand_mapping.md)."""
+    """Loads an MJCF or URDF hand with a mapping TOML file (see docs/hand_format.md)."""
     from xhand_mjx.hands.external import load_external_hand
 
     return load_external_hand(Path(model_path), Path(mapping_path))

@@ -1,6 +1,6 @@
 """External hands: an MJCF or URDF file plus a mapping TOML -> the same Hand as a built-in one.
 
-The mapping (format in docs/hand_mapping.md) names the palm body, the canonical palm frame, the
+The mapping (format in docs/hand_format.md) names the palm body, the canonical palm frame, the
 finger chains pinky -> thumb with their keypoints, and couplings. `mount` then does the rest:
 the palm subtree is mounted on the 6-DoF mocap wrist, wrist joints and a fixed forearm are
 removed, mesh/cylinder/ellipsoid collision geoms get primitive stand-ins, actuators are replaced
@@ -35,7 +35,7 @@ def mjx_shadow_hand_path() -> Path:
 
 
 def _read_model(path: Path) -> mujoco.MjSpec:
-    """Parses MJCF or URDF into an MjSpec; every failure is a HandError naming the file."""
+    """Parses and compiles MJCF or URDF into an MjSpec; every failure is a HandError naming the file."""
     if not path.is_file():
         raise HandError(f"file not found: {path}")
     try:
@@ -43,8 +43,9 @@ def _read_model(path: Path) -> mujoco.MjSpec:
     except ET.ParseError as e:
         raise HandError(f"{path}: malformed XML ({e})") from None
     if root.tag == "robot":
-        # URDF: keep bodies joined by fixed joints (keypoint bodies are often such links) and
-        # resolve mesh files relative to the URDF, as ROS tools do.
+        kind = "URDF"
+        # Keep bodies joined by fixed joints (keypoint bodies are often such links) and resolve
+        # mesh files relative to the URDF, as ROS tools do.
         mj = root.find("mujoco")
         if mj is None:
             mj = ET.SubElement(root, "mujoco")
@@ -58,17 +59,18 @@ def _read_model(path: Path) -> mujoco.MjSpec:
             name = mesh.get("filename", "")
             if name.startswith("package://"):
                 mesh.set("filename", name.split("/", 3)[-1])
-        text = ET.tostring(root, encoding="unicode")
-        try:
-            return mujoco.MjSpec.from_string(text)
-        except ValueError as e:
-            raise HandError(f"{path}: MuJoCo cannot read this URDF: {e}") from None
-    if root.tag != "mujoco":
+        parse = lambda: mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))  # noqa: E731
+    elif root.tag == "mujoco":
+        kind = "MJCF"
+        parse = lambda: mujoco.MjSpec.from_file(str(path))  # noqa: E731
+    else:
         raise HandError(f"{path}: neither MJCF (<mujoco>) nor URDF (<robot>): root element <{root.tag}>")
     try:
-        return mujoco.MjSpec.from_file(str(path))
+        spec = parse()
+        spec.compile()  # parse errors and compile errors (missing meshes, bad sizes) alike
     except ValueError as e:
-        raise HandError(f"{path}: MuJoCo cannot read this MJCF: {e}") from None
+        raise HandError(f"{path}: MuJoCo cannot load this {kind}: {e}") from None
+    return spec
 
 
 def load_external_hand(model_path: Path, mapping_path: Path) -> Hand:

@@ -5,7 +5,7 @@ finger chains (pinky -> thumb), the two keypoints of every finger, and the joint
 the one interface between "a kinematic tree" (built by `builder.py` from a spec, or read by
 `external.py` from a user's MJCF/URDF) and `mount.py`, which turns any tree plus its mapping into
 the same simulated hand. Built-in hands produce their mapping in code; external hands read it from
-a TOML file (see `docs/hand_mapping.md` for the format).
+a TOML file (see `docs/hand_format.md` for the format).
 
 Canonical palm frame (the same convention for every hand, right hands):
   x = palm normal, pointing out of the palmar (grasping) surface,

@@ -1,0 +1,71 @@
+"""The `xhand` command line, run as a user would, in a subprocess."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from conftest import REPO, TABLE1
+
+
+def xhand(*args, check=True):
+    exe = Path(sys.executable).parent / "xhand"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "xhand_mjx.cli"]
+    result = subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, timeout=300)
+    if check:
+        assert result.returncode == 0, result.stderr
+    return result
+
+
+def test_hands_list():
+    out = xhand("hands", "list").stdout
+    for name, dof in TABLE1.items():
+        line = next(line for line in out.splitlines() if line.startswith(name + " "))
+        assert "(" + ",".join(map(str, dof)) + ")" in line
+        assert f" {sum(dof)} " in line
+
+
+def test_hands_show():
+    out = xhand("hands", "show", "shadow").stdout
+    assert "DoF per finger (pinky -> thumb): (4, 3, 3, 3, 5) = 18" in out
+    assert out.count("coupling:") == 4
+
+
+def test_hands_render_headless(tmp_path):
+    png = tmp_path / "shadow.png"
+    xhand("hands", "render", "shadow", "--out", png, "--size", 200)
+    image = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    assert image.shape == (200, 200, 3)
+    drawn = (image < 250).any(axis=-1).mean()
+    assert 0.05 < drawn < 0.9, f"{drawn:.2f} of the picture is drawn"
+    red = (image[..., 0] > 180) & (image[..., 1] < 90) & (image[..., 2] < 90)
+    blue = (image[..., 2] > 150) & (image[..., 0] < 90)
+    assert red.sum() > 20 and blue.sum() > 20, "keypoints (red) and contact points (blue) are marked"
+
+
+def test_hands_render_external(tmp_path, urdf_hand_files):
+    urdf, mapping = urdf_hand_files
+    png = tmp_path / "urdf.png"
+    xhand("hands", "render", urdf, "--mapping", mapping, "--out", png, "--size", 160)
+    assert png.stat().st_size > 1000
+
+
+def test_hands_build_matches_committed(tmp_path):
+    xhand("hands", "build", "--out", tmp_path)
+    for name in TABLE1:
+        for ext in (".xml", ".json"):
+            committed = (REPO / "hands_mjcf" / f"{name}{ext}").read_text()
+            assert (tmp_path / f"{name}{ext}").read_text() == committed
+
+
+def test_bad_input_is_a_clear_error_not_a_traceback(tmp_path, urdf_hand_files):
+    r = xhand("hands", "show", "nope", check=False)
+    assert r.returncode == 2 and "error: unknown hand 'nope'" in r.stderr and "Traceback" not in r.stderr
+    urdf, _ = urdf_hand_files
+    bad_map = tmp_path / "map.toml"
+    bad_map.write_text('name = "x"\npalm_body = "base_link"\n[palm]\ncentre = [0, 0, 0]\nnormal = [0, 0, 1]\nthumb = [0, 1, 0]\n'
+                       '[[fingers]]\ntype = "thumb"\njoints = ["thumb_j0"]\nmiddle = { body = "nowhere" }\ntip = { body = "thumb_l1" }\n')
+    r = xhand("hands", "show", urdf, "--mapping", bad_map, check=False)
+    assert r.returncode == 2 and "names body 'nowhere'" in r.stderr and "Traceback" not in r.stderr
