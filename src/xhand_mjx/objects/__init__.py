@@ -1,0 +1,1 @@
+"""Objects: procedural set, mesh loading and repair, convex decomposition, SDF grids."""

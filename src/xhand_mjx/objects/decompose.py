@@ -1,0 +1,215 @@
+"""Convex decomposition of object meshes into a few small hulls, padded to fixed shapes.
+
+MJX collides convex meshes at a cost that grows steeply with their size (a 162-vertex hull costs
+40x an 8-vertex box, DESIGN.md §3b), so each object becomes at most `max_hulls` hulls of at most
+`max_vertices` vertices. CoACD (PyPI `coacd`) cuts the mesh into near-convex parts; each part's
+hull is then reduced to `max_vertices` by greedy farthest-point insertion (start from an extreme
+tetrahedron, repeatedly add the hull vertex farthest outside the current hull). That keeps the
+reduced hull inside the original and loses less volume than CoACD's own decimation (measured:
+experiments/results/objects_ycb.md).
+
+Fixed shapes: every object of a set yields `vertices (H, V, 3)`; a hull with fewer than V
+vertices repeats its first vertex (a repeated point changes no hull), and an object with fewer
+than H hulls fills the spare slots with a tiny tetrahedron buried at the object's deepest interior
+point (it can never touch anything), flagged in `hull_valid`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import trimesh
+from scipy.spatial import ConvexHull, QhullError
+
+DEFAULT_MAX_HULLS = 8
+DEFAULT_MAX_VERTICES = 32
+SPARE_HULL_SIZE = 1e-4  # m, edge scale of the buried filler tetrahedron
+
+
+@dataclasses.dataclass(frozen=True)
+class DecomposeSettings:
+    """Knobs of the decomposition (part of the cache key)."""
+
+    max_hulls: int = DEFAULT_MAX_HULLS
+    max_vertices: int = DEFAULT_MAX_VERTICES
+    threshold: float = 0.05  # CoACD concavity threshold (smaller: more, tighter parts)
+    resolution: int = 1000  # CoACD sampling resolution
+    seed: int = 0
+
+
+def _outside_distance(points: np.ndarray, hull: ConvexHull) -> np.ndarray:
+    """Largest signed facet-plane distance of each point (> 0: outside the hull)."""
+    eq = hull.equations  # (F, 4): n . x + c <= 0 inside, n unit
+    return (points @ eq[:, :3].T + eq[:, 3]).max(axis=1)
+
+
+def reduce_hull(points: np.ndarray, max_vertices: int, tol: float = 2e-4) -> np.ndarray:
+    """At most `max_vertices` of `points` whose hull approximates theirs from inside.
+
+    Greedy farthest-point insertion; stops early when every point is within `tol` (m) of the hull.
+    """
+    pts = np.unique(np.asarray(points, float), axis=0)
+    try:
+        pts = pts[ConvexHull(pts).vertices]
+    except QhullError:
+        return pts[:max_vertices]
+    if len(pts) <= max_vertices:
+        return pts
+    centre = pts.mean(axis=0)
+    first = int(np.argmax(np.linalg.norm(pts - centre, axis=1)))
+    second = int(np.argmax(np.linalg.norm(pts - pts[first], axis=1)))
+    line = pts[second] - pts[first]
+    off_line = np.linalg.norm(np.cross(pts - pts[first], line), axis=1)
+    third = int(np.argmax(off_line))
+    normal = np.cross(line, pts[third] - pts[first])
+    fourth = int(np.argmax(np.abs((pts - pts[first]) @ normal)))
+    chosen = list(dict.fromkeys([first, second, third, fourth]))
+    while len(chosen) < max_vertices:
+        try:
+            hull = ConvexHull(pts[chosen])
+        except QhullError:  # still flat: add the farthest point from the current set
+            d = np.min(np.linalg.norm(pts[:, None] - pts[chosen][None], axis=-1), axis=1)
+            chosen.append(int(np.argmax(d)))
+            continue
+        d = _outside_distance(pts, hull)
+        d[chosen] = -np.inf
+        best = int(np.argmax(d))
+        if d[best] < tol:
+            break
+        chosen.append(best)
+    return pts[chosen]
+
+
+def coacd_parts(mesh: trimesh.Trimesh, settings: DecomposeSettings) -> list[np.ndarray]:
+    """CoACD's near-convex parts of `mesh`, as vertex arrays (m, object frame)."""
+    import coacd
+
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(
+        coacd.Mesh(np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int32)),
+        threshold=settings.threshold,
+        max_convex_hull=settings.max_hulls,
+        resolution=settings.resolution,
+        preprocess_resolution=40,
+        mcts_iterations=60,
+        mcts_nodes=10,
+        seed=settings.seed,
+    )
+    return [np.asarray(v, float) for v, _ in parts]
+
+
+@dataclasses.dataclass(frozen=True)
+class Hulls:
+    """An object's collision hulls in fixed shapes."""
+
+    vertices: np.ndarray  # (H, V, 3) m, object frame; rows past a hull's count repeat its first
+    counts: np.ndarray  # (H,) int, true vertex count per hull
+    valid: np.ndarray  # (H,) bool, False for buried filler slots
+
+    @property
+    def hulls(self) -> list[np.ndarray]:
+        return [self.vertices[h, : self.counts[h]] for h in range(len(self.counts)) if self.valid[h]]
+
+
+def pad_hulls(hulls: list[np.ndarray], max_hulls: int, max_vertices: int, interior_point: np.ndarray) -> Hulls:
+    if len(hulls) > max_hulls:
+        raise ValueError(f"{len(hulls)} hulls > max_hulls {max_hulls}")
+    verts = np.zeros((max_hulls, max_vertices, 3))
+    counts = np.zeros(max_hulls, np.int32)
+    valid = np.zeros(max_hulls, bool)
+    tetra = SPARE_HULL_SIZE * np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float)
+    for h in range(max_hulls):
+        pts = hulls[h] if h < len(hulls) else interior_point + tetra
+        if len(pts) > max_vertices:
+            raise ValueError(f"hull {h} has {len(pts)} vertices > max_vertices {max_vertices}")
+        verts[h, : len(pts)] = pts
+        verts[h, len(pts) :] = pts[0]
+        counts[h], valid[h] = len(pts), h < len(hulls)
+    return Hulls(verts, counts, valid)
+
+
+def winding_number(mesh: trimesh.Trimesh, points: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """Generalised winding number of each point (~1 inside a closed mesh, ~0 outside).
+
+    Sum over triangles of their solid angle seen from the point / 4 pi (Van Oosterom-Strackee).
+    """
+    tri = np.asarray(mesh.triangles, float)  # (F, 3, 3)
+    out = np.empty(len(points))
+    for start in range(0, len(points), chunk):
+        p = points[start : start + chunk, None, None, :]  # (P, 1, 1, 3)
+        a, b, c = (tri[None, :, k, :] - p[:, :, 0, :] for k in range(3))  # (P, F, 3)
+        la, lb, lc = (np.linalg.norm(v, axis=-1) for v in (a, b, c))
+        det = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
+        den = la * lb * lc + (a * b).sum(-1) * lc + (b * c).sum(-1) * la + (c * a).sum(-1) * lb
+        out[start : start + chunk] = np.arctan2(det, den).sum(axis=1) / (2 * np.pi)
+    return out
+
+
+def deepest_point(mesh: trimesh.Trimesh, samples: int = 512, seed: int = 0) -> np.ndarray:
+    """An interior point far from the surface (for filler hulls)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = mesh.bounds
+    pts = rng.uniform(lo, hi, (samples, 3))
+    pts = pts[winding_number(mesh, pts) > 0.5]
+    if len(pts) == 0:
+        return np.asarray(mesh.center_mass, float)
+    surface, _ = trimesh.sample.sample_surface(mesh, 4000, seed=seed)
+    depth = np.min(np.linalg.norm(pts[:, None] - np.asarray(surface)[None], axis=-1), axis=1)
+    return pts[int(np.argmax(depth))]
+
+
+def decompose(
+    mesh: trimesh.Trimesh, settings: DecomposeSettings = DecomposeSettings(), interior_point: np.ndarray | None = None
+) -> Hulls:
+    """CoACD parts -> hulls of <= max_vertices -> fixed shapes (see the module docstring).
+
+    `interior_point` (m, object frame) hosts the filler hulls; default: found by sampling.
+    """
+    parts = coacd_parts(mesh, settings)
+    # CoACD may return a few more parts than asked when merging is off; keep the largest.
+    parts.sort(key=lambda p: -_hull_volume(p))
+    hulls = [reduce_hull(p, settings.max_vertices) for p in parts[: settings.max_hulls]]
+    hulls = [h for h in hulls if len(h) >= 4]
+    if interior_point is None:
+        interior_point = deepest_point(mesh)
+    return pad_hulls(hulls, settings.max_hulls, settings.max_vertices, np.asarray(interior_point, float))
+
+
+def _hull_volume(points: np.ndarray) -> float:
+    try:
+        return float(ConvexHull(points).volume)
+    except QhullError:
+        return 0.0
+
+
+# --- fit of the hulls to the mesh ------------------------------------------------------------
+
+
+def inside_union(hulls: list[np.ndarray], points: np.ndarray, tol: float = 0.0) -> np.ndarray:
+    """Whether each point lies inside (within `tol` m of) at least one hull."""
+    inside = np.zeros(len(points), bool)
+    for h in hulls:
+        try:
+            hull = ConvexHull(h)
+        except QhullError:
+            continue
+        inside |= _outside_distance(points, hull) <= tol
+    return inside
+
+
+def hull_fit(mesh: trimesh.Trimesh, hulls: list[np.ndarray], samples: int = 200_000, seed: int = 0) -> dict:
+    """Monte-Carlo volume of the union of hulls vs the mesh volume, and surface coverage.
+
+    Returns {"volume_ratio": union/mesh, "coverage_2mm": share of surface samples within 2 mm of
+    the union (distance to a convex hull bounded by its facet planes)}.
+    """
+    rng = np.random.default_rng(seed)
+    pts_all = np.concatenate(hulls)
+    lo = np.minimum(pts_all.min(axis=0), mesh.bounds[0])
+    hi = np.maximum(pts_all.max(axis=0), mesh.bounds[1])
+    pts = rng.uniform(lo, hi, (samples, 3))
+    union_volume = inside_union(hulls, pts).mean() * np.prod(hi - lo)
+    surface, _ = trimesh.sample.sample_surface(mesh, 20_000, seed=seed)
+    covered = inside_union(hulls, np.asarray(surface), tol=2e-3)
+    return {"volume_ratio": float(union_volume / mesh.volume), "coverage_2mm": float(covered.mean())}

@@ -1,0 +1,184 @@
+"""Loading object meshes a user names: units, repair, checks, the paper's volume filter.
+
+Rules (each one stated once, here):
+
+* Formats: anything trimesh reads as a triangle mesh (obj, stl, ply, off, glb/gltf); a scene is
+  merged into one mesh.
+* Units: metres, unless the largest extent exceeds 10 units, then millimetres (DESIGN.md §3c.7).
+  `units="m" | "cm" | "mm"` overrides the rule.
+* Repair: merge duplicate vertices, drop degenerate and duplicate faces, fix winding and normals,
+  fill small holes. A mesh that is still not watertight is refused (an SDF needs an inside).
+* Refused as degenerate: fewer than 4 faces, a volume under 0.1 cm^3, or a smallest extent under
+  1 mm (flat).
+* Size: the paper's filter skips objects over 1.5 dm^3 (`keep` names objects to keep anyway), and
+  a largest extent over 0.5 m is no object for a hand.
+* The mesh is re-centred so that its centre of mass (uniform density) is the origin; its
+  orientation is kept.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
+MAX_VOLUME = 1.5e-3  # m^3, the paper's filter (SPEC.md §7)
+MAX_EXTENT = 0.5  # m
+MIN_VOLUME = 1e-7  # m^3 (0.1 cm^3)
+MIN_THICKNESS = 1e-3  # m
+MM_RULE_EXTENT = 10.0  # units: a larger largest extent means the file is in millimetres
+UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+
+
+class MeshError(ValueError):
+    """A mesh file cannot be used; the message says why."""
+
+
+@dataclasses.dataclass(frozen=True)
+class LoadedMesh:
+    """A usable object mesh in its own frame: metres, origin at the centre of mass."""
+
+    name: str
+    path: Path
+    vertices: np.ndarray  # (V, 3) float64, m
+    faces: np.ndarray  # (F, 3) int64
+    scale: float  # applied to the file's units to get metres
+    offset: np.ndarray  # (3,) m, subtracted after scaling (the centre of mass)
+    repairs: tuple[str, ...]
+    content_hash: str  # sha256 of the file bytes
+
+    @property
+    def mesh(self) -> trimesh.Trimesh:
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+    @property
+    def volume(self) -> float:
+        return float(self.mesh.volume)
+
+    @property
+    def extents(self) -> np.ndarray:
+        return self.vertices.max(axis=0) - self.vertices.min(axis=0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Skipped:
+    path: Path
+    reason: str
+
+
+def unit_scale(extent_max: float, units: str = "auto") -> float:
+    """Factor from file units to metres by the unit rule (or the named unit)."""
+    if units == "auto":
+        return UNIT_SCALE["mm"] if extent_max > MM_RULE_EXTENT else 1.0
+    if units not in UNIT_SCALE:
+        raise MeshError(f"unknown units {units!r}; use auto, m, cm or mm")
+    return UNIT_SCALE[units]
+
+
+def _read(path: Path) -> trimesh.Trimesh:
+    if path.stat().st_size == 0:
+        raise MeshError("empty file")
+    try:
+        loaded = trimesh.load(path, force="mesh", process=False)
+    except Exception as e:  # trimesh raises many types for bad files
+        raise MeshError(f"not a readable mesh ({type(e).__name__}: {e})") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise MeshError("no triangles in the file")
+    return loaded
+
+
+def repair(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, tuple[str, ...]]:
+    """Merges vertices, drops bad faces, fixes winding, fills small holes. Returns what it did."""
+    done = []
+    n_v, n_f = len(mesh.vertices), len(mesh.faces)
+    mesh = mesh.copy()
+    mesh.merge_vertices()
+    mesh.update_faces(mesh.nondegenerate_faces())
+    mesh.update_faces(mesh.unique_faces())
+    mesh.remove_unreferenced_vertices()
+    if len(mesh.vertices) != n_v or len(mesh.faces) != n_f:
+        done.append(f"merged/dropped: {n_v}->{len(mesh.vertices)} vertices, {n_f}->{len(mesh.faces)} faces")
+    if not mesh.is_watertight:
+        if trimesh.repair.fill_holes(mesh):
+            done.append("filled holes")
+    if not mesh.is_winding_consistent or mesh.volume < 0:
+        trimesh.repair.fix_normals(mesh)
+        done.append("fixed winding")
+    return mesh, tuple(done)
+
+
+def load_mesh(path: Path, units: str = "auto", keep_large: bool = False) -> LoadedMesh:
+    """Reads, scales, repairs, checks and re-centres one mesh file; raises MeshError."""
+    path = Path(path)
+    if not path.is_file():
+        raise MeshError("file not found")
+    raw = _read(path)
+    scale = unit_scale(float(raw.extents.max()), units)
+    with np.errstate(invalid="ignore", divide="ignore"):  # zero-volume meshes are refused below
+        mesh, repairs = repair(raw)
+    if len(mesh.faces) < 4:
+        raise MeshError("degenerate: fewer than 4 faces")
+    if not mesh.is_watertight:
+        raise MeshError("not watertight, and repair could not close it")
+    mesh.apply_scale(scale)
+    extents = mesh.extents
+    if extents.min() < MIN_THICKNESS or abs(mesh.volume) < MIN_VOLUME:
+        raise MeshError(
+            f"degenerate (flat): extents {np.round(extents * 1000, 2).tolist()} mm, "
+            f"volume {abs(mesh.volume) * 1e6:.3f} cm^3"
+        )
+    if extents.max() > MAX_EXTENT and not keep_large:
+        raise MeshError(f"too large for a hand: largest extent {extents.max():.2f} m (scale {scale} applied)")
+    if mesh.volume > MAX_VOLUME and not keep_large:
+        raise MeshError(f"volume {mesh.volume * 1e3:.2f} dm^3 > 1.5 dm^3 (the paper's filter)")
+    offset = np.asarray(mesh.center_mass, float)
+    vertices = np.asarray(mesh.vertices, float) - offset
+    return LoadedMesh(
+        name=path.stem if path.stem not in ("mesh", "model", "textured") else path.parent.name,
+        path=path,
+        vertices=vertices,
+        faces=np.asarray(mesh.faces, np.int64),
+        scale=scale,
+        offset=offset,
+        repairs=repairs,
+        content_hash=hashlib.sha256(path.read_bytes()).hexdigest(),
+    )
+
+
+def find_mesh_files(folder: Path) -> list[Path]:
+    """Mesh files in `folder`, recursively, one per object: a subfolder holding several meshes
+    (e.g. YCB's mesh.obj beside collision files) contributes its `mesh.*` or `textured.*` file."""
+    folder = Path(folder)
+    files = sorted(p for p in folder.rglob("*") if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
+    chosen, by_dir = [], {}
+    for p in files:
+        by_dir.setdefault(p.parent, []).append(p)
+    for d, group in sorted(by_dir.items()):
+        main = [p for p in group if p.stem in ("mesh", "textured", "model")]
+        if main and d != folder:
+            chosen.append(main[0])
+        else:
+            chosen.extend(p for p in group if not p.stem.startswith("collision"))
+    return chosen
+
+
+def load_folder(
+    folder: Path, units: str = "auto", keep: tuple[str, ...] = ()
+) -> tuple[list[LoadedMesh], list[Skipped]]:
+    """Loads every mesh under `folder`; bad files are skipped with their reason, never fatal."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise MeshError(f"not a folder: {folder}")
+    loaded, skipped = [], []
+    for path in find_mesh_files(folder):
+        name = path.stem if path.stem not in ("mesh", "model", "textured") else path.parent.name
+        try:
+            loaded.append(load_mesh(path, units, keep_large=name in keep))
+        except MeshError as e:
+            skipped.append(Skipped(path, str(e)))
+    # non-mesh files that look like candidates (e.g. notes.txt) are not objects: not reported
+    return loaded, skipped
