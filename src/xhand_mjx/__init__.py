@@ -1,10 +1,15 @@
 """xhand_mjx: cross-hand IBS reaching-and-grasping policies, batched on GPU with MuJoCo MJX."""
 
+import ctypes.util as _ctypes_util
 import os as _os
 
-# MuJoCo picks its offscreen GL backend when it is imported. Without a display, EGL (GPU or Mesa
-# software) renders headless; osmesa is the fallback a user can select with MUJOCO_GL=osmesa.
+# MuJoCo picks its offscreen GL backend when it is imported, and importing it with a backend whose
+# library is missing fails. Without a display, choose one that exists: EGL (GPU or Mesa), else
+# OSMesa (software); with neither, leave it unset (rendering then says what to install).
 if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
-    _os.environ["MUJOCO_GL"] = "egl"
+    for _backend, _lib in (("egl", "EGL"), ("osmesa", "OSMesa")):
+        if _ctypes_util.find_library(_lib):
+            _os.environ["MUJOCO_GL"] = _backend
+            break
 
 __version__ = "0.1.0"

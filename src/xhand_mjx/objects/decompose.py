@@ -201,15 +201,41 @@ def inside_union(hulls: list[np.ndarray], points: np.ndarray, tol: float = 0.0) 
 def hull_fit(mesh: trimesh.Trimesh, hulls: list[np.ndarray], samples: int = 200_000, seed: int = 0) -> dict:
     """Monte-Carlo volume of the union of hulls vs the mesh volume, and surface coverage.
 
-    Returns {"volume_ratio": union/mesh, "coverage_2mm": share of surface samples within 2 mm of
-    the union (distance to a convex hull bounded by its facet planes)}.
+    Returns {"volume_ratio": union/mesh, "coverage_2mm": share of 20,000 surface samples within
+    2 mm of the union, by exact distance to the hulls' triangles}.
     """
+    from xhand_mjx.objects.sdf import mesh_sdf
+
     rng = np.random.default_rng(seed)
     pts_all = np.concatenate(hulls)
     lo = np.minimum(pts_all.min(axis=0), mesh.bounds[0])
     hi = np.maximum(pts_all.max(axis=0), mesh.bounds[1])
     pts = rng.uniform(lo, hi, (samples, 3))
     union_volume = inside_union(hulls, pts).mean() * np.prod(hi - lo)
-    surface, _ = trimesh.sample.sample_surface(mesh, 20_000, seed=seed)
-    covered = inside_union(hulls, np.asarray(surface), tol=2e-3)
-    return {"volume_ratio": float(union_volume / mesh.volume), "coverage_2mm": float(covered.mean())}
+    surface = np.asarray(trimesh.sample.sample_surface(mesh, 20_000, seed=seed)[0])
+    near = np.full(len(surface), np.inf)
+    for h in hulls:
+        try:
+            hull = ConvexHull(h)
+        except QhullError:
+            continue
+        candidates = _outside_distance(surface, hull) <= 2e-3  # plane distance bounds it below
+        if candidates.any():
+            # Pad to a hull's largest face count (2V - 4) with zero-area faces at a vertex (they
+            # add no solid angle and no nearer point), so one compiled kernel serves every hull.
+            tri = _outward(hull)
+            pad = max(2 * len(hull.points) - 4, 64) - len(tri)
+            tri = np.concatenate([tri, np.repeat(tri[:1, :1], max(pad, 0), axis=0).repeat(3, axis=1)])
+            d = mesh_sdf(hull.points, tri, surface[candidates])
+            near[candidates] = np.minimum(near[candidates], d)
+    return {"volume_ratio": float(union_volume / mesh.volume), "coverage_2mm": float((near <= 2e-3).mean())}
+
+
+def _outward(hull: ConvexHull) -> np.ndarray:
+    """The hull's triangles wound counter-clockwise seen from outside."""
+    tri = hull.simplices.copy()
+    p = hull.points
+    normal = np.cross(p[tri[:, 1]] - p[tri[:, 0]], p[tri[:, 2]] - p[tri[:, 0]])
+    flip = np.einsum("ij,ij->i", normal, hull.equations[:, :3]) < 0
+    tri[flip] = tri[flip][:, ::-1]
+    return tri

@@ -1,0 +1,125 @@
+"""Prepare an object set and report, per object, how well hulls and SDF grid fit the mesh.
+
+    python experiments/prepare_objects.py --set ycb        # ../shared/assets/ycb, the 25 test objects
+    python experiments/prepare_objects.py --set builtin    # the built-in set in objects/
+    python experiments/prepare_objects.py --set DIR        # any folder of meshes
+
+Columns: hulls and their largest vertex count; mesh volume; union-of-hulls volume / mesh volume
+(Monte Carlo, 200k points); share of 20k surface samples within 2 mm of the union (exact distance
+to the hulls' triangles); SDF error against the exact mesh distance (brute force over all
+triangles) at 2,000 points near the surface (offset along the normal by U(-1, 1) cm; median and
+95th percentile, mm, and as a fraction of a grid cell) and at 2,000 points 5-15 cm out (relative
+error, median and 95th percentile); time to prepare (s, 0 when it came from the cache).
+Writes experiments/results/objects_<set>.md and .json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import sys
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import trimesh
+
+from xhand_mjx.objects.meshio import load_folder
+from xhand_mjx.objects.prepare import PrepareSettings, prepare_builtin, prepare_loaded
+from xhand_mjx.objects.sdf import mesh_sdf, query
+
+REPO = Path(__file__).resolve().parents[1]
+YCB = REPO.parent / "shared" / "assets" / "ycb"
+# The paper's YCB test table keeps the colored wood blocks although its box exceeds 1.5 dm^3.
+YCB_KEEP = ("070-a_colored_wood_blocks",)
+
+
+def sdf_errors(obj, seed: int = 0) -> dict:
+    """SDF grid vs exact mesh distance, near the surface and 5-15 cm away."""
+    rng = np.random.default_rng(seed)
+    mesh = trimesh.Trimesh(obj.vertices, obj.faces, process=False)
+    surface, face = trimesh.sample.sample_surface(mesh, 4000, seed=seed)
+    normals = mesh.face_normals[face]
+    near = surface[:2000] + normals[:2000] * rng.uniform(-0.01, 0.01, (2000, 1))
+    far = surface[2000:] + normals[2000:] * rng.uniform(0.05, 0.15, (2000, 1))
+    cell = float(obj.sdf.spacing)
+    out = {}
+    for label, pts in (("near", near), ("far", far)):
+        exact = mesh_sdf(obj.vertices, obj.faces, pts)
+        approx = np.asarray(query(obj.sdf, jnp.asarray(pts, jnp.float32))[0])
+        err = np.abs(approx - exact)
+        if label == "near":
+            out |= {"near_median_mm": 1e3 * float(np.median(err)), "near_p95_mm": 1e3 * float(np.percentile(err, 95)),
+                    "near_p95_cells": float(np.percentile(err, 95)) / cell}
+        else:
+            rel = err / np.abs(exact)
+            out |= {"far_median_rel": float(np.median(rel)), "far_p95_rel": float(np.percentile(rel, 95))}
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--set", default="ycb", help="ycb, builtin, or a folder of meshes")
+    ap.add_argument("--max-hulls", type=int, default=PrepareSettings().decompose.max_hulls)
+    ap.add_argument("--max-vertices", type=int, default=PrepareSettings().decompose.max_vertices)
+    ap.add_argument("--sdf-resolution", type=int, default=PrepareSettings().sdf_resolution)
+    ap.add_argument("--out", type=Path, default=None, help="markdown file (default experiments/results/objects_<set>.md)")
+    args = ap.parse_args()
+    from xhand_mjx.objects.decompose import DecomposeSettings
+
+    settings = PrepareSettings(DecomposeSettings(args.max_hulls, args.max_vertices), args.sdf_resolution)
+    if args.set == "builtin":
+        objs, skipped, label = prepare_builtin(settings=settings), [], "builtin"
+    else:
+        folder = YCB if args.set == "ycb" else Path(args.set)
+        if not folder.is_dir():
+            print(f"error: no folder {folder} (the YCB meshes live in ../shared/assets/ycb)", file=sys.stderr)
+            return 1
+        meshes, skipped = load_folder(folder, keep=YCB_KEEP if args.set == "ycb" else ())
+        objs, failed = prepare_loaded(meshes, settings)
+        skipped += failed
+        label = "ycb" if args.set == "ycb" else folder.name
+    rows = []
+    for o in objs:
+        valid = o.hulls.valid
+        rows.append({"name": o.name, "hulls": int(valid.sum()), "max_vertices": int(o.hulls.counts[valid].max()),
+                     "volume_cm3": o.volume * 1e6, **o.fit, **sdf_errors(o),
+                     "prepare_s": 0.0 if o.from_cache else o.seconds, "cached": o.from_cache,
+                     "prepare_s_first": o.seconds})
+    ok_fit = [r for r in rows if 0.9 <= r["volume_ratio"] <= 1.15 and r["coverage_2mm"] >= 0.99]
+    lines = [
+        f"# Prepared objects: {label}",
+        "",
+        f"- date: {datetime.date.today()}, command: `python experiments/prepare_objects.py --set {args.set}`",
+        f"- settings: max_hulls {args.max_hulls}, max_vertices {args.max_vertices}, SDF {args.sdf_resolution} "
+        "samples on the longest side, margin 2 cm; CPU (2 cores), jax "
+        + __import__("jax").__version__,
+        f"- hull fit within [0.9, 1.15] x volume and >= 99% of the surface within 2 mm: {len(ok_fit)} of {len(rows)}",
+        "",
+        "| object | hulls | max verts | cm³ | union/mesh | surface ≤ 2 mm | SDF near median / p95 (mm) | p95 (cells) "
+        "| SDF 5-15 cm median / p95 (rel) | prepare (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        flag = "" if r in ok_fit else " ⚠"
+        lines.append(
+            f"| {r['name']}{flag} | {r['hulls']} | {r['max_vertices']} | {r['volume_cm3']:.1f} | {r['volume_ratio']:.3f} "
+            f"| {r['coverage_2mm']:.1%} | {r['near_median_mm']:.2f} / {r['near_p95_mm']:.2f} | {r['near_p95_cells']:.2f} "
+            f"| {r['far_median_rel']:.4f} / {r['far_p95_rel']:.4f} | {r['prepare_s_first']:.1f} |"
+        )
+    if skipped:
+        lines += ["", "Skipped:", ""] + [f"- `{s.path.name}` ({s.path.parent.name}): {s.reason}" for s in skipped]
+    text = "\n".join(lines) + "\n"
+    out = args.out or REPO / "experiments" / "results" / f"objects_{label}.md"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    out.with_suffix(".json").write_text(json.dumps(rows, indent=1))
+    print(text)
+    print(f"wrote {os.path.relpath(out, Path.cwd())}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
