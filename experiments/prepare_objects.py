@@ -16,9 +16,9 @@ Writes experiments/results/objects_<set>.md and .json.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -27,7 +27,7 @@ import numpy as np
 import trimesh
 
 from xhand_mjx.objects.meshio import load_folder
-from xhand_mjx.objects.prepare import PrepareSettings, prepare_builtin, prepare_loaded
+from xhand_mjx.objects.prepare import PrepareSettings, prepare_loaded
 from xhand_mjx.objects.sdf import mesh_sdf, query
 
 REPO = Path(__file__).resolve().parents[1]
@@ -71,32 +71,47 @@ def main() -> int:
 
     settings = PrepareSettings(DecomposeSettings(args.max_hulls, args.max_vertices), args.sdf_resolution)
     if args.set == "builtin":
-        objs, skipped, label = prepare_builtin(settings=settings), [], "builtin"
+        from xhand_mjx.objects.meshio import load_mesh
+        from xhand_mjx.objects.prepare import BUILTIN_DIR, builtin_manifest
+
+        entries = builtin_manifest()
+        meshes = [dataclasses.replace(load_mesh(BUILTIN_DIR / e["file"], units="m"), name=e["name"]) for e in entries]
+        skipped, label = [], "builtin"
     else:
         folder = YCB if args.set == "ycb" else Path(args.set)
         if not folder.is_dir():
             print(f"error: no folder {folder} (the YCB meshes live in ../shared/assets/ycb)", file=sys.stderr)
             return 1
-        meshes, skipped = load_folder(folder, keep=YCB_KEEP if args.set == "ycb" else ())
-        objs, failed = prepare_loaded(meshes, settings)
-        skipped += failed
-        label = "ycb" if args.set == "ycb" else folder.name
+        meshes, skipped = load_folder(folder, keep=YCB_KEEP if folder.name == "ycb" else ())
+        label = folder.name
+    out = args.out or REPO / "experiments" / "results" / f"objects_{label}.md"
     rows = []
-    for o in objs:
-        valid = o.hulls.valid
-        rows.append({"name": o.name, "hulls": int(valid.sum()), "max_vertices": int(o.hulls.counts[valid].max()),
-                     "volume_cm3": o.volume * 1e6, **o.fit, **sdf_errors(o),
-                     "prepare_s": 0.0 if o.from_cache else o.seconds, "cached": o.from_cache,
-                     "prepare_s_first": o.seconds})
+    for mesh in meshes:  # one at a time, the report rewritten after each: a long run keeps its work
+        done, failed = prepare_loaded([mesh], settings, progress=False)
+        skipped += failed
+        for o in done:
+            valid = o.hulls.valid
+            rows.append({"name": o.name, "hulls": int(valid.sum()), "max_vertices": int(o.hulls.counts[valid].max()),
+                         "volume_cm3": o.volume * 1e6, **o.fit, **sdf_errors(o), "cached": o.from_cache,
+                         "prepare_s_first": o.seconds})
+            print(f"{o.name}: {rows[-1]}", flush=True)
+        write_report(out, label, args, rows, skipped, done=len(rows) + len(failed), total=len(meshes))
+    print(out.read_text())
+    return 0
+
+
+def write_report(out: Path, label: str, args, rows: list[dict], skipped, done: int, total: int) -> None:
     ok_fit = [r for r in rows if 0.9 <= r["volume_ratio"] <= 1.15 and r["coverage_2mm"] >= 0.99]
+    import jax
+
     lines = [
         f"# Prepared objects: {label}",
         "",
         f"- date: {datetime.date.today()}, command: `python experiments/prepare_objects.py --set {args.set}`",
         f"- settings: max_hulls {args.max_hulls}, max_vertices {args.max_vertices}, SDF {args.sdf_resolution} "
-        "samples on the longest side, margin 2 cm; CPU (2 cores), jax "
-        + __import__("jax").__version__,
-        f"- hull fit within [0.9, 1.15] x volume and >= 99% of the surface within 2 mm: {len(ok_fit)} of {len(rows)}",
+        f"samples on the longest side, margin 2 cm; jax {jax.__version__} on {jax.devices()[0].device_kind}",
+        f"- hull fit within [0.9, 1.15] x volume and >= 99% of the surface within 2 mm: {len(ok_fit)} of {len(rows)}"
+        + ("" if done == total else f" (partial: {done} of {total} objects so far)"),
         "",
         "| object | hulls | max verts | cm³ | union/mesh | surface ≤ 2 mm | SDF near median / p95 (mm) | p95 (cells) "
         "| SDF 5-15 cm median / p95 (rel) | prepare (s) |",
@@ -111,14 +126,9 @@ def main() -> int:
         )
     if skipped:
         lines += ["", "Skipped:", ""] + [f"- `{s.path.name}` ({s.path.parent.name}): {s.reason}" for s in skipped]
-    text = "\n".join(lines) + "\n"
-    out = args.out or REPO / "experiments" / "results" / f"objects_{label}.md"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
+    out.write_text("\n".join(lines) + "\n")
     out.with_suffix(".json").write_text(json.dumps(rows, indent=1))
-    print(text)
-    print(f"wrote {os.path.relpath(out, Path.cwd())}")
-    return 0
 
 
 if __name__ == "__main__":

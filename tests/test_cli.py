@@ -69,3 +69,36 @@ def test_bad_input_is_a_clear_error_not_a_traceback(tmp_path, urdf_hand_files):
                        '[[fingers]]\ntype = "thumb"\njoints = ["thumb_j0"]\nmiddle = { body = "nowhere" }\ntip = { body = "thumb_l1" }\n')
     r = xhand("hands", "show", urdf, "--mapping", bad_map, check=False)
     assert r.returncode == 2 and "names body 'nowhere'" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_objects_list():
+    out = xhand("objects", "list").stdout
+    assert "cube_3" in out and "mug" in out
+    last = out.strip().splitlines()[-1]
+    assert int(last.split()[0]) >= 75
+
+
+def test_objects_prepare_folder_and_show(tmp_path):
+    import os
+
+    import trimesh
+
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    trimesh.creation.box(extents=(0.03, 0.04, 0.06)).export(folder / "box.stl")
+    (folder / "empty.obj").write_bytes(b"")
+    env = dict(os.environ, XHAND_CACHE=str(tmp_path / "cache"))
+    exe = Path(sys.executable).parent / "xhand"
+    small = ["--max-hulls", "4", "--max-vertices", "16", "--sdf-resolution", "20"]
+    run = lambda *a: subprocess.run([str(exe), *map(str, a)], capture_output=True, text=True, env=env, timeout=300)  # noqa: E731
+    r = run("objects", "prepare", folder, *small)
+    assert r.returncode == 0, r.stderr
+    assert "prepared 1, skipped 1" in r.stdout and "empty.obj: empty file" in r.stdout
+    again = run("objects", "prepare", folder, *small)
+    assert "cached" in again.stdout  # the second run comes from the cache
+    png = tmp_path / "box.png"
+    r = run("objects", "show", folder / "box.stl", "--out", png, *small)
+    assert r.returncode == 0, r.stderr
+    assert Image.open(png).size[0] > 600
+    r = run("objects", "show", "no_such_object", "--out", png)
+    assert r.returncode == 2 and "unknown object" in r.stderr and "Traceback" not in r.stderr

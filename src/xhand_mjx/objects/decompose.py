@@ -4,9 +4,10 @@ MJX collides convex meshes at a cost that grows steeply with their size (a 162-v
 40x an 8-vertex box, DESIGN.md §3b), so each object becomes at most `max_hulls` hulls of at most
 `max_vertices` vertices. CoACD (PyPI `coacd`) cuts the mesh into near-convex parts; each part's
 hull is then reduced to `max_vertices` by greedy farthest-point insertion (start from an extreme
-tetrahedron, repeatedly add the hull vertex farthest outside the current hull). That keeps the
-reduced hull inside the original and loses less volume than CoACD's own decimation (measured:
-experiments/results/objects_ycb.md).
+tetrahedron, repeatedly add the hull vertex farthest outside the current hull), which loses less
+volume than CoACD's own decimation (a banana: 0.96 vs 0.84 of the mesh volume at 32 vertices),
+and finally scaled about its centroid back to the part's volume, so that it straddles the surface
+rather than lying inside it (experiments/results/objects_ycb.md).
 
 Fixed shapes: every object of a set yields `vertices (H, V, 3)`; a hull with fewer than V
 vertices repeats its first vertex (a repeated point changes no hull), and an object with fewer
@@ -79,6 +80,20 @@ def reduce_hull(points: np.ndarray, max_vertices: int, tol: float = 2e-4) -> np.
             break
         chosen.append(best)
     return pts[chosen]
+
+
+def match_volume(reduced: np.ndarray, original: np.ndarray) -> np.ndarray:
+    """Scales a reduced hull about its centroid to the volume of the original points' hull.
+
+    A hull of a few of the original's vertices lies inside it (a 32-vertex hull of a smooth lemon
+    loses ~13% of the volume and leaves the surface up to ~4 mm outside); the scaled one
+    straddles the surface instead, halving the worst deviation.
+    """
+    v_red, v_orig = _hull_volume(reduced), _hull_volume(original)
+    if v_red <= 0 or v_orig <= v_red:
+        return reduced
+    centre = reduced.mean(axis=0)
+    return centre + (reduced - centre) * (v_orig / v_red) ** (1 / 3)
 
 
 def coacd_parts(mesh: trimesh.Trimesh, settings: DecomposeSettings) -> list[np.ndarray]:
@@ -169,7 +184,7 @@ def decompose(
     parts = coacd_parts(mesh, settings)
     # CoACD may return a few more parts than asked when merging is off; keep the largest.
     parts.sort(key=lambda p: -_hull_volume(p))
-    hulls = [reduce_hull(p, settings.max_vertices) for p in parts[: settings.max_hulls]]
+    hulls = [match_volume(reduce_hull(p, settings.max_vertices), p) for p in parts[: settings.max_hulls]]
     hulls = [h for h in hulls if len(h) >= 4]
     if interior_point is None:
         interior_point = deepest_point(mesh)
