@@ -174,21 +174,43 @@ def deepest_point(mesh: trimesh.Trimesh, samples: int = 512, seed: int = 0) -> n
     return pts[int(np.argmax(depth))]
 
 
+def fit_ok(fit: dict) -> bool:
+    """The fit the project asks of hulls: union within [0.9, 1.15] x the mesh volume and >= 99%
+    of the surface within 2 mm of the union."""
+    return 0.9 <= fit["volume_ratio"] <= 1.15 and fit["coverage_2mm"] >= 0.99
+
+
+def _hulls_at(mesh, settings: DecomposeSettings, threshold: float) -> list[np.ndarray]:
+    parts = coacd_parts(mesh, dataclasses.replace(settings, threshold=threshold))
+    parts.sort(key=lambda p: -_hull_volume(p))  # CoACD may return more than asked: keep the largest
+    hulls = [match_volume(reduce_hull(p, settings.max_vertices), p) for p in parts[: settings.max_hulls]]
+    return [h for h in hulls if len(h) >= 4]
+
+
 def decompose(
     mesh: trimesh.Trimesh, settings: DecomposeSettings = DecomposeSettings(), interior_point: np.ndarray | None = None
 ) -> Hulls:
     """CoACD parts -> hulls of <= max_vertices -> fixed shapes (see the module docstring).
 
+    When the hulls do not fit the mesh (`fit_ok`), CoACD runs again with the concavity threshold
+    halved, twice at most, and the best fitting set is kept: most objects pass at the first try,
+    and a large smooth object (a 10 cm ball) gains from being cut into a few hulls.
     `interior_point` (m, object frame) hosts the filler hulls; default: found by sampling.
     """
-    parts = coacd_parts(mesh, settings)
-    # CoACD may return a few more parts than asked when merging is off; keep the largest.
-    parts.sort(key=lambda p: -_hull_volume(p))
-    hulls = [match_volume(reduce_hull(p, settings.max_vertices), p) for p in parts[: settings.max_hulls]]
-    hulls = [h for h in hulls if len(h) >= 4]
+    best, best_score = None, None
+    threshold = settings.threshold
+    for _ in range(3):
+        hulls = _hulls_at(mesh, settings, threshold)
+        fit = hull_fit(mesh, hulls, samples=50_000, surface_samples=5_000)
+        score = (fit_ok(fit), fit["coverage_2mm"] >= 0.99, -abs(np.log(fit["volume_ratio"])), fit["coverage_2mm"])
+        if best_score is None or score > best_score:
+            best, best_score = hulls, score
+        if fit_ok(fit):
+            break
+        threshold /= 2
     if interior_point is None:
         interior_point = deepest_point(mesh)
-    return pad_hulls(hulls, settings.max_hulls, settings.max_vertices, np.asarray(interior_point, float))
+    return pad_hulls(best, settings.max_hulls, settings.max_vertices, np.asarray(interior_point, float))
 
 
 def _hull_volume(points: np.ndarray) -> float:
@@ -213,11 +235,13 @@ def inside_union(hulls: list[np.ndarray], points: np.ndarray, tol: float = 0.0) 
     return inside
 
 
-def hull_fit(mesh: trimesh.Trimesh, hulls: list[np.ndarray], samples: int = 200_000, seed: int = 0) -> dict:
+def hull_fit(
+    mesh: trimesh.Trimesh, hulls: list[np.ndarray], samples: int = 200_000, seed: int = 0, surface_samples: int = 20_000
+) -> dict:
     """Monte-Carlo volume of the union of hulls vs the mesh volume, and surface coverage.
 
-    Returns {"volume_ratio": union/mesh, "coverage_2mm": share of 20,000 surface samples within
-    2 mm of the union, by exact distance to the hulls' triangles}.
+    Returns {"volume_ratio": union/mesh, "coverage_2mm": share of the surface samples within 2 mm
+    of the union, by exact distance to the hulls' triangles}.
     """
     from xhand_mjx.objects.sdf import mesh_sdf
 
@@ -227,7 +251,7 @@ def hull_fit(mesh: trimesh.Trimesh, hulls: list[np.ndarray], samples: int = 200_
     hi = np.maximum(pts_all.max(axis=0), mesh.bounds[1])
     pts = rng.uniform(lo, hi, (samples, 3))
     union_volume = inside_union(hulls, pts).mean() * np.prod(hi - lo)
-    surface = np.asarray(trimesh.sample.sample_surface(mesh, 20_000, seed=seed)[0])
+    surface = np.asarray(trimesh.sample.sample_surface(mesh, surface_samples, seed=seed)[0])
     near = np.full(len(surface), np.inf)
     for h in hulls:
         try:
