@@ -26,6 +26,8 @@ demo: $(STAMP) sysdeps
 	$(VENV)/bin/xhand hands list
 	$(VENV)/bin/xhand hands show shadow
 	$(VENV)/bin/xhand hands render all --out $(OUT)/hands.png
+	$(VENV)/bin/xhand objects list --split test
+	$(VENV)/bin/xhand objects show mug --out $(OUT)/mug.png
 
 test: $(STAMP) sysdeps
 	$(PY) -m pytest -n 2 --durations=15
