@@ -23,6 +23,8 @@ import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull, QhullError
 
+# The knee of fit vs MJX step cost (experiments/results/hull_tradeoff_nvidia_h200.md): 4 x 16 fits
+# 5 of 8 test objects, 8 x 32 fits 7 of 8 at 1.4x its step time, 16 x 32 fits no more at 2.3x.
 DEFAULT_MAX_HULLS = 8
 DEFAULT_MAX_VERTICES = 32
 SPARE_HULL_SIZE = 1e-4  # m, edge scale of the buried filler tetrahedron
