@@ -194,14 +194,14 @@ def decompose(
 ) -> Hulls:
     """CoACD parts -> hulls of <= max_vertices -> fixed shapes (see the module docstring).
 
-    When the hulls do not fit the mesh (`fit_ok`), CoACD runs again with the concavity threshold
-    halved, twice at most, and the best fitting set is kept: most objects pass at the first try,
-    and a large smooth object (a 10 cm ball) gains from being cut into a few hulls.
+    When the hulls do not fit the mesh (`fit_ok`), CoACD runs once more with the concavity
+    threshold halved, and the better fitting set is kept: most objects pass at the first try, and
+    a large smooth object (a 10 cm ball) gains from being cut into a few hulls.
     `interior_point` (m, object frame) hosts the filler hulls; default: found by sampling.
     """
     best, best_score = None, None
     threshold = settings.threshold
-    for _ in range(3):
+    for _ in range(2):  # a third try at a quarter of the threshold can take minutes (CoACD)
         hulls = _hulls_at(mesh, settings, threshold)
         fit = hull_fit(mesh, hulls, samples=50_000, surface_samples=5_000)
         score = (fit_ok(fit), fit["coverage_2mm"] >= 0.99, -abs(np.log(fit["volume_ratio"])), fit["coverage_2mm"])

@@ -23,7 +23,7 @@ from xhand_mjx.objects.decompose import DecomposeSettings, Hulls, decompose, hul
 from xhand_mjx.objects.meshio import LoadedMesh, MeshError, Skipped, load_folder, load_mesh
 from xhand_mjx.objects.sdf import SdfGrid, build_sdf
 
-CACHE_VERSION = 3  # 2: hulls scaled to their part volume; 3: threshold retries
+CACHE_VERSION = 4  # 2: hulls scaled to their part volume; 3: threshold retries; 4: one retry
 BUILTIN_DIR = Path(__file__).resolve().parents[3] / "objects"
 # The paper's rule for every object (SPEC.md §5.6): 0.1 kg, lateral friction 1.0.
 DEFAULT_MASS = 0.1
