@@ -42,7 +42,7 @@ def render_hand(
     markers: bool = True,
 ) -> np.ndarray:
     """An RGB image (height, width, 3) of the hand at rest, seen from the palm side."""
-    model, data = hand.model, hand.rest_data()
+    model, data = copy.copy(hand.model), hand.rest_data()  # a copy: the picture's settings stay here
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, height)
     camera = mujoco.MjvCamera()
@@ -53,7 +53,6 @@ def render_hand(
     camera.distance = 1.2 * float(np.linalg.norm(hi - lo))
     camera.azimuth, camera.elevation = azimuth, elevation
     if markers:  # see-through hand, so that keypoints inside the phalanges show
-        model = copy.copy(model)
         model.geom_rgba[hand_geoms, 3] = 0.45
     model.vis.headlight.ambient[:] = 0.45
     model.vis.headlight.diffuse[:] = 0.6
