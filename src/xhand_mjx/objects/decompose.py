@@ -146,29 +146,14 @@ def pad_hulls(hulls: list[np.ndarray], max_hulls: int, max_vertices: int, interi
     return Hulls(verts, counts, valid)
 
 
-def winding_number(mesh: trimesh.Trimesh, points: np.ndarray, chunk: int = 256) -> np.ndarray:
-    """Generalised winding number of each point (~1 inside a closed mesh, ~0 outside).
-
-    Sum over triangles of their solid angle seen from the point / 4 pi (Van Oosterom-Strackee).
-    """
-    tri = np.asarray(mesh.triangles, float)  # (F, 3, 3)
-    out = np.empty(len(points))
-    for start in range(0, len(points), chunk):
-        p = points[start : start + chunk, None, None, :]  # (P, 1, 1, 3)
-        a, b, c = (tri[None, :, k, :] - p[:, :, 0, :] for k in range(3))  # (P, F, 3)
-        la, lb, lc = (np.linalg.norm(v, axis=-1) for v in (a, b, c))
-        det = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
-        den = la * lb * lc + (a * b).sum(-1) * lc + (b * c).sum(-1) * la + (c * a).sum(-1) * lb
-        out[start : start + chunk] = np.arctan2(det, den).sum(axis=1) / (2 * np.pi)
-    return out
-
-
 def deepest_point(mesh: trimesh.Trimesh, samples: int = 512, seed: int = 0) -> np.ndarray:
     """An interior point far from the surface (for filler hulls)."""
     rng = np.random.default_rng(seed)
     lo, hi = mesh.bounds
     pts = rng.uniform(lo, hi, (samples, 3))
-    pts = pts[winding_number(mesh, pts) > 0.5]
+    from xhand_mjx.objects.sdf import mesh_sdf
+
+    pts = pts[mesh_sdf(mesh.vertices, mesh.faces, pts) < 0]
     if len(pts) == 0:
         return np.asarray(mesh.center_mass, float)
     surface, _ = trimesh.sample.sample_surface(mesh, 4000, seed=seed)
@@ -225,15 +210,15 @@ def _hull_volume(points: np.ndarray) -> float:
 # --- fit of the hulls to the mesh ------------------------------------------------------------
 
 
-def inside_union(hulls: list[np.ndarray], points: np.ndarray, tol: float = 0.0) -> np.ndarray:
-    """Whether each point lies inside (within `tol` m of) at least one hull."""
+def inside_union(hulls: list[np.ndarray], points: np.ndarray) -> np.ndarray:
+    """Whether each point lies inside at least one hull."""
     inside = np.zeros(len(points), bool)
     for h in hulls:
         try:
             hull = ConvexHull(h)
         except QhullError:
             continue
-        inside |= _outside_distance(points, hull) <= tol
+        inside |= _outside_distance(points, hull) <= 0.0
     return inside
 
 

@@ -552,17 +552,10 @@ def f_can(radius, height, ribs):
 
 
 def f_sphere(radius):
-    def fn(lat, lon):
-        return (
-            radius * math.cos(lat) * math.cos(lon),
-            radius * math.cos(lat) * math.sin(lon),
-            radius * math.sin(lat),
-        )
-
-    return _latlong(fn, 32, 16)
+    return f_ellipsoid((radius, radius, radius), rings=16)
 
 
-def f_ellipsoid(radii):
+def f_ellipsoid(radii, rings=18):
     a, b, c = radii
 
     def fn(lat, lon):
@@ -572,7 +565,7 @@ def f_ellipsoid(radii):
             c * math.sin(lat),
         )
 
-    return _latlong(fn, 32, 18)
+    return _latlong(fn, 32, rings)
 
 
 def f_cone(radius, height):
