@@ -8,8 +8,9 @@ Columns: hulls and their largest vertex count; mesh volume; union-of-hulls volum
 (Monte Carlo, 200k points); share of 20k surface samples within 2 mm of the union (exact distance
 to the hulls' triangles); SDF error against the exact mesh distance (brute force over all
 triangles) at 2,000 points near the surface (offset along the normal by U(-1, 1) cm; median and
-95th percentile, mm, and as a fraction of a grid cell) and at 2,000 points 5-15 cm out (relative
-error, median and 95th percentile); time to prepare (s, 0 when it came from the cache).
+95th percentile, mm, and as a fraction of a grid cell) and at 2,000 points 5-15 cm out by exact
+distance, drawn in the box grown by 15 cm (relative error, median and 95th percentile); time to
+prepare (s, 0 when it came from the cache).
 Writes experiments/results/objects_<set>.md and .json.
 """
 
@@ -43,7 +44,12 @@ def sdf_errors(obj, seed: int = 0) -> dict:
     surface, face = trimesh.sample.sample_surface(mesh, 4000, seed=seed)
     normals = mesh.face_normals[face]
     near = surface[:2000] + normals[:2000] * rng.uniform(-0.01, 0.01, (2000, 1))
-    far = surface[2000:] + normals[2000:] * rng.uniform(0.05, 0.15, (2000, 1))
+    # Points 5-15 cm from the surface by exact distance (an offset along the normal can come
+    # back near the surface of a concave object, where a relative error means nothing).
+    lo, hi = mesh.bounds
+    candidates = rng.uniform(lo - 0.15, hi + 0.15, (40_000, 3))
+    d = mesh_sdf(obj.vertices, obj.faces, candidates)
+    far = candidates[(d >= 0.05) & (d <= 0.15)][:2000]
     cell = float(obj.sdf.spacing)
     out = {}
     for label, pts in (("near", near), ("far", far)):
@@ -95,12 +101,12 @@ def main() -> int:
                          "volume_cm3": o.volume * 1e6, **o.fit, **sdf_errors(o), "cached": o.from_cache,
                          "prepare_s_first": o.seconds})
             print(f"{o.name}: {rows[-1]}", flush=True)
-        write_report(out, label, args, rows, skipped, done=len(rows) + len(failed), total=len(meshes))
+        write_report(out, label, args, settings, rows, skipped, done=len(rows) + len(failed), total=len(meshes))
     print(out.read_text())
     return 0
 
 
-def write_report(out: Path, label: str, args, rows: list[dict], skipped, done: int, total: int) -> None:
+def write_report(out: Path, label: str, args, settings, rows: list[dict], skipped, done: int, total: int) -> None:
     ok_fit = [r for r in rows if 0.9 <= r["volume_ratio"] <= 1.15 and r["coverage_2mm"] >= 0.99]
     import jax
 
@@ -108,7 +114,8 @@ def write_report(out: Path, label: str, args, rows: list[dict], skipped, done: i
         f"# Prepared objects: {label}",
         "",
         f"- date: {datetime.date.today()}, command: `python experiments/prepare_objects.py --set {args.set}`",
-        f"- settings: max_hulls {args.max_hulls}, max_vertices {args.max_vertices}, SDF {args.sdf_resolution} "
+        f"- settings: {settings.decompose.coacd_hulls} CoACD parts, split further where they do not fit up to "
+        f"max_hulls {args.max_hulls}; max_vertices {args.max_vertices}, SDF {args.sdf_resolution} "
         f"samples on the longest side, margin 2 cm; jax {jax.__version__} on {jax.devices()[0].device_kind}",
         f"- hull fit within [0.9, 1.15] x volume and >= 99% of the surface within 2 mm: {len(ok_fit)} of {len(rows)}"
         + ("" if done == total else f" (partial: {done} of {total} objects so far)"),

@@ -85,3 +85,32 @@ def test_prepare_folder_skips_bad_files_only(cache, tmp_path):
     objs, skipped = prepare_folder(folder, FAST, progress=False)
     assert [o.name for o in objs] == ["box"]
     assert [s.path.name for s in skipped] == ["broken.obj"] and skipped[0].reason
+
+
+def test_refinement_splits_a_thin_ring_until_it_fits():
+    """A 3 mm walled ring: CoACD's 8 parts fill its bore (the cut-off fails), the refinement
+    keeps splitting the part that fills most empty space until the union fits."""
+    from xhand_mjx.objects.decompose import decompose, fit_ok
+
+    ring = trimesh.creation.annulus(r_min=0.027, r_max=0.030, height=0.02, sections=64)
+    coarse = decompose(ring, DecomposeSettings(max_hulls=8, max_vertices=32))
+    assert not fit_ok(hull_fit(ring, coarse.hulls, samples=50_000)), "the precondition: 8 hulls are too few"
+    refined = decompose(ring, DecomposeSettings(max_hulls=32, max_vertices=32))
+    n = int(refined.valid.sum())
+    assert 8 < n <= 32 and refined.vertices.shape == (32, 32, 3)
+    fit = hull_fit(ring, refined.hulls, samples=100_000)
+    assert fit_ok(fit), fit
+
+
+def test_stack_hulls_pads_to_the_largest_count_of_the_set():
+    from xhand_mjx.objects.decompose import Hulls, pad_hulls, stack_hulls
+
+    cube = np.asarray(trimesh.creation.box(extents=(0.02, 0.02, 0.02)).vertices)
+    one = pad_hulls([cube], 8, 16, np.zeros(3))
+    three = pad_hulls([cube, cube + 0.02, cube - 0.02], 8, 16, np.zeros(3))
+    batch = stack_hulls([one, three])
+    assert batch.vertices.shape == (2, 3, 16, 3) and batch.valid.tolist() == [[True, False, False], [True] * 3]
+    np.testing.assert_array_equal(batch.vertices[1], three.vertices[:3])
+    with pytest.raises(ValueError, match="max_vertices"):
+        stack_hulls([one, pad_hulls([cube], 8, 8, np.zeros(3))])
+    assert isinstance(batch, Hulls)

@@ -1,9 +1,12 @@
 """Convex decomposition of object meshes into a few small hulls, padded to fixed shapes.
 
-MJX collides convex meshes at a cost that grows steeply with their size (a 162-vertex hull costs
-40x an 8-vertex box, DESIGN.md §3b), so each object becomes at most `max_hulls` hulls of at most
-`max_vertices` vertices. CoACD (PyPI `coacd`) cuts the mesh into near-convex parts; each part's
-hull is then reduced to `max_vertices` by greedy farthest-point insertion (start from an extreme
+MJX collides convex meshes at a cost that grows with their size (a 162-vertex hull costs 40x an
+8-vertex box on a CPU, DESIGN.md §3b; on an H200 64 vertices cost the same as 32,
+experiments/results/hull_tradeoff_nvidia_h200.md), so each object becomes at most `max_hulls`
+hulls of at most `max_vertices` vertices. CoACD (PyPI `coacd`) cuts the mesh into at most
+`coacd_hulls` near-convex parts. Where their hulls fill too much space that the mesh does not
+(a mug's cavity, a clamp's opening), `refine` splits the worst part again and again, up to
+`max_hulls`, so only the objects that need many hulls get them. Each part's hull is then reduced to `max_vertices` by greedy farthest-point insertion (start from an extreme
 tetrahedron, repeatedly add the hull vertex farthest outside the current hull), which loses less
 volume than CoACD's own decimation (a banana: 0.96 vs 0.84 of the mesh volume at 32 vertices),
 and finally scaled about its centroid back to the part's volume, so that it straddles the surface
@@ -23,10 +26,14 @@ import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull, QhullError
 
-# The knee of fit vs MJX step cost (experiments/results/hull_tradeoff_nvidia_h200.md): 4 x 16 fits
-# 5 of 8 test objects, 8 x 32 fits 7 of 8 at 1.4x its step time, 16 x 32 fits no more at 2.3x.
-DEFAULT_MAX_HULLS = 8
-DEFAULT_MAX_VERTICES = 32
+# experiments/results/hull_tradeoff_nvidia_h200.md: 8 x 32 fits 7 of 8 test objects at 1.4x the
+# step time of 4 x 16, 8 x 64 costs the same as 8 x 32; the eighth (the mug) needs far more hulls.
+# Only objects that CoACD's 8 parts do not fit get more (`refine`), up to the ceiling: a 4 mm
+# walled bowl needs ~40. Objects of a set are padded to the set's largest hull count
+# (`stack_hulls`), not to the ceiling, so the cost falls only on sets holding such an object.
+DEFAULT_COACD_HULLS = 8
+DEFAULT_MAX_HULLS = 64
+DEFAULT_MAX_VERTICES = 64
 SPARE_HULL_SIZE = 1e-4  # m, edge scale of the buried filler tetrahedron
 
 
@@ -34,8 +41,9 @@ SPARE_HULL_SIZE = 1e-4  # m, edge scale of the buried filler tetrahedron
 class DecomposeSettings:
     """Knobs of the decomposition (part of the cache key)."""
 
-    max_hulls: int = DEFAULT_MAX_HULLS
+    max_hulls: int = DEFAULT_MAX_HULLS  # ceiling after refinement
     max_vertices: int = DEFAULT_MAX_VERTICES
+    coacd_hulls: int = DEFAULT_COACD_HULLS  # CoACD's own part budget (<= max_hulls)
     threshold: float = 0.05  # CoACD concavity threshold (smaller: more, tighter parts)
     resolution: int = 1000  # CoACD sampling resolution
     seed: int = 0
@@ -106,7 +114,7 @@ def coacd_parts(mesh: trimesh.Trimesh, settings: DecomposeSettings) -> list[np.n
     parts = coacd.run_coacd(
         coacd.Mesh(np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int32)),
         threshold=settings.threshold,
-        max_convex_hull=settings.max_hulls,
+        max_convex_hull=min(settings.coacd_hulls, settings.max_hulls),
         resolution=settings.resolution,
         preprocess_resolution=40,
         mcts_iterations=60,
@@ -146,6 +154,18 @@ def pad_hulls(hulls: list[np.ndarray], max_hulls: int, max_vertices: int, interi
     return Hulls(verts, counts, valid)
 
 
+def stack_hulls(objects: list[Hulls]) -> Hulls:
+    """Batches the hulls of a set of objects: (B, H_set, V, 3), H_set = the largest valid hull
+    count in the set (valid hulls come first in every object, so the rest are fillers)."""
+    if len({h.vertices.shape[1] for h in objects}) != 1:
+        raise ValueError("objects of a set need one max_vertices: prepare them with the same settings")
+    n = max(int(h.valid.sum()) for h in objects)
+    if any(h.vertices.shape[0] < n for h in objects):
+        raise ValueError("an object has fewer hull slots than the set needs: prepare with the same settings")
+    return Hulls(np.stack([h.vertices[:n] for h in objects]), np.stack([h.counts[:n] for h in objects]),
+                 np.stack([h.valid[:n] for h in objects]))
+
+
 def deepest_point(mesh: trimesh.Trimesh, samples: int = 512, seed: int = 0) -> np.ndarray:
     """An interior point far from the surface (for filler hulls)."""
     rng = np.random.default_rng(seed)
@@ -167,37 +187,130 @@ def fit_ok(fit: dict) -> bool:
     return 0.9 <= fit["volume_ratio"] <= 1.15 and fit["coverage_2mm"] >= 0.99
 
 
-def _hulls_at(mesh, settings: DecomposeSettings, threshold: float) -> list[np.ndarray]:
-    parts = coacd_parts(mesh, dataclasses.replace(settings, threshold=threshold))
-    parts.sort(key=lambda p: -_hull_volume(p))  # CoACD may return more than asked: keep the largest
-    hulls = [match_volume(reduce_hull(p, settings.max_vertices), p) for p in parts[: settings.max_hulls]]
-    return [h for h in hulls if len(h) >= 4]
+def _final_hull(points: np.ndarray, max_vertices: int) -> np.ndarray:
+    return match_volume(reduce_hull(points, max_vertices), points)
 
 
 def decompose(
-    mesh: trimesh.Trimesh, settings: DecomposeSettings = DecomposeSettings(), interior_point: np.ndarray | None = None
+    mesh: trimesh.Trimesh,
+    settings: DecomposeSettings = DecomposeSettings(),
+    interior_point: np.ndarray | None = None,
+    distance=None,
 ) -> Hulls:
-    """CoACD parts -> hulls of <= max_vertices -> fixed shapes (see the module docstring).
+    """CoACD parts -> (refined when they do not fit) -> hulls of <= max_vertices -> fixed shapes.
 
-    When the hulls do not fit the mesh (`fit_ok`), CoACD runs once more with the concavity
-    threshold halved, and the better fitting set is kept: most objects pass at the first try, and
-    a large smooth object (a 10 cm ball) gains from being cut into a few hulls.
     `interior_point` (m, object frame) hosts the filler hulls; default: found by sampling.
+    `distance(points) -> (P,) signed distance` to the mesh (default: the exact `sdf.mesh_sdf`;
+    `prepare` passes its SDF grid, which is faster on large meshes).
     """
-    best, best_score = None, None
-    threshold = settings.threshold
-    for _ in range(2):  # a third try at a quarter of the threshold can take minutes (CoACD)
-        hulls = _hulls_at(mesh, settings, threshold)
-        fit = hull_fit(mesh, hulls, samples=50_000, surface_samples=5_000)
-        score = (fit_ok(fit), fit["coverage_2mm"] >= 0.99, -abs(np.log(fit["volume_ratio"])), fit["coverage_2mm"])
-        if best_score is None or score > best_score:
-            best, best_score = hulls, score
-        if fit_ok(fit):
-            break
-        threshold /= 2
+    parts = coacd_parts(mesh, settings)
+    parts.sort(key=lambda p: -_hull_volume(p))  # CoACD may return more than asked: keep the largest
+    parts = [p for p in parts[: settings.max_hulls] if _hull_volume(p) > 0]
+    hulls = [_final_hull(p, settings.max_vertices) for p in parts]
+    fit = hull_fit(mesh, hulls, samples=50_000, surface_samples=5_000)
+    if not fit_ok(fit) and len(hulls) < settings.max_hulls:
+        final = lambda parts: [_final_hull(p, settings.max_vertices) for p in parts]
+        quick_fit = lambda parts: hull_fit(mesh, final(parts), samples=50_000, surface_samples=5_000)
+        refined = refine(mesh, parts, settings.max_hulls, distance=distance, seed=settings.seed,
+                         good_enough=lambda parts: fit_ok(quick_fit(parts)))
+        if _fit_score(quick_fit(refined)) > _fit_score(fit):
+            hulls = final(refined)
     if interior_point is None:
         interior_point = deepest_point(mesh)
-    return pad_hulls(best, settings.max_hulls, settings.max_vertices, np.asarray(interior_point, float))
+    return pad_hulls(hulls, settings.max_hulls, settings.max_vertices, np.asarray(interior_point, float))
+
+
+def _fit_score(fit: dict) -> tuple:
+    """Orders fits: passing first, then covering the surface, then the volume ratio nearest 1."""
+    return (fit_ok(fit), fit["coverage_2mm"] >= 0.99, -abs(np.log(fit["volume_ratio"])), fit["coverage_2mm"])
+
+
+def _mesh_distance(mesh: trimesh.Trimesh):
+    from xhand_mjx.objects.sdf import mesh_sdf
+
+    return lambda p: mesh_sdf(mesh.vertices, mesh.faces, p)
+
+
+def refine(
+    mesh: trimesh.Trimesh,
+    parts: list[np.ndarray],
+    max_hulls: int,
+    distance=None,
+    seed: int = 0,
+    interior_samples: int = 30_000,
+    phantom_tolerance: float = 3e-4,
+    good_enough=None,
+) -> list[np.ndarray]:
+    """Splits parts until their hulls fill little space outside the mesh, or `max_hulls` is met.
+
+    The solid is represented by points: the mesh vertices, surface samples and random interior
+    points. Each point joins the first part whose hull holds it (least outside). The "phantom"
+    of a part is the volume of its points' hull that lies more than `phantom_tolerance` (m)
+    outside the mesh (Monte Carlo over a uniform box sample; the tolerance keeps a sampled SDF's
+    error near a thin wall from counting as phantom); the part with the largest phantom is split in two (`best_split`),
+    until `good_enough(parts)` holds (checked at 12, 16, 20, ... parts) or no phantom is left. A thin wall
+    cut into pieces of width w bulges into the cavity by ~w^2 / 8R (R: wall curvature radius),
+    so halving pieces quarters their phantom: a mug's cavity empties after a few dozen splits
+    where CoACD's own merging stops at a filled cup. Returns the parts' point sets (each part's
+    hull is taken by the caller).
+    """
+    distance = distance or _mesh_distance(mesh)
+    rng = np.random.default_rng(seed)
+    lo, hi = mesh.bounds
+    box_volume = float(np.prod(hi - lo))
+    n_box = int(min(1_000_000, interior_samples * box_volume / max(mesh.volume, 1e-12)))
+    box = rng.uniform(lo, hi, (n_box, 3))
+    box_distance = np.asarray(distance(box))
+    box_inside = box_distance < 0
+    surface = np.asarray(trimesh.sample.sample_surface(mesh, 10_000, seed=seed)[0])
+    pts = np.concatenate([np.asarray(mesh.vertices, float), surface, box[box_inside][:interior_samples]])
+    outside_of = np.stack([_outside_distance(pts, ConvexHull(p)) for p in parts], axis=1)
+    labels = np.argmin(outside_of, axis=1)
+    clusters = [pts[labels == k] for k in range(len(parts)) if np.sum(labels == k) >= 4]
+    outside_box = box[box_distance > phantom_tolerance]
+
+    def phantom(points: np.ndarray) -> np.ndarray:
+        """Indices of the outside-the-mesh box samples inside the hull of `points`."""
+        try:
+            hull = ConvexHull(points)
+        except QhullError:
+            return np.zeros(0, int)
+        in_box = np.flatnonzero(np.all((outside_box >= points.min(axis=0)) & (outside_box <= points.max(axis=0)), axis=1))
+        return in_box[_outside_distance(outside_box[in_box], hull) <= 0]
+
+    def best_split(points: np.ndarray):
+        """The split of `points` into two whose hulls leave the least phantom: at the median
+        along each principal axis, or by 2-means (a wall piece is best cut across its arc,
+        which is not always its longest axis)."""
+        centred = points - points.mean(axis=0)
+        axes = np.linalg.svd(centred, full_matrices=False)[2]
+        labels = [centred @ a > np.median(centred @ a) for a in axes]
+        labels.append(kmeans2(points, 2, minit="++", seed=int(rng.integers(1 << 31)))[1] == 1)
+        best = None
+        for lab in labels:
+            halves = [points[~lab], points[lab]]
+            if min(len(h) for h in halves) < 4:
+                continue
+            covered = [phantom(h) for h in halves]
+            if best is None or sum(map(len, covered)) < sum(map(len, best[1])):
+                best = (halves, covered)
+        return best
+
+    from scipy.cluster.vq import kmeans2
+
+    covered = [phantom(c) for c in clusters]  # per part: the phantom samples its hull holds
+    while len(clusters) < max_hulls:
+        if good_enough is not None and len(clusters) % 4 == 0 and good_enough(clusters):
+            break
+        worst = int(np.argmax([len(c) for c in covered]))
+        if len(covered[worst]) == 0:
+            break
+        split = best_split(clusters[worst])
+        if split is None:
+            covered[worst] = np.zeros(0, int)  # too few points to split: leave it
+            continue
+        clusters[worst : worst + 1], covered[worst : worst + 1] = split
+    return clusters
 
 
 def _hull_volume(points: np.ndarray) -> float:
@@ -247,10 +360,10 @@ def hull_fit(
             continue
         candidates = _outside_distance(surface, hull) <= 2e-3  # plane distance bounds it below
         if candidates.any():
-            # Pad to a hull's largest face count (2V - 4) with zero-area faces at a vertex (they
-            # add no solid angle and no nearer point), so one compiled kernel serves every hull.
+            # Pad the face count to a power of two (>= 64) with zero-area faces at a vertex (they
+            # add no solid angle and no nearer point), so a few compiled kernels serve all hulls.
             tri = _outward(hull)
-            pad = max(2 * len(hull.points) - 4, 64) - len(tri)
+            pad = max(64, 1 << (len(tri) - 1).bit_length()) - len(tri)
             tri = np.concatenate([tri, np.repeat(tri[:1, :1], max(pad, 0), axis=0).repeat(3, axis=1)])
             d = mesh_sdf(hull.points, tri, surface[candidates])
             near[candidates] = np.minimum(near[candidates], d)

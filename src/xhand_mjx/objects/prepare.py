@@ -21,9 +21,10 @@ import numpy as np
 
 from xhand_mjx.objects.decompose import DecomposeSettings, Hulls, decompose, hull_fit
 from xhand_mjx.objects.meshio import LoadedMesh, MeshError, Skipped, load_folder, load_mesh
-from xhand_mjx.objects.sdf import SdfGrid, build_sdf
+from xhand_mjx.objects.sdf import SdfGrid, build_sdf, sdf_distance
 
-CACHE_VERSION = 4  # 2: hulls scaled to their part volume; 3: threshold retries; 4: one retry
+CACHE_VERSION = 5  # 2: hulls scaled to their part volume; 3: threshold retries; 4: one retry;
+# 5: no retry, refinement up to 64 hulls of 64 vertices
 BUILTIN_DIR = Path(__file__).resolve().parents[3] / "objects"
 # The paper's rule for every object (SPEC.md §5.6): 0.1 kg, lateral friction 1.0.
 DEFAULT_MASS = 0.1
@@ -130,7 +131,8 @@ def prepare_mesh(
             path.unlink(missing_ok=True)
     start = time.perf_counter()
     sdf = build_sdf(mesh.vertices, mesh.faces, settings.sdf_resolution, settings.sdf_margin)
-    hulls = decompose(mesh.mesh, settings.decompose, interior_point=_deepest_grid_point(sdf))
+    hulls = decompose(mesh.mesh, settings.decompose, interior_point=_deepest_grid_point(sdf),
+                      distance=lambda p: sdf_distance(sdf, p))  # fast on big meshes
     fit = hull_fit(mesh.mesh, hulls.hulls)
     obj = PreparedObject(
         name=mesh.name,

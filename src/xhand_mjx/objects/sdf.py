@@ -117,10 +117,10 @@ def _block_chunk(tri: dict, idx: jax.Array, points: jax.Array, winding: bool) ->
 
 
 def _chunked(fn, pairs_per_item: int, *arrays):
-    """fn over the leading axis of numpy arrays in chunks of a size set by pairs_per_item alone
-    (one compile per size, across calls and meshes), concatenated."""
+    """fn over the leading axis of numpy arrays in chunks of a size set by pairs_per_item and
+    n rounded up to a power of two (few compiles across calls and meshes), concatenated."""
     n = len(arrays[0])
-    chunk = max(1, _PAIRS_PER_CHUNK // pairs_per_item)  # not capped by n: shapes repeat
+    chunk = max(1, min(_PAIRS_PER_CHUNK // pairs_per_item, 1 << max(n - 1, 0).bit_length()))
     pad = -n % chunk
     arrays = [np.concatenate([a, np.repeat(a[-1:], pad, axis=0)]) for a in arrays]
     outs = [fn(*(a[i:i + chunk] for a in arrays)) for i in range(0, n + pad, chunk)]
@@ -342,3 +342,18 @@ def query(grid: SdfGrid, points: jax.Array) -> tuple[jax.Array, jax.Array]:
     dist = jnp.where(outside, jnp.where(ray, bound[1], bound[0]), value)
     g_out = _unit(jnp.where(ray[..., None], outward[1], outward[0]), g_inside, 1e-9)
     return dist, jnp.where(outside[..., None], g_out, g_inside)
+
+
+_query_jit = jax.jit(query)
+
+
+def sdf_distance(grid: SdfGrid, points: np.ndarray, chunk: int = 1 << 16) -> np.ndarray:
+    """`query`'s distance at many (P, 3) numpy points, in fixed-size chunks so that one
+    compiled query serves any P."""
+    points = np.asarray(points, np.float32)
+    out = np.empty(len(points), np.float32)
+    for start in range(0, len(points), chunk):
+        part = points[start : start + chunk]
+        padded = np.concatenate([part, np.zeros((chunk - len(part), 3), np.float32)])
+        out[start : start + len(part)] = np.asarray(_query_jit(grid, padded)[0])[: len(part)]
+    return out
