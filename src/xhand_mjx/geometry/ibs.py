@@ -1,0 +1,204 @@
+"""The Interaction Bisector Surface (IBS) between a hand and its scene, sampled in JAX.
+
+The IBS is the set of points equidistant from the hand and the scene (object + floor): the zero
+set of f = d_hand - d_scene (SPEC.md §2). The predecessor found it by a flood fill from a seed,
+one env at a time on a CPU; here every cell of a cubic grid about the palm centre is evaluated at
+once, which needs no data-dependent loop and vmaps over envs (DESIGN.md §3.3):
+
+1. f at every cell of a (2n+1)^3 grid of spacing `cell` (n = radius / cell), aligned with the
+   palm frame and centred at the palm centre; cells outside the ball of `radius` are ignored.
+2. IBS cells, as the predecessor emits them: cells on the hand side (f < 0) with |f| < 2 cells,
+   next (26-neighbourhood) to a cell on the scene side (f >= 0, |f| < 2 cells). Unlike the flood
+   fill, every connected piece of the surface inside the ball is found, not only the seed's.
+3. Up to `max_cells` of them (in grid order; more are counted in `n_cells` and dropped) are
+   moved onto f = 0 by Newton steps x <- x - f grad f / |grad f|^2 (each at most a cell long;
+   a point keeps its best iterate, and is valid when |f| < `converged_cells` cells there).
+4. The per-component counts the rewards need (SPEC.md §2.5) over ALL projected cells, so the
+   paper's thresholds keep their meaning whatever N is (DESIGN.md §3c.2): m_i, the points within
+   `contact_dist` of the object nearest to component i, and c_i, those of them that lie inside
+   the object (the outward normal at the nearest object point and the direction to it agree,
+   n . toward > 0.5).
+5. N of the projected points, drawn uniformly without replacement (the grid spreads them evenly
+   over the surface; the predecessor drew them the same way), with the 18 channels of SPEC.md
+   §2.4 in the hand's canonical palm frame (the same grasp looks the same whatever the wrist
+   orientation), and a validity mask where fewer than N exist (padded rows are zeros).
+
+Channels of `Ibs.features` (N, 18), palm frame, metres:
+  0-2 position relative to the palm centre; 3-5 unit direction to the nearest hand point;
+  6-8 unit direction to the nearest scene point; 9 signed hand distance; 10 signed scene
+  distance (the predecessor's were unsigned; negative here means inside); 11 inner-side value of
+  the nearest hand point; 12 1 if the nearest scene point is on the object, 0 on the floor;
+  13-17 one-hot of the component slot of the nearest hand point (pinky, ring, middle, index,
+  thumb; the palm is all zeros).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from xhand_mjx.geometry.hand_distance import SLOTS, HandPrimitives, hand_distance, hand_sdf
+from xhand_mjx.geometry.scene_distance import ScenePose, scene_distance, scene_sdf
+
+CHANNELS = 18
+N_SLOTS = len(SLOTS)
+
+
+@dataclasses.dataclass(frozen=True)
+class IbsConfig:
+    """Static knobs of the sampler (hashable: pass as a static argument)."""
+
+    radius: float = 0.16  # m, the ball about the palm centre (SPEC.md §2.2)
+    cell: float = 0.008  # m, grid spacing
+    n_points: int = 4096  # N points returned
+    max_cells: int = 8192  # IBS cells projected and counted; cells beyond are counted, dropped
+    newton_steps: int = 3
+    contact_dist: float = 0.005  # m, "near the object" for the counts (SPEC.md §2.5)
+    band_cells: float = 2.0  # |f| < band_cells * cell for an IBS cell (the predecessor's rule)
+    converged_cells: float = 0.5  # a projected point is valid when |f| < this * cell
+
+    def __post_init__(self):
+        if self.max_cells < self.n_points:
+            raise ValueError(f"max_cells {self.max_cells} < n_points {self.n_points}")
+        if not (0 < self.cell < self.radius):
+            raise ValueError(f"need 0 < cell {self.cell} < radius {self.radius}")
+
+    @property
+    def half_cells(self) -> int:
+        return int(round(self.radius / self.cell))
+
+
+@flax.struct.dataclass
+class HandPose:
+    """Where the hand is (world frame): primitive poses (`pose_primitives`), the palm centre
+    (3,) and the palm frame `palm_rot` (3, 3), columns = the canonical palm axes in world."""
+
+    prim_pos: jax.Array
+    prim_rot: jax.Array
+    palm_centre: jax.Array
+    palm_rot: jax.Array
+
+
+@flax.struct.dataclass
+class Ibs:
+    """One IBS sample (add a leading env axis under vmap).
+
+    Attributes:
+      features: (N, 18) float32, channels in the module docstring; zeros where not valid.
+      points: (N, 3) world positions of the points.
+      valid: (N,) bool.
+      slot: (N,) int32 component slot of the nearest hand point (0 palm .. 5 thumb).
+      near_object: (6,) int32 m_i per slot, over all projected cells.
+      penetrating: (6,) int32 c_i per slot, over all projected cells.
+      n_cells: () int32 IBS cells found in the ball (may exceed max_cells).
+      n_projected: () int32 of the projected cells, those that converged inside the ball.
+    """
+
+    features: jax.Array
+    points: jax.Array
+    valid: jax.Array
+    slot: jax.Array
+    near_object: jax.Array
+    penetrating: jax.Array
+    n_cells: jax.Array
+    n_projected: jax.Array
+
+
+def _grid(cfg: IbsConfig):
+    """Cell offsets (S^3, 3) in the palm frame (m) and the in-ball mask (S, S, S), numpy."""
+    n = cfg.half_cells
+    axis = np.arange(-n, n + 1)
+    ijk = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1)
+    in_ball = np.sum(ijk**2, axis=-1) * cfg.cell**2 <= cfg.radius**2 + 1e-12
+    return (ijk.reshape(-1, 3) * cfg.cell).astype(np.float32), in_ball
+
+
+def _f(prims, hand: HandPose, scene: ScenePose, points):
+    return hand_sdf(prims, hand.prim_pos, hand.prim_rot, points)[0] - scene_sdf(scene, points)
+
+
+def ibs_cells(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: ScenePose):
+    """The IBS cells of step 2: (S, S, S) bool mask and the (S^3, 3) world cell positions."""
+    offsets, in_ball = _grid(cfg)
+    world = hand.palm_centre + jnp.asarray(offsets) @ hand.palm_rot.T
+    s = 2 * cfg.half_cells + 1
+    f = _f(prims, hand, scene, world).reshape(s, s, s)
+    in_band = jnp.asarray(in_ball) & (jnp.abs(f) < cfg.band_cells * cfg.cell)
+    scene_side = (in_band & (f >= 0)).astype(jnp.float32)
+    # a 3x3x3 max filter: True where any of the 26 neighbours (or the cell) is on the scene side
+    next_to_scene = jax.lax.reduce_window(scene_side, 0.0, jax.lax.max, (3, 3, 3), (1, 1, 1), "SAME") > 0
+    return in_band & (f < 0) & next_to_scene, world
+
+
+def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: ScenePose,
+               key: jax.Array) -> Ibs:
+    """The IBS of one hand pose in one scene (module docstring). Jittable with `cfg` static;
+    vmap over envs (hand, scene, key batched; prims shared or batched)."""
+    mask, world = ibs_cells(cfg, prims, hand, scene)
+    n_cells = jnp.sum(mask, dtype=jnp.int32)
+    (idx,) = jnp.nonzero(mask.reshape(-1), size=cfg.max_cells, fill_value=0)
+    in_capacity = jnp.arange(cfg.max_cells) < n_cells
+    x = world[idx]
+
+    def evaluate(x):
+        return x, hand_distance(prims, hand.prim_pos, hand.prim_rot, x), scene_distance(scene, x)
+
+    # Newton steps, each at most one cell long; every point keeps its best iterate (smallest
+    # |f|): where the scene distance has a kink (the axis above a bowl's rim, equidistant from
+    # the whole rim) the steps can overshoot, and the cell itself is then the better answer.
+    best = evaluate(x)
+    current = best
+    for _ in range(cfg.newton_steps):
+        x, h, sc = current
+        grad = h.normal - sc.normal  # gradient of f: both normals are distance gradients
+        g2 = jnp.maximum(jnp.sum(grad * grad, axis=-1, keepdims=True), 1e-2)
+        step = -(h.dist - sc.dist)[:, None] * grad / g2
+        step_len = jnp.linalg.norm(step, axis=-1, keepdims=True)
+        current = evaluate(x + step * jnp.minimum(1.0, cfg.cell / jnp.maximum(step_len, 1e-12)))
+        better = jnp.abs(current[1].dist - current[2].dist) < jnp.abs(best[1].dist - best[2].dist)
+        best = jax.tree.map(lambda new, old: jnp.where(better.reshape(-1, *([1] * (new.ndim - 1))), new, old),
+                            current, best)
+    x, h, sc = best
+
+    in_ball = jnp.sum((x - hand.palm_centre) ** 2, axis=-1) <= cfg.radius**2
+    converged = jnp.abs(h.dist - sc.dist) < cfg.converged_cells * cfg.cell
+    valid = in_capacity & in_ball & converged
+
+    near = valid & sc.is_object & (jnp.abs(sc.dist) < cfg.contact_dist)
+    inside = near & (jnp.sum(sc.normal * sc.toward, axis=-1) > 0.5)
+    near_object = jax.ops.segment_sum(near.astype(jnp.int32), h.slot, N_SLOTS)
+    penetrating = jax.ops.segment_sum(inside.astype(jnp.int32), h.slot, N_SLOTS)
+
+    # N points uniformly without replacement among the valid ones: the top N of random scores
+    score = jnp.where(valid, jax.random.uniform(key, (cfg.max_cells,)), -1.0)
+    top, pick = jax.lax.top_k(score, cfg.n_points)
+    chosen = top >= 0
+    to_palm = lambda v: v[pick] @ hand.palm_rot  # world -> palm frame (R^T v, row form)
+    slot = h.slot[pick]
+    features = jnp.concatenate(
+        [
+            to_palm(x - hand.palm_centre),
+            to_palm(h.toward),
+            to_palm(sc.toward),
+            h.dist[pick, None],
+            sc.dist[pick, None],
+            h.inner[pick, None],
+            sc.is_object[pick, None].astype(jnp.float32),
+            jax.nn.one_hot(slot, N_SLOTS, dtype=jnp.float32)[:, 1:],
+        ],
+        axis=-1,
+    )
+    return Ibs(
+        features=jnp.where(chosen[:, None], features, 0.0),
+        points=jnp.where(chosen[:, None], x[pick], 0.0),
+        valid=chosen,
+        slot=jnp.where(chosen, slot, 0),
+        near_object=near_object,
+        penetrating=penetrating,
+        n_cells=n_cells,
+        n_projected=jnp.sum(valid, dtype=jnp.int32),
+    )

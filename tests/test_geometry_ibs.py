@@ -1,0 +1,254 @@
+"""IBS sampler and distance functions against closed forms and brute force (CPU, small)."""
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+import jax
+import jax.numpy as jnp
+
+from xhand_mjx import hands
+from xhand_mjx.geometry.hand_distance import (BOX, CAPSULE, SPHERE, HandPrimitives, hand_distance,
+                                              make_hand_primitives)
+from xhand_mjx.geometry.ibs import HandPose, IbsConfig, sample_ibs
+from xhand_mjx.geometry.scene_distance import ScenePose
+from xhand_mjx.hands.primitives import signed_distance_local
+from xhand_mjx.objects.sdf import build_sdf
+
+CFG = IbsConfig()  # the paper's ball and cells
+_sample = jax.jit(sample_ibs, static_argnums=0)
+
+
+def one_primitive(kind, size, pos, rot=np.eye(3)):
+    prims = HandPrimitives(kind=jnp.array([kind]), size=jnp.array([size], jnp.float32),
+                           geom_id=jnp.array([0]), slot=jnp.array([1]), palmar=jnp.array([[1.0, 0, 0]]))
+    return prims, jnp.array([pos], jnp.float32), jnp.array([rot], jnp.float32)
+
+
+def scene_of(mesh, pos=(0, 0, 0), floor_z=-1.0, resolution=64):
+    sdf = build_sdf(mesh.vertices, mesh.faces, resolution, 0.02)
+    return ScenePose(sdf=sdf, obj_pos=jnp.array(pos, jnp.float32), obj_rot=jnp.eye(3),
+                     floor_z=jnp.array(floor_z, jnp.float32))
+
+
+# --- closed-form distances of the analytic scenes ------------------------------------------
+
+def d_capsule(p, a, b, r):
+    t = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
+    return np.linalg.norm(p - (a + t[:, None] * (b - a)), axis=1) - r
+
+
+def d_box(p, centre, half):
+    q = np.abs(p - centre) - half
+    return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+
+
+def d_bowl(p, inner, outer):
+    """The lower half (z <= 0) of a spherical shell inner <= |p| <= outer about the origin."""
+    rho = np.linalg.norm(p, axis=1)
+    below = np.where(rho < inner, inner - rho, np.where(rho > outer, rho - outer,
+                                                         -np.minimum(rho - inner, outer - rho)))
+    r_xy = np.linalg.norm(p[:, :2], axis=1)
+    above = np.hypot(r_xy - np.clip(r_xy, inner, outer), p[:, 2])  # to the rim annulus at z = 0
+    return np.where(p[:, 2] <= 0, below, above)
+
+
+def make_bowl(inner=0.06, outer=0.068):
+    shell = trimesh.creation.icosphere(5, outer).difference(trimesh.creation.icosphere(5, inner))
+    cut = trimesh.creation.box(extents=(0.3, 0.3, 0.15))
+    cut.apply_translation((0, 0, -0.075))
+    return shell.intersection(cut)
+
+
+SCENES = {
+    # name: (hand primitive, scene mesh and floor, palm centre, closed-form d_hand, d_scene)
+    "sphere_capsule": dict(
+        prim=(CAPSULE, [0.01, 0.03, 0.0], [0.10, 0.0, 0.0], [[1, 0, 0], [0, 0, -1], [0, 1, 0]]),
+        mesh=lambda: trimesh.creation.icosphere(4, 0.04), floor=-1.0, palm=[0.08, 0.0, 0.0],
+        d_hand=lambda p: d_capsule(p, np.array([0.1, -0.03, 0]), np.array([0.1, 0.03, 0]), 0.01),
+        d_scene=lambda p: np.linalg.norm(p, axis=1) - 0.04),
+    "plane_box": dict(  # the object is 5 m away: the scene near the hand is the floor alone
+        prim=(BOX, [0.03, 0.02, 0.01], [0.0, 0.0, 0.04], np.eye(3)),
+        mesh=lambda: trimesh.creation.icosphere(2, 0.02), obj_pos=(5.0, 5.0, 5.0), floor=0.0,
+        palm=[0.0, 0.0, 0.04],
+        d_hand=lambda p: d_box(p, np.array([0, 0, 0.04]), np.array([0.03, 0.02, 0.01])),
+        d_scene=lambda p: p[:, 2]),
+    "sphere_in_bowl": dict(
+        prim=(SPHERE, [0.015, 0, 0], [0.0, 0.0, -0.03], np.eye(3)),
+        mesh=make_bowl, floor=-1.0, palm=[0.0, 0.0, -0.03],
+        d_hand=lambda p: np.linalg.norm(p - np.array([0, 0, -0.03]), axis=1) - 0.015,
+        d_scene=lambda p: d_bowl(p, 0.06, 0.068),
+        # The patch: the bisector inside the bowl and a little above its rim. Higher, on the
+        # bowl's axis, every rim point is equally near: the grid's far-field bound (objects.sdf
+        # .query) has no gradient to follow there and overestimates the distance, so the top of
+        # the bisector dome (z ~ 9 cm, 1 cm wide) is found ~2 cm low. Known, stated in the note.
+        patch=lambda p: p[:, 2] < 0.03),
+}
+
+
+@pytest.fixture(scope="module", params=list(SCENES))
+def analytic(request):
+    s = SCENES[request.param]
+    prims, pos, rot = one_primitive(*s["prim"])
+    scene = scene_of(s["mesh"](), s.get("obj_pos", (0, 0, 0)), s["floor"])
+    hand = HandPose(prim_pos=pos, prim_rot=rot, palm_centre=jnp.array(s["palm"], jnp.float32), palm_rot=jnp.eye(3))
+    out = _sample(CFG, prims, hand, scene, jax.random.PRNGKey(0))
+    return request.param, s, out
+
+
+def true_bisector_points(s, centre, n=4000, seed=0):
+    """Points on the closed-form bisector inside the ball: bisection on random short segments
+    whose ends lie on opposite sides."""
+    rng = np.random.default_rng(seed)
+    f = lambda p: s["d_hand"](p) - s["d_scene"](p)
+    a = centre + rng.uniform(-1, 1, (40 * n, 3)) * CFG.radius
+    b = a + rng.normal(size=a.shape) * 0.02
+    keep = (f(a) < 0) & (f(b) > 0)
+    a, b = a[keep], b[keep]
+    for _ in range(40):
+        m = 0.5 * (a + b)
+        neg = f(m) < 0
+        a, b = np.where(neg[:, None], m, a), np.where(neg[:, None], b, m)
+    root = 0.5 * (a + b)
+    # away from the ball's edge and from the |f| < 2-cell band's limit (f changes slowly there)
+    inside = np.linalg.norm(root - centre, axis=1) < CFG.radius - 2 * CFG.cell
+    inside &= s.get("patch", lambda p: True)(root)
+    return root[inside][:n]
+
+
+def test_ibs_points_are_on_the_closed_form_bisector(analytic):
+    name, s, out = analytic
+    valid = np.asarray(out.valid)
+    x = np.asarray(out.points)[valid]
+    assert valid.sum() > 100, (name, int(out.n_cells))
+    assert int(out.n_cells) <= CFG.max_cells and valid.sum() == min(int(out.n_projected), CFG.n_points)
+    err = np.abs(s["d_hand"](x) - s["d_scene"](x))
+    assert np.mean(err < 1e-3) >= 0.99, (name, np.percentile(err, [50, 99, 100]))
+    centre = np.asarray(s["palm"])
+    assert np.all(np.linalg.norm(x - centre, axis=1) <= CFG.radius + 1e-6)
+    feats = np.asarray(out.features)
+    for lo in (3, 6):  # direction channels
+        np.testing.assert_allclose(np.linalg.norm(feats[valid, lo:lo + 3], axis=1), 1.0, atol=1e-4)
+    assert np.all(feats[~valid] == 0)
+    # the channels' distances are the closed-form ones (palm frame = world here)
+    np.testing.assert_allclose(feats[valid, 9], s["d_hand"](x), atol=1e-3)
+    np.testing.assert_allclose(feats[valid, 0:3], x - centre, atol=1e-6)
+
+
+def test_ibs_covers_the_true_bisector(analytic):
+    name, s, out = analytic
+    x = np.asarray(out.points)[np.asarray(out.valid)]
+    truth = true_bisector_points(s, np.asarray(s["palm"]))
+    assert len(truth) > 200
+    gap, _ = cKDTree(x).query(truth)
+    assert gap.max() <= 1.5 * CFG.cell, (name, np.percentile(gap, [50, 99, 100]))
+
+
+# --- a real hand -----------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def shadow():
+    hand = hands.load("shadow")
+    data = hand.rest_data()
+    prims = make_hand_primitives(hand)
+    ids = np.asarray(prims.geom_id)
+    return hand, data, prims, jnp.asarray(data.geom_xpos[ids]), jnp.asarray(data.geom_xmat[ids].reshape(-1, 3, 3))
+
+
+def test_hand_distance_matches_dense_surface_samples(shadow):
+    hand, data, prims, pos, rot = shadow
+    model = hand.model
+    surface, owner = [], []
+    for k, g in enumerate(np.asarray(prims.geom_id)):
+        gtype, size = model.geom_type[g], model.geom_size[g]
+        if gtype == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            mesh = trimesh.creation.capsule(height=2 * size[1], radius=size[0], count=[64, 64])
+        elif gtype == mujoco.mjtGeom.mjGEOM_BOX:
+            mesh = trimesh.creation.box(extents=2 * size[:3])
+        else:
+            mesh = trimesh.creation.icosphere(5, size[0])
+        pts = np.asarray(trimesh.sample.sample_surface(mesh, 150_000, seed=k)[0])
+        surface.append(pts @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g])
+        owner.append(np.full(len(pts), k))
+    surface, owner = np.concatenate(surface), np.concatenate(owner)
+    rng = np.random.default_rng(1)
+    lo, hi = surface.min(axis=0) - 0.03, surface.max(axis=0) + 0.03
+    points = rng.uniform(lo, hi, (3000, 3))
+    # sign from the numpy primitive distances of hands.primitives (an independent code path)
+    local = [signed_distance_local(model.geom_type[g], model.geom_size[g],
+                                   (points - data.geom_xpos[g]) @ data.geom_xmat[g].reshape(3, 3))
+             for g in np.asarray(prims.geom_id)]
+    inside = np.min(local, axis=0) < 0
+    dist_brute, nearest = cKDTree(surface).query(points)
+    out = hand_distance(prims, pos, rot, jnp.asarray(points, jnp.float32))
+    d = np.asarray(out.dist)
+    outside = ~inside
+    np.testing.assert_allclose(d[outside], dist_brute[outside], atol=5e-4)
+    assert np.all(d[inside] < 0)
+    # the owner of the nearest sample, where no other primitive is within 1 mm of as near
+    second = np.sort(np.stack(local), axis=0)[1]
+    clear = outside & (second - np.min(local, axis=0) > 1e-3)
+    slots = np.asarray(prims.slot)[owner[nearest]]
+    assert clear.sum() > 1000
+    np.testing.assert_array_equal(np.asarray(out.slot)[clear], slots[clear])
+    # toward points from the point to its nearest surface point: p + d * toward lies on the hand
+    on = points[outside] + d[outside, None] * np.asarray(out.toward)[outside]
+    gap, _ = cKDTree(surface).query(on)
+    assert np.percentile(gap, 99) < 5e-4
+    inner = np.asarray(out.inner)
+    assert np.all(np.abs(inner) <= 1 + 1e-5)
+
+
+def _shadow_scene(shadow, offset):
+    """The Shadow hand at rest and a 4 cm ball centred `offset` metres along the palm normal
+    from the palm centre, which lies on the palm's surface (palm frame = world at rest)."""
+    hand, data, prims, pos, rot = shadow
+    centre = data.site_xpos[hand.model.site("kp_palm_centre").id]
+    palm_rot = data.xmat[hand.model.body(hand.sidecar["palm_frame_body"]).id].reshape(3, 3)
+    ball = trimesh.creation.icosphere(3, 0.04)
+    scene = scene_of(ball, centre + palm_rot[:, 0] * offset, floor_z=-1.0, resolution=32)
+    pose = HandPose(prim_pos=pos, prim_rot=rot, palm_centre=jnp.asarray(centre, jnp.float32),
+                    palm_rot=jnp.asarray(palm_rot, jnp.float32))
+    return prims, pose, scene
+
+
+def test_counts_do_not_depend_on_n_and_see_contact_and_penetration(shadow):
+    prims, pose, scene = _shadow_scene(shadow, 0.045)  # 5 mm from the palm surface
+    small = IbsConfig(n_points=1024)
+    a = _sample(CFG, prims, pose, scene, jax.random.PRNGKey(0))
+    b = _sample(small, prims, pose, scene, jax.random.PRNGKey(3))
+    np.testing.assert_array_equal(np.asarray(a.near_object), np.asarray(b.near_object))
+    np.testing.assert_array_equal(np.asarray(a.penetrating), np.asarray(b.penetrating))
+    assert a.near_object[0] >= 3 and int(a.penetrating.sum()) == 0, np.asarray(a.near_object)
+    assert b.valid.shape == (1024,) and int(b.valid.sum()) == min(1024, int(b.n_projected))
+    far_prims, far_pose, far_scene = _shadow_scene(shadow, 0.12)
+    far = _sample(CFG, far_prims, far_pose, far_scene, jax.random.PRNGKey(0))
+    assert int(far.near_object.sum()) == 0 and int(far.penetrating.sum()) == 0
+    deep_prims, deep_pose, deep_scene = _shadow_scene(shadow, 0.03)  # 1 cm into the palm
+    deep = _sample(CFG, deep_prims, deep_pose, deep_scene, jax.random.PRNGKey(0))
+    assert deep.penetrating[0] > 3, np.asarray(deep.penetrating)
+
+
+def test_ibs_vmaps_over_envs_and_traces_once(shadow):
+    prims, pose, scene = _shadow_scene(shadow, 0.06)
+    traces = []
+
+    def counted(hand_pose, scene_pose, key):
+        traces.append(1)
+        return sample_ibs(IbsConfig(n_points=1024), prims, hand_pose, scene_pose, key)
+
+    batched = jax.jit(jax.vmap(counted))
+    shift = jnp.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.01]])
+    poses = jax.tree.map(lambda x: jnp.stack([x, x]), pose)
+    scenes = jax.tree.map(lambda x: jnp.stack([x, x]), scene)
+    scenes = scenes.replace(obj_pos=scenes.obj_pos + shift)
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    out = batched(poses, scenes, keys)
+    again = batched(poses.replace(palm_centre=poses.palm_centre + 0.001), scenes, keys)
+    jax.block_until_ready(again)
+    assert len(traces) == 1
+    single = jax.jit(counted)(pose, scene.replace(obj_pos=scene.obj_pos + shift[1]), keys[1])
+    np.testing.assert_array_equal(np.asarray(out.near_object[1]), np.asarray(single.near_object))
+    np.testing.assert_allclose(np.asarray(out.features[1]), np.asarray(single.features), atol=1e-5)
