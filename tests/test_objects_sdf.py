@@ -212,9 +212,15 @@ def test_stacked_grids_vmap_like_each_grid_alone(sphere, box):
     for i, grid in enumerate(grids):
         d_i, g_i = query(grid, p[i])
         np.testing.assert_allclose(d[i], d_i, atol=1e-6)
-        np.testing.assert_allclose(g[i], g_i, atol=1e-5)
+        np.testing.assert_allclose(g[i], g_i, atol=1e-4)  # float32 order of operations
     # The padding is never read: garbage there changes nothing.
     nx, ny, nz = grids[1].values.shape
     garbage = stacked.values.at[1, nx:].set(1.0).at[1, :, ny:].set(1.0).at[1, :, :, nz:].set(1.0)
     d2, _ = batched_query(stacked.replace(values=garbage), p)
     np.testing.assert_array_equal(d2, d)
+
+
+def test_query_distance_is_query_without_the_gradient(box):
+    mesh, grid = box
+    p = jnp.asarray(np.random.default_rng(9).uniform(-0.2, 0.2, size=(3000, 3)), jnp.float32)
+    np.testing.assert_allclose(np.asarray(sdf.query_distance(grid, p)), np.asarray(query(grid, p)[0]), atol=1e-6)

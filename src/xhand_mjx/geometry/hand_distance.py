@@ -8,8 +8,8 @@ pairs (DESIGN.md §3b), so the hand's primitives are evaluated here in closed fo
 Two entry points, because the IBS evaluates the distance at every grid cell (~69k a hand pose)
 but the other features only at the few thousand points it keeps:
 
-* `hand_sdf`: signed distance and the index of the nearest primitive: one min-reduction over
-  primitives that XLA fuses, nothing of size points x primitives x 3 is kept;
+* `hand_sdf`: signed distance and the index of the nearest primitive, a running minimum over
+  primitives that XLA fuses into one pass (nothing of size points x primitives is kept);
 * `hand_distance`: everything, recomputed for the nearest primitive only.
 
 Frames: points, primitive poses and every returned vector are in one frame (world, usually);
@@ -145,9 +145,16 @@ def hand_sdf(prims: HandPrimitives, prim_pos: jax.Array, prim_rot: jax.Array, po
     Returns:
       dist (...) metres, negative inside; nearest (...) int32 index of the nearest primitive.
     """
-    q = jnp.einsum("...gj,gjk->...gk", points[..., None, :] - prim_pos, prim_rot)  # local coords
-    d = _local_sdf(prims.kind, prims.size, q, with_grad=False)  # (..., G)
-    return jnp.min(d, axis=-1), jnp.argmin(d, axis=-1).astype(jnp.int32)
+    # One primitive at a time with a running minimum: a static loop (G is a shape) that XLA
+    # fuses into one elementwise pass over the points, keeping nothing of size points x G.
+    best_d = jnp.full(points.shape[:-1], jnp.inf, points.dtype)
+    best_g = jnp.zeros(points.shape[:-1], jnp.int32)
+    for g in range(prims.kind.shape[0]):
+        q = jnp.sum((points - prim_pos[g])[..., :, None] * prim_rot[g], axis=-2)  # R^T (p - x)
+        d = _local_sdf(prims.kind[g], prims.size[g], q, with_grad=False)
+        closer = d < best_d
+        best_d, best_g = jnp.where(closer, d, best_d), jnp.where(closer, g, best_g)
+    return best_d, best_g
 
 
 def hand_distance(prims: HandPrimitives, prim_pos: jax.Array, prim_rot: jax.Array,

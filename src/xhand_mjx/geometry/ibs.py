@@ -10,7 +10,8 @@ once, which needs no data-dependent loop and vmaps over envs (DESIGN.md §3.3):
 2. IBS cells, as the predecessor emits them: cells on the hand side (f < 0) with |f| < 2 cells,
    next (26-neighbourhood) to a cell on the scene side (f >= 0, |f| < 2 cells). Unlike the flood
    fill, every connected piece of the surface inside the ball is found, not only the seed's.
-3. Up to `max_cells` of them (in grid order; more are counted in `n_cells` and dropped) are
+3. Up to `max_cells` of them (those near the object first; more are counted in `n_cells` and
+   dropped) are
    moved onto f = 0 by Newton steps x <- x - f grad f / |grad f|^2 (each at most a cell long;
    a point keeps its best iterate, and is valid when |f| < `converged_cells` cells there).
 4. The per-component counts the rewards need (SPEC.md §2.5) over ALL projected cells, so the
@@ -55,11 +56,13 @@ class IbsConfig:
     radius: float = 0.16  # m, the ball about the palm centre (SPEC.md §2.2)
     cell: float = 0.008  # m, grid spacing
     n_points: int = 4096  # N points returned
-    max_cells: int = 8192  # IBS cells projected and counted; cells beyond are counted, dropped
+    # IBS cells projected and counted; a hand 4-12 cm from a mug has 1.6-2.5k at 8 mm
+    # (experiments/results/bench_geometry_*.md); beyond, the cells far from the object drop
+    max_cells: int = 4096
     newton_steps: int = 3
     contact_dist: float = 0.005  # m, "near the object" for the counts (SPEC.md §2.5)
     band_cells: float = 2.0  # |f| < band_cells * cell for an IBS cell (the predecessor's rule)
-    converged_cells: float = 0.5  # a projected point is valid when |f| < this * cell
+    converged_cells: float = 0.125  # a projected point is valid when |f| < this * cell (1 mm)
 
     def __post_init__(self):
         if self.max_cells < self.n_points:
@@ -109,40 +112,56 @@ class Ibs:
 
 
 def _grid(cfg: IbsConfig):
-    """Cell offsets (S^3, 3) in the palm frame (m) and the in-ball mask (S, S, S), numpy."""
+    """Cell offsets (S^3, 3) in the palm frame (m), and the flat indices of the cells inside the
+    ball (numpy constants)."""
     n = cfg.half_cells
     axis = np.arange(-n, n + 1)
-    ijk = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1)
+    ijk = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
     in_ball = np.sum(ijk**2, axis=-1) * cfg.cell**2 <= cfg.radius**2 + 1e-12
-    return (ijk.reshape(-1, 3) * cfg.cell).astype(np.float32), in_ball
-
-
-def _f(prims, hand: HandPose, scene: ScenePose, points):
-    return hand_sdf(prims, hand.prim_pos, hand.prim_rot, points)[0] - scene_sdf(scene, points)
+    return (ijk * cfg.cell).astype(np.float32), np.flatnonzero(in_ball).astype(np.int32)
 
 
 def ibs_cells(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: ScenePose):
-    """The IBS cells of step 2: (S, S, S) bool mask and the (S^3, 3) world cell positions."""
-    offsets, in_ball = _grid(cfg)
-    world = hand.palm_centre + jnp.asarray(offsets) @ hand.palm_rot.T
+    """The IBS cells of step 2 as (S, S, S) bool masks: all of them, and those near the object
+    side's surface (|d_scene| < contact_dist + band), which are projected first."""
+    offsets, ball = _grid(cfg)
     s = 2 * cfg.half_cells + 1
-    f = _f(prims, hand, scene, world).reshape(s, s, s)
-    in_band = jnp.asarray(in_ball) & (jnp.abs(f) < cfg.band_cells * cfg.cell)
+    world = hand.palm_centre + jnp.asarray(offsets[ball]) @ hand.palm_rot.T  # only the ball's
+    d_hand = hand_sdf(prims, hand.prim_pos, hand.prim_rot, world)[0]
+    d_scene = scene_sdf(scene, world)
+    f_ball = d_hand - d_scene
+    band = cfg.band_cells * cfg.cell
+    f = jnp.full(s**3, jnp.inf, f_ball.dtype).at[ball].set(f_ball).reshape(s, s, s)
+    near = jnp.zeros(s**3, bool).at[ball].set(jnp.abs(d_scene) < cfg.contact_dist + band).reshape(s, s, s)
+    in_band = jnp.abs(f) < band  # False outside the ball (f = inf there)
     scene_side = (in_band & (f >= 0)).astype(jnp.float32)
     # a 3x3x3 max filter: True where any of the 26 neighbours (or the cell) is on the scene side
     next_to_scene = jax.lax.reduce_window(scene_side, 0.0, jax.lax.max, (3, 3, 3), (1, 1, 1), "SAME") > 0
-    return in_band & (f < 0) & next_to_scene, world
+    mask = in_band & (f < 0) & next_to_scene
+    return mask, mask & near
+
+
+def _first_cells(cfg: IbsConfig, mask: jax.Array, first: jax.Array) -> jax.Array:
+    """Flat indices of up to max_cells cells of `mask`, those also in `first` before the rest
+    (so that on overflow the cells near the object, which the counts need, are kept)."""
+    m = cfg.max_cells
+    (a,) = jnp.nonzero(first.reshape(-1), size=m, fill_value=0)
+    (b,) = jnp.nonzero((mask & ~first).reshape(-1), size=m, fill_value=0)
+    n_first = jnp.sum(first, dtype=jnp.int32)
+    slot = jnp.arange(m)
+    return jnp.where(slot < n_first, a, b[jnp.clip(slot - n_first, 0, m - 1)])
 
 
 def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: ScenePose,
                key: jax.Array) -> Ibs:
     """The IBS of one hand pose in one scene (module docstring). Jittable with `cfg` static;
     vmap over envs (hand, scene, key batched; prims shared or batched)."""
-    mask, world = ibs_cells(cfg, prims, hand, scene)
+    mask, near = ibs_cells(cfg, prims, hand, scene)
     n_cells = jnp.sum(mask, dtype=jnp.int32)
-    (idx,) = jnp.nonzero(mask.reshape(-1), size=cfg.max_cells, fill_value=0)
+    idx = _first_cells(cfg, mask, near)
     in_capacity = jnp.arange(cfg.max_cells) < n_cells
-    x = world[idx]
+    offsets, _ = _grid(cfg)
+    x = hand.palm_centre + jnp.asarray(offsets)[idx] @ hand.palm_rot.T
 
     def evaluate(x):
         return x, hand_distance(prims, hand.prim_pos, hand.prim_rot, x), scene_distance(scene, x)

@@ -12,7 +12,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from xhand_mjx.objects.sdf import SdfGrid, query
+from xhand_mjx.objects.sdf import SdfGrid, query, query_distance
 
 
 @flax.struct.dataclass
@@ -40,14 +40,16 @@ class SceneDistance:
 
 def object_sdf(scene: ScenePose, points: jax.Array):
     """Object signed distance (...) and unit outward gradient (..., 3) at world points (..., 3)."""
-    local = (points - scene.obj_pos) @ scene.obj_rot  # R^T (p - x), row-vector form
+    local = jnp.sum((points - scene.obj_pos)[..., :, None] * scene.obj_rot, axis=-2)  # R^T (p - x)
     dist, grad_local = query(scene.sdf, local)
-    return dist, grad_local @ scene.obj_rot.T
+    return dist, jnp.sum(scene.obj_rot * grad_local[..., None, :], axis=-1)  # R g
 
 
 def scene_sdf(scene: ScenePose, points: jax.Array) -> jax.Array:
-    """min(object, floor) signed distance (...) at world points (..., 3)."""
-    return jnp.minimum(object_sdf(scene, points)[0], points[..., 2] - scene.floor_z)
+    """min(object, floor) signed distance (...) at world points (..., 3): the same values as
+    `scene_distance(...).dist` without the directions (the IBS grid pass needs only these)."""
+    local = jnp.sum((points - scene.obj_pos)[..., :, None] * scene.obj_rot, axis=-2)
+    return jnp.minimum(query_distance(scene.sdf, local), points[..., 2] - scene.floor_z)
 
 
 def scene_distance(scene: ScenePose, points: jax.Array) -> SceneDistance:

@@ -181,10 +181,10 @@ def deepest_point(mesh: trimesh.Trimesh, samples: int = 512, seed: int = 0) -> n
     return pts[int(np.argmax(depth))]
 
 
-def fit_ok(fit: dict) -> bool:
+def fit_ok(fit: dict, margin: float = 0.0) -> bool:
     """The fit the project asks of hulls: union within [0.9, 1.15] x the mesh volume and >= 99%
-    of the surface within 2 mm of the union."""
-    return 0.9 <= fit["volume_ratio"] <= 1.15 and fit["coverage_2mm"] >= 0.99
+    of the surface within 2 mm of the union (`margin` narrows the volume range on both sides)."""
+    return 0.9 + margin <= fit["volume_ratio"] <= 1.15 - margin and fit["coverage_2mm"] >= 0.99
 
 
 def _final_hull(points: np.ndarray, max_vertices: int) -> np.ndarray:
@@ -212,7 +212,7 @@ def decompose(
         final = lambda parts: [_final_hull(p, settings.max_vertices) for p in parts]
         quick_fit = lambda parts: hull_fit(mesh, final(parts), samples=50_000, surface_samples=5_000)
         refined = refine(mesh, parts, settings.max_hulls, distance=distance, seed=settings.seed,
-                         good_enough=lambda parts: fit_ok(quick_fit(parts)))
+                         good_enough=lambda parts: fit_ok(quick_fit(parts), margin=0.02))  # MC noise
         if _fit_score(quick_fit(refined)) > _fit_score(fit):
             hulls = final(refined)
     if interior_point is None:

@@ -21,7 +21,7 @@ import numpy as np
 
 from xhand_mjx.objects.decompose import DecomposeSettings, Hulls, decompose, hull_fit
 from xhand_mjx.objects.meshio import LoadedMesh, MeshError, Skipped, load_folder, load_mesh
-from xhand_mjx.objects.sdf import SdfGrid, build_sdf, sdf_distance
+from xhand_mjx.objects.sdf import SdfGrid, build_sdf, make_grid, sdf_distance
 
 CACHE_VERSION = 5  # 2: hulls scaled to their part volume; 3: threshold retries; 4: one retry;
 # 5: no retry, refinement up to 64 hulls of 64 vertices
@@ -104,8 +104,7 @@ def _load(path: Path, mass: float, friction: float, name: str) -> PreparedObject
         vertices=z["vertices"],
         faces=z["faces"],
         hulls=Hulls(z["hull_vertices"], z["hull_counts"], z["hull_valid"]),
-        sdf=SdfGrid(values=z["sdf_values"], origin=z["sdf_origin"], spacing=z["sdf_spacing"],
-                    extent_max=z["sdf_extent_max"]),
+        sdf=make_grid(z["sdf_values"], z["sdf_origin"], float(z["sdf_spacing"])),
         volume=meta["volume"],
         mass=mass,
         friction=friction,

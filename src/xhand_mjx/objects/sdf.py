@@ -31,12 +31,37 @@ class SdfGrid:
       spacing: () cell size, metres (cells are cubes).
       extent_max: (3,) the far corner of this object's own box, origin + (n - 1) * spacing.
         After `stack_grids` values may be padded beyond it; queries only read inside it.
+      closest: (nx, ny, nz, 3) float32, each grid point's nearest surface point q - d(q) g(q)
+        (g: the unit central-difference gradient), derived from `values` (`make_grid`); the
+        bound outside the box reads it.
     """
 
     values: jax.Array
     origin: jax.Array
     spacing: jax.Array
     extent_max: jax.Array
+    closest: jax.Array
+
+
+def make_grid(values: np.ndarray, origin: np.ndarray, spacing: float) -> SdfGrid:
+    """An SdfGrid from sampled values, with the derived fields (extent_max, closest)."""
+    values = np.asarray(values, np.float32)
+    origin = np.asarray(origin, np.float64)
+    spacing = float(spacing)
+    shape = np.array(values.shape)
+    grad = np.stack(np.gradient(values.astype(np.float64), spacing), axis=-1)  # central inside
+    norm = np.linalg.norm(grad, axis=-1, keepdims=True)
+    axes = [origin[i] + spacing * np.arange(shape[i]) for i in range(3)]
+    points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
+    centre = origin + 0.5 * (shape - 1) * spacing
+    fallback = points - centre  # where the gradient vanishes (a sphere's centre): from the centre
+    fallback /= np.maximum(np.linalg.norm(fallback, axis=-1, keepdims=True), 1e-12)
+    unit = np.where(norm > 1e-3, grad / np.maximum(norm, 1e-12), fallback)
+    closest = points - values[..., None] * unit
+    return SdfGrid(values=jnp.asarray(values), origin=jnp.asarray(origin, jnp.float32),
+                   spacing=jnp.asarray(spacing, jnp.float32),
+                   extent_max=jnp.asarray(origin + (shape - 1) * spacing, jnp.float32),
+                   closest=jnp.asarray(closest, jnp.float32))
 
 
 def _triangle_data(vertices: np.ndarray, faces: np.ndarray) -> dict:
@@ -223,10 +248,7 @@ def build_sdf(vertices: np.ndarray, faces: np.ndarray, resolution: int = 64,
         inside[band] = wind + (wind_c - wind_near_c)[band, None] > 0.5
     values = np.where(inside, -dist, dist).reshape(*nb, s, s, s).transpose(0, 3, 1, 4, 2, 5)
     values = values.reshape(nb * s)[: shape[0], : shape[1], : shape[2]]
-    return SdfGrid(values=jnp.asarray(values, jnp.float32),
-                   origin=jnp.asarray(origin, jnp.float32),
-                   spacing=jnp.asarray(spacing, jnp.float32),
-                   extent_max=jnp.asarray(origin + (shape - 1) * spacing, jnp.float32))
+    return make_grid(values, origin, spacing)
 
 
 def stack_grids(grids: list[SdfGrid]) -> SdfGrid:
@@ -244,12 +266,13 @@ def stack_grids(grids: list[SdfGrid]) -> SdfGrid:
       extent_max (B, 3).
     """
     shape = np.max([g.values.shape for g in grids], axis=0)
-    values = [np.pad(np.asarray(g.values), [(0, s - n) for s, n in zip(shape, g.values.shape)],
-                     mode="edge") for g in grids]
-    return SdfGrid(values=jnp.asarray(np.stack(values)),
+    pad = lambda a: np.pad(np.asarray(a), [(0, s - n) for s, n in zip(shape, a.shape)] + [(0, 0)] * (a.ndim - 3),
+                           mode="edge")
+    return SdfGrid(values=jnp.asarray(np.stack([pad(g.values) for g in grids])),
                    origin=jnp.stack([g.origin for g in grids]),
                    spacing=jnp.stack([g.spacing for g in grids]),
-                   extent_max=jnp.stack([g.extent_max for g in grids]))
+                   extent_max=jnp.stack([g.extent_max for g in grids]),
+                   closest=jnp.asarray(np.stack([pad(g.closest) for g in grids])))
 
 
 def _unit(v: jax.Array, fallback: jax.Array, eps: float) -> jax.Array:
@@ -258,35 +281,75 @@ def _unit(v: jax.Array, fallback: jax.Array, eps: float) -> jax.Array:
     return jnp.where(ok, v / jnp.where(ok, norm, 1.0), fallback)
 
 
-def _trilinear(grid: SdfGrid, p: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Value and analytic gradient of the trilinear interpolant at (..., 3) points in the box."""
+def _cell(grid: SdfGrid, p: jax.Array):
+    """Corner indices (..., 3, 2) and fractions (..., 3) of the cells holding box points p."""
     u = (p - grid.origin) / grid.spacing
     # Clip to this grid's own last cell, not the padded array's: identical results when stacked.
     last_cell = jnp.round((grid.extent_max - grid.origin) / grid.spacing) - 1.0
     i0 = jnp.clip(jnp.floor(u), 0.0, last_cell)
-    f = u - i0
-    idx = i0.astype(jnp.int32)[..., None] + jnp.arange(2)  # (..., 3, 2)
-    corners = grid.values[idx[..., 0, :, None, None], idx[..., 1, None, :, None],
-                          idx[..., 2, None, None, :]]  # (..., 2, 2, 2)
-    w = jnp.stack([1.0 - f, f], axis=-1)  # (..., 3 axes, 2 ends): interpolation weights
+    return i0.astype(jnp.int32)[..., None] + jnp.arange(2), u - i0
+
+
+def _corners(field: jax.Array, idx: jax.Array) -> jax.Array:
+    """field at the 8 corners: (..., 2, 2, 2, *field.shape[3:])."""
+    return field[idx[..., 0, :, None, None], idx[..., 1, None, :, None], idx[..., 2, None, None, :]]
+
+
+def _weights(f: jax.Array) -> jax.Array:
+    return jnp.stack([1.0 - f, f], axis=-1)  # (..., 3 axes, 2 ends)
+
+
+def _interp(corners, wx, wy, wz):
+    """Tensor-product interpolation of (..., 2, 2, 2, C) corners; w*: (..., 2) per axis."""
+    return jnp.einsum("...ijkc,...i,...j,...k->...c", corners, wx, wy, wz)
+
+
+def _trilinear(grid: SdfGrid, p: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Value and analytic gradient of the trilinear interpolant at (..., 3) points in the box."""
+    idx, f = _cell(grid, p)
+    corners = _corners(grid.values, idx)[..., None]
+    w = _weights(f)
     dw = jnp.broadcast_to(jnp.array([-1.0, 1.0], w.dtype), w.shape) / grid.spacing  # d w / d p
-
-    def interp(wx, wy, wz):
-        return jnp.einsum("...ijk,...i,...j,...k->...", corners, wx[..., 0, :], wy[..., 1, :],
-                          wz[..., 2, :])
-
-    grad = jnp.stack([interp(dw, w, w), interp(w, dw, w), interp(w, w, dw)], axis=-1)
-    return interp(w, w, w), grad
+    x, y, z = (w[..., a, :] for a in range(3))
+    dx, dy, dz = (dw[..., a, :] for a in range(3))
+    grad = jnp.concatenate([_interp(corners, dx, y, z), _interp(corners, x, dy, z), _interp(corners, x, y, dz)], -1)
+    return _interp(corners, x, y, z)[..., 0], grad
 
 
-def _smooth_unit_grad(grid: SdfGrid, q: jax.Array, fallback: jax.Array) -> jax.Array:
-    """Unit gradient at (..., 3) box points by central differences of the interpolant one cell
-    apart: unlike the interpolant's own gradient it is continuous across cell faces."""
-    eye = jnp.eye(3, dtype=q.dtype)
-    hi = jnp.clip(q[..., None, :] + grid.spacing * eye, grid.origin, grid.extent_max)
-    lo = jnp.clip(q[..., None, :] - grid.spacing * eye, grid.origin, grid.extent_max)
-    width = jnp.sum((hi - lo) * eye, axis=-1)  # (..., 3): one-sided, half as wide, at the faces
-    return _unit((_trilinear(grid, hi)[0] - _trilinear(grid, lo)[0]) / width, fallback, 1e-3)
+def _value(grid: SdfGrid, p: jax.Array) -> jax.Array:
+    idx, f = _cell(grid, p)
+    w = _weights(f)
+    return _interp(_corners(grid.values, idx)[..., None], w[..., 0, :], w[..., 1, :], w[..., 2, :])[..., 0]
+
+
+def _corner_bound(grid: SdfGrid, q: jax.Array, points: jax.Array):
+    """The distances |p - s_c| from p to the surface points s_c stored at the 8 corners of q's
+    cell, blended with q's trilinear weights: (...) bound and (..., 3) unit direction away from
+    the surface. Each |p - s_c| bounds p's distance from above, so their weighted mean does too,
+    and it is continuous in p. (Interpolating the s_c themselves would not give a bound: above
+    a bowl's axis, corners on either side point at opposite sides of the rim, their mean at
+    neither, while every rim point is at the right distance.)"""
+    idx, f = _cell(grid, q)
+    corners = _corners(grid.closest, idx)  # (..., 2, 2, 2, 3)
+    w = _weights(f)
+    weight = w[..., 0, :, None, None] * w[..., 1, None, :, None] * w[..., 2, None, None, :]
+    to = points[..., None, None, None, :] - corners
+    dist = jnp.linalg.norm(to, axis=-1)
+    unit = to / jnp.maximum(dist, 1e-12)[..., None]
+    return jnp.sum(weight * dist, axis=(-3, -2, -1)), jnp.sum(weight[..., None] * unit, axis=(-4, -3, -2))
+
+
+def _outside(grid: SdfGrid, points: jax.Array):
+    """For points outside the box: two upper bounds of the distance (2, ...) and their
+    directions (2, ..., 3), from the cell of the nearest box point and from the cell where the
+    ray from the box centre to p leaves the box."""
+    centre = 0.5 * (grid.origin + grid.extent_max)
+    q_near = jnp.clip(points, grid.origin, grid.extent_max)
+    offset = points - centre
+    t = jnp.min((grid.extent_max - centre) / jnp.maximum(jnp.abs(offset), 1e-12), axis=-1)
+    q_ray = jnp.clip(centre + offset * jnp.minimum(t, 1.0)[..., None], grid.origin, grid.extent_max)
+    near, ray = _corner_bound(grid, q_near, points), _corner_bound(grid, q_ray, points)
+    return q_near, jnp.stack([near[0], ray[0]]), jnp.stack([near[1], ray[1]])
 
 
 def query(grid: SdfGrid, points: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -298,19 +361,15 @@ def query(grid: SdfGrid, points: jax.Array) -> tuple[jax.Array, jax.Array]:
     curvature) for the gradient where the field is smooth, and at most ~spacing / 2 across
     creases (the medial axis, sharp edges).
 
-    Outside the box: for a box point q with interpolated distance d(q) and unit gradient g(q),
-    s(q) = q - d(q) g(q) is q's nearest surface point, so |p - s(q)| bounds p's distance from
-    above (up to interpolation error) and is at most |p - q| + d(q), the 1-Lipschitz bound.
-    Two q are tried and the smaller bound kept: the nearest box point (right for flat faces and
-    edges) and the point where the ray from the box centre to p leaves the box (right for round
-    objects); the direction is (p - s) / |p - s|. The error is 0 <= d - d_true <= |s - s_p|
-    (s_p: p's true nearest point) <= the object's diameter, so the relative error -> 0 far
-    away. Measured with 47 cells across the box: <= 0.5% at 5-15 cm from a 6 x 4 x 10 cm box,
-    0.1% for a 4 cm sphere (|p - clamp(p)| + d(clamp(p)) alone errs by up to 16% there), below
-    the truth by at most 0.15 cells. g(q) here is a central difference one cell wide, so the
-    field stays continuous (the interpolant's own gradient jumps between cells, and d(q) times
-    that jump would make d jump by up to a millimetre). The direction outside is the one to s,
-    not the derivative of d; they differ by O(|s - s_p| / d).
+    Outside the box: each grid point stores its nearest surface point s = q - d(q) g(q)
+    (`make_grid`), so |p - s| bounds p's distance from above (up to the grid's error). For a box
+    point q, the distances from p to the s of the 8 corners of q's cell, blended with q's
+    trilinear weights, are such a bound, continuous in p (`_corner_bound`). Two q are tried and
+    the smaller bound kept: the nearest box point (right for flat faces and edges) and the point
+    where the ray from the box centre to p leaves the box (right for round objects). The error
+    is 0 <= d - d_true <= |s - s_p| (s_p: p's true nearest point) <= the object's diameter, so
+    the relative error -> 0 far away. The direction outside is the blend of the unit vectors
+    (p - s) / |p - s|, not the derivative of d; they differ by O(|s - s_p| / d).
 
     Args:
       grid: SdfGrid (unbatched; vmap over a `stack_grids` batch for several objects).
@@ -322,26 +381,24 @@ def query(grid: SdfGrid, points: jax.Array) -> tuple[jax.Array, jax.Array]:
         surface), object frame.
     """
     points = jnp.asarray(points, grid.values.dtype)  # numpy float64 input would mix dtypes
+    q_near, bound, direction = _outside(grid, points)
     centre = 0.5 * (grid.origin + grid.extent_max)
-    q_near = jnp.clip(points, grid.origin, grid.extent_max)
-    offset = points - centre
-    t = jnp.min((grid.extent_max - centre) / jnp.maximum(jnp.abs(offset), 1e-12), axis=-1)
-    q_ray = jnp.clip(centre + offset * jnp.minimum(t, 1.0)[..., None], grid.origin,
-                     grid.extent_max)
-    # A distance gradient has norm ~1; ~0 only where symmetric samples cancel (a sphere's centre).
     from_centre = _unit(q_near - centre, jnp.array([1.0, 0.0, 0.0], points.dtype), 1e-9)
     value, raw = _trilinear(grid, q_near)
     g_inside = _unit(raw, from_centre, 1e-3)
-
-    q = jnp.stack([q_near, q_ray])  # (2, ..., 3)
-    outward = points - q + _trilinear(grid, q)[0][..., None] * _smooth_unit_grad(
-        grid, q, from_centre)  # p - s(q)
-    bound = jnp.linalg.norm(outward, axis=-1)
     ray = bound[1] < bound[0]
     outside = jnp.any(points != q_near, axis=-1)
-    dist = jnp.where(outside, jnp.where(ray, bound[1], bound[0]), value)
-    g_out = _unit(jnp.where(ray[..., None], outward[1], outward[0]), g_inside, 1e-9)
+    dist = jnp.where(outside, jnp.minimum(bound[0], bound[1]), value)
+    g_out = _unit(jnp.where(ray[..., None], direction[1], direction[0]), g_inside, 1e-9)
     return dist, jnp.where(outside[..., None], g_out, g_inside)
+
+
+def query_distance(grid: SdfGrid, points: jax.Array) -> jax.Array:
+    """`query`'s distance alone (the same values), at about a third of its work."""
+    points = jnp.asarray(points, grid.values.dtype)
+    q_near, bound, _ = _outside(grid, points)
+    outside = jnp.any(points != q_near, axis=-1)
+    return jnp.where(outside, jnp.minimum(bound[0], bound[1]), _value(grid, q_near))
 
 
 _query_jit = jax.jit(query)
