@@ -99,7 +99,8 @@ def bench_ibs(args, hand, sdf, card):
     centre = np.zeros(3)  # the mesh is centred at its centre of mass
     for cell in args.cells:
         for n_points in args.points:
-            cfg = IbsConfig(cell=cell, n_points=n_points, max_cells=max(8192, n_points))
+            cfg = IbsConfig(cell=cell, n_points=n_points, max_cells=max(args.max_cells, n_points),
+                            newton_steps=args.newton_steps)
             for envs in args.envs:
                 prims, poses = random_hand_poses(hand, envs, centre)
                 scene = ScenePose(sdf=sdf, obj_pos=jnp.zeros(3), obj_rot=jnp.eye(3), floor_z=jnp.float32(args.floor_z))
@@ -120,7 +121,8 @@ def bench_ibs(args, hand, sdf, card):
                 _, dt_grid, _ = time_call(jax.jit(grid_only), prims, scene, poses, repeats=repeats)
                 flops, bytes_ = ibs_costs(cfg, len(prims.kind), float(np.mean(out.n_cells)))
                 row = {
-                    "cell_mm": cell * 1e3, "N": n_points, "envs": envs, "ibs_per_s": envs / dt,
+                    "cell_mm": cell * 1e3, "N": n_points, "envs": envs, "capacity": cfg.max_cells,
+                    "newton_steps": cfg.newton_steps, "ibs_per_s": envs / dt,
                     "batch_ms": dt * 1e3, "grid_pass_share": dt_grid / dt, "compile_s": compile_s,
                     "mean_cells": float(np.mean(out.n_cells)), "max_cells": int(np.max(out.n_cells)),
                     "overflow_envs": int(np.sum(np.asarray(out.n_cells) > cfg.max_cells)),
@@ -175,13 +177,13 @@ def write_table(path: Path, args, device: str, ibs_rows, q1_rows):
         "- scene: Shadow hand (18 primitives) at random poses 4-12 cm from the built-in mug, floor; "
         "ball 16 cm; one IBS = one env",
         "",
-        "| cell mm | N | envs | IBS/s | batch ms | grid pass share | cells found (mean / max) | "
+        "| cell mm | N | capacity | Newton steps | envs | IBS/s | batch ms | grid pass share | cells found (mean / max) | "
         "GFLOP / IBS | MB / IBS | roofline IBS/s | share of roofline | compile s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in ibs_rows:
         lines.append(
-            f"| {r['cell_mm']:.0f} | {r['N']} | {r['envs']} | {r['ibs_per_s']:,.0f} | {r['batch_ms']:.1f} "
+            f"| {r['cell_mm']:.0f} | {r['N']} | {r['capacity']} | {r['newton_steps']} | {r['envs']} | {r['ibs_per_s']:,.0f} | {r['batch_ms']:.1f} "
             f"| {r['grid_pass_share']:.0%} | {r['mean_cells']:.0f} / {r['max_cells']} | {r['gflop_per_ibs']:.3f} "
             f"| {r['mb_per_ibs']:.1f} | {r.get('roofline_ibs_per_s', float('nan')):,.0f} "
             f"| {r.get('share_of_roofline', float('nan')):.1%} | {r['compile_s']:.1f} |"
@@ -206,6 +208,8 @@ def main() -> None:
     ap.add_argument("--envs", default="1,1024,4096,16384")
     ap.add_argument("--points", default="1024,4096")
     ap.add_argument("--cells", default="0.008,0.006")
+    ap.add_argument("--max-cells", type=int, default=IbsConfig().max_cells, help="IBS cells projected (capacity)")
+    ap.add_argument("--newton-steps", type=int, default=IbsConfig().newton_steps)
     ap.add_argument("--chunk", type=int, default=4096, help="envs per lax.map step (bounds memory)")
     ap.add_argument("--budget-s", type=float, default=1.0, help="rough seconds of timing per row")
     ap.add_argument("--floor-z", type=float, default=None)

@@ -114,3 +114,10 @@ def test_stack_hulls_pads_to_the_largest_count_of_the_set():
     with pytest.raises(ValueError, match="max_vertices"):
         stack_hulls([one, pad_hulls([cube], 8, 8, np.zeros(3))])
     assert isinstance(batch, Hulls)
+
+
+def test_cli_defaults_are_the_library_defaults():
+    from xhand_mjx import cli
+    from xhand_mjx.objects.decompose import DEFAULT_MAX_HULLS, DEFAULT_MAX_VERTICES
+
+    assert (cli._DEFAULT_HULLS, cli._DEFAULT_VERTICES) == (DEFAULT_MAX_HULLS, DEFAULT_MAX_VERTICES)

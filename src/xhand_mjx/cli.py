@@ -168,8 +168,11 @@ def objects_generate(out: Path = typer.Option(None, "--out", "-o", help="Folder 
     typer.echo(f"wrote {len(entries)} objects to {out or BUILTIN_DIR}")
 
 
-HULLS_OPT = typer.Option(8, help="Most convex hulls per object.")
-VERTS_OPT = typer.Option(32, help="Most vertices per hull.")
+# The library's defaults (the CLI must hit the same cache entries as the Python API).
+_DEFAULT_HULLS, _DEFAULT_VERTICES = 64, 64
+HULLS_OPT = typer.Option(_DEFAULT_HULLS, help="Most convex hulls per object (only objects that "
+                         "CoACD's 8 parts do not fit get more than 8).")
+VERTS_OPT = typer.Option(_DEFAULT_VERTICES, help="Most vertices per hull.")
 RES_OPT = typer.Option(64, help="SDF grid samples along the longest side.")
 
 
