@@ -49,11 +49,11 @@ def sdf_errors(obj, seed: int = 0) -> dict:
     lo, hi = mesh.bounds
     candidates = rng.uniform(lo - 0.15, hi + 0.15, (40_000, 3))
     d = mesh_sdf(obj.vertices, obj.faces, candidates)
-    far = candidates[(d >= 0.05) & (d <= 0.15)][:2000]
+    in_range = (d >= 0.05) & (d <= 0.15)
     cell = float(obj.sdf.spacing)
     out = {}
-    for label, pts in (("near", near), ("far", far)):
-        exact = mesh_sdf(obj.vertices, obj.faces, pts)
+    for label, pts, exact in (("near", near, mesh_sdf(obj.vertices, obj.faces, near)),
+                              ("far", candidates[in_range][:2000], d[in_range][:2000])):
         approx = np.asarray(query(obj.sdf, jnp.asarray(pts, jnp.float32))[0])
         err = np.abs(approx - exact)
         if label == "near":

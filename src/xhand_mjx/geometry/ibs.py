@@ -36,6 +36,7 @@ Channels of `Ibs.features` (N, 18), palm frame, metres:
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import flax.struct
 import jax
@@ -111,6 +112,7 @@ class Ibs:
     n_projected: jax.Array
 
 
+@functools.lru_cache(maxsize=8)
 def _grid(cfg: IbsConfig):
     """Cell offsets (S^3, 3) in the palm frame (m), and the flat indices of the cells inside the
     ball (numpy constants)."""

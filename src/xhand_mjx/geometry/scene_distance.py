@@ -38,18 +38,21 @@ class SceneDistance:
     is_object: jax.Array
 
 
+def _to_object(scene: ScenePose, points: jax.Array) -> jax.Array:
+    """World points (..., 3) in the object frame, R^T (p - x), as a broadcast sum (not a dot)."""
+    return jnp.sum((points - scene.obj_pos)[..., :, None] * scene.obj_rot, axis=-2)
+
+
 def object_sdf(scene: ScenePose, points: jax.Array):
     """Object signed distance (...) and unit outward gradient (..., 3) at world points (..., 3)."""
-    local = jnp.sum((points - scene.obj_pos)[..., :, None] * scene.obj_rot, axis=-2)  # R^T (p - x)
-    dist, grad_local = query(scene.sdf, local)
+    dist, grad_local = query(scene.sdf, _to_object(scene, points))
     return dist, jnp.sum(scene.obj_rot * grad_local[..., None, :], axis=-1)  # R g
 
 
 def scene_sdf(scene: ScenePose, points: jax.Array) -> jax.Array:
     """min(object, floor) signed distance (...) at world points (..., 3): the same values as
     `scene_distance(...).dist` without the directions (the IBS grid pass needs only these)."""
-    local = jnp.sum((points - scene.obj_pos)[..., :, None] * scene.obj_rot, axis=-2)
-    return jnp.minimum(query_distance(scene.sdf, local), points[..., 2] - scene.floor_z)
+    return jnp.minimum(query_distance(scene.sdf, _to_object(scene, points)), points[..., 2] - scene.floor_z)
 
 
 def scene_distance(scene: ScenePose, points: jax.Array) -> SceneDistance:

@@ -209,12 +209,20 @@ def decompose(
     hulls = [_final_hull(p, settings.max_vertices) for p in parts]
     fit = hull_fit(mesh, hulls, samples=50_000, surface_samples=5_000)
     if not fit_ok(fit) and len(hulls) < settings.max_hulls:
-        final = lambda parts: [_final_hull(p, settings.max_vertices) for p in parts]
-        quick_fit = lambda parts: hull_fit(mesh, final(parts), samples=50_000, surface_samples=5_000)
+        checked = {}  # the last checked parts' hulls and fit, reused when refine stops there
+
+        def good_enough(parts):
+            final = [_final_hull(p, settings.max_vertices) for p in parts]
+            checked.update(n=len(parts), hulls=final,
+                           fit=hull_fit(mesh, final, samples=50_000, surface_samples=5_000))
+            return fit_ok(checked["fit"], margin=0.02)  # the margin absorbs Monte-Carlo noise
+
         refined = refine(mesh, parts, settings.max_hulls, distance=distance, seed=settings.seed,
-                         good_enough=lambda parts: fit_ok(quick_fit(parts), margin=0.02))  # MC noise
-        if _fit_score(quick_fit(refined)) > _fit_score(fit):
-            hulls = final(refined)
+                         good_enough=good_enough)
+        if checked.get("n") != len(refined):  # refine only adds parts: same count, same parts
+            good_enough(refined)
+        if _fit_score(checked["fit"]) > _fit_score(fit):
+            hulls = checked["hulls"]
     if interior_point is None:
         interior_point = deepest_point(mesh)
     return pad_hulls(hulls, settings.max_hulls, settings.max_vertices, np.asarray(interior_point, float))

@@ -401,16 +401,10 @@ def query_distance(grid: SdfGrid, points: jax.Array) -> jax.Array:
     return jnp.where(outside, jnp.minimum(bound[0], bound[1]), _value(grid, q_near))
 
 
-_query_jit = jax.jit(query)
+_query_distance_jit = jax.jit(query_distance)
 
 
-def sdf_distance(grid: SdfGrid, points: np.ndarray, chunk: int = 1 << 16) -> np.ndarray:
-    """`query`'s distance at many (P, 3) numpy points, in fixed-size chunks so that one
-    compiled query serves any P."""
-    points = np.asarray(points, np.float32)
-    out = np.empty(len(points), np.float32)
-    for start in range(0, len(points), chunk):
-        part = points[start : start + chunk]
-        padded = np.concatenate([part, np.zeros((chunk - len(part), 3), np.float32)])
-        out[start : start + len(part)] = np.asarray(_query_jit(grid, padded)[0])[: len(part)]
-    return out
+def sdf_distance(grid: SdfGrid, points: np.ndarray) -> np.ndarray:
+    """`query_distance` at many (P, 3) numpy points, in `_chunked`'s power-of-two chunks (a few
+    compiles serve any P)."""
+    return _chunked(lambda p: _query_distance_jit(grid, p), 1, np.asarray(points, np.float32).reshape(-1, 3))
