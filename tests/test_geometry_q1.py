@@ -7,7 +7,8 @@ reference is a lower bound of the true Q1. It is NOT within a factor cos(pi/32) 
 factor scales the friction term mu w_par, but a support value w_perp + mu w_par near the minimum
 is a small difference of larger terms, so its relative change is amplified. Measured: up to
 2.4% below (the same grasp: 0.1% at 64 edges, 0.04% at 128). Hence the two-sided 3% check
-against 32 edges and a 0.5% check of the worst grasp against 64 edges.
+against 32 edges, a 0.5% check of the worst grasp against 64 edges, and a bracket: exact must
+not exceed the Q1 of the circumscribed 32-edge cones (an upper bound of the true Q1).
 """
 
 import collections
@@ -51,15 +52,21 @@ def tangent_frames(normals):
     return t1, np.cross(normals, t1)
 
 
-def reference_q1(points_m, dist_m, normals, tangents=None, edges=CONE_EDGES):
-    """Q1 of the valid contacts (K, ...) from a convex hull of polyhedral cones (float64)."""
+def reference_q1(points_m, dist_m, normals, tangents=None, edges=CONE_EDGES, outer=False):
+    """Q1 of the valid contacts (K, ...) from a convex hull of polyhedral cones (float64).
+
+    outer=False: the cone's edges lie on the round cone (inscribed: a lower bound of Q1).
+    outer=True: its faces touch the round cone (circumscribed, edge radius mu / cos(pi/edges)):
+    it contains the round cone, so its Q1 is an upper bound of the true Q1.
+    """
     points = points_m * 10.0  # dm, as the module
     points = points - points.mean(axis=0)
     dist = dist_m * 10.0
     normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
     t1, t2 = tangent_frames(normals) if tangents is None else tangents
     angle = 2.0 * np.pi * np.arange(edges) / edges
-    rim = normals[:, None] + MU * (np.cos(angle)[None, :, None] * t1[:, None]
+    radius = MU / np.cos(np.pi / edges) if outer else MU
+    rim = normals[:, None] + radius * (np.cos(angle)[None, :, None] * t1[:, None]
                                    + np.sin(angle)[None, :, None] * t2[:, None])
     rim *= np.exp(-ALPHA_PER_DM * np.abs(dist))[:, None, None]
     wrenches = np.concatenate([rim, np.cross(points[:, None], rim)], axis=-1).reshape(-1, 6)
@@ -196,6 +203,21 @@ def test_exact_matches_hull_reference(grasps, exact):
     assert np.all(rel >= -1e-4)
     assert np.all(rel <= 0.03)  # the 32-edge reference's own gap (module docstring)
     assert abs(rel_fine) <= 0.005
+
+
+def test_exact_is_bracketed_by_inner_and_outer_cones(grasps, exact):
+    """The round-cone Q1 lies between the inscribed and the circumscribed 32-edge hulls' Q1;
+    exact (H at one direction, so >= the true Q1) must not exceed the outer bound: a search
+    that stopped short of the minimum would."""
+    raw = grasps["raw"][ENCLOSING]
+    with ThreadPoolExecutor(2) as pool:
+        outer = np.array(list(pool.map(lambda g: reference_q1(*g, outer=True), raw)))
+    inner = grasps["reference"][ENCLOSING]
+    within_2pct = np.mean(np.abs(exact[ENCLOSING] / inner - 1.0) <= 0.02)
+    print(f"\nouter/inner 32-edge gap: max {np.max(outer / inner - 1):+.3%}; exact within 2% "
+          f"of the inner hull on {within_2pct:.0%} of the grasps")
+    assert np.all(outer >= inner * (1 - 1e-9))
+    assert np.all(exact[ENCLOSING] <= outer * (1 + 1e-4))
 
 
 def test_not_enclosing_is_zero(grasps, exact, fast):
