@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import functools
 import json
 import time
 from pathlib import Path
@@ -30,9 +31,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from xhand_mjx import hands
-from xhand_mjx.geometry.hand_distance import make_hand_primitives
-from xhand_mjx.geometry.ibs import HandPose, IbsConfig, ibs_cells, sample_ibs
-from xhand_mjx.geometry.scene_distance import ScenePose
+from xhand_mjx.geometry.hand_distance import hand_sdf, make_hand_primitives
+from xhand_mjx.geometry.ibs import HandPose, IbsConfig, _first_cells, _grid, ibs_cells, sample_ibs
+from xhand_mjx.geometry.scene_distance import ScenePose, scene_sdf
 from xhand_mjx.objects.meshio import load_mesh
 from xhand_mjx.objects.prepare import BUILTIN_DIR
 from xhand_mjx.objects.sdf import build_sdf
@@ -97,44 +98,64 @@ def time_call(fn, *args, repeats: int):
 def bench_ibs(args, hand, sdf, card):
     rows = []
     centre = np.zeros(3)  # the mesh is centred at its centre of mass
-    for cell in args.cells:
-        for n_points in args.points:
-            cfg = IbsConfig(cell=cell, n_points=n_points, max_cells=max(args.max_cells, n_points),
-                            newton_steps=args.newton_steps)
-            for envs in args.envs:
-                prims, poses = random_hand_poses(hand, envs, centre)
-                scene = ScenePose(sdf=sdf, obj_pos=jnp.zeros(3), obj_rot=jnp.eye(3), floor_z=jnp.float32(args.floor_z))
-                keys = jax.random.split(jax.random.PRNGKey(0), envs)
-                chunk = min(envs, args.chunk)
+    variants = [(cell, n_points, capacity, steps) for cell in args.cells for n_points in args.points
+                for capacity in args.max_cells for steps in args.newton_steps if capacity >= n_points]
+    for cell, n_points, capacity, steps in variants:
+        cfg = IbsConfig(cell=cell, n_points=n_points, max_cells=capacity, newton_steps=steps)
+        for envs in args.envs:
+            prims, poses = random_hand_poses(hand, envs, centre)
+            scene = ScenePose(sdf=sdf, obj_pos=jnp.zeros(3), obj_rot=jnp.eye(3), floor_z=jnp.float32(args.floor_z))
+            keys = jax.random.split(jax.random.PRNGKey(0), envs)
+            chunk = min(envs, args.chunk)
 
-                # prims and scene are arguments, not closure constants: XLA would fold them
-                def run(prims, scene, poses, keys, cfg=cfg, chunk=chunk):
-                    one = lambda pk: sample_ibs(cfg, prims, pk[0], scene, pk[1])
-                    return jax.lax.map(one, (poses, keys), batch_size=chunk)
+            # prims and scene are arguments, not closure constants: XLA would fold them
+            def run(prims, scene, poses, keys, cfg=cfg, chunk=chunk):
+                one = lambda pk: sample_ibs(cfg, prims, pk[0], scene, pk[1])
+                return jax.lax.map(one, (poses, keys), batch_size=chunk)
 
-                def grid_only(prims, scene, poses, cfg=cfg, chunk=chunk):
-                    one = lambda p: jnp.sum(ibs_cells(cfg, prims, p, scene)[0])
-                    return jax.lax.map(one, poses, batch_size=chunk)
+            def grid_only(prims, scene, poses, cfg=cfg, chunk=chunk):
+                one = lambda p: jnp.sum(ibs_cells(cfg, prims, p, scene)[0])
+                return jax.lax.map(one, poses, batch_size=chunk)
 
-                repeats = max(2, min(20, int(args.budget_s * 4096 / max(envs, 1) / 10)))
-                compile_s, dt, out = time_call(jax.jit(run), prims, scene, poses, keys, repeats=repeats)
-                _, dt_grid, _ = time_call(jax.jit(grid_only), prims, scene, poses, repeats=repeats)
-                flops, bytes_ = ibs_costs(cfg, len(prims.kind), float(np.mean(out.n_cells)))
-                row = {
-                    "cell_mm": cell * 1e3, "N": n_points, "envs": envs, "capacity": cfg.max_cells,
-                    "newton_steps": cfg.newton_steps, "ibs_per_s": envs / dt,
-                    "batch_ms": dt * 1e3, "grid_pass_share": dt_grid / dt, "compile_s": compile_s,
-                    "mean_cells": float(np.mean(out.n_cells)), "max_cells": int(np.max(out.n_cells)),
-                    "overflow_envs": int(np.sum(np.asarray(out.n_cells) > cfg.max_cells)),
-                    "mean_valid": float(np.mean(np.sum(out.valid, axis=-1))),
-                    "gflop_per_ibs": flops / 1e9, "mb_per_ibs": bytes_ / 1e6,
-                }
-                if card:
-                    peak_flops, bandwidth = CARDS[card]
-                    bound = max(flops / peak_flops, bytes_ / bandwidth)
-                    row |= {"roofline_ibs_per_s": 1 / bound, "share_of_roofline": (envs / dt) * bound}
-                print(json.dumps(row), flush=True)
-                rows.append(row)
+            def grid_compact(prims, scene, poses, cfg=cfg, chunk=chunk):  # + choosing the cells
+                one = lambda p: jnp.sum(_first_cells(cfg, *ibs_cells(cfg, prims, p, scene)))
+                return jax.lax.map(one, poses, batch_size=chunk)
+
+            def grid_part(prims, scene, poses, part, cfg=cfg, chunk=chunk):
+                # one distance alone at the ball's cells: where the grid pass spends its time
+                offsets = jnp.asarray(_grid(cfg)[0][_grid(cfg)[1]])
+
+                def one(p):
+                    world = p.palm_centre + offsets @ p.palm_rot.T
+                    if part == "hand":
+                        return jnp.sum(hand_sdf(prims, p.prim_pos, p.prim_rot, world)[0])
+                    return jnp.sum(scene_sdf(scene, world))
+                return jax.lax.map(one, poses, batch_size=chunk)
+
+            repeats = max(2, min(20, int(args.budget_s * 4096 / max(envs, 1) / 10)))
+            compile_s, dt, out = time_call(jax.jit(run), prims, scene, poses, keys, repeats=repeats)
+            _, dt_grid, _ = time_call(jax.jit(grid_only), prims, scene, poses, repeats=repeats)
+            _, dt_compact, _ = time_call(jax.jit(grid_compact), prims, scene, poses, repeats=repeats)
+            dt_part = {part: time_call(jax.jit(functools.partial(grid_part, part=part)), prims, scene,
+                                       poses, repeats=repeats)[1] for part in ("hand", "scene")}
+            flops, bytes_ = ibs_costs(cfg, len(prims.kind), float(np.mean(out.n_cells)))
+            row = {
+                "cell_mm": cell * 1e3, "N": n_points, "envs": envs, "capacity": cfg.max_cells,
+                "newton_steps": cfg.newton_steps, "ibs_per_s": envs / dt,
+                "batch_ms": dt * 1e3, "grid_pass_share": dt_grid / dt, "compile_s": compile_s,
+                "compaction_share": (dt_compact - dt_grid) / dt,
+                "grid_hand_share": dt_part["hand"] / dt, "grid_scene_share": dt_part["scene"] / dt,
+                "mean_cells": float(np.mean(out.n_cells)), "max_cells": int(np.max(out.n_cells)),
+                "overflow_envs": int(np.sum(np.asarray(out.n_cells) > cfg.max_cells)),
+                "mean_valid": float(np.mean(np.sum(out.valid, axis=-1))),
+                "gflop_per_ibs": flops / 1e9, "mb_per_ibs": bytes_ / 1e6,
+            }
+            if card:
+                peak_flops, bandwidth = CARDS[card]
+                bound = max(flops / peak_flops, bytes_ / bandwidth)
+                row |= {"roofline_ibs_per_s": 1 / bound, "share_of_roofline": (envs / dt) * bound}
+            print(json.dumps(row), flush=True)
+            rows.append(row)
     return rows
 
 
@@ -172,19 +193,26 @@ def write_table(path: Path, args, device: str, ibs_rows, q1_rows):
     lines = [
         f"# Geometry benchmark ({device})",
         "",
-        f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
-        f"`python experiments/bench_geometry.py {' '.join(args.argv)}`",
-        "- scene: Shadow hand (18 primitives) at random poses 4-12 cm from the built-in mug, floor; "
-        "ball 16 cm; one IBS = one env",
+        (f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
+        f"`python experiments/bench_geometry.py {' '.join(args.argv)}`"),
+        ("- scene: Shadow hand (18 primitives) at random poses 4-12 cm from the built-in mug, floor; "
+        "ball 16 cm; one IBS = one env"),
         "",
-        "| cell mm | N | capacity | Newton steps | envs | IBS/s | batch ms | grid pass share | cells found (mean / max) | "
-        "GFLOP / IBS | MB / IBS | roofline IBS/s | share of roofline | compile s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        ("Shares are of the full IBS time: the grid pass (f at the ball's cells and the IBS-cell mask), and within "
+         "it the hand distance and the scene distance alone at those cells; compaction: choosing the cells to "
+         "project (`_first_cells`); the rest is the projection, the counts and the sampling. Valid: mean valid "
+         "points of the N returned."),
+        "",
+        ("| cell mm | N | capacity | Newton steps | envs | IBS/s | batch ms | grid pass share | hand / scene share | compaction share | "
+        "cells found (mean / max) | valid of N | GFLOP / IBS | MB / IBS | roofline IBS/s | share of roofline | compile s |"),
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in ibs_rows:
         lines.append(
             f"| {r['cell_mm']:.0f} | {r['N']} | {r['capacity']} | {r['newton_steps']} | {r['envs']} | {r['ibs_per_s']:,.0f} | {r['batch_ms']:.1f} "
-            f"| {r['grid_pass_share']:.0%} | {r['mean_cells']:.0f} / {r['max_cells']} | {r['gflop_per_ibs']:.3f} "
+            f"| {r['grid_pass_share']:.0%} | {r['grid_hand_share']:.0%} / {r['grid_scene_share']:.0%} "
+            f"| {r['compaction_share']:.0%} "
+            f"| {r['mean_cells']:.0f} / {r['max_cells']} | {r['mean_valid']:.0f} | {r['gflop_per_ibs']:.3f} "
             f"| {r['mb_per_ibs']:.1f} | {r.get('roofline_ibs_per_s', float('nan')):,.0f} "
             f"| {r.get('share_of_roofline', float('nan')):.1%} | {r['compile_s']:.1f} |"
         )
@@ -208,8 +236,9 @@ def main() -> None:
     ap.add_argument("--envs", default="1,1024,4096,16384")
     ap.add_argument("--points", default="1024,4096")
     ap.add_argument("--cells", default="0.008,0.006")
-    ap.add_argument("--max-cells", type=int, default=IbsConfig().max_cells, help="IBS cells projected (capacity)")
-    ap.add_argument("--newton-steps", type=int, default=IbsConfig().newton_steps)
+    ap.add_argument("--max-cells", default=str(IbsConfig().max_cells),
+                    help="IBS cells projected (capacity), comma list; values below N are skipped")
+    ap.add_argument("--newton-steps", default=str(IbsConfig().newton_steps), help="comma list")
     ap.add_argument("--chunk", type=int, default=4096, help="envs per lax.map step (bounds memory)")
     ap.add_argument("--budget-s", type=float, default=1.0, help="rough seconds of timing per row")
     ap.add_argument("--floor-z", type=float, default=None)
@@ -222,6 +251,8 @@ def main() -> None:
     args.points = [int(v) for v in args.points.split(",")]
     args.cells = [float(v) for v in args.cells.split(",")]
     args.q1_batches = [int(v) for v in args.q1_batches.split(",")]
+    args.max_cells = [int(v) for v in args.max_cells.split(",")]
+    args.newton_steps = [int(v) for v in args.newton_steps.split(",")]
 
     dev = jax.devices()[0]
     device = dev.device_kind if dev.platform != "cpu" else f"CPU ({__import__('os').cpu_count()} cores)"

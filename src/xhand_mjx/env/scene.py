@@ -1,0 +1,258 @@
+"""One MJX model per hand that serves every object of a set (DESIGN.md §3.2).
+
+The scene of a grasping env is the mounted hand, a floor plane at z = 0 and one free object
+body with a fixed number H of convex-mesh geoms ("hull slots"). A jitted MJX step bakes the
+geom types, mesh ids and every `mesh_*` array into the compiled graph, so one compiled model per
+object is not an option. What MJX (impl="jax") does read at run time for a mesh geom is the
+convex data in `Model._impl.mesh_convex[slot]` (vertices, faces, normals, edges) and the
+geom/body fields that follow the geometry (geom_pos/quat/size/aabb/rbound, body mass, inertia,
+...), all array leaves. So:
+
+1. one MjModel per object with the same structure: hull j of the object in slot j (an object
+   with fewer hulls fills its spare slots with a tiny tetrahedron buried at its deepest point);
+2. `mjx.put_model` on each; every slot's convex data padded to the largest sizes of the set by
+   repeating an element (duplicate vertices, faces and edges change neither support functions
+   nor separating axes);
+3. the leaves that differ between objects stacked into an object library (leading axis B);
+   the rest shared. `env_model(scene, index)` gathers one object's leaves, and under `vmap` over
+   envs each env steps its own object (`in_axes` from `scene.model_axes`).
+
+The private field `_impl.mesh_convex` is touched here only; `tests/test_env_scene.py` checks the
+batched model against each object's own unbatched MJX model, so a MuJoCo upgrade that changes
+this breaks that test, not the environment.
+
+Collision bits. Hand geoms (contype 1, conaffinity 1) collide with each other; the object
+(contype 2, conaffinity 1) collides with the hand; the floor (contype 1, conaffinity 2) with both.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import trimesh
+from mujoco import mjx
+
+from xhand_mjx.hands.hand import Hand
+from xhand_mjx.objects.prepare import PreparedObject
+
+OBJECT_BODY = "object"
+FLOOR_GEOM = "floor"
+OBJECT_CONTYPE, OBJECT_CONAFFINITY = 2, 1
+FLOOR_CONTYPE, FLOOR_CONAFFINITY = 1, 2
+DECISION_DT = 5.0 / 120.0  # s of simulated time per decision step (SPEC.md §1; fixed)
+
+
+@dataclasses.dataclass(frozen=True)
+class PhysicsConfig:
+    """Physics knobs of the scene (static: a change means another compile).
+
+    substeps: physics steps per decision step; timestep = DECISION_DT / substeps (9: 4.63 ms,
+      the largest timestep <= 5 ms that divides the decision step).
+    iterations, ls_iterations: constraint solver (Newton) and line-search iteration caps; MJX
+      runs the whole batch until its slowest env converges or hits the cap.
+    max_geom_pairs: per collision group (one group per pair of geom types and mesh), keep only
+      the nearest pairs by bounding spheres (MJX's broad phase); -1 keeps all.
+    max_contact_points: cap on contacts per condim group (the most penetrating kept); -1 off.
+    """
+
+    substeps: int = 9
+    iterations: int = 8
+    ls_iterations: int = 8
+    max_geom_pairs: int = -1
+    max_contact_points: int = -1
+
+    @property
+    def timestep(self) -> float:
+        return DECISION_DT / self.substeps
+
+
+@dataclasses.dataclass(frozen=True)
+class ObjectBody:
+    """What the scene needs of one object: hull slots (H, V, 3) in the object frame (origin at
+    the centre of mass), their true vertex counts and validity, mass, friction and the inertia
+    about the centre of mass (3, 3)."""
+
+    name: str
+    hull_vertices: np.ndarray
+    hull_counts: np.ndarray
+    hull_valid: np.ndarray
+    mass: float
+    friction: float
+    inertia: np.ndarray
+
+    @classmethod
+    def from_prepared(cls, obj: PreparedObject, slots: int | None = None) -> ObjectBody:
+        """From a prepared object, keeping `slots` hull slots (default: its own hull count;
+        valid hulls come first, so extra slots are its buried fillers)."""
+        h = obj.hulls
+        n = int(h.valid.sum()) if slots is None else slots
+        if n < int(h.valid.sum()) or n > len(h.valid):
+            raise ValueError(f"object {obj.name!r}: {int(h.valid.sum())} hulls, {len(h.valid)} slots; "
+                             f"asked for {n}")
+        return cls(obj.name, h.vertices[:n], h.counts[:n], h.valid[:n], obj.mass, obj.friction,
+                   mesh_inertia(obj.vertices, obj.faces, obj.mass))
+
+
+def mesh_inertia(vertices: np.ndarray, faces: np.ndarray, mass: float) -> np.ndarray:
+    """Inertia tensor (3, 3) of a solid watertight mesh of uniform density and total `mass`,
+    about its centre of mass."""
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    mesh.density = mass / mesh.volume
+    return np.asarray(mesh.moment_inertia, float)
+
+
+def _scene_spec(hand: Hand, obj: ObjectBody, physics: PhysicsConfig) -> mujoco.MjSpec:
+    """Hand + floor + the object's hull slots, the object resting on the floor at the origin."""
+    spec = mujoco.MjSpec.from_string(hand.xml)
+    spec.option.timestep = physics.timestep
+    spec.option.iterations = physics.iterations
+    spec.option.ls_iterations = physics.ls_iterations
+    for name, value in (("max_geom_pairs", physics.max_geom_pairs),
+                        ("max_contact_points", physics.max_contact_points)):
+        if value > -1:
+            spec.add_numeric(name=name, data=[float(value)])
+    spec.worldbody.add_geom(name=FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
+                            contype=FLOOR_CONTYPE, conaffinity=FLOOR_CONAFFINITY,
+                            friction=[1.0, 0.005, 0.0001])
+    lowest = min(obj.hull_vertices[h, : obj.hull_counts[h], 2].min()
+                 for h in range(len(obj.hull_counts)) if obj.hull_valid[h])
+    body = spec.worldbody.add_body(name=OBJECT_BODY, pos=[0.0, 0.0, -lowest])
+    body.add_freejoint(name="object_free")
+    # The hulls overlap, so their summed volumes would overstate the mass: the body's inertia
+    # is the mesh's own (mass from the manifest, uniform density).
+    evals, evecs = np.linalg.eigh(obj.inertia)
+    if np.linalg.det(evecs) < 0:
+        evecs[:, 0] *= -1
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, evecs.reshape(-1))
+    body.explicitinertial = True
+    body.mass = obj.mass
+    body.ipos = [0.0, 0.0, 0.0]
+    body.iquat = quat
+    body.inertia = np.maximum(evals, 1e-9)
+    for h in range(len(obj.hull_counts)):
+        name = f"hull{h}"
+        spec.add_mesh(name=name, uservert=obj.hull_vertices[h, : obj.hull_counts[h]].reshape(-1).tolist())
+        body.add_geom(name=f"object_{name}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name,
+                      contype=OBJECT_CONTYPE, conaffinity=OBJECT_CONAFFINITY,
+                      friction=[obj.friction, 0.005, 0.0001], group=3 if not obj.hull_valid[h] else 0,
+                      rgba=[0.8, 0.55, 0.3, 1.0])
+    return spec
+
+
+def compile_scene(hand: Hand, obj: ObjectBody, physics: PhysicsConfig = PhysicsConfig()) -> mujoco.MjModel:
+    """The C MuJoCo model of one object's scene (also the reference of the tests)."""
+    return _scene_spec(hand, obj, physics).compile()
+
+
+def _pad_rows(a: np.ndarray, n: int) -> np.ndarray:
+    """a with rows repeated from row 0 up to n rows (a duplicate changes no support function
+    and no separating axis)."""
+    a = np.asarray(a)
+    if len(a) > n:
+        raise ValueError(f"cannot pad {len(a)} rows to {n}")
+    return np.concatenate([a, np.repeat(a[:1], n - len(a), axis=0)]) if len(a) < n else a
+
+
+def _pad_convex(meshes: list, sizes: dict) -> list:
+    """Every ConvexMesh of one slot padded to the slot's common sizes (numpy in, numpy out)."""
+    out = []
+    for cm in meshes:
+        face = np.asarray(cm.face)
+        if face.shape[1] < sizes["poly"]:  # polygon length: repeat each face's last index
+            face = np.concatenate([face, np.repeat(face[:, -1:], sizes["poly"] - face.shape[1], 1)], 1)
+        out.append(type(cm)(vert=_pad_rows(cm.vert, sizes["vert"]), face=_pad_rows(face, sizes["face"]),
+                            face_normal=_pad_rows(cm.face_normal, sizes["face"]),
+                            edge=_pad_rows(cm.edge, sizes["edge"]),
+                            edge_face_normal=_pad_rows(cm.edge_face_normal, sizes["edge"])))
+    return out
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Scene:
+    """A hand's scene with an object library (a plain container: pass `model` to jitted code as
+    an argument, not as a closure constant, which XLA would fold into the program).
+
+    Attributes:
+      model: an mjx.Model whose object-dependent leaves carry a leading object axis (B); the
+        others are shared.
+      per_object: (leaves,) static bools, True for the leaves with the object axis, in the
+        model's flattening order.
+      names: the objects' names.
+      mj_model: the C model of object 0's scene (names, ids, sizes, rendering).
+      physics: the PhysicsConfig it was built with.
+      hand: the Hand.
+    """
+
+    model: mjx.Model
+    per_object: tuple
+    names: tuple
+    mj_model: mujoco.MjModel
+    physics: PhysicsConfig
+    hand: Hand
+
+    @property
+    def num_objects(self) -> int:
+        return len(self.names)
+
+    @property
+    def model_axes(self):
+        """in_axes for a model batched over envs by `env_model` under vmap: 0 where per object."""
+        treedef = jax.tree_util.tree_structure(self.model)
+        return jax.tree_util.tree_unflatten(treedef, [0 if b else None for b in self.per_object])
+
+    def object_id(self, name: str) -> int:
+        return self.names.index(name)
+
+
+def build_scene(hand: Hand, objects: list[ObjectBody], physics: PhysicsConfig = PhysicsConfig()) -> Scene:
+    """The scene of `hand` with every object of `objects` in its library (all with the same
+    number of hull slots: see `ObjectBody.from_prepared`)."""
+    if not objects:
+        raise ValueError("build_scene needs at least one object")
+    slots = {len(o.hull_counts) for o in objects}
+    if len(slots) != 1:
+        raise ValueError(f"objects of a scene need one hull-slot count, got {sorted(slots)}")
+    mj_models = [compile_scene(hand, o, physics) for o in objects]
+    mx = [mjx.put_model(m, impl="jax") for m in mj_models]
+    n_slots = slots.pop()
+    convex = [list(m._impl.mesh_convex) for m in mx]
+    for s in range(n_slots):
+        per_obj = [c[s] for c in convex]
+        sizes = {"vert": max(len(c.vert) for c in per_obj), "face": max(len(c.face) for c in per_obj),
+                 "poly": max(np.asarray(c.face).shape[1] for c in per_obj),
+                 "edge": max(len(c.edge) for c in per_obj)}
+        for c, padded in zip(convex, _pad_convex(per_obj, sizes)):
+            c[s] = jax.tree.map(jnp.asarray, padded)
+    mx = [m.tree_replace({"_impl.mesh_convex": tuple(c)}) for m, c in zip(mx, convex)]
+    template_leaves, treedef = jax.tree_util.tree_flatten(mx[0])
+    # The objects' models differ in static metadata (mesh sizes), so only their leaves are read;
+    # one structure means one leaf order.
+    per_model = [jax.tree_util.tree_leaves(m) for m in mx]
+    if len({len(p) for p in per_model}) != 1:
+        raise RuntimeError("object scenes have different model structures; cannot batch them")
+    leaves, axes = [], []
+    for i, leaf in enumerate(template_leaves):
+        column = [np.asarray(p[i]) for p in per_model]
+        if all(c.shape == column[0].shape and np.array_equal(c, column[0]) for c in column[1:]):
+            leaves.append(leaf)
+            axes.append(None)
+        else:
+            leaves.append(jnp.asarray(np.stack(column)))
+            axes.append(0)
+    model = jax.tree_util.tree_unflatten(treedef, leaves)
+    return Scene(model=model, per_object=tuple(a == 0 for a in axes), names=tuple(o.name for o in objects),
+                 mj_model=mj_models[0], physics=physics, hand=hand)
+
+
+def env_model(model: mjx.Model, per_object: tuple, index: jax.Array) -> mjx.Model:
+    """The model of the envs' objects: every per-object leaf of the library `model` gathered at
+    `index` (an int array of env object ids, any shape, traced or not; a scalar gives one
+    object's own model), the shared leaves untouched. For a batch `index` (E,) step the result
+    with `jax.vmap(mjx.step, in_axes=(scene.model_axes, 0))`."""
+    leaves, treedef = jax.tree_util.tree_flatten(model)
+    return jax.tree_util.tree_unflatten(treedef, [leaf[index] if b else leaf for leaf, b in zip(leaves, per_object)])
