@@ -220,6 +220,21 @@ def test_stacked_grids_vmap_like_each_grid_alone(sphere, box):
     np.testing.assert_array_equal(d2, d)
 
 
+def test_library_grid_is_each_grid_alone(sphere, box):
+    """A library keeps the grids end to end in one array; under vmap with a per-env object
+    index each env reads its own object only (the big arrays are not copied per env)."""
+    grids = [sphere[1], box[1], sphere[1]]
+    lib = sdf.grid_library(grids)
+    assert lib.values.ndim == 3 and lib.values.shape[0] == 3 * max(g.values.shape[0] for g in grids)
+    index = jnp.array([1, 0, 2, 1, 0])
+    p = jnp.asarray(np.random.default_rng(7).uniform(-0.15, 0.15, size=(5, 500, 3)), jnp.float32)
+    d, g = jax.jit(jax.vmap(lambda i, x: sdf.query(sdf.library_grid(lib, i), x)))(index, p)
+    for e, i in enumerate(np.asarray(index)):
+        d_i, g_i = query(grids[i], p[e])
+        np.testing.assert_allclose(d[e], d_i, atol=1e-6)
+        np.testing.assert_allclose(g[e], g_i, atol=1e-4)
+
+
 def test_query_distance_is_query_without_the_gradient(box):
     mesh, grid = box
     p = jnp.asarray(np.random.default_rng(9).uniform(-0.2, 0.2, size=(3000, 3)), jnp.float32)

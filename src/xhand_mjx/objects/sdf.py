@@ -34,6 +34,9 @@ class SdfGrid:
       closest: (nx, ny, nz, 3) float32, each grid point's nearest surface point q - d(q) g(q)
         (g: the unit central-difference gradient), derived from `values` (`make_grid`); the
         bound outside the box reads it.
+      row0: () int, the x-row of `values` and `closest` where this grid starts: 0 for a grid
+        of its own; a library (`grid_library`) keeps many grids end to end along x, and one
+        object's grid (`library_grid`) shares those arrays and reads from its own row0 on.
     """
 
     values: jax.Array
@@ -41,6 +44,7 @@ class SdfGrid:
     spacing: jax.Array
     extent_max: jax.Array
     closest: jax.Array
+    row0: jax.Array = 0
 
 
 def make_grid(values: np.ndarray, origin: np.ndarray, spacing: float) -> SdfGrid:
@@ -61,7 +65,7 @@ def make_grid(values: np.ndarray, origin: np.ndarray, spacing: float) -> SdfGrid
     return SdfGrid(values=jnp.asarray(values), origin=jnp.asarray(origin, jnp.float32),
                    spacing=jnp.asarray(spacing, jnp.float32),
                    extent_max=jnp.asarray(origin + (shape - 1) * spacing, jnp.float32),
-                   closest=jnp.asarray(closest, jnp.float32))
+                   closest=jnp.asarray(closest, jnp.float32), row0=jnp.asarray(0, jnp.int32))
 
 
 def _triangle_data(vertices: np.ndarray, faces: np.ndarray) -> dict:
@@ -272,7 +276,26 @@ def stack_grids(grids: list[SdfGrid]) -> SdfGrid:
                    origin=jnp.stack([g.origin for g in grids]),
                    spacing=jnp.stack([g.spacing for g in grids]),
                    extent_max=jnp.stack([g.extent_max for g in grids]),
-                   closest=jnp.asarray(np.stack([pad(g.closest) for g in grids])))
+                   closest=jnp.asarray(np.stack([pad(g.closest) for g in grids])),
+                   row0=jnp.zeros(len(grids), jnp.int32))
+
+
+def grid_library(grids: list[SdfGrid]) -> SdfGrid:
+    """Many objects' grids in one SdfGrid whose `values` (B * nx_max, ny_max, nz_max) and
+    `closest` hold them end to end along x (padded like `stack_grids`), with per-object origin,
+    spacing, extent_max and row0 (B, ...). Select one with `library_grid`: under vmap over envs
+    with a per-env object index, the big arrays are shared, not copied per env."""
+    stacked = stack_grids(grids)
+    b, nx = stacked.values.shape[:2]
+    return stacked.replace(values=stacked.values.reshape(b * nx, *stacked.values.shape[2:]),
+                           closest=stacked.closest.reshape(b * nx, *stacked.closest.shape[2:]),
+                           row0=jnp.arange(b, dtype=jnp.int32) * nx)
+
+
+def library_grid(library: SdfGrid, index: jax.Array) -> SdfGrid:
+    """Object `index`'s grid from a `grid_library`: the same queries as that object's own grid."""
+    return library.replace(origin=library.origin[index], spacing=library.spacing[index],
+                           extent_max=library.extent_max[index], row0=library.row0[index])
 
 
 def _unit(v: jax.Array, fallback: jax.Array, eps: float) -> jax.Array:
@@ -290,9 +313,9 @@ def _cell(grid: SdfGrid, p: jax.Array):
     return i0.astype(jnp.int32)[..., None] + jnp.arange(2), u - i0
 
 
-def _corners(field: jax.Array, idx: jax.Array) -> jax.Array:
-    """field at the 8 corners: (..., 2, 2, 2, *field.shape[3:])."""
-    return field[idx[..., 0, :, None, None], idx[..., 1, None, :, None], idx[..., 2, None, None, :]]
+def _corners(field: jax.Array, idx: jax.Array, row0=0) -> jax.Array:
+    """field at the 8 corners: (..., 2, 2, 2, *field.shape[3:]); x indices start at row0."""
+    return field[idx[..., 0, :, None, None] + row0, idx[..., 1, None, :, None], idx[..., 2, None, None, :]]
 
 
 def _weights(f: jax.Array) -> jax.Array:
@@ -307,7 +330,7 @@ def _interp(corners, wx, wy, wz):
 def _trilinear(grid: SdfGrid, p: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Value and analytic gradient of the trilinear interpolant at (..., 3) points in the box."""
     idx, f = _cell(grid, p)
-    corners = _corners(grid.values, idx)[..., None]
+    corners = _corners(grid.values, idx, grid.row0)[..., None]
     w = _weights(f)
     dw = jnp.broadcast_to(jnp.array([-1.0, 1.0], w.dtype), w.shape) / grid.spacing  # d w / d p
     x, y, z = (w[..., a, :] for a in range(3))
@@ -319,7 +342,7 @@ def _trilinear(grid: SdfGrid, p: jax.Array) -> tuple[jax.Array, jax.Array]:
 def _value(grid: SdfGrid, p: jax.Array) -> jax.Array:
     idx, f = _cell(grid, p)
     w = _weights(f)
-    return _interp(_corners(grid.values, idx)[..., None], w[..., 0, :], w[..., 1, :], w[..., 2, :])[..., 0]
+    return _interp(_corners(grid.values, idx, grid.row0)[..., None], w[..., 0, :], w[..., 1, :], w[..., 2, :])[..., 0]
 
 
 def _corner_bound(grid: SdfGrid, q: jax.Array, points: jax.Array):
@@ -330,7 +353,7 @@ def _corner_bound(grid: SdfGrid, q: jax.Array, points: jax.Array):
     a bowl's axis, corners on either side point at opposite sides of the rim, their mean at
     neither, while every rim point is at the right distance.)"""
     idx, f = _cell(grid, q)
-    corners = _corners(grid.closest, idx)  # (..., 2, 2, 2, 3)
+    corners = _corners(grid.closest, idx, grid.row0)  # (..., 2, 2, 2, 3)
     w = _weights(f)
     weight = w[..., 0, :, None, None] * w[..., 1, None, :, None] * w[..., 2, None, None, :]
     to = points[..., None, None, None, :] - corners
