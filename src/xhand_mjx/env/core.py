@@ -1,0 +1,342 @@
+"""The batched grasping environment: reset, observe, act (DESIGN.md §3; SPEC.md §1, §2, §4.4).
+
+Everything that runs per step is a pure jitted function of arrays; `GraspEnv` holds only the
+static side (the scene, index tables, configs) and the device arrays of the object library.
+
+Frames: world z is up, the floor is z = 0, the object rests near the origin. The policy acts
+and observes in the hand's canonical palm frame (mapping.py: x = palm normal, y = toward the
+thumb), so one action means the same motion for every hand.
+
+One decision step (SPEC.md §4.4, DESIGN.md §3c.4) is 5/120 s of simulated time:
+  1. the action (all entries in [-1, 1]) is scaled by `ActionConfig`: wrist translation and
+     rotation deltas (palm frame), per finger a middle-phalanx and a fingertip keypoint
+     displacement (palm frame; the middle one moves the tip too) and the stop value a_s;
+  2. the adapter turns keypoint displacements into joint-target changes (`ik_adapter`: damped
+     least squares on MJX Jacobians), clipped to +-joint_step and to the joint ranges;
+  3. the wrist target (the mocap body the hand is welded to) moves there in equal parts over
+     the physics substeps while the finger position actuators track their new targets.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import trimesh
+from mujoco import mjx
+
+from xhand_mjx.env import poses
+from xhand_mjx.env.rewards import RewardConfig
+from xhand_mjx.env.scene import (
+    ObjectBody,
+    PhysicsConfig,
+    Scene,
+    build_scene,
+    compile_scene,
+    env_model,
+)
+from xhand_mjx.geometry.hand_distance import (
+    BOX,
+    SLOTS,
+    hand_sdf,
+    make_hand_primitives,
+    pose_primitives,
+)
+from xhand_mjx.geometry.ibs import HandPose, IbsConfig
+from xhand_mjx.geometry.scene_distance import ScenePose, scene_sdf
+from xhand_mjx.hands.hand import Hand
+from xhand_mjx.objects.prepare import PreparedObject
+from xhand_mjx.objects.sdf import grid_library, library_grid
+
+FINGER_SLOTS = SLOTS[1:]  # pinky .. thumb: the action's finger order
+ACTION_DIM = 3 + 3 + 6 * len(FINGER_SLOTS) + 1  # wrist translation, rotation, keypoints, a_s
+
+
+@dataclasses.dataclass(frozen=True)
+class ActionConfig:
+    """Per-step action ranges (DESIGN.md §3c.3: the supplement's values as written)."""
+
+    translation: float = 0.025  # m, wrist translation per step (the predecessor's: 0.0025)
+    rotation: float = 0.025  # rad, wrist rotation per step
+    keypoint: float = 0.004  # m, keypoint displacement per step
+    joint_step: float = 0.025  # rad, joint-target change per step (after the adapter)
+    ik_damping: float = 0.01  # m, damped-least-squares lambda of the IK adapter
+
+
+PREDECESSOR_ACTIONS = ActionConfig(translation=0.0025)  # the predecessor's +-2.5 mm preset
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    physics: PhysicsConfig = PhysicsConfig()
+    # N = 1024 points by default (the paper used 4096): the policy's point encoders cost
+    # scales with N; the counts the rewards read come from all cells whatever N is.
+    ibs: IbsConfig = IbsConfig(n_points=1024, max_cells=2048)
+    actions: ActionConfig = ActionConfig()
+    rewards: RewardConfig = RewardConfig()
+    raise_step: float = 0.005  # m, start poses in penetration rise in steps of this ...
+    raise_max: float = 0.30  # ... up to this
+    clearance: float = 0.002  # m, wanted gap between the start pose and the scene
+    surface_samples: int = 512  # object surface points for the start-pose clearance test
+    settle_seconds: float = 0.6  # the object drops onto the floor before any episode
+
+
+@flax.struct.dataclass
+class Library:
+    """Device arrays of the object library (leading axis B = objects)."""
+
+    model: mjx.Model  # scene model with per-object leaves (env.scene)
+    sdf: object  # SdfGrid library (objects.sdf.grid_library)
+    settled_qpos: jax.Array  # (B, 7) object free-joint pose after settling, re-centred at x = y = 0
+    surface: jax.Array  # (B, S, 3) object-frame surface samples (start-pose clearance)
+
+
+@flax.struct.dataclass
+class Obs:
+    """What the policy sees (per env; palm frame, metres)."""
+
+    ibs: object  # geometry.ibs.Ibs
+    keypoints: jax.Array  # (2 + 2 * 5, 3) palm root, palm centre, (middle, tip) per finger slot
+    keypoint_mask: jax.Array  # (12,) False for absent fingers
+    joints: jax.Array  # (nu,) actuated joint angles, rad
+    up: jax.Array  # (3,) world up in the palm frame
+
+
+def mat_to_quat(r: jax.Array) -> jax.Array:
+    """Unit quaternion (w, x, y, z) of a rotation matrix (3, 3), branch-free (Shepperd)."""
+    t = jnp.trace(r)
+    cands = jnp.stack([
+        jnp.array([1.0 + t, r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]),
+        jnp.array([r[2, 1] - r[1, 2], 1.0 + r[0, 0] - r[1, 1] - r[2, 2], r[0, 1] + r[1, 0], r[0, 2] + r[2, 0]]),
+        jnp.array([r[0, 2] - r[2, 0], r[0, 1] + r[1, 0], 1.0 - r[0, 0] + r[1, 1] - r[2, 2], r[1, 2] + r[2, 1]]),
+        jnp.array([r[1, 0] - r[0, 1], r[0, 2] + r[2, 0], r[1, 2] + r[2, 1], 1.0 - r[0, 0] - r[1, 1] + r[2, 2]]),
+    ])
+    best = jnp.argmax(jnp.array([t, r[0, 0], r[1, 1], r[2, 2]]))  # the best-conditioned formula
+    q = cands[best]
+    return q / jnp.linalg.norm(q) * jnp.where(q[0] < 0, -1.0, 1.0)
+
+
+def quat_mul(a: jax.Array, b: jax.Array) -> jax.Array:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return jnp.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def quat_to_mat(q: jax.Array) -> jax.Array:
+    w, x, y, z = q / jnp.linalg.norm(q)
+    return jnp.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def rotvec_to_mat(v: jax.Array) -> jax.Array:
+    """Rodrigues: the rotation by |v| about v/|v| (3,) -> (3, 3); exact at v = 0."""
+    angle2 = jnp.sum(v * v)
+    angle = jnp.sqrt(jnp.maximum(angle2, 1e-30))
+    k = jnp.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    small = angle2 < 1e-12
+    s = jnp.where(small, 1.0 - angle2 / 6.0, jnp.sin(angle) / angle)
+    c = jnp.where(small, 0.5 - angle2 / 24.0, (1.0 - jnp.cos(angle)) / jnp.maximum(angle2, 1e-30))
+    return jnp.eye(3) + s * k + c * (k @ k)
+
+
+class GraspEnv:
+    """The grasping environment of one hand over an object set.
+
+    Build once (compiles MuJoCo models, settles every object with C MuJoCo, puts the library
+    on the device); then `reset`, `observe` and `step` are pure functions to jit and vmap-free:
+    each takes and returns batched pytrees (leading axis = envs).
+    """
+
+    def __init__(self, hand: Hand, objects: list[PreparedObject], config: EnvConfig = EnvConfig()):
+        self.hand, self.config = hand, config
+        if not objects or not all(isinstance(o, PreparedObject) for o in objects):
+            raise TypeError("GraspEnv needs a non-empty list of PreparedObject (objects.prepare)")
+        self.names = tuple(o.name for o in objects)
+        slots = max(int(o.hulls.valid.sum()) for o in objects)
+        meshes = [(o.vertices, o.faces) for o in objects]
+        grids = [o.sdf for o in objects]
+        bodies = [ObjectBody.from_prepared(o, slots) for o in objects]
+        self.scene: Scene = build_scene(hand, bodies, config.physics)
+        m = self.scene.mj_model
+        self.prims = make_hand_primitives(_SceneHand(hand, m))
+        side = hand.sidecar
+        self.hand_qadr = int(m.joint("hand_free").qposadr[0])
+        self.obj_qadr = int(m.joint("object_free").qposadr[0])
+        self.obj_body = m.body("object").id
+        self.palm_body = m.body(side["palm_frame_body"]).id
+        self.palm_site = m.site("kp_palm_centre").id
+        self.root_rest = np.array(m.qpos0[self.hand_qadr:self.hand_qadr + 7])  # root pose in the palm frame
+        self.act_lo, self.act_hi = (np.asarray(x, np.float32) for x in m.actuator_ctrlrange.T)
+        self.rest_ctrl = np.asarray(self._rest_ctrl(m), np.float32)
+        self.act_to_dof, self.act_to_qpos = self._coupling_maps(m)
+        # keypoint sites by slot: palm root, palm centre, then (middle, tip) for each finger slot
+        fingers = {f["type"]: f for f in hand.fingers}
+        sites, mask = ["kp_palm_root", "kp_palm_centre"], [True, True]
+        for slot in FINGER_SLOTS:
+            f = fingers.get(slot)
+            sites += [f["middle_site"], f["tip_site"]] if f else ["kp_palm_centre"] * 2
+            mask += [f is not None] * 2
+        self.kp_sites = np.array([m.site(s).id for s in sites], np.int32)
+        self.kp_bodies = np.asarray(m.site_bodyid[self.kp_sites], np.int32)
+        self.kp_mask = np.array(mask)
+        surface = np.stack([trimesh.sample.sample_surface(trimesh.Trimesh(v, f, process=False),
+                                                          config.surface_samples, seed=k)[0]
+                            for k, (v, f) in enumerate(meshes)])
+        self.library = Library(model=self.scene.model, sdf=grid_library(grids),
+                               settled_qpos=jnp.asarray(self._settle(bodies), jnp.float32),
+                               surface=jnp.asarray(surface, jnp.float32))
+
+    # --- static set-up ---------------------------------------------------------------------
+
+    def _rest_ctrl(self, m: mujoco.MjModel) -> np.ndarray:
+        key = m.key("rest").id
+        qpos = m.key_qpos[key]
+        return np.clip([qpos[m.jnt_qposadr[j]] for j in m.actuator_trnid[:, 0]], *m.actuator_ctrlrange.T)
+
+    def _coupling_maps(self, m: mujoco.MjModel):
+        """(nv, nu) joint velocities per unit actuator change, and (nq, nu) the same for qpos
+        (couplings: a follower joint moves `ratio` times its leader)."""
+        to_dof = np.zeros((m.nv, m.nu), np.float32)
+        to_qpos = np.zeros((m.nq, m.nu), np.float32)
+        act_of_joint = {int(j): a for a, j in enumerate(m.actuator_trnid[:, 0])}
+        for a, j in enumerate(m.actuator_trnid[:, 0]):
+            to_dof[m.jnt_dofadr[j], a] = 1.0
+            to_qpos[m.jnt_qposadr[j], a] = 1.0
+        for c in self.hand.sidecar["couplings"]:
+            follower, leader = m.joint(c["joint"]).id, m.joint(c["leader"]).id
+            a = act_of_joint[leader]
+            to_dof[m.jnt_dofadr[follower], a] = c["ratio"]
+            to_qpos[m.jnt_qposadr[follower], a] = c["ratio"]
+        return to_dof, to_qpos
+
+    def _settle(self, bodies: list[ObjectBody]) -> np.ndarray:
+        """Each object dropped onto the floor in C MuJoCo with the hand parked 1 m up, then
+        re-centred at x = y = 0 (SPEC.md §1): (B, 7) free-joint poses."""
+        out = []
+        for body in bodies:
+            m = compile_scene(self.hand, body, self.config.physics)
+            d = mujoco.MjData(m)
+            d.qpos[self.hand_qadr + 2] += 1.0
+            d.mocap_pos[0, 2] += 1.0
+            d.qpos[self.obj_qadr + 2] += 0.005
+            for _ in range(int(round(self.config.settle_seconds / m.opt.timestep))):
+                mujoco.mj_step(m, d)
+            q = d.qpos[self.obj_qadr:self.obj_qadr + 7].copy()
+            q[:2] = 0.0
+            out.append(q)
+        return np.array(out)
+
+    # --- reset ---------------------------------------------------------------------------
+
+    def place_hand(self, qpos, palm, rot):
+        """qpos with the hand's root at the pose that puts the palm frame at (palm (3,), rot (3, 3)),
+        and the matching mocap (pos (1, 3), quat (1, 4))."""
+        root_pos = palm + rot @ jnp.asarray(self.root_rest[:3])
+        quat = mat_to_quat(rot)
+        root_quat = quat_mul(quat, jnp.asarray(self.root_rest[3:]))
+        a = self.hand_qadr
+        qpos = qpos.at[a:a + 3].set(root_pos).at[a + 3:a + 7].set(root_quat)
+        return qpos, palm[None], quat[None]
+
+    def clearance(self, library: Library, obj: jax.Array, prim_pos, prim_rot, lift: jax.Array) -> jax.Array:
+        """The smallest gap (m, negative = penetration) between the hand, raised by `lift` (...),
+        and the scene (object at its settled pose, floor): object surface samples against the
+        hand's primitives, hand primitive samples against the object SDF, and the lowest hand
+        point against the floor."""
+        q = library.settled_qpos[obj]
+        obj_pos, obj_rot = q[:3], quat_to_mat(q[3:])
+        surface = library.surface[obj] @ obj_rot.T + obj_pos  # world (S, 3)
+        shift = jnp.stack([jnp.zeros_like(lift), jnp.zeros_like(lift), lift], axis=-1)  # (..., 3)
+        d_hand = hand_sdf(self.prims, prim_pos, prim_rot, surface[None] - shift[..., None, :])[0]
+        samples, radius = _primitive_samples(self.prims, prim_pos, prim_rot)  # (P, 3), (P,)
+        scene = ScenePose(sdf=library_grid(library.sdf, obj), obj_pos=obj_pos, obj_rot=obj_rot,
+                          floor_z=jnp.float32(0.0))
+        d_obj = scene_sdf(scene, samples[None] + shift[..., None, :]) - radius
+        return jnp.minimum(jnp.min(d_hand, axis=-1), jnp.min(d_obj, axis=-1))
+
+    def reset(self, library: Library, key: jax.Array, obj: jax.Array, latitude, longitude,
+              radius=poses.RADIUS, roll=0.0, joint_noise: bool = True):
+        """Start states of a batch of envs (E,): object `obj` settled, the palm on the sphere of
+        `radius` about the object's centre at (latitude, longitude), facing it, thumb up, turned
+        by `roll` about the palm normal; finger targets at rest (+ the predecessor's noise).
+        A pose whose hand would touch the scene is raised along +z until clear (`raised`).
+        Returns (mjx.Data batched, info dict)."""
+        n = obj.shape[0]
+        keys = jax.random.split(key, n)
+        bcast = lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float32), (n,))
+        return jax.vmap(self._reset_one, in_axes=(None, 0, 0, 0, 0, 0, 0, None))(
+            library, keys, obj, bcast(latitude), bcast(longitude), bcast(radius), bcast(roll), joint_noise)
+
+    def _reset_one(self, library, key, obj, latitude, longitude, radius, roll, joint_noise):
+        model = env_model(library.model, self.scene.per_object, obj)
+        settled = library.settled_qpos[obj]
+        qpos = model.qpos0.at[self.obj_qadr:self.obj_qadr + 7].set(settled)
+        # the object's centre: its centre of mass (the object frame's origin), settled
+        palm, rot = poses.palm_pose(settled[:3], latitude, longitude, radius, roll)
+        ctrl = jnp.asarray(self.rest_ctrl)
+        if joint_noise:
+            ctrl = poses.joint_noise(key, ctrl, jnp.asarray(self.act_lo), jnp.asarray(self.act_hi))
+        qpos = self._set_fingers(qpos, ctrl)
+        qpos, mocap_pos, mocap_quat = self.place_hand(qpos, palm, rot)
+        data = mjx.make_data(model, impl="jax").replace(qpos=qpos, ctrl=ctrl, mocap_pos=mocap_pos,
+                                                        mocap_quat=mocap_quat)
+        data = mjx.kinematics(model, data)
+        prim_pos, prim_rot = pose_primitives(self.prims, data.geom_xpos, data.geom_xmat)
+        cfg = self.config
+        lifts = jnp.arange(0.0, cfg.raise_max + 1e-9, cfg.raise_step)
+        gaps = self.clearance(library, obj, prim_pos, prim_rot, lifts)
+        clear = gaps >= cfg.clearance
+        lift = jnp.where(jnp.any(clear), lifts[jnp.argmax(clear)], lifts[-1])
+        up = jnp.array([0.0, 0.0, 1.0]) * lift
+        qpos, mocap_pos, mocap_quat = self.place_hand(qpos, palm + up, rot)
+        data = mjx.forward(model, data.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat))
+        return data, {"lift": lift, "raised": lift > 0, "clear": jnp.any(clear), "palm_target": palm}
+
+    def _set_fingers(self, qpos, ctrl):
+        """Finger joints (leaders and followers) at the given actuator targets."""
+        act = jnp.asarray(self.act_to_qpos)
+        touched = jnp.asarray(np.any(self.act_to_qpos != 0, axis=1))
+        return jnp.where(touched, act @ ctrl, qpos)
+
+    # --- observation ---------------------------------------------------------------------
+
+    def hand_pose(self, data) -> HandPose:
+        prim_pos, prim_rot = pose_primitives(self.prims, data.geom_xpos, data.geom_xmat)
+        return HandPose(prim_pos=prim_pos, prim_rot=prim_rot, palm_centre=data.site_xpos[self.palm_site],
+                        palm_rot=data.xmat[self.palm_body].reshape(3, 3))
+
+    def object_pose(self, library: Library, obj, data) -> ScenePose:
+        return ScenePose(sdf=library_grid(library.sdf, obj), obj_pos=data.xpos[self.obj_body],
+                         obj_rot=data.xmat[self.obj_body].reshape(3, 3), floor_z=jnp.float32(0.0))
+
+
+class _SceneHand:
+    """A Hand whose `model` is the scene's (geom ids of the scene), for make_hand_primitives."""
+
+    def __init__(self, hand: Hand, model: mujoco.MjModel):
+        self.name, self.sidecar, self.model = hand.name, hand.sidecar, model
+
+
+def _primitive_samples(prims, prim_pos, prim_rot, per_axis: int = 5):
+    """Sample points of each hand primitive with the radius of a ball about them inside it:
+    sphere centres (r), capsule axis points (r), a grid of box points through the box (radius
+    0; a face can dip between its grid points, which the object-side samples of `clearance`
+    catch where the object has a corner). Returns world points (P, 3) and radii (P,)."""
+    t = jnp.linspace(-1.0, 1.0, per_axis)
+    grid = jnp.stack(jnp.meshgrid(t, t, t, indexing="ij"), axis=-1).reshape(-1, 3)  # (per_axis^3, 3)
+    kind, size = prims.kind, prims.size  # (G,), (G, 3)
+
+    axis_pts = jnp.stack([jnp.zeros_like(t), jnp.zeros_like(t), t], axis=-1)  # along local z
+    local_cap = axis_pts[None] * size[:, None, 1:2]  # (G, per_axis, 3), capsule half length
+    local_box = grid[None] * size[:, None, :]  # (G, per_axis^3, 3)
+    local = jnp.where((kind == BOX)[:, None, None], local_box,
+                      jnp.pad(local_cap, ((0, 0), (0, grid.shape[0] - per_axis), (0, 0)), mode="edge"))
+    radius = jnp.where(kind == BOX, 0.0, size[:, 0])  # spheres and capsules: r
+    world = prim_pos[:, None] + jnp.einsum("gij,gpj->gpi", prim_rot, local)
+    return world.reshape(-1, 3), jnp.repeat(radius, grid.shape[0])
