@@ -14,6 +14,7 @@ import trimesh
 
 from xhand_mjx.env import poses
 from xhand_mjx.env.core import EnvConfig, GraspEnv, mat_to_quat, quat_to_mat, rotvec_to_mat
+from xhand_mjx.env.scene import env_model
 from xhand_mjx.objects.decompose import pad_hulls
 from xhand_mjx.objects.prepare import PreparedObject
 from xhand_mjx.objects.sdf import build_sdf
@@ -77,3 +78,83 @@ def test_grid_poses_face_the_object_thumb_up(all_hands, objects, hand_name):
     assert bool(np.all(info["clear"]))
     # a raised pose is raised straight up, and only as far as the first clear height
     assert np.all(lift <= env.config.raise_max + 1e-6)
+
+
+def test_actions_move_the_palm_in_its_own_frame_and_the_adapter_moves_keypoints(all_hands, objects):
+    """A +x (palm normal) wrist translation moves the palm along its normal; a keypoint action
+    moves the fingertips the asked way (the IK adapter beats no joint change); the step does
+    not re-trace after the first call."""
+    env = GraspEnv(all_hands["allegro"], objects, EnvConfig())
+    data, _ = jax.jit(lambda lib, key, o: env.reset(lib, key, o, 0.6, 0.3, joint_noise=False))(
+        env.library, jax.random.PRNGKey(1), jnp.array([0, 1]))
+    traces = []
+
+    def act(lib, obj, d, a):
+        traces.append(1)
+        return jax.vmap(env.act, in_axes=(None, 0, 0, 0))(lib, obj, d, a)[0]
+
+    act = jax.jit(act)
+    obj = jnp.array([0, 1])
+    push = jnp.zeros((2, 37)).at[:, 0].set(1.0)  # +2.5 cm along the palm normal
+    palm0 = np.asarray(data.site_xpos[:, env.palm_site])
+    normal = np.asarray(data.xmat[:, env.palm_body]).reshape(-1, 3, 3)[:, :, 0]
+    d1 = act(env.library, obj, data, push)
+    d2 = act(env.library, obj, d1, jnp.zeros((2, 37)))  # hold: the weld catches up
+    moved = np.asarray(d2.site_xpos[:, env.palm_site]) - palm0
+    along = np.einsum("ei,ei->e", moved, normal)
+    print(f"\npalm moved {along} m along its normal, {np.linalg.norm(moved, axis=-1)} in all")
+    np.testing.assert_allclose(along, 0.025, atol=0.004)
+    assert len(traces) == 1
+    # fingertips: ask every tip to move 4 mm along the palm normal (the palmar side: closing;
+    # the rest pose is open at the joint limits, so the other way is blocked)
+    close = jnp.zeros((2, 37)).at[:, 6:36].set(jnp.tile(jnp.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0]), 5))
+    tips = env.kp_sites[3::2][env.kp_mask[3::2]]
+    before = np.asarray(d2.site_xpos[:, tips])
+    d3 = act(env.library, obj, d2, close)
+    after = np.asarray(act(env.library, obj, d3, jnp.zeros((2, 37))).site_xpos[:, tips])
+    rot = np.asarray(d2.xmat[:, env.palm_body]).reshape(-1, 3, 3)
+    along_x = np.einsum("eki,ei->ek", after - before, rot[:, :, 0])
+    print(f"tips moved along the palm normal (asked +4 mm): {along_x}")
+    # +-0.025 rad a step caps a fingertip at ~1.5-2.5 mm a step here: the right way, not 4 mm
+    assert np.all(along_x > 0.001)
+    assert len(traces) == 1
+
+
+@pytest.mark.parametrize("hand_name", ["shadow"])  # coupled distal joints; the others are plainer
+def test_ik_adapter_reaches_reachable_keypoint_targets(all_hands, objects, hand_name):
+    """Targets FK(j + dj*) with dj* in +-0.02 rad (reachable in one step): the adapter's joint
+    change cuts the keypoint error by >= 80% against no change (kinematics only)."""
+    from mujoco import mjx
+
+    env = GraspEnv(all_hands[hand_name], objects, EnvConfig())
+    data, _ = env.reset(env.library, jax.random.PRNGKey(2), jnp.array([0]), 0.5, 0.0, joint_noise=True)
+    data = jax.tree.map(lambda x: x[0], data)
+    model = env_model(env.library.model, env.scene.per_object, 0)
+    sites = env.kp_sites[2:]
+
+    @jax.jit
+    def keypoints_after(ctrl_change, d):
+        ctrl = jnp.clip(d.ctrl + ctrl_change, env.act_lo, env.act_hi)
+        d = mjx.forward(model, d.replace(qpos=env._set_fingers(d.qpos, ctrl), ctrl=ctrl))
+        return d.site_xpos[sites], d
+
+    base, data = keypoints_after(jnp.zeros(model.nu), data)
+    rot = data.xmat[env.palm_body].reshape(3, 3)
+    mask = env.kp_mask[2:]
+    errors = []
+    for seed in range(5):
+        dj = jax.random.uniform(jax.random.PRNGKey(seed), (model.nu,), minval=-0.02, maxval=0.02)
+        target, _ = keypoints_after(dj, data)
+        moved = np.asarray(target - base)
+        ctrl_room = np.asarray(jnp.clip(data.ctrl + dj, env.act_lo, env.act_hi) - data.ctrl)
+        if np.abs(ctrl_room).max() < 1e-3:
+            continue
+        disp = (np.asarray(target - base) @ np.asarray(rot)).reshape(5, 2, 3)  # palm frame
+        kp_action = np.stack([disp[:, 0], disp[:, 1] - disp[:, 0]], axis=1)  # middle, tip - middle
+        dq = jax.jit(env.ik_adapter)(model, data, jnp.asarray(kp_action, jnp.float32))
+        reached, _ = keypoints_after(dq, data)
+        err = np.linalg.norm(np.asarray(reached - target)[mask], axis=-1).mean()
+        err0 = np.linalg.norm(moved[mask], axis=-1).mean()
+        errors.append(err / err0)
+    print(f"\n{hand_name}: keypoint error with the IK adapter / without: {np.round(errors, 3)}")
+    assert errors and max(errors) <= 0.2

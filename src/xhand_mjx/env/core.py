@@ -316,6 +316,54 @@ class GraspEnv:
                          obj_rot=data.xmat[self.obj_body].reshape(3, 3), floor_z=jnp.float32(0.0))
 
 
+    # --- acting ---------------------------------------------------------------------------
+
+    def split_action(self, action: jax.Array) -> dict:
+        """An action (ACTION_DIM,) in [-1, 1] as scaled parts, palm frame: wrist translation
+        (3,) m, wrist rotation vector (3,) rad, keypoint displacements (5, 2, 3) m (pinky ..
+        thumb; middle, tip) and the stop value a_s."""
+        a = jnp.clip(action, -1.0, 1.0)
+        c = self.config.actions
+        return {"translation": a[0:3] * c.translation, "rotation": a[3:6] * c.rotation,
+                "keypoints": a[6:36].reshape(len(FINGER_SLOTS), 2, 3) * c.keypoint, "stop": a[36]}
+
+    def ik_adapter(self, model, data, keypoints_palm: jax.Array) -> jax.Array:
+        """Joint-target changes (nu,) that move the finger keypoints by the given palm-frame
+        displacements (5, 2, 3) (the middle one moves the tip too): damped least squares on
+        the MJX Jacobians of the keypoint sites w.r.t. the actuated joints (couplings
+        included), clipped to +-joint_step. Absent fingers ask for nothing."""
+        rot = data.xmat[self.palm_body].reshape(3, 3)
+        mid, tip = keypoints_palm[:, 0], keypoints_palm[:, 0] + keypoints_palm[:, 1]
+        want = jnp.stack([mid, tip], axis=1).reshape(-1, 3) @ rot.T  # world, (10, 3)
+        sites, bodies = self.kp_sites[2:], self.kp_bodies[2:]
+        mask = jnp.asarray(self.kp_mask[2:], jnp.float32)[:, None]
+        jacp = jax.vmap(lambda pt, b: mjx.jac(model, data, pt, b)[0])(data.site_xpos[sites], jnp.asarray(bodies))
+        a = jnp.einsum("knd,na->kda", jacp, jnp.asarray(self.act_to_dof)) * mask[:, :, None]  # (10, 3, nu)
+        a = a.reshape(-1, a.shape[-1])
+        lam = self.config.actions.ik_damping
+        dq = jnp.linalg.solve(a.T @ a + lam**2 * jnp.eye(a.shape[1]), a.T @ (want * mask).reshape(-1))
+        return jnp.clip(dq, -self.config.actions.joint_step, self.config.actions.joint_step)
+
+    def act(self, library: Library, obj: jax.Array, data, action: jax.Array):
+        """One decision step of one env: the action applied over the physics substeps
+        (module docstring). Returns the new mjx.Data and the action's parts."""
+        model = env_model(library.model, self.scene.per_object, obj)
+        parts = self.split_action(action)
+        ctrl = jnp.clip(data.ctrl + self.ik_adapter(model, data, parts["keypoints"]), self.act_lo, self.act_hi)
+        p0, r0 = data.mocap_pos[0], quat_to_mat(data.mocap_quat[0])
+        p1 = p0 + r0 @ parts["translation"]
+        n = self.config.physics.substeps
+
+        def substep(k, d):
+            frac = (k + 1.0) / n
+            quat = mat_to_quat(r0 @ rotvec_to_mat(frac * parts["rotation"]))
+            d = d.replace(mocap_pos=(p0 + frac * (p1 - p0))[None], mocap_quat=quat[None])
+            return mjx.step(model, d)
+
+        data = jax.lax.fori_loop(0, n, substep, data.replace(ctrl=ctrl))
+        return data, parts
+
+
 class _SceneHand:
     """A Hand whose `model` is the scene's (geom ids of the scene), for make_hand_primitives."""
 
