@@ -10,8 +10,9 @@ import jax
 import jax.numpy as jnp
 
 from xhand_mjx import hands
+from xhand_mjx.geometry import ibs as ibs_module
 from xhand_mjx.geometry.hand_distance import (BOX, CAPSULE, SPHERE, HandPrimitives, hand_distance,
-                                              make_hand_primitives)
+                                              hand_sdf, make_hand_primitives)
 from xhand_mjx.geometry.ibs import HandPose, IbsConfig, sample_ibs
 from xhand_mjx.geometry.scene_distance import ScenePose
 from xhand_mjx.hands.primitives import signed_distance_local
@@ -199,6 +200,34 @@ def test_hand_distance_matches_dense_surface_samples(shadow):
     assert np.percentile(gap, 99) < 5e-4
     inner = np.asarray(out.inner)
     assert np.all(np.abs(inner) <= 1 + 1e-5)
+
+
+def test_static_kinds_give_the_same_distances(shadow):
+    """hand_sdf with the kinds known at trace time (one formula per primitive) equals the
+    branch-free path that evaluates every formula."""
+    _, _, prims, pos, rot = shadow
+    assert prims.kinds is not None and len(prims.kinds) == len(prims.kind)
+    points = jnp.asarray(np.random.default_rng(3).uniform(-0.15, 0.15, (5000, 3)), jnp.float32)
+    d_static, g_static = hand_sdf(prims, pos, rot, points)
+    d_free, g_free = hand_sdf(prims.replace(kinds=None), pos, rot, points)
+    np.testing.assert_allclose(d_static, d_free, atol=1e-6)
+    np.testing.assert_array_equal(g_static, g_free)
+
+
+def test_first_cells_match_a_numpy_ranking():
+    """Up to capacity cells of the mask, those of `first` first, each group in index order."""
+    cfg = IbsConfig(radius=0.05, cell=0.01, n_points=8, max_cells=40)
+    s = 2 * cfg.half_cells + 1
+    _, ball = ibs_module._grid(cfg)
+    rng = np.random.default_rng(4)
+    for fill in (0.05, 0.3):  # under and over capacity
+        mask = np.zeros(s**3, bool)
+        mask[ball] = rng.uniform(size=len(ball)) < fill
+        first = mask & (rng.uniform(size=s**3) < 0.3)
+        want = np.concatenate([np.flatnonzero(first), np.flatnonzero(mask & ~first)])[: cfg.max_cells]
+        got = np.asarray(ibs_module._first_cells(cfg, jnp.asarray(mask.reshape(s, s, s)),
+                                                 jnp.asarray(first.reshape(s, s, s))))
+        np.testing.assert_array_equal(got[: len(want)], want)
 
 
 def _shadow_scene(shadow, offset):

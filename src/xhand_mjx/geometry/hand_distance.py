@@ -45,6 +45,10 @@ class HandPrimitives:
         (a hand without a pinky simply has no slot-1 primitive).
       palmar: (G, 3) unit palmar axis of the primitive's link, in the primitive's own frame:
         the side the finger flexes to (the palm normal for the palm).
+      kinds: the same kinds as a static tuple of ints (not a pytree leaf), or None. When
+        known, `hand_sdf` evaluates only each primitive's own formula; without it every
+        primitive pays for both the round and the box formula (measured: the hand distance
+        is the largest part of the IBS grid pass).
     """
 
     kind: jax.Array
@@ -52,6 +56,7 @@ class HandPrimitives:
     geom_id: jax.Array
     slot: jax.Array
     palmar: jax.Array
+    kinds: tuple | None = flax.struct.field(pytree_node=False, default=None)
 
 
 @flax.struct.dataclass
@@ -94,6 +99,7 @@ def make_hand_primitives(hand) -> HandPrimitives:
         geom_id=jnp.asarray(ids, jnp.int32),
         slot=jnp.asarray(slots, jnp.int32),
         palmar=jnp.asarray(np.array(palmar), jnp.float32),
+        kinds=tuple(int(k) for k in kinds),
     )
 
 
@@ -133,6 +139,18 @@ def _local_sdf(kind: jax.Array, size: jax.Array, q: jax.Array, with_grad: bool):
     return dist, jnp.where((kind == BOX)[..., None], box_grad, round_grad)
 
 
+def _static_local_dist(kind: int, size: jax.Array, q: jax.Array) -> jax.Array:
+    """`_local_sdf`'s distance for a kind known at trace time: only that kind's formula."""
+    if kind == BOX:
+        over = jnp.abs(q) - size
+        deepest = jnp.max(over, axis=-1)
+        return jnp.where(deepest > 0, jnp.linalg.norm(jnp.maximum(over, 0.0), axis=-1), deepest)
+    if kind == CAPSULE:
+        z = jnp.clip(q[..., 2], -size[1], size[1])
+        return jnp.sqrt(q[..., 0] ** 2 + q[..., 1] ** 2 + (q[..., 2] - z) ** 2) - size[0]
+    return jnp.linalg.norm(q, axis=-1) - size[0]  # sphere
+
+
 def hand_sdf(prims: HandPrimitives, prim_pos: jax.Array, prim_rot: jax.Array, points: jax.Array):
     """Signed distance from points (..., 3) to the union of the hand's primitives.
 
@@ -151,7 +169,10 @@ def hand_sdf(prims: HandPrimitives, prim_pos: jax.Array, prim_rot: jax.Array, po
     best_g = jnp.zeros(points.shape[:-1], jnp.int32)
     for g in range(prims.kind.shape[0]):
         q = jnp.sum((points - prim_pos[g])[..., :, None] * prim_rot[g], axis=-2)  # R^T (p - x)
-        d = _local_sdf(prims.kind[g], prims.size[g], q, with_grad=False)
+        if prims.kinds is None:
+            d = _local_sdf(prims.kind[g], prims.size[g], q, with_grad=False)
+        else:
+            d = _static_local_dist(prims.kinds[g], prims.size[g], q)
         closer = d < best_d
         best_d, best_g = jnp.where(closer, d, best_d), jnp.where(closer, g, best_g)
     return best_d, best_g

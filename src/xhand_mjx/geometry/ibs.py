@@ -144,14 +144,20 @@ def ibs_cells(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: Scen
 
 
 def _first_cells(cfg: IbsConfig, mask: jax.Array, first: jax.Array) -> jax.Array:
-    """Flat indices of up to max_cells cells of `mask`, those also in `first` before the rest
-    (so that on overflow the cells near the object, which the counts need, are kept)."""
+    """Flat (cube) indices of up to max_cells cells of `mask`, those also in `first` before the
+    rest, each group in index order (so that on overflow the cells near the object, which the
+    counts need, are kept). Only the ball's cells can be set, so only they are ranked: one
+    running count over them and one scatter (measured: choosing the cells was a quarter of an
+    IBS when it ran two `nonzero`s over the whole cube)."""
     m = cfg.max_cells
-    (a,) = jnp.nonzero(first.reshape(-1), size=m, fill_value=0)
-    (b,) = jnp.nonzero((mask & ~first).reshape(-1), size=m, fill_value=0)
-    n_first = jnp.sum(first, dtype=jnp.int32)
-    slot = jnp.arange(m)
-    return jnp.where(slot < n_first, a, b[jnp.clip(slot - n_first, 0, m - 1)])
+    _, ball = _grid(cfg)
+    ball = jnp.asarray(ball)
+    in_first = first.reshape(-1)[ball]
+    in_rest = mask.reshape(-1)[ball] & ~in_first
+    counts = jnp.cumsum(jnp.stack([in_first, in_rest]).astype(jnp.int32), axis=1)  # (2, ball)
+    n_first = counts[0, -1]
+    rank = jnp.where(in_first, counts[0] - 1, jnp.where(in_rest, n_first + counts[1] - 1, m))
+    return jnp.zeros(m, jnp.int32).at[rank].set(ball, mode="drop")
 
 
 def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: ScenePose,
