@@ -30,7 +30,7 @@ import trimesh
 from mujoco import mjx
 
 from xhand_mjx.env import poses
-from xhand_mjx.env.rewards import RewardConfig
+from xhand_mjx.env.rewards import RewardConfig, reaching_reward, step_grasp_reward, termination, time_limit
 from xhand_mjx.env.scene import (
     ObjectBody,
     PhysicsConfig,
@@ -46,7 +46,7 @@ from xhand_mjx.geometry.hand_distance import (
     make_hand_primitives,
     pose_primitives,
 )
-from xhand_mjx.geometry.ibs import HandPose, IbsConfig
+from xhand_mjx.geometry.ibs import HandPose, IbsConfig, sample_ibs
 from xhand_mjx.geometry.scene_distance import ScenePose, scene_sdf
 from xhand_mjx.hands.hand import Hand
 from xhand_mjx.objects.prepare import PreparedObject
@@ -83,6 +83,8 @@ class EnvConfig:
     clearance: float = 0.002  # m, wanted gap between the start pose and the scene
     surface_samples: int = 512  # object surface points for the start-pose clearance test
     settle_seconds: float = 0.6  # the object drops onto the floor before any episode
+    max_speed: float = 50.0  # m/s or rad/s: a joint or body faster than this has exploded
+    max_drift: float = 1.5  # m: an object this far from its start has left the scene
 
 
 @flax.struct.dataclass
@@ -93,6 +95,18 @@ class Library:
     sdf: object  # SdfGrid library (objects.sdf.grid_library)
     settled_qpos: jax.Array  # (B, 7) object free-joint pose after settling, re-centred at x = y = 0
     surface: jax.Array  # (B, S, 3) object-frame surface samples (start-pose clearance)
+
+
+@flax.struct.dataclass
+class EnvState:
+    """Per-env state between decision steps (leading axis = envs)."""
+
+    data: object  # mjx.Data
+    obj: jax.Array  # (E,) object index into the library
+    steps: jax.Array  # (E,) decision steps taken this episode
+    key: jax.Array  # (E, 2) per-env PRNG keys
+    obj_start: jax.Array  # (E, 3) the object's position at the episode start
+    raised: jax.Array  # (E,) the start pose was raised clear of the scene
 
 
 @flax.struct.dataclass
@@ -173,6 +187,7 @@ class GraspEnv:
         self.palm_site = m.site("kp_palm_centre").id
         self.root_rest = np.array(m.qpos0[self.hand_qadr:self.hand_qadr + 7])  # root pose in the palm frame
         self.act_lo, self.act_hi = (np.asarray(x, np.float32) for x in m.actuator_ctrlrange.T)
+        self.act_qadr = np.asarray(m.jnt_qposadr[m.actuator_trnid[:, 0]], np.int32)
         self.rest_ctrl = np.asarray(self._rest_ctrl(m), np.float32)
         self.act_to_dof, self.act_to_qpos = self._coupling_maps(m)
         # keypoint sites by slot: palm root, palm centre, then (middle, tip) for each finger slot
@@ -362,6 +377,75 @@ class GraspEnv:
 
         data = jax.lax.fori_loop(0, n, substep, data.replace(ctrl=ctrl))
         return data, parts
+
+
+    # --- observing and stepping ---------------------------------------------------------
+
+    def observe(self, library: Library, obj: jax.Array, data, key: jax.Array) -> Obs:
+        """The observation of one env (palm frame): its IBS, keypoints, joints, world up."""
+        hand = self.hand_pose(data)
+        ibs = sample_ibs(self.config.ibs, self.prims, hand, self.object_pose(library, obj, data), key)
+        kp = (data.site_xpos[self.kp_sites] - hand.palm_centre) @ hand.palm_rot
+        return Obs(ibs=ibs, keypoints=jnp.where(jnp.asarray(self.kp_mask)[:, None], kp, 0.0),
+                   keypoint_mask=jnp.asarray(self.kp_mask), joints=data.qpos[jnp.asarray(self.act_qadr)],
+                   up=hand.palm_rot[2])
+
+    def unstable(self, data, obj_start: jax.Array) -> jax.Array:
+        """True when an env's state is not finite or has exploded: a speed over `max_speed` or
+        the object farther than `max_drift` from where it started."""
+        finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+        fast = jnp.max(jnp.abs(data.qvel)) > self.config.max_speed
+        drift = jnp.linalg.norm(data.qpos[self.obj_qadr:self.obj_qadr + 3] - obj_start) > self.config.max_drift
+        return ~finite | fast | drift
+
+    def init(self, library: Library, key: jax.Array, obj: jax.Array, latitude, longitude, radius=poses.RADIUS,
+             roll=0.0, joint_noise: bool = True) -> tuple[EnvState, Obs]:
+        """Envs at the given start poses (see `reset`) and their first observation."""
+        k_reset, k_obs, k_state = jax.random.split(key, 3)
+        data, info = self.reset(library, k_reset, obj, latitude, longitude, radius, roll, joint_noise)
+        n = obj.shape[0]
+        state = EnvState(data=data, obj=obj, steps=jnp.zeros(n, jnp.int32), key=jax.random.split(k_state, n),
+                         obj_start=data.qpos[:, self.obj_qadr:self.obj_qadr + 3], raised=info["raised"])
+        obs = jax.vmap(self.observe, in_axes=(None, 0, 0, 0))(library, obj, data, jax.random.split(k_obs, n))
+        return state, obs
+
+    def step(self, library: Library, state: EnvState, action: jax.Array):
+        """One decision step of every env (reaching phase): act, observe, reward, decide.
+
+        Returns (state, obs, reward dict, flags dict). Flags: "terminate" (the stop decision of
+        SPEC.md §5.1: the lift test follows), "truncated" (the step limit), "unstable" (the state
+        went non-finite or exploded: the env must be reset; `reset_where` does it). Rewards:
+        "reach" (E, 6) the reaching terms, "grasp_step" the non-terminal R_g; the terminal R_g
+        needs the lift test (`rewards.terminal_grasp_reward`)."""
+        def one(obj, data, steps, key, obj_start, action):
+            k_obs, k_u, k_next = jax.random.split(key, 3)
+            data, parts = self.act(library, obj, data, action)
+            obs = self.observe(library, obj, data, k_obs)
+            cfg = self.config.rewards
+            term = termination(obs.ibs.near_object, parts["stop"], jax.random.uniform(k_u), cfg)
+            reach = reaching_reward(obs.ibs.near_object, obs.ibs.penetrating, cfg)
+            flags = {"terminate": term["terminate"], "close_enough": term["close_enough"],
+                     "truncated": time_limit(steps + 1, cfg), "unstable": self.unstable(data, obj_start)}
+            rewards = {"reach": reach["reach"], "collision": reach["collision"],
+                       "grasp_step": step_grasp_reward(parts["stop"], cfg)}
+            return data, obs, rewards, flags, k_next
+
+        data, obs, rewards, flags, keys = jax.vmap(one)(state.obj, state.data, state.steps, state.key,
+                                                        state.obj_start, action)
+        state = state.replace(data=data, steps=state.steps + 1, key=keys)
+        return state, obs, rewards, flags
+
+    def reset_where(self, library: Library, state: EnvState, obs: Obs, mask: jax.Array, key: jax.Array):
+        """Envs where `mask` (E,) is True start a new training episode (same object, a random
+        start pose, `poses.random_angles`); the others are left bit-identical."""
+        lat, lon, radius, roll = poses.random_angles(key, mask.shape)
+        fresh, fresh_obs = self.init(library, jax.random.fold_in(key, 1), state.obj, lat, lon, radius, roll)
+
+        def pick(new, old):
+            m = mask.reshape(mask.shape + (1,) * (new.ndim - 1))
+            return jnp.where(m, new, old)
+
+        return jax.tree.map(pick, fresh, state), jax.tree.map(pick, fresh_obs, obs)
 
 
 class _SceneHand:
