@@ -205,6 +205,21 @@ def test_exact_matches_hull_reference(grasps, exact):
     assert abs(rel_fine) <= 0.005
 
 
+def test_exact_with_polyhedral_cones_matches_the_hull_within_2pct(grasps):
+    """The acceptance check proper: `exact` over the same 32-edge inscribed cones as the scipy
+    hull (q1(cone_edges=32)) matches the hull's Q1 within 2% on the 50 enclosing grasps, and is
+    0 on the 10 that do not enclose the origin."""
+    arrays = [a[: N_ENCLOSING + N_OUTSIDE] for a in grasps["arrays"]]
+    fn = jax.jit(jax.vmap(functools.partial(q1_mod.q1, mode="exact", cone_edges=CONE_EDGES)))
+    got = np.asarray(fn(*arrays))
+    ref = grasps["reference"][ENCLOSING]
+    rel = got[ENCLOSING] / ref - 1.0
+    print(f"\nexact over 32-edge cones vs the 32-edge hull: max |rel| {np.max(np.abs(rel)):.4%}, "
+          f"mean {rel.mean():+.4%}")
+    assert np.all(np.abs(rel) <= 0.02)
+    np.testing.assert_allclose(got[OUTSIDE], 0.0, atol=1e-9)
+
+
 def test_exact_is_bracketed_by_inner_and_outer_cones(grasps, exact):
     """The round-cone Q1 lies between the inscribed and the circumscribed 32-edge hulls' Q1;
     exact (H at one direction, so >= the true Q1) must not exceed the outer bound: a search

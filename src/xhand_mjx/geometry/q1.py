@@ -70,6 +70,7 @@ non-enclosing grasps, Q1 ~ 1e-5, whose minimum lies far from every grid directio
 1 (0.4%); without phase 1, 56 seeds x 60 steps missed 1 problem in 300 by 0.7%. Against a scipy
 convex hull of inscribed 32-edge cones (a lower bound of the round-cone Q1) exact is +0.02% to
 +2.4%; that gap is the hull's (the worst grasp: +0.1% against 64 edges, +0.04% against 128).
+Over the same 32-edge cones (`cone_edges=32`) exact matches that hull within 0.003%.
 Cost: 56 x (10 + 60) Newton steps on 6x6 systems per grasp, ~35 ms per grasp on a (busy) 2-core CPU.
 """
 
@@ -147,6 +148,7 @@ class Contacts(NamedTuple):
       normals: (K, 3) unit outward object normals.
       weights: (K,) exp(-alpha |d_i|) with d in dm; 0 for invalid contacts.
       valid: (K,) bool.
+      mu: () friction coefficient of every contact (0: frictionless, a force along the normal).
     Invalid contacts carry benign values (point 0, normal +z, weight 0), so garbage in padded
     slots cannot reach the result, not even as inf * 0.
     """
@@ -155,6 +157,7 @@ class Contacts(NamedTuple):
     normals: jax.Array
     weights: jax.Array
     valid: jax.Array
+    mu: jax.Array
 
 
 def prepare_contacts(points, dist, normals, valid) -> Contacts:
@@ -179,7 +182,35 @@ def prepare_contacts(points, dist, normals, valid) -> Contacts:
     centre = jnp.sum(points, axis=0) / count  # invalid points are 0 here
     points = jnp.where(valid[:, None], points - centre, 0.0)
     weights = jnp.where(valid, jnp.exp(-ALPHA_PER_DM * jnp.abs(dist)), 0.0)
-    return Contacts(points, normals, weights, valid)
+    return Contacts(points, normals, weights, valid, jnp.asarray(MU, dtype))
+
+
+def tangent_frames(normals: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Two unit tangents (K, 3) each at unit normals (K, 3): t1 = n x a / |n x a| with a = x
+    unless |n_x| >= 0.9 (then y), t2 = n x t1. The convention fixes how a polyhedral cone's
+    edges sit about each normal (`polyhedral_contacts`)."""
+    helper = jnp.where(jnp.abs(normals[:, :1]) < 0.9, jnp.array([[1.0, 0.0, 0.0]]), jnp.array([[0.0, 1.0, 0.0]]))
+    t1 = jnp.cross(normals, helper)
+    t1 = t1 / jnp.linalg.norm(t1, axis=-1, keepdims=True)
+    return t1, jnp.cross(normals, t1)
+
+
+def polyhedral_contacts(contacts: Contacts, edges: int) -> Contacts:
+    """The grasp with each round friction cone replaced by its inscribed polyhedral cone of
+    `edges` rim forces f_k = n + mu (cos a_k t1 + sin a_k t2), a_k = 2 pi k / edges
+    (`tangent_frames`): K * edges frictionless contacts along f_k / |f_k| with weights
+    w |f_k| (a frictionless contact can push lambda f_k, 0 <= lambda <= 1, whose support is
+    |f_k| max(0, u . f_k / |f_k|)). This is the model of a convex-hull Q1 over cone edges."""
+    k = contacts.points.shape[0]
+    t1, t2 = tangent_frames(contacts.normals)
+    angle = 2.0 * jnp.pi * jnp.arange(edges) / edges
+    rim = contacts.normals[:, None] + contacts.mu * (jnp.cos(angle)[None, :, None] * t1[:, None]
+                                                     + jnp.sin(angle)[None, :, None] * t2[:, None])
+    length = jnp.linalg.norm(rim, axis=-1)  # (K, E)
+    rep = lambda x: jnp.repeat(x, edges, axis=0)
+    return Contacts(points=rep(contacts.points), normals=(rim / length[..., None]).reshape(k * edges, 3),
+                    weights=(contacts.weights[:, None] * length).reshape(-1), valid=rep(contacts.valid),
+                    mu=jnp.zeros_like(contacts.mu))
 
 
 def _safe_norm(x):
@@ -204,7 +235,7 @@ def _rim_support(force_part, torque_part, contacts: Contacts, norm_smoothing=Non
         w_par = _safe_norm(u_tangent)
     else:
         w_par = jnp.sqrt(jnp.sum(u_tangent * u_tangent, axis=-1) + norm_smoothing**2)
-    return contacts.weights * (w_perp + MU * w_par)
+    return contacts.weights * (w_perp + contacts.mu * w_par)
 
 
 def contact_support(s, contacts: Contacts):
@@ -281,10 +312,11 @@ def _smoothed_log_h(sigma, temperature, normal_row, tangent_map, contacts: Conta
     root = jnp.sqrt(jnp.sum(u_t * u_t, axis=-1) + temperature**2)  # (K,) smoothed |u_t|
     pull = jnp.einsum("kij,ki->kj", tangent_map, u_t)  # (K, 6) d|u_t|^2 / 2 d sigma
     w = contacts.weights
-    pieces = w * (normal_row @ sigma + MU * root)
-    grad_pieces = w[:, None] * (normal_row + MU * pull / root[:, None])
+    mu = contacts.mu
+    pieces = w * (normal_row @ sigma + mu * root)
+    grad_pieces = w[:, None] * (normal_row + mu * pull / root[:, None])
     gram = jnp.einsum("kij,kil->kjl", tangent_map, tangent_map)
-    hess_pieces = (w * MU)[:, None, None] * (
+    hess_pieces = (w * mu)[:, None, None] * (
         gram / root[:, None, None] - pull[:, :, None] * pull[:, None, :] / root[:, None, None] ** 3)
 
     scaled = jnp.where(contacts.valid, pieces / temperature, -jnp.inf)
@@ -420,7 +452,7 @@ def exact_search(contacts: Contacts, num_seeds: int = EXACT_SEEDS,
 
 
 def q1(points, dist, normals, valid, mode: str = "exact", *, num_seeds: int = EXACT_SEEDS,
-       num_iters: int = EXACT_ITERS) -> jax.Array:
+       num_iters: int = EXACT_ITERS, cone_edges: int | None = None) -> jax.Array:
     """Generalized Q1 of one grasp: a scalar >= 0 (0 when the origin is not inside W).
 
     Args:
@@ -431,6 +463,9 @@ def q1(points, dist, normals, valid, mode: str = "exact", *, num_seeds: int = EX
       valid: (K,) bool; False marks padding, which contributes nothing (its values are ignored).
       mode: "fast" (min of H over `fast_directions()`) or "exact" (`exact_search`); static.
       num_seeds, num_iters: the exact search's phase-2 knobs (static).
+      cone_edges: None for round friction cones (the true Q1); else each cone is replaced by
+        its inscribed polyhedral cone of this many edges (`polyhedral_contacts`; static), the
+        model of a convex-hull computation over cone edges, for comparison with one.
     Returns:
       () float Q1 in the module's units (dm-based wrench metric, as the predecessor code).
       exact <= fast, and both are >= the true Q1 (each is H at some unit direction).
@@ -445,6 +480,8 @@ def q1(points, dist, normals, valid, mode: str = "exact", *, num_seeds: int = EX
     if mode not in ("fast", "exact"):
         raise ValueError(f"mode must be 'fast' or 'exact', got {mode!r}")
     contacts = prepare_contacts(points, dist, normals, valid)
+    if cone_edges is not None:
+        contacts = polyhedral_contacts(contacts, cone_edges)
     q_fast = q1_fast_from_contacts(contacts)
     if mode == "fast":
         return q_fast
