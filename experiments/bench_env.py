@@ -1,0 +1,116 @@
+"""Benchmark: decision steps per second of the batched grasping env, and where the time goes.
+
+    python experiments/bench_env.py                                  # Shadow sweep (GPU)
+    python experiments/bench_env.py --hands allegro --batches 4096 --points 1024
+    python experiments/bench_env.py --batches 4 --points 256 --objects box_7x7x3   # CPU smoke run
+
+For each (hand, batch, N): a GraspEnv over the built-in `--objects` (envs take them in turn),
+envs started on random training poses, then timed over `--steps` jitted decision steps with
+random actions (a_s = -1: nobody stops, so every step is a reaching step). The whole step is
+timed, and apart from it the physics of the step alone (`act`: IK adapter + substeps) and the
+observation alone (`observe`: the IBS); "rest" is the remainder (rewards, termination, flags).
+Compile times are reported apart. Writes a markdown table to --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from xhand_mjx import hands
+from xhand_mjx.env import poses
+from xhand_mjx.env.core import ACTION_DIM, EnvConfig, GraspEnv
+from xhand_mjx.env.scene import PhysicsConfig
+from xhand_mjx.geometry.ibs import IbsConfig
+from xhand_mjx.objects.prepare import prepare_builtin
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def timed(fn, *args, repeats):
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        out = fn(*args)
+    jax.block_until_ready(out)
+    return compile_s, (time.perf_counter() - t0) / repeats, out
+
+
+def bench(hand_name, objects, batch, n_points, args):
+    physics = PhysicsConfig(max_geom_pairs=args.max_geom_pairs, max_contact_points=args.max_contact_points)
+    cfg = EnvConfig(physics=physics, ibs=IbsConfig(n_points=n_points, max_cells=max(n_points, args.capacity),
+                                                   newton_steps=args.newton_steps))
+    env = GraspEnv(hands.load(hand_name), objects, cfg)
+    obj = jnp.arange(batch) % len(objects)
+    lat, lon, radius, roll = poses.random_angles(jax.random.PRNGKey(0), (batch,))
+    init = jax.jit(lambda lib, key: env.init(lib, key, obj, lat, lon, radius, roll))
+    init_s, _, (state, _) = timed(init, env.library, jax.random.PRNGKey(1), repeats=1)
+    action = jax.random.uniform(jax.random.PRNGKey(2), (batch, ACTION_DIM), minval=-1, maxval=1).at[:, -1].set(-1.0)
+
+    step = jax.jit(lambda lib, s, a: env.step(lib, s, a)[0])
+    act = jax.jit(lambda lib, s, a: jax.vmap(env.act, in_axes=(None, 0, 0, 0))(lib, s.obj, s.data, a)[0])
+    observe = jax.jit(lambda lib, s: jax.vmap(env.observe, in_axes=(None, 0, 0, 0))(lib, s.obj, s.data, s.key))
+    step_c, step_t, _ = timed(step, env.library, state, action, repeats=args.steps)
+    act_c, act_t, _ = timed(act, env.library, state, action, repeats=args.steps)
+    obs_c, obs_t, _ = timed(observe, env.library, state, repeats=args.steps)
+    return {"hand": hand_name, "batch": batch, "N": n_points, "steps_per_s": batch / step_t,
+            "step_ms": step_t * 1e3, "physics_ms": act_t * 1e3, "ibs_ms": obs_t * 1e3,
+            "rest_ms": max(0.0, step_t - act_t - obs_t) * 1e3, "substeps": physics.substeps,
+            "compile_s": {"init": init_s, "step": step_c, "act": act_c, "observe": obs_c}}
+
+
+def write_table(out: Path, device: str, rows: list) -> None:
+    lines = [f"# Env decision-step benchmark ({device})", "",
+             f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
+             f"`python experiments/bench_env.py {' '.join(sys.argv[1:])}`",
+             "- one decision step = 5/120 s simulated; physics = IK adapter + substeps; IBS = the observation", "",
+             "| hand | batch | N | decision steps/s | step ms | physics ms | IBS ms | rest ms | IBS share | "
+             "compile s (step) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['hand']} | {r['batch']} | {r['N']} | {r['steps_per_s']:,.0f} | {r['step_ms']:.1f} "
+                     f"| {r['physics_ms']:.1f} | {r['ibs_ms']:.1f} | {r['rest_ms']:.1f} "
+                     f"| {r['ibs_ms'] / r['step_ms']:.0%} | {r['compile_s']['step']:.0f} |")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines) + "\n")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--hands", default="shadow")
+    ap.add_argument("--batches", default="1024,4096,8192")
+    ap.add_argument("--points", default="1024,4096")
+    ap.add_argument("--objects", default="box_14x5x3,cylinder_r2.5_h6,mug")
+    ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--capacity", type=int, default=2048)
+    ap.add_argument("--newton-steps", type=int, default=1)
+    ap.add_argument("--max-geom-pairs", type=int, default=4)
+    ap.add_argument("--max-contact-points", type=int, default=32)
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    dev = jax.devices()[0]
+    device = dev.device_kind if dev.platform != "cpu" else "CPU"
+    objects = prepare_builtin(names=tuple(args.objects.split(",")), progress=False)
+    out = args.out or REPO / "experiments" / "results" / f"bench_env_{device.lower().replace(' ', '_')}.md"
+    rows = []
+    for hand_name in args.hands.split(","):
+        for batch in (int(b) for b in args.batches.split(",")):
+            for n_points in (int(n) for n in args.points.split(",")):
+                rows.append(bench(hand_name, objects, batch, n_points, args))
+                print(json.dumps(rows[-1]), flush=True)
+                write_table(out, device, rows)
+    print(out.read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
