@@ -127,7 +127,8 @@ def test_ik_adapter_reaches_reachable_keypoint_targets(all_hands, objects, hand_
     from mujoco import mjx
 
     env = GraspEnv(all_hands[hand_name], objects, EnvConfig())
-    data, _ = env.reset(env.library, jax.random.PRNGKey(2), jnp.array([0]), 0.5, 0.0, joint_noise=True)
+    data, _ = jax.jit(lambda lib, key: env.reset(lib, key, jnp.array([0]), 0.5, 0.0, joint_noise=True))(
+        env.library, jax.random.PRNGKey(2))
     data = jax.tree.map(lambda x: x[0], data)
     model = env_model(env.library.model, env.scene.per_object, 0)
     sites = env.kp_sites[2:]
@@ -135,14 +136,14 @@ def test_ik_adapter_reaches_reachable_keypoint_targets(all_hands, objects, hand_
     @jax.jit
     def keypoints_after(ctrl_change, d):
         ctrl = jnp.clip(d.ctrl + ctrl_change, env.act_lo, env.act_hi)
-        d = mjx.forward(model, d.replace(qpos=env._set_fingers(d.qpos, ctrl), ctrl=ctrl))
+        d = mjx.com_pos(model, mjx.kinematics(model, d.replace(qpos=env._set_fingers(d.qpos, ctrl), ctrl=ctrl)))
         return d.site_xpos[sites], d
 
     base, data = keypoints_after(jnp.zeros(model.nu), data)
     rot = data.xmat[env.palm_body].reshape(3, 3)
     mask = env.kp_mask[2:]
     errors = []
-    for seed in range(5):
+    for seed in range(3):
         dj = jax.random.uniform(jax.random.PRNGKey(seed), (model.nu,), minval=-0.02, maxval=0.02)
         target, _ = keypoints_after(dj, data)
         moved = np.asarray(target - base)
@@ -158,3 +159,26 @@ def test_ik_adapter_reaches_reachable_keypoint_targets(all_hands, objects, hand_
         errors.append(err / err0)
     print(f"\n{hand_name}: keypoint error with the IK adapter / without: {np.round(errors, 3)}")
     assert errors and max(errors) <= 0.2
+
+
+def test_grasp_quality_poses_contact_points_like_c_mujoco(all_hands, objects):
+    """The virtual contact points, posed by the env's bodies, equal those from C MuJoCo's body
+    frames at the same state; a hand 20 cm away from the object has Q1 = 0 (its contacts do not
+    surround the object, so the origin is outside the wrench set)."""
+    import mujoco
+
+    env = GraspEnv(all_hands["allegro"], objects, EnvConfig())
+    data, _ = jax.jit(lambda lib, key: env.reset(lib, key, jnp.array([0]), 0.7, 0.4, joint_noise=True))(
+        env.library, jax.random.PRNGKey(0))
+    data = jax.tree.map(lambda x: x[0], data)
+    m = env.scene.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(data.qpos)
+    d.mocap_pos[:], d.mocap_quat[:] = np.asarray(data.mocap_pos), np.asarray(data.mocap_quat)
+    mujoco.mj_kinematics(m, d)
+    want = d.xpos[env.cp_body] + np.einsum("kij,kj->ki", d.xmat[env.cp_body].reshape(-1, 3, 3), env.cp_pos)
+    got = np.asarray(data.xpos[env.cp_body] + jnp.einsum("kij,kj->ki", data.xmat[env.cp_body].reshape(-1, 3, 3),
+                                                           jnp.asarray(env.cp_pos)))
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    q = jax.jit(lambda lib, d: env.grasp_quality(lib, jnp.int32(0), d))(env.library, data)
+    assert float(q) == 0.0

@@ -50,7 +50,9 @@ from xhand_mjx.geometry.ibs import HandPose, IbsConfig, sample_ibs
 from xhand_mjx.geometry.scene_distance import ScenePose, scene_sdf
 from xhand_mjx.hands.hand import Hand
 from xhand_mjx.objects.prepare import PreparedObject
+from xhand_mjx.geometry.q1 import q1
 from xhand_mjx.objects.sdf import grid_library, library_grid
+from xhand_mjx.objects.sdf import query as sdf_query
 
 FINGER_SLOTS = SLOTS[1:]  # pinky .. thumb: the action's finger order
 ACTION_DIM = 3 + 3 + 6 * len(FINGER_SLOTS) + 1  # wrist translation, rotation, keypoints, a_s
@@ -200,6 +202,9 @@ class GraspEnv:
         self.kp_sites = np.array([m.site(s).id for s in sites], np.int32)
         self.kp_bodies = np.asarray(m.site_bodyid[self.kp_sites], np.int32)
         self.kp_mask = np.array(mask)
+        points = side["contact_points"]  # virtual contact points (GraspIt-style), body frames
+        self.cp_body = np.array([m.body(c["body"]).id for c in points], np.int32)
+        self.cp_pos = np.array([c["pos"] for c in points], np.float32)
         surface = np.stack([trimesh.sample.sample_surface(trimesh.Trimesh(v, f, process=False),
                                                           config.surface_samples, seed=k)[0]
                             for k, (v, f) in enumerate(meshes)])
@@ -310,7 +315,11 @@ class GraspEnv:
         lift = jnp.where(jnp.any(clear), lifts[jnp.argmax(clear)], lifts[-1])
         up = jnp.array([0.0, 0.0, 1.0]) * lift
         qpos, mocap_pos, mocap_quat = self.place_hand(qpos, palm + up, rot)
-        data = mjx.forward(model, data.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat))
+        # positions and the frames the IK Jacobians read (cdof, subtree_com); the first
+        # physics step computes the rest (a full forward here would compile the contact
+        # solver a second time for nothing)
+        data = mjx.com_pos(model, mjx.kinematics(model, data.replace(qpos=qpos, mocap_pos=mocap_pos,
+                                                                     mocap_quat=mocap_quat)))
         return data, {"lift": lift, "raised": lift > 0, "clear": jnp.any(clear), "palm_target": palm}
 
     def _set_fingers(self, qpos, ctrl):
@@ -389,6 +398,18 @@ class GraspEnv:
         return Obs(ibs=ibs, keypoints=jnp.where(jnp.asarray(self.kp_mask)[:, None], kp, 0.0),
                    keypoint_mask=jnp.asarray(self.kp_mask), joints=data.qpos[jnp.asarray(self.act_qadr)],
                    up=hand.palm_rot[2])
+
+    def grasp_quality(self, library: Library, obj: jax.Array, data, mode: str = "fast") -> jax.Array:
+        """Q1 of one env's hand pose (SPEC.md §5.4): the hand's virtual contact points (sidecar,
+        posed by the bodies' frames) in the object frame, their signed distances and the
+        object's outward normals from its SDF, through `geometry.q1` (dm-based metric; "fast" is
+        what the paper's reward weight 1200 was tuned on)."""
+        scene = self.object_pose(library, obj, data)
+        world = data.xpos[self.cp_body] + jnp.einsum("kij,kj->ki", data.xmat[self.cp_body].reshape(-1, 3, 3),
+                                                     jnp.asarray(self.cp_pos))
+        local = (world - scene.obj_pos) @ scene.obj_rot  # object frame
+        dist, normal = sdf_query(scene.sdf, local)
+        return q1(local, dist, normal, jnp.ones(local.shape[0], bool), mode=mode)
 
     def unstable(self, data, obj_start: jax.Array) -> jax.Array:
         """True when an env's state is not finite or has exploded: a speed over `max_speed` or
