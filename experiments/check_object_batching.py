@@ -1,0 +1,124 @@
+"""Per-env objects in one scene model, checked object by object against their own models.
+
+    python experiments/check_object_batching.py                 # every built-in test object
+    python experiments/check_object_batching.py --objects mug,bowl --hand allegro
+
+For a hand (parked 0.5 m up, out of the way) and a set of objects, one scene model holds every
+object's hulls (env.scene); the batch has one env per object. Each object is dropped 1 cm,
+settles, and is kicked sideways with a spin (the same rollout as tests/test_env_scene.py).
+Reported per object: the largest deviation of its trajectory in the batched model from the same
+object in its own unbatched MJX model (a separately compiled program; acceptance: 1e-5 m), and,
+after settling, the height and up-axis difference from C MuJoCo (1 mm, 2 degrees). Writes
+experiments/results/object_batching_<device>.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from xhand_mjx import hands
+from xhand_mjx.env.scene import ObjectBody, build_scene, compile_scene, env_model
+from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin
+
+REPO = Path(__file__).resolve().parents[1]
+SETTLE, PUSH = 216, 40  # 1 s of settling: the comparison with C is of objects at rest
+KICK = np.array([0.3, 0.1, 0.0, 0.0, 0.0, 4.0], np.float32)
+
+
+def start(m):
+    d = mujoco.MjData(m)
+    d.qpos[m.joint("hand_free").qposadr[0] + 2] += 0.5
+    d.mocap_pos[0, 2] += 0.5
+    d.qpos[m.joint("object_free").qposadr[0] + 2] += 0.01
+    return d
+
+
+def rollout(step, model, d, kick):
+    nq = d.qpos.shape[-1]
+    kick = jnp.zeros(d.qvel.shape[-1]).at[-6:].set(kick)
+
+    def body(d, t):
+        d = d.replace(qvel=jnp.where(t == SETTLE, d.qvel + kick, d.qvel))
+        d = step(model, d)
+        return d, d.qpos[..., nq - 7:nq]
+
+    return jax.lax.scan(body, d, jnp.arange(SETTLE + PUSH))[1]
+
+
+def up_axis(q):
+    w, x, y, z = q
+    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--hand", default="shadow")
+    ap.add_argument("--objects", default=None, help="comma list (default: every built-in test object)")
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    names = tuple(args.objects.split(",")) if args.objects else tuple(
+        e["name"] for e in builtin_manifest() if e["split"] == "test")
+    hand = hands.load(args.hand)
+    prepared = prepare_builtin(names=names, progress=False)
+    slots = max(int(o.hulls.valid.sum()) for o in prepared)
+    bodies = [ObjectBody.from_prepared(o, slots) for o in prepared]
+    scene = build_scene(hand, bodies)
+    own_traj, starts, c_settled = [], [], []
+    t0 = time.perf_counter()
+    own_fn = jax.jit(lambda m, d, k: rollout(mjx.step, m, d, k))
+    for body in bodies:
+        m = compile_scene(hand, body, scene.physics)
+        d = start(m)
+        dx = mjx.put_data(m, d, impl="jax")
+        starts.append(dx)
+        own_traj.append(np.asarray(own_fn(mjx.put_model(m, impl="jax"), dx, KICK)))
+        for _ in range(SETTLE):
+            mujoco.mj_step(m, d)
+        c_settled.append(d.qpos[-7:].copy())
+    own_s = time.perf_counter() - t0
+    batch = jax.tree.map(lambda *x: jnp.stack(x), *starts)
+    ids = jnp.arange(len(bodies))
+    step = jax.vmap(mjx.step, in_axes=(scene.model_axes, 0))
+    traj = np.asarray(jax.jit(lambda m, d, k: rollout(step, env_model(m, scene.per_object, ids), d, k))(
+        scene.model, batch, KICK))
+    dev = jax.devices()[0]
+    device = dev.device_kind if dev.platform != "cpu" else "CPU"
+    lines = [f"# Per-env objects vs their own models ({device})", "",
+             f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}; command "
+             f"`python experiments/check_object_batching.py {' '.join(sys.argv[1:])}`",
+             f"- hand {args.hand} (parked), {len(bodies)} objects in one scene model, {slots} hull slots; "
+             f"{SETTLE} steps of settling then a kick {KICK.tolist()} and {PUSH} steps; own models took "
+             f"{own_s:.0f} s", "",
+             "| object | max |batched - own| (m) | pushed (mm) | settled z: MJX - C (mm) | up axis: MJX vs C (deg) | ok |",
+             "|---|---|---|---|---|---|"]
+    bad = 0
+    for i, o in enumerate(prepared):
+        deviation = float(np.max(np.abs(traj[:, i, :3] - own_traj[i][:, :3])))
+        pushed = float(np.linalg.norm(own_traj[i][-1, :2] - own_traj[i][SETTLE - 1, :2])) * 1e3
+        q_mjx, q_c = own_traj[i][SETTLE - 1], c_settled[i]
+        dz = (q_mjx[2] - q_c[2]) * 1e3
+        u, v = up_axis(q_mjx[3:]), up_axis(q_c[3:])
+        angle = float(np.degrees(np.arccos(np.clip(u @ v / np.linalg.norm(u) / np.linalg.norm(v), -1, 1))))
+        ok = deviation < 1e-5 and abs(dz) < 1.0 and angle < 2.0
+        bad += not ok
+        lines.append(f"| {o.name} | {deviation:.1e} | {pushed:.1f} | {dz:+.2f} | {angle:.2f} | {'yes' if ok else 'NO'} |")
+    lines += ["", f"{len(bodies) - bad} of {len(bodies)} objects within all three bounds."]
+    out = args.out or REPO / "experiments" / "results" / f"object_batching_{device.lower().replace(' ', '_')}.md"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0 if bad == 0 else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
