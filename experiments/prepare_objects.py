@@ -6,7 +6,10 @@
 
 Columns: hulls and their largest vertex count; mesh volume; union-of-hulls volume / mesh volume
 (Monte Carlo, 200k points); share of 20k surface samples within 2 mm of the union (exact distance
-to the hulls' triangles); SDF error against the exact mesh distance (brute force over all
+to the hulls' triangles); the two parts of the symmetric difference, union outside the mesh and
+mesh outside the union, as shares of the mesh volume (points labelled inside the mesh exactly, by
+ray parity, 60k of them inside; the hulls' facets are moved in where that lowers their sum, so
+the union/mesh ratio alone can hide a trade of one for the other); SDF error against the exact mesh distance (brute force over all
 triangles) at 2,000 points near the surface (offset along the normal by U(-1, 1) cm; median and
 95th percentile, mm, and as a fraction of a grid cell) and at 2,000 points 5-15 cm out by exact
 distance, drawn in the box grown by 15 cm (relative error, median and 95th percentile); time to
@@ -27,14 +30,21 @@ import jax.numpy as jnp
 import numpy as np
 import trimesh
 
+from xhand_mjx.objects.decompose import SolidSamples, inside_union
 from xhand_mjx.objects.meshio import load_folder
 from xhand_mjx.objects.prepare import PrepareSettings, prepare_loaded
-from xhand_mjx.objects.sdf import mesh_sdf, query
+from xhand_mjx.objects.sdf import mesh_sdf, query, sdf_distance
 
 REPO = Path(__file__).resolve().parents[1]
 YCB = REPO.parent / "shared" / "assets" / "ycb"
 # The paper's YCB test table keeps the colored wood blocks although its box exceeds 1.5 dm^3.
 YCB_KEEP = ("070-a_colored_wood_blocks",)
+# Objects allowed more hulls than --max-hulls. 073-g (a 30 cm assembly of duplo bricks, studs,
+# wheels and a figure, 247 cm^3 in a 2.4 dm^3 box) does not fit in 64: its union is 1.27 x the
+# mesh at 64 hulls, 1.22 at 80, 1.17 at 96, 1.14 at 112, and fits at 120 (4.6 min to prepare).
+# A set that holds it pads every object to its hull count (env/core.py), so this is a setting of
+# this report, not of the library.
+YCB_MAX_HULLS = {"073-g_lego_duplo": 128}
 
 
 def sdf_errors(obj, seed: int = 0) -> dict:
@@ -65,10 +75,24 @@ def sdf_errors(obj, seed: int = 0) -> dict:
     return out
 
 
+def difference(obj, seed: int = 12345) -> dict:
+    """The union of hulls outside the mesh and the mesh outside the union, / the mesh volume, on
+    points independent of those the decomposition used (its seed is 0)."""
+    mesh = trimesh.Trimesh(obj.vertices, obj.faces, process=False)
+    solid = SolidSamples(mesh, lambda p: sdf_distance(obj.sdf, p), seed=seed)
+    held = inside_union(obj.hulls.hulls, solid.points)
+    share = solid.volume_per_point / obj.volume
+    return {"outside": float(np.sum(held & ~solid.inside) * share),
+            "uncovered": float(np.sum(~held & solid.inside) * share)}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--set", default="ycb", help="ycb, builtin, or a folder of meshes")
     ap.add_argument("--max-hulls", type=int, default=PrepareSettings().decompose.max_hulls)
+    ap.add_argument("--max-hulls-for", action="append", default=None, metavar="NAME=N",
+                    help="a hull ceiling for one object (repeatable; ycb default: "
+                    + ", ".join(f"{k}={v}" for k, v in YCB_MAX_HULLS.items()) + ")")
     ap.add_argument("--max-vertices", type=int, default=PrepareSettings().decompose.max_vertices)
     ap.add_argument("--sdf-resolution", type=int, default=PrepareSettings().sdf_resolution)
     ap.add_argument("--out", type=Path, default=None, help="markdown file (default experiments/results/objects_<set>.md)")
@@ -76,6 +100,8 @@ def main() -> int:
     from xhand_mjx.objects.decompose import DecomposeSettings
 
     settings = PrepareSettings(DecomposeSettings(args.max_hulls, args.max_vertices), args.sdf_resolution)
+    ceilings = dict(YCB_MAX_HULLS) if args.set == "ycb" else {}
+    ceilings.update({k: int(v) for k, v in (a.split("=") for a in args.max_hulls_for or [])})
     if args.set == "builtin":
         from xhand_mjx.objects.meshio import load_mesh
         from xhand_mjx.objects.prepare import BUILTIN_DIR, builtin_manifest
@@ -93,20 +119,27 @@ def main() -> int:
     out = args.out or REPO / "experiments" / "results" / f"objects_{label}.md"
     rows = []
     for mesh in meshes:  # one at a time, the report rewritten after each: a long run keeps its work
-        done, failed = prepare_loaded([mesh], settings, progress=False)
+        own = settings
+        if mesh.name in ceilings:
+            own = dataclasses.replace(settings, decompose=dataclasses.replace(settings.decompose,
+                                                                              max_hulls=ceilings[mesh.name]))
+        done, failed = prepare_loaded([mesh], own, progress=False)
         skipped += failed
         for o in done:
             valid = o.hulls.valid
             rows.append({"name": o.name, "hulls": int(valid.sum()), "max_vertices": int(o.hulls.counts[valid].max()),
-                         "volume_cm3": o.volume * 1e6, **o.fit, **sdf_errors(o), "cached": o.from_cache,
+                         "volume_cm3": o.volume * 1e6, **o.fit, **difference(o), **sdf_errors(o),
+                         "cached": o.from_cache,
                          "prepare_s_first": o.seconds})
             print(f"{o.name}: {rows[-1]}", flush=True)
-        write_report(out, label, args, settings, rows, skipped, done=len(rows) + len(failed), total=len(meshes))
+        write_report(out, label, args, settings, rows, skipped, done=len(rows) + len(failed), total=len(meshes),
+                     ceilings=ceilings)
     print(out.read_text())
     return 0
 
 
-def write_report(out: Path, label: str, args, settings, rows: list[dict], skipped, done: int, total: int) -> None:
+def write_report(out: Path, label: str, args, settings, rows: list[dict], skipped, done: int, total: int,
+                 ceilings: dict | None = None) -> None:
     ok_fit = [r for r in rows if 0.9 <= r["volume_ratio"] <= 1.15 and r["coverage_2mm"] >= 0.99]
     import jax
 
@@ -114,21 +147,24 @@ def write_report(out: Path, label: str, args, settings, rows: list[dict], skippe
         f"# Prepared objects: {label}",
         "",
         f"- date: {datetime.date.today()}, command: `python experiments/prepare_objects.py --set {args.set}`",
-        f"- settings: {settings.decompose.coacd_hulls} CoACD parts, split further where they do not fit up to "
+        (f"- settings: {settings.decompose.coacd_hulls} CoACD parts, split further where they do not fit up to "
         f"max_hulls {args.max_hulls}; max_vertices {args.max_vertices}, SDF {args.sdf_resolution} "
-        f"samples on the longest side, margin 2 cm; jax {jax.__version__} on {jax.devices()[0].device_kind}",
+        f"samples on the longest side, margin 2 cm; jax {jax.__version__} on {jax.devices()[0].device_kind}"
+        + ("; max_hulls for single objects (YCB_MAX_HULLS in the script says why): "
+           + ", ".join(f"{k} {v}" for k, v in ceilings.items()) if ceilings else "")),
         f"- hull fit within [0.9, 1.15] x volume and >= 99% of the surface within 2 mm: {len(ok_fit)} of {len(rows)}"
         + ("" if done == total else f" (partial: {done} of {total} objects so far)"),
         "",
-        "| object | hulls | max verts | cm³ | union/mesh | surface ≤ 2 mm | SDF near median / p95 (mm) | p95 (cells) "
-        "| SDF 5-15 cm median / p95 (rel) | prepare (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        ("| object | hulls | max verts | cm³ | union/mesh | surface ≤ 2 mm | outside / uncovered "
+        "| SDF near median / p95 (mm) | p95 (cells) | SDF 5-15 cm median / p95 (rel) | prepare (s) |"),
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         flag = "" if r in ok_fit else " ⚠"
         lines.append(
             f"| {r['name']}{flag} | {r['hulls']} | {r['max_vertices']} | {r['volume_cm3']:.1f} | {r['volume_ratio']:.3f} "
-            f"| {r['coverage_2mm']:.1%} | {r['near_median_mm']:.2f} / {r['near_p95_mm']:.2f} | {r['near_p95_cells']:.2f} "
+            f"| {r['coverage_2mm']:.1%} | {r['outside']:.3f} / {r['uncovered']:.3f} "
+            f"| {r['near_median_mm']:.2f} / {r['near_p95_mm']:.2f} | {r['near_p95_cells']:.2f} "
             f"| {r['far_median_rel']:.4f} / {r['far_p95_rel']:.4f} | {r['prepare_s_first']:.1f} |"
         )
     if skipped:

@@ -88,8 +88,8 @@ def test_prepare_folder_skips_bad_files_only(cache, tmp_path):
 
 
 def test_refinement_splits_a_thin_ring_until_it_fits():
-    """A 3 mm walled ring: CoACD's 8 parts fill its bore (the cut-off fails), the refinement
-    keeps splitting the part that fills most empty space until the union fits."""
+    """A 3 mm walled ring: CoACD's 8 parts fill its bore (the cut-off fails, trimmed or not),
+    the refinement keeps splitting the part whose split empties most space until the union fits."""
     from xhand_mjx.objects.decompose import decompose, fit_ok
 
     ring = trimesh.creation.annulus(r_min=0.027, r_max=0.030, height=0.02, sections=64)
