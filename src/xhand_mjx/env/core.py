@@ -20,6 +20,7 @@ One decision step (SPEC.md §4.4, DESIGN.md §3c.4) is 5/120 s of simulated time
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import flax.struct
 import jax
@@ -30,7 +31,26 @@ import trimesh
 from mujoco import mjx
 
 from xhand_mjx.env import poses
-from xhand_mjx.env.rewards import RewardConfig, reaching_reward, step_grasp_reward, termination, time_limit
+from xhand_mjx.env.lift import (
+    CLOSE,
+    DONE,
+    HOLD,
+    LIFT,
+    REACH,
+    SQUEEZE,
+    WAIT_Q1,
+    LiftConfig,
+    closing_table,
+    touching_bodies,
+)
+from xhand_mjx.env.rewards import (
+    RewardConfig,
+    reaching_reward,
+    step_grasp_reward,
+    terminal_grasp_reward,
+    termination,
+    time_limit,
+)
 from xhand_mjx.env.scene import (
     ObjectBody,
     PhysicsConfig,
@@ -80,6 +100,7 @@ class EnvConfig:
     ibs: IbsConfig = IbsConfig(n_points=1024, max_cells=2048)
     actions: ActionConfig = ActionConfig()
     rewards: RewardConfig = RewardConfig()
+    lift: LiftConfig = LiftConfig()
     raise_step: float = 0.005  # m, start poses in penetration rise in steps of this ...
     raise_max: float = 0.30  # ... up to this
     clearance: float = 0.002  # m, wanted gap between the start pose and the scene
@@ -109,6 +130,15 @@ class EnvState:
     key: jax.Array  # (E, 2) per-env PRNG keys
     obj_start: jax.Array  # (E, 3) the object's position at the episode start
     raised: jax.Array  # (E,) the start pose was raised clear of the scene
+    # the lift test (env.lift)
+    phase: jax.Array  # (E,) int: lift.REACH .. lift.DONE
+    phase_steps: jax.Array  # (E,) decision steps spent in the current phase
+    stopped: jax.Array  # (E, nu) bool: flexion joints stopped by a contact while closing
+    contact_joint: jax.Array  # (E, nu) bool: joints of links that touched the object
+    q1: jax.Array  # (E,) Q1 of the hand pose at the stop (0 until computed)
+    lift_z0: jax.Array  # (E,) the object's height when the lift began
+    length: jax.Array  # (E,) decision steps of the policy's episode (set at the stop)
+    success: jax.Array  # (E,) bool: the lift test succeeded (set when it ends)
 
 
 @flax.struct.dataclass
@@ -177,7 +207,7 @@ class GraspEnv:
         slots = max(int(o.hulls.valid.sum()) for o in objects)
         meshes = [(o.vertices, o.faces) for o in objects]
         grids = [o.sdf for o in objects]
-        bodies = [ObjectBody.from_prepared(o, slots) for o in objects]
+        self.bodies = bodies = [ObjectBody.from_prepared(o, slots) for o in objects]
         self.scene: Scene = build_scene(hand, bodies, config.physics)
         m = self.scene.mj_model
         self.prims = make_hand_primitives(_SceneHand(hand, m))
@@ -192,6 +222,7 @@ class GraspEnv:
         self.act_qadr = np.asarray(m.jnt_qposadr[m.actuator_trnid[:, 0]], np.int32)
         self.rest_ctrl = np.asarray(self._rest_ctrl(m), np.float32)
         self.act_to_dof, self.act_to_qpos = self._coupling_maps(m)
+        self.closing = closing_table(m, side, config.lift)
         # keypoint sites by slot: palm root, palm centre, then (middle, tip) for each finger slot
         fingers = {f["type"]: f for f in hand.fingers}
         sites, mask = ["kp_palm_root", "kp_palm_centre"], [True, True]
@@ -369,24 +400,52 @@ class GraspEnv:
         return jnp.clip(dq, -self.config.actions.joint_step, self.config.actions.joint_step)
 
     def act(self, library: Library, obj: jax.Array, data, action: jax.Array):
-        """One decision step of one env: the action applied over the physics substeps
-        (module docstring). Returns the new mjx.Data and the action's parts."""
-        model = env_model(library.model, self.scene.per_object, obj)
-        parts = self.split_action(action)
-        ctrl = jnp.clip(data.ctrl + self.ik_adapter(model, data, parts["keypoints"]), self.act_lo, self.act_hi)
-        p0, r0 = data.mocap_pos[0], quat_to_mat(data.mocap_quat[0])
-        p1 = p0 + r0 @ parts["translation"]
-        n = self.config.physics.substeps
-
-        def substep(k, d):
-            frac = (k + 1.0) / n
-            quat = mat_to_quat(r0 @ rotvec_to_mat(frac * parts["rotation"]))
-            d = d.replace(mocap_pos=(p0 + frac * (p1 - p0))[None], mocap_quat=quat[None])
-            return mjx.step(model, d)
-
-        data = jax.lax.fori_loop(0, n, substep, data.replace(ctrl=ctrl))
+        """One decision step of one env under the policy (module docstring). Returns the new
+        mjx.Data and the action's parts."""
+        no = jnp.zeros(self.act_lo.shape, bool)
+        data, parts, _, _ = self.advance(library, obj, data, action, jnp.int32(REACH), no, no)
         return data, parts
 
+    def advance(self, library: Library, obj: jax.Array, data, action: jax.Array, phase, stopped, contact_joint):
+        """One decision step of one env in any phase (env.lift): the physics substeps under the
+        phase's control law. REACH: the policy's action (wrist target interpolated, finger
+        targets from the adapter). CLOSE: unstopped flexion targets move at their closing
+        velocity; a link touching the object stops its own and its ancestors' joints, held
+        where they are. SQUEEZE: the contact joints move on at squeeze_factor x. LIFT: the
+        wrist target rises. Other phases hold still. Returns (data, action parts, stopped,
+        contact_joint)."""
+        model = env_model(library.model, self.scene.per_object, obj)
+        parts = self.split_action(action)
+        cfg, table = self.config.lift, self.closing
+        reach, closing, squeezing = phase == REACH, phase == CLOSE, phase == SQUEEZE
+        target = jnp.clip(data.ctrl + self.ik_adapter(model, data, parts["keypoints"]), self.act_lo, self.act_hi)
+        ctrl0 = jnp.where(reach, target, data.ctrl)
+        p0, r0 = data.mocap_pos[0], quat_to_mat(data.mocap_quat[0])
+        rise = jnp.array([0.0, 0.0, cfg.lift_height / cfg.steps(cfg.lift_seconds)])
+        p1 = jnp.where(reach, p0 + r0 @ parts["translation"], jnp.where(phase == LIFT, p0 + rise, p0))
+        rotation = jnp.where(reach, parts["rotation"], 0.0)
+        n, dt = self.config.physics.substeps, self.config.physics.timestep
+        velocity = jnp.asarray(table.velocity()) * dt  # target change per substep
+        flex = jnp.asarray(table.flex)
+        joints = jnp.asarray(self.act_qadr)
+
+        def substep(k, carry):
+            d, stopped, contact_joint = carry
+            frac = (k + 1.0) / n
+            quat = mat_to_quat(r0 @ rotvec_to_mat(frac * rotation))
+            moving = (closing & flex & ~stopped) | (squeezing & contact_joint)
+            rate = jnp.where(squeezing, cfg.squeeze_factor, 1.0) * velocity
+            ctrl = jnp.clip(jnp.where(moving, d.ctrl + rate, d.ctrl), self.act_lo, self.act_hi)
+            d = mjx.step(model, d.replace(ctrl=ctrl, mocap_pos=(p0 + frac * (p1 - p0))[None], mocap_quat=quat[None]))
+            touch = touching_bodies(table, d, cfg.contact_distance).astype(jnp.float32)
+            newly = closing & flex & ~stopped & ((touch @ jnp.asarray(table.stops, jnp.float32)) > 0)
+            d = d.replace(ctrl=jnp.where(newly, d.qpos[joints], d.ctrl))  # held where it stopped
+            contact_joint = contact_joint | (closing & flex & ((touch @ jnp.asarray(table.own, jnp.float32)) > 0))
+            return d, stopped | newly, contact_joint
+
+        data, stopped, contact_joint = jax.lax.fori_loop(0, n, substep, (data.replace(ctrl=ctrl0), stopped,
+                                                                          contact_joint))
+        return data, parts, stopped, contact_joint
 
     # --- observing and stepping ---------------------------------------------------------
 
@@ -424,37 +483,101 @@ class GraspEnv:
         """Envs at the given start poses (see `reset`) and their first observation."""
         k_reset, k_obs, k_state = jax.random.split(key, 3)
         data, info = self.reset(library, k_reset, obj, latitude, longitude, radius, roll, joint_noise)
-        n = obj.shape[0]
-        state = EnvState(data=data, obj=obj, steps=jnp.zeros(n, jnp.int32), key=jax.random.split(k_state, n),
-                         obj_start=data.qpos[:, self.obj_qadr:self.obj_qadr + 3], raised=info["raised"])
+        n, nu = obj.shape[0], self.act_lo.shape[0]
+        zeros = jnp.zeros(n, jnp.int32)
+        state = EnvState(data=data, obj=obj, steps=zeros, key=jax.random.split(k_state, n),
+                         obj_start=data.qpos[:, self.obj_qadr:self.obj_qadr + 3], raised=info["raised"],
+                         phase=zeros + REACH, phase_steps=zeros, stopped=jnp.zeros((n, nu), bool),
+                         contact_joint=jnp.zeros((n, nu), bool), q1=jnp.zeros(n), lift_z0=jnp.zeros(n),
+                         length=zeros, success=jnp.zeros(n, bool))
         obs = jax.vmap(self.observe, in_axes=(None, 0, 0, 0))(library, obj, data, jax.random.split(k_obs, n))
         return state, obs
 
     def step(self, library: Library, state: EnvState, action: jax.Array):
-        """One decision step of every env (reaching phase): act, observe, reward, decide.
+        """One decision step of every env, whatever its phase (env.lift): act or run the lift
+        test, observe, reward, decide.
 
-        Returns (state, obs, reward dict, flags dict). Flags: "terminate" (the stop decision of
-        SPEC.md §5.1: the lift test follows), "truncated" (the step limit), "unstable" (the state
-        went non-finite or exploded: the env must be reset; `reset_where` does it). Rewards:
-        "reach" (E, 6) the reaching terms, "grasp_step" the non-terminal R_g; the terminal R_g
-        needs the lift test (`rewards.terminal_grasp_reward`)."""
-        def one(obj, data, steps, key, obj_start, action):
-            k_obs, k_u, k_next = jax.random.split(key, 3)
-            data, parts = self.act(library, obj, data, action)
-            obs = self.observe(library, obj, data, k_obs)
-            cfg = self.config.rewards
-            term = termination(obs.ibs.near_object, parts["stop"], jax.random.uniform(k_u), cfg)
-            reach = reaching_reward(obs.ibs.near_object, obs.ibs.penetrating, cfg)
-            flags = {"terminate": term["terminate"], "close_enough": term["close_enough"],
-                     "truncated": time_limit(steps + 1, cfg), "unstable": self.unstable(data, obj_start)}
-            rewards = {"reach": reach["reach"], "collision": reach["collision"],
-                       "grasp_step": step_grasp_reward(parts["stop"], cfg)}
-            return data, obs, rewards, flags, k_next
+        Returns (state, obs, rewards, flags), all (E, ...). Flags:
+          "reaching": the env was in its policy phase; this step's action was the policy's and
+            its transition is a learning transition (delayed when "terminate").
+          "terminate": the stop decision of SPEC.md §5.1; the lift test follows, and the
+            transition's reward comes with "lift_done".
+          "truncated": the step limit ended the episode without a stop (the last state's value
+            is still bootstrapped).
+          "lift_done": this env's lift test ended; `state.success` and `state.q1` hold S and Q1.
+          "unstable": the state went non-finite or exploded; the env must be reset
+            (`reset_where`), its episode counts as a failure.
+          "close_enough": at least two components are close (the first half of termination).
+        Rewards: "reach" (E, 6) and "collision" the reaching terms, "grasp_step" the
+        non-terminal R_g (on reaching steps that did not stop), "grasp_terminal" the terminal R_g
+        (180 S + 1200 Q1, on "lift_done"); all zero where they do not apply."""
+        cfg = self.config
+        start = state.phase
+        reaching = start == REACH
 
-        data, obs, rewards, flags, keys = jax.vmap(one)(state.obj, state.data, state.steps, state.key,
-                                                        state.obj_start, action)
-        state = state.replace(data=data, steps=state.steps + 1, key=keys)
+        def advance(obj, data, phase, stopped, contact_joint, action):
+            data, parts, stopped, contact_joint = self.advance(library, obj, data, action, phase, stopped,
+                                                               contact_joint)
+            return data, parts["stop"], stopped, contact_joint
+
+        data, stop, stopped, contact_joint = jax.vmap(advance)(state.obj, state.data, start, state.stopped,
+                                                               state.contact_joint, action)
+        keys = jax.vmap(lambda k: jax.random.split(k, 3))(state.key)
+        observe = jax.vmap(self.observe, in_axes=(None, 0, 0, 0))
+        # envs all in their lift tests (the tail of an evaluation) skip the IBS
+        obs = jax.lax.cond(jnp.any(reaching), lambda: observe(library, state.obj, data, keys[:, 0]),
+                           lambda: jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(
+                               observe, library, state.obj, data, keys[:, 0])))
+        r = cfg.rewards
+        term = termination(obs.ibs.near_object, stop, jax.vmap(jax.random.uniform)(keys[:, 1]), r)
+        terminate = reaching & term["terminate"]
+        truncated = reaching & ~terminate & time_limit(state.steps + 1, r)
+        unstable = jax.vmap(self.unstable)(data, state.obj_start)
+        reach = reaching_reward(obs.ibs.near_object, obs.ibs.penetrating, r)
+
+        # the lift test's phases advance at the end of the decision step
+        lc = cfg.lift
+        since = state.phase_steps + 1
+        obj_z = data.qpos[:, self.obj_qadr + 2]
+        close_over = (since >= lc.steps(lc.close_seconds)) | jnp.all(stopped | ~jnp.asarray(self.closing.flex), axis=1)
+        squeeze_over = since >= lc.steps(lc.squeeze_seconds)
+        hold_over = (start == HOLD) & (since >= lc.steps(lc.hold_seconds))
+        phase = jnp.select(
+            [terminate, truncated, (start == CLOSE) & close_over, (start == SQUEEZE) & squeeze_over,
+             (start == LIFT) & (since >= lc.steps(lc.lift_seconds)), hold_over],
+            [WAIT_Q1, DONE, SQUEEZE, LIFT, HOLD, DONE], start)
+        q1_value, measured = self.q1_batch(library, state.obj, data, phase == WAIT_Q1)
+        phase = jnp.where(measured, CLOSE, phase)
+        lift_done = hold_over & ~unstable
+        success = lift_done & (obj_z - state.lift_z0 > lc.success_rise)
+        phase = jnp.where(unstable, DONE, phase)
+        q1 = jnp.where(measured, q1_value, state.q1)
+        state = state.replace(
+            data=data, key=keys[:, 2], steps=state.steps + reaching, phase=phase,
+            phase_steps=jnp.where(phase == start, since, 0), stopped=stopped, contact_joint=contact_joint,
+            q1=q1, lift_z0=jnp.where((start == SQUEEZE) & (phase == LIFT), obj_z, state.lift_z0),
+            length=jnp.where(terminate | truncated, state.steps + 1, state.length),
+            success=jnp.where(hold_over, success, state.success))
+        rewards = {"reach": jnp.where(reaching[:, None], reach["reach"], 0.0),
+                   "collision": reaching[:, None] & reach["collision"],
+                   "grasp_step": jnp.where(reaching & ~terminate, step_grasp_reward(stop, r), 0.0),
+                   "grasp_terminal": jnp.where(lift_done, terminal_grasp_reward(success, q1, r)["grasp"], 0.0)}
+        flags = {"reaching": reaching, "terminate": terminate, "close_enough": term["close_enough"],
+                 "truncated": truncated, "lift_done": lift_done, "unstable": unstable}
         return state, obs, rewards, flags
+
+    def q1_batch(self, library: Library, obj: jax.Array, data, waiting: jax.Array):
+        """Q1 of up to `lift.q1_capacity` of the `waiting` envs (E,), the lowest indices first,
+        on a gathered batch of that fixed size: returns (q1 (E,), measured (E,) bool); the
+        others wait for a later step."""
+        n = waiting.shape[0]
+        cap = min(self.config.lift.q1_capacity, n)
+        measured = waiting & (jnp.cumsum(waiting) <= cap)
+        index = jnp.nonzero(measured, size=cap, fill_value=n)[0]  # n: an empty slot
+        safe = jnp.minimum(index, n - 1)
+        frames = _Frames(xpos=data.xpos[safe], xmat=data.xmat[safe])
+        q = jax.vmap(lambda o, f: self.grasp_quality(library, o, f, self.config.lift.q1_mode))(obj[safe], frames)
+        return jnp.zeros(n).at[index].set(q, mode="drop"), measured
 
     def reset_where(self, library: Library, state: EnvState, obs: Obs, mask: jax.Array, key: jax.Array):
         """Envs where `mask` (E,) is True start a new training episode (same object, a random
@@ -467,6 +590,13 @@ class GraspEnv:
             return jnp.where(m, new, old)
 
         return jax.tree.map(pick, fresh, state), jax.tree.map(pick, fresh_obs, obs)
+
+
+class _Frames(NamedTuple):
+    """The body frames Q1 reads (a gathered slice of mjx.Data: xpos (nbody, 3), xmat (nbody, 9))."""
+
+    xpos: jax.Array
+    xmat: jax.Array
 
 
 class _SceneHand:

@@ -1,0 +1,128 @@
+"""Batch evaluation over the paper's 8 x 3 grid of start poses (SPEC.md §1), jitted.
+
+Every (object, pose) pair is one env of one batch: B objects x 24 poses. The batch runs until
+every env's episode has ended (the stop and its lift test, the step limit, or an unstable
+state) inside one `lax.while_loop`, so the whole evaluation is one compiled program. Once every
+env has left its policy phase the IBS is skipped (env.core.step), and the tail of lift tests
+costs physics only.
+
+The policy is a function `policy(params, obs, key) -> actions (E, ACTION_DIM)`; `params` is
+any pytree (None for the scripted expert) and is an argument of the compiled program, so new
+parameters do not recompile it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from xhand_mjx.env import poses
+from xhand_mjx.env.core import GraspEnv
+from xhand_mjx.env.lift import DONE
+
+
+@dataclasses.dataclass
+class EvalResult:
+    """Per (object, pose) outcomes, host arrays of shape (B, P)."""
+
+    names: tuple
+    latitude: np.ndarray  # (P,) rad
+    longitude: np.ndarray  # (P,) rad
+    success: np.ndarray  # bool: the lift test succeeded
+    q1: np.ndarray  # Q1 at the stop (0 where the episode did not stop)
+    length: np.ndarray  # decision steps of the policy phase
+    stopped: np.ndarray  # bool: the policy stopped (a lift test ran)
+    truncated: np.ndarray  # bool: the step limit ended it
+    unstable: np.ndarray  # bool: the state went non-finite or exploded (a failure)
+    raised: np.ndarray  # bool: the start pose was raised clear of the scene
+    decision_steps: int  # steps the batch ran
+
+    def per_object(self) -> dict:
+        """name -> {"success": rate, "q1": mean over stopped episodes, "length": mean}."""
+        out = {}
+        for i, name in enumerate(self.names):
+            stopped = self.stopped[i]
+            out[name] = {"success": float(self.success[i].mean()),
+                         "q1": float(self.q1[i][stopped].mean()) if stopped.any() else 0.0,
+                         "length": float(self.length[i].mean())}
+        return out
+
+    def table(self, title: str = "") -> str:
+        """A markdown table like the paper's: success per object, then the mean."""
+        rows = self.per_object()
+        lines = ([f"{title}", ""] if title else []) + [
+            "| object | success | Q1 (stopped) | length | stopped | truncated | unstable | raised |",
+            "|---|---|---|---|---|---|---|---|"]
+        for i, (name, r) in enumerate(rows.items()):
+            lines.append(f"| {name} | {r['success']:.1%} | {r['q1']:.3f} | {r['length']:.0f} "
+                         f"| {int(self.stopped[i].sum())} | {int(self.truncated[i].sum())} "
+                         f"| {int(self.unstable[i].sum())} | {int(self.raised[i].sum())} |")
+        lines.append(f"| **mean** | **{self.success.mean():.1%}** | | {self.length.mean():.0f} | "
+                     f"{int(self.stopped.sum())} | {int(self.truncated.sum())} | {int(self.unstable.sum())} "
+                     f"| {int(self.raised.sum())} |")
+        return "\n".join(lines)
+
+
+def step_budget(env: GraspEnv, n_envs: int) -> int:
+    """Decision steps that surely end every episode: the step limit, the lift test, and the
+    Q1 waits of a batch whose envs all stop at once."""
+    lift = env.config.lift
+    waits = -(-n_envs // min(lift.q1_capacity, n_envs))
+    return env.config.rewards.max_steps + lift.post_steps + waits + 2
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _run(env: GraspEnv, policy, params, library, key, obj, latitude, longitude):
+    k_init, k_loop = jax.random.split(key)
+    state, obs = env.init(library, k_init, obj, latitude, longitude, joint_noise=False)
+    n = obj.shape[0]
+    budget = step_budget(env, n)
+    seen = {"truncated": jnp.zeros(n, bool), "unstable": jnp.zeros(n, bool), "stopped": jnp.zeros(n, bool)}
+
+    def cond(carry):
+        state, _, _, t, _ = carry
+        return jnp.any(state.phase != DONE) & (t < budget)
+
+    def body(carry):
+        state, obs, key, t, seen = carry
+        key, k_act = jax.random.split(key)
+        action = policy(params, obs, k_act)
+        live = state.phase != DONE
+        state, obs, _, flags = env.step(library, state, action)
+        seen = {"truncated": seen["truncated"] | (live & flags["truncated"]),
+                "unstable": seen["unstable"] | (live & flags["unstable"]),
+                "stopped": seen["stopped"] | (live & flags["terminate"])}
+        return state, obs, key, t + 1, seen
+
+    state, _, _, t, seen = jax.lax.while_loop(cond, body, (state, obs, k_loop, jnp.int32(0), seen))
+    return {"success": state.success & ~seen["unstable"], "q1": jnp.where(seen["stopped"], state.q1, 0.0),
+            "length": jnp.where(state.length > 0, state.length, state.steps), "raised": state.raised,
+            "steps": t, **seen}
+
+
+def evaluate(env: GraspEnv, policy, params=None, key=None, objects=None, latitude=None,
+             longitude=None) -> EvalResult:
+    """Run `policy` from every start pose on every object; see the module docstring.
+
+    objects: indices (or names) into the env's library (default all); latitude, longitude:
+    (P,) start poses in radians (default the 8 x 3 grid, `poses.grid_angles`)."""
+    key = jax.random.PRNGKey(0) if key is None else key
+    if objects is None:
+        objects = range(len(env.names))
+    index = np.array([env.names.index(o) if isinstance(o, str) else int(o) for o in objects], np.int32)
+    if latitude is None or longitude is None:
+        latitude, longitude = poses.grid_angles()
+    latitude, longitude = np.asarray(latitude, np.float32), np.asarray(longitude, np.float32)
+    b, p = len(index), len(latitude)
+    obj = jnp.asarray(np.repeat(index, p))
+    out = _run(env, policy, params, env.library, key, obj, jnp.asarray(np.tile(latitude, b)),
+               jnp.asarray(np.tile(longitude, b)))
+    out = {k: np.asarray(v) for k, v in out.items()}
+    shaped = {k: out[k].reshape(b, p) for k in ("success", "q1", "length", "stopped", "truncated",
+                                                 "unstable", "raised")}
+    return EvalResult(names=tuple(env.names[i] for i in index), latitude=latitude, longitude=longitude,
+                      decision_steps=int(out["steps"]), **shaped)

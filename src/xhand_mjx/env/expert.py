@@ -1,0 +1,97 @@
+"""The scripted expert: the warm-up data and the baseline of learning (issue 6).
+
+A fixed definition, the same for every hand because it acts in the hand-agnostic action space
+and reads only its observation:
+
+1. approach: move the wrist along the palm normal (palm frame +x) by `approach` of the
+   translation range per step while the palm is more than `standoff` from the object (twice
+   the least hand distance of the IBS points between palm and object: the IBS lies halfway)
+   and fewer than two components are close to it (m_i >= 3, SPEC.md §5.1). The stand-off
+   leaves the fingers room to close around the object rather than beside it;
+2. close: stand still; every finger's middle keypoint moves along the palm normal and its tip
+   toward a grasp centre, at the full keypoint range per step. The grasp centre is the mean of
+   the object points the IBS sees (each IBS point plus its distance along its direction to the
+   scene, where the nearest scene point is on the object), or `grasp_depth` in front of the
+   palm centre when it sees none;
+3. stop (a_s = +1) once `stop_fingers` fingers (the thumb counts; the palm does not) are
+   close. A hand that closes on nothing
+   keeps closing until the step limit.
+   With two components close the stop always terminates (u < 1); the lift test (env.lift)
+   then closes the fingers the last bit, squeezes and lifts.
+The expert is memoryless: each step's action follows from that step's observation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from xhand_mjx.env.core import ACTION_DIM, FINGER_SLOTS, Obs
+from xhand_mjx.env.rewards import RewardConfig, close_components
+
+
+@dataclasses.dataclass(frozen=True)
+class ExpertConfig:
+    approach: float = 0.2  # of the translation range per step (0.2 x 2.5 cm = 5 mm a step)
+    standoff: float = 0.025  # m between palm and object where the approach ends
+    grasp_depth: float = 0.04  # m in front of the palm centre, where the fingers close to
+    stop_fingers: int = 3  # close fingers that end the closing
+
+
+def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: RewardConfig = RewardConfig()):
+    """Actions (E, ACTION_DIM) in [-1, 1] of the scripted expert for a batch of observations."""
+    close = close_components(obs.ibs.near_object, rewards)  # (E, 6)
+    n_close = jnp.sum(close, axis=-1)
+    approaching = (n_close < rewards.min_close_components) & (palm_gap(obs) > config.standoff)
+    n = n_close.shape[0]
+    # keypoints (E, 12, 3), palm frame relative to the palm centre: rows 2.. are (middle, tip)
+    fingers = obs.keypoints[:, 2:].reshape(n, len(FINGER_SLOTS), 2, 3)
+    present = obs.keypoint_mask[:, 2::2]  # (E, 5)
+    centre = grasp_centre(obs, config.grasp_depth)[:, None]  # (E, 1, 3)
+    toward = centre - fingers[:, :, 1]
+    toward = toward / jnp.maximum(jnp.linalg.norm(toward, axis=-1, keepdims=True), 1e-6)
+    # the middle keypoint curls the finger in; the action moves the tip with the middle one,
+    # so the tip's own part is the difference
+    middle = jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0]), toward.shape)
+    keypoints = jnp.stack([middle, toward - middle], axis=2)
+    keypoints = jnp.clip(keypoints, -1.0, 1.0) * present[:, :, None, None]
+    stop = ~approaching & (jnp.sum(close[:, 1:], axis=-1) >= config.stop_fingers)
+    action = jnp.zeros((n, ACTION_DIM))
+    action = action.at[:, 0].set(jnp.where(approaching, config.approach, 0.0))
+    action = action.at[:, 6:36].set(jnp.where(approaching[:, None], 0.0, keypoints.reshape(n, -1)))
+    return action.at[:, -1].set(jnp.where(stop, 1.0, -1.0))
+
+
+def palm_gap(obs: Obs) -> jax.Array:
+    """(E,) m: twice the least hand distance (feature channel 9) of the IBS points between the
+    palm (slot 0) and the object; inf where the IBS has none."""
+    f = obs.ibs.features
+    between = obs.ibs.valid & (obs.ibs.slot == 0) & (f[..., 12] > 0.5)
+    return 2.0 * jnp.min(jnp.where(between, f[..., 9], jnp.inf), axis=-1)
+
+
+def grasp_centre(obs: Obs, depth: float) -> jax.Array:
+    """(E, 3) palm frame: the mean object point seen by the IBS (feature channels 0-2 position,
+    6-8 direction to the scene, 10 scene distance, 12 on the object), or (depth, 0, 0)."""
+    f = obs.ibs.features
+    on_object = obs.ibs.valid & (f[..., 12] > 0.5)
+    witness = f[..., 0:3] + f[..., 6:9] * f[..., 10:11]
+    count = jnp.sum(on_object, axis=-1, keepdims=True)
+    mean = jnp.sum(jnp.where(on_object[..., None], witness, 0.0), axis=-2) / jnp.maximum(count, 1)
+    return jnp.where(count > 0, mean, jnp.array([depth, 0.0, 0.0]))
+
+
+@functools.lru_cache(maxsize=None)
+def expert_policy(config: ExpertConfig = ExpertConfig(), rewards: RewardConfig = RewardConfig()):
+    """The expert as a policy `(params, obs, key) -> actions` (env.evaluate's form; params and
+    key are unused: it is deterministic). The same configs give the same function, so a
+    compiled evaluation is reused."""
+
+    def policy(params, obs: Obs, key: jax.Array) -> jax.Array:
+        del params, key
+        return scripted_expert(obs, config, rewards)
+
+    return policy

@@ -1,0 +1,246 @@
+"""The lift test inside the batch (env.lift, env.core.step) and the scripted expert, on CPU.
+
+One Shadow env set (a 2 cm cube and the box of test_env_core) serves every test here: its step
+limit is 4 and its Q1 capacity 1, so truncation and the Q1 deferral show within a few steps.
+"""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+from xhand_mjx.env import lift
+from xhand_mjx.env.core import ACTION_DIM, EnvConfig, GraspEnv, Obs
+from xhand_mjx.env.evaluate import evaluate, step_budget
+from xhand_mjx.env.expert import ExpertConfig, expert_policy, scripted_expert
+from xhand_mjx.env.rewards import RewardConfig
+from xhand_mjx.env.scene import DECISION_DT, ObjectBody, compile_scene
+from xhand_mjx.geometry.ibs import Ibs, IbsConfig
+
+from conftest import TABLE1
+from test_env_core import made_object
+
+CFG = EnvConfig(ibs=IbsConfig(n_points=128, max_cells=1024), rewards=RewardConfig(max_steps=4),
+                lift=lift.LiftConfig(q1_capacity=1))
+
+
+@pytest.fixture(scope="module")
+def env(all_hands):
+    objects = [made_object("cube2", trimesh.creation.box((0.02, 0.02, 0.02))),
+               made_object("box", trimesh.creation.box((0.06, 0.04, 0.05)))]
+    return GraspEnv(all_hands["shadow"], objects, CFG)
+
+
+@pytest.fixture(scope="module")
+def step(env):
+    return jax.jit(env.step)
+
+
+@pytest.mark.parametrize("hand_name", list(TABLE1))
+def test_flexion_joints_close_toward_the_palmar_side(all_hands, hand_name):
+    """Forward kinematics (C MuJoCo) as the reference: turning a flexion actuator its closing
+    way moves its finger tip toward the link's palmar side; every finger has >= 2 flexion
+    joints, the thumb's go at 1.2 rad/s, a finger's first two at 0.8 and the rest at 0.6."""
+    hand = all_hands[hand_name]
+    cube = made_object("cube", trimesh.creation.box((0.02, 0.02, 0.02)))
+    m = compile_scene(hand, ObjectBody.from_prepared(cube))
+    table = lift.closing_table(m, hand.sidecar)
+    d = mujoco.MjData(m)
+    rest = m.key("rest").qpos
+    act_of = {int(j): a for a, j in enumerate(m.actuator_trnid[:, 0])}
+    for f in hand.sidecar["fingers"]:
+        flex = [act_of[m.joint(j).id] for j in f["actuated_joints"] if table.flex[act_of[m.joint(j).id]]]
+        assert len(flex) >= 2, (f["type"], flex)
+        speeds = table.speed[flex]
+        if f["type"] == "thumb":
+            np.testing.assert_allclose(speeds, 1.2)
+        else:
+            np.testing.assert_allclose(speeds, [0.8, 0.8] + [0.6] * (len(flex) - 2))
+        tip = m.site(f["tip_site"]).id
+        for a in flex:
+            j = m.actuator_trnid[a, 0]
+            body = m.jnt_bodyid[j]
+            qpos = m.qpos0.copy()
+            for jj in range(m.njnt):  # the hand at rest, object where it was compiled
+                if m.jnt_bodyid[jj] != m.body("object").id and m.jnt_type[jj] != mujoco.mjtJoint.mjJNT_FREE:
+                    qpos[m.jnt_qposadr[jj]] = rest[m.jnt_qposadr[jj]]
+            d.qpos[:] = qpos
+            mujoco.mj_kinematics(m, d)
+            before = d.site_xpos[tip].copy()
+            palmar = d.xmat[body].reshape(3, 3) @ np.asarray(hand.sidecar["palmar_axis"][m.body(body).name])
+            d.qpos[m.jnt_qposadr[j]] += 0.05 * table.sign[a]
+            mujoco.mj_kinematics(m, d)
+            moved = d.site_xpos[tip] - before
+            assert moved @ palmar > 0.8 * np.linalg.norm(moved), (hand_name, m.joint(j).name)
+
+
+def test_contact_maps_of_the_shadow_index(env):
+    """A contact on the index distal link (moved by the coupled j3, whose leader is j2) stops
+    j2, j1 and the abduction j0 of the index and nothing else; its own (contact) joint is j2."""
+    m, t = env.scene.mj_model, env.closing
+    act = {m.actuator(a).name: a for a in range(m.nu)}
+    distal = m.jnt_bodyid[m.joint("index_j3").id]
+    stopped = {m.actuator(a).name for a in np.flatnonzero(t.stops[distal])}
+    assert stopped == {"act_index_j0", "act_index_j1", "act_index_j2"}
+    assert {m.actuator(a).name for a in np.flatnonzero(t.own[distal])} == {"act_index_j2"}
+    assert not t.stops[m.body("palm").id].any()
+    assert t.flex[act["act_index_j1"]] and not t.flex[act["act_index_j0"]]
+
+
+def _hand_at(env, palm, rot, obj: int):
+    """One env's mjx.Data with the hand's palm frame at (palm, rot), fingers at rest."""
+    from mujoco import mjx
+
+    from xhand_mjx.env.scene import env_model
+
+    model = env_model(env.library.model, env.scene.per_object, jnp.int32(obj))
+    qpos = model.qpos0.at[env.obj_qadr:env.obj_qadr + 7].set(env.library.settled_qpos[obj])
+    qpos = env._set_fingers(qpos, jnp.asarray(env.rest_ctrl))
+    qpos, mp, mq = env.place_hand(qpos, jnp.asarray(palm, jnp.float32), jnp.asarray(rot, jnp.float32))
+    data = mjx.make_data(model, impl="jax").replace(qpos=qpos, ctrl=jnp.asarray(env.rest_ctrl), mocap_pos=mp,
+                                                    mocap_quat=mq)
+    return mjx.com_pos(model, mjx.kinematics(model, data))
+
+
+def test_a_touching_finger_stops_and_holds_while_the_others_close(env, step):
+    """The index tip pressed 1 mm into the top of the 2 cm cube, fingers pointing down, one
+    CLOSE step: the index's joints stop (held where they are) and their distal link is a
+    contact joint; every other flexion target moved on at its closing speed."""
+    rot = np.diag([1.0, -1.0, -1.0])  # palm normal +x, thumb -y, fingers down
+    probe = _hand_at(env, np.zeros(3), rot, 0)
+    tip = env.scene.mj_model.site("kp_index_tip").id
+    top = float(env.library.settled_qpos[0, 2]) + 0.01
+    target = np.array([0.0, 0.0, top - 0.001])
+    # the tip site is the centre of the distal capsule's end cap: its surface is a radius lower
+    geom = [g for g in range(env.scene.mj_model.ngeom)
+            if env.scene.mj_model.geom_bodyid[g] == env.scene.mj_model.site_bodyid[tip]][0]
+    radius = float(env.scene.mj_model.geom_size[geom, 0])
+    palm = target - np.asarray(probe.site_xpos[tip]) + np.array([0.0, 0.0, radius])
+    data = jax.tree.map(lambda x: x[None], _hand_at(env, palm, rot, 0))
+    state, _ = env.init(env.library, jax.random.PRNGKey(0), jnp.array([0]), 0.0, 0.0, joint_noise=False)
+    state = state.replace(data=data, phase=jnp.array([lift.CLOSE]), obj_start=data.qpos[:, env.obj_qadr:env.obj_qadr + 3])
+    ctrl0 = np.asarray(data.ctrl[0])
+    state, _, _, flags = step(env.library, state, jnp.zeros((1, ACTION_DIM)))
+    m = env.scene.mj_model
+    name = {m.actuator(a).name: a for a in range(m.nu)}
+    stopped = np.asarray(state.stopped[0])
+    index = [name[f"act_index_j{k}"] for k in (1, 2)]
+    assert stopped[index].all(), stopped
+    assert np.asarray(state.contact_joint[0])[name["act_index_j2"]]
+    others = env.closing.flex & ~np.isin(np.arange(m.nu), index)
+    assert not stopped[others].any()
+    dt = DECISION_DT
+    moved = (np.asarray(state.data.ctrl[0]) - ctrl0) * env.closing.sign
+    lo, hi = env.act_lo, env.act_hi
+    expect = np.minimum(ctrl0 + env.closing.speed * dt, hi) - ctrl0
+    np.testing.assert_allclose(moved[others], np.maximum(expect[others], lo[others] - ctrl0[others]), atol=1e-5)
+    held = np.asarray(state.data.ctrl[0])[index]
+    qpos = np.asarray(state.data.qpos[0])[env.act_qadr[index]]
+    assert np.all(np.abs(held - qpos) < 0.02), (held, qpos)  # held near where they stopped
+    assert not bool(flags["unstable"][0])
+
+
+def test_lift_test_of_an_open_hand_far_away(env, step):
+    """Three envs stop at once with Q1 capacity 1: one Q1 per step, lowest index first, none
+    dropped; then close (0.5 s), squeeze (0.5 s), lift (0.6 m over 1 s) and hold (0.5 s) take
+    their decision steps; the hand, 20 cm from the object, lifts nothing (S = 0) and the
+    terminal reward is 1200 Q1."""
+    state, _ = env.init(env.library, jax.random.PRNGKey(1), jnp.array([0, 1, 0]), jnp.radians(45.0),
+                        jnp.radians(jnp.array([0.0, 90.0, 180.0])), joint_noise=False)
+    state = state.replace(phase=jnp.full(3, lift.WAIT_Q1))
+    lc = env.config.lift
+    zero = jnp.zeros((3, ACTION_DIM))
+    phases, done, terminal = [], [], []
+    mocap0 = np.asarray(state.data.mocap_pos[:, 0])
+    obj0 = np.asarray(state.data.qpos[:, env.obj_qadr:env.obj_qadr + 3])
+    ctrl0 = np.asarray(state.data.ctrl)
+    for k in range(lc.post_steps + 3):
+        state, _, rewards, flags = step(env.library, state, zero)
+        phases.append(np.asarray(state.phase))
+        done.append(np.asarray(flags["lift_done"]))
+        terminal.append(np.asarray(rewards["grasp_terminal"]))
+    phases = np.array(phases)
+    # Q1 deferral: env 0 measured at step 1, env 1 at step 2, env 2 at step 3
+    np.testing.assert_array_equal(phases[0], [lift.CLOSE, lift.WAIT_Q1, lift.WAIT_Q1])
+    np.testing.assert_array_equal(phases[1], [lift.CLOSE, lift.CLOSE, lift.WAIT_Q1])
+    np.testing.assert_array_equal(phases[2], [lift.CLOSE, lift.CLOSE, lift.CLOSE])
+    n = {p: lc.steps(s) for p, s in ((lift.CLOSE, lc.close_seconds), (lift.SQUEEZE, lc.squeeze_seconds),
+                                      (lift.LIFT, lc.lift_seconds), (lift.HOLD, lc.hold_seconds))}
+    for e in range(3):
+        for p, steps in n.items():
+            assert int(np.sum(phases[:, e] == p)) == steps, (e, p)
+    done = np.array(done)
+    assert done.sum(axis=0).tolist() == [1, 1, 1]
+    assert np.all(np.asarray(state.phase) == lift.DONE)
+    np.testing.assert_allclose(np.asarray(state.data.mocap_pos[:, 0]) - mocap0, [[0, 0, lc.lift_height]] * 3,
+                               atol=1e-5)
+    assert not np.asarray(state.success).any()
+    np.testing.assert_allclose(np.asarray(state.data.qpos[:, env.obj_qadr:env.obj_qadr + 3]), obj0, atol=0.005)
+    q1 = np.asarray(state.q1)
+    assert np.all(np.isfinite(q1)) and np.all(q1 >= 0)
+    np.testing.assert_allclose(np.array(terminal).sum(axis=0), 1200.0 * q1, rtol=1e-6)
+    # nothing touched: the flexion targets closed by speed x 0.5 s (clipped to their range)
+    closed = (np.asarray(state.data.ctrl) - ctrl0) * env.closing.sign
+    want = np.clip(ctrl0 + env.closing.sign * env.closing.speed * n[lift.CLOSE] * DECISION_DT, env.act_lo,
+                   env.act_hi) - ctrl0
+    np.testing.assert_allclose(closed, want * env.closing.sign, atol=1e-4)
+
+
+def test_a_hand_that_never_stops_times_out(env, step):
+    state, _ = env.init(env.library, jax.random.PRNGKey(2), jnp.array([1, 1]), jnp.radians(45.0),
+                        jnp.radians(jnp.array([0.0, 180.0])), joint_noise=False)
+    never = jnp.zeros((2, ACTION_DIM)).at[:, -1].set(-1.0)
+    for k in range(env.config.rewards.max_steps):
+        state, _, rewards, flags = step(env.library, state, never)
+        last = k == env.config.rewards.max_steps - 1
+        assert np.all(np.asarray(flags["truncated"]) == last)
+        assert not np.asarray(flags["terminate"]).any() and not np.asarray(flags["lift_done"]).any()
+        np.testing.assert_allclose(np.asarray(rewards["grasp_step"]), -3.0 + 0.25)
+    assert np.all(np.asarray(state.phase) == lift.DONE)
+    np.testing.assert_array_equal(np.asarray(state.length), env.config.rewards.max_steps)
+
+
+def _obs(near, gap_hand_dist, n=1):
+    """An Obs with given per-component counts m_i and one IBS point between palm and object at
+    hand distance `gap_hand_dist`, keypoints of an open hand (fingers along +z)."""
+    f = jnp.zeros((n, 4, 18)).at[:, 0, 9].set(gap_hand_dist).at[:, 0, 12].set(1.0)
+    f = f.at[:, 0, 0].set(0.03).at[:, 0, 6].set(1.0).at[:, 0, 10].set(gap_hand_dist)
+    ibs = Ibs(features=f, points=jnp.zeros((n, 4, 3)), valid=jnp.zeros((n, 4), bool).at[:, 0].set(True),
+              slot=jnp.zeros((n, 4), jnp.int32), near_object=jnp.asarray(near, jnp.int32).reshape(n, 6),
+              penetrating=jnp.zeros((n, 6), jnp.int32), n_cells=jnp.zeros(n, jnp.int32),
+              n_projected=jnp.zeros(n, jnp.int32))
+    kp = jnp.zeros((n, 12, 3)).at[:, 2:, 2].set(jnp.tile(jnp.array([0.06, 0.1]), 5))
+    return Obs(ibs=ibs, keypoints=kp, keypoint_mask=jnp.ones((n, 12), bool).at[:, 2:4].set(False),
+               joints=jnp.zeros((n, 18)), up=jnp.zeros((n, 3)))
+
+
+def test_scripted_expert_approaches_closes_and_stops():
+    cfg = ExpertConfig()
+    far = scripted_expert(_obs([0] * 6, 0.05))
+    assert float(far[0, 0]) == pytest.approx(cfg.approach) and float(far[0, -1]) == -1.0
+    assert np.all(np.asarray(far[0, 6:36]) == 0)
+    near = scripted_expert(_obs([10, 0, 0, 0, 0, 0], 0.01))  # palm 2 cm off: close the fingers
+    a = np.asarray(near[0])
+    assert a[0] == 0 and a[-1] == -1.0
+    kp = a[6:36].reshape(5, 2, 3)
+    assert np.all(kp[0] == 0)  # the absent pinky asks for nothing
+    assert np.all(kp[1:, 0, 0] > 0.9)  # middle keypoints along the palm normal
+    tip = kp[1:, 0] + kp[1:, 1]  # the tip moves toward the object points (x 0.03 + 0.01 ahead)
+    assert np.all(tip[:, 2] < 0) and np.all(tip[:, 0] < 1.0)
+    stop = scripted_expert(_obs([10, 0, 4, 3, 0, 5], 0.01))  # three fingers close
+    assert float(stop[0, -1]) == 1.0
+
+
+def test_evaluate_runs_every_pose_to_its_end(env):
+    """The expert on two objects x two poses with a 4-step limit: every episode ends (stopped
+    or truncated) within the step budget; the table lists each object."""
+    res = evaluate(env, expert_policy(), None, jax.random.PRNGKey(0), latitude=np.radians([45.0, 89.1]),
+                   longitude=np.radians([0.0, 90.0]))
+    assert res.success.shape == (2, 2)
+    assert np.all(res.stopped | res.truncated | res.unstable)
+    assert res.decision_steps <= step_budget(env, 4)
+    assert not res.success[~res.stopped].any()
+    table = res.table()
+    assert "cube2" in table and "box" in table and "mean" in table
