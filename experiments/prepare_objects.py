@@ -23,6 +23,7 @@ import argparse
 import dataclasses
 import datetime
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -117,7 +118,7 @@ def main() -> int:
         meshes, skipped = load_folder(folder, keep=YCB_KEEP if folder.name == "ycb" else ())
         label = folder.name
     out = args.out or REPO / "experiments" / "results" / f"objects_{label}.md"
-    rows = []
+    rows, n_failed = [], 0
     for mesh in meshes:  # one at a time, the report rewritten after each: a long run keeps its work
         own = settings
         if mesh.name in ceilings:
@@ -125,6 +126,7 @@ def main() -> int:
                                                                               max_hulls=ceilings[mesh.name]))
         done, failed = prepare_loaded([mesh], own, progress=False)
         skipped += failed
+        n_failed += len(failed)
         for o in done:
             valid = o.hulls.valid
             rows.append({"name": o.name, "hulls": int(valid.sum()), "max_vertices": int(o.hulls.counts[valid].max()),
@@ -132,8 +134,10 @@ def main() -> int:
                          "cached": o.from_cache,
                          "prepare_s_first": o.seconds})
             print(f"{o.name}: {rows[-1]}", flush=True)
-        write_report(out, label, args, settings, rows, skipped, done=len(rows) + len(failed), total=len(meshes),
+        write_report(out, label, args, settings, rows, skipped, done=len(rows) + n_failed, total=len(meshes),
                      ceilings=ceilings)
+    if not meshes:
+        write_report(out, label, args, settings, rows, skipped, done=0, total=0, ceilings=ceilings)
     print(out.read_text())
     return 0
 
@@ -149,7 +153,8 @@ def write_report(out: Path, label: str, args, settings, rows: list[dict], skippe
         f"- date: {datetime.date.today()}, command: `python experiments/prepare_objects.py --set {args.set}`",
         (f"- settings: {settings.decompose.coacd_hulls} CoACD parts, split further where they do not fit up to "
         f"max_hulls {args.max_hulls}; max_vertices {args.max_vertices}, SDF {args.sdf_resolution} "
-        f"samples on the longest side, margin 2 cm; jax {jax.__version__} on {jax.devices()[0].device_kind}"
+        f"samples on the longest side, margin 2 cm; jax {jax.__version__} on {jax.devices()[0].device_kind}, "
+        f"{os.cpu_count()} CPU cores (times: wall clock, with whatever else the machine ran)"
         + ("; max_hulls for single objects (YCB_MAX_HULLS in the script says why): "
            + ", ".join(f"{k} {v}" for k, v in ceilings.items()) if ceilings else "")),
         f"- hull fit within [0.9, 1.15] x volume and >= 99% of the surface within 2 mm: {len(ok_fit)} of {len(rows)}"
