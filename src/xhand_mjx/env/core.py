@@ -41,6 +41,7 @@ from xhand_mjx.env.lift import (
     WAIT_Q1,
     LiftConfig,
     closing_table,
+    lift_rise,
     touching_bodies,
 )
 from xhand_mjx.env.rewards import (
@@ -218,7 +219,9 @@ class GraspEnv:
         self.palm_body = m.body(side["palm_frame_body"]).id
         self.palm_site = m.site("kp_palm_centre").id
         self.root_rest = np.array(m.qpos0[self.hand_qadr:self.hand_qadr + 7])  # root pose in the palm frame
-        self.act_lo, self.act_hi = (np.asarray(x, np.float32) for x in m.actuator_ctrlrange.T)
+        # the joint range (the policy's targets); the actuators take `target_margin` more
+        margin = config.physics.target_margin
+        self.act_lo, self.act_hi = (np.asarray(x, np.float32) for x in (m.actuator_ctrlrange.T + [[margin], [-margin]]))
         self.act_qadr = np.asarray(m.jnt_qposadr[m.actuator_trnid[:, 0]], np.int32)
         self.rest_ctrl = np.asarray(self._rest_ctrl(m), np.float32)
         self.act_to_dof, self.act_to_qpos = self._coupling_maps(m)
@@ -248,7 +251,9 @@ class GraspEnv:
     def _rest_ctrl(self, m: mujoco.MjModel) -> np.ndarray:
         key = m.key("rest").id
         qpos = m.key_qpos[key]
-        return np.clip([qpos[m.jnt_qposadr[j]] for j in m.actuator_trnid[:, 0]], *m.actuator_ctrlrange.T)
+        margin = self.config.physics.target_margin
+        lo, hi = m.actuator_ctrlrange.T + [[margin], [-margin]]
+        return np.clip([qpos[m.jnt_qposadr[j]] for j in m.actuator_trnid[:, 0]], lo, hi)
 
     def _coupling_maps(self, m: mujoco.MjModel):
         """(nv, nu) joint velocities per unit actuator change, and (nq, nu) the same for qpos
@@ -406,13 +411,16 @@ class GraspEnv:
         data, parts, _, _ = self.advance(library, obj, data, action, jnp.int32(REACH), no, no)
         return data, parts
 
-    def advance(self, library: Library, obj: jax.Array, data, action: jax.Array, phase, stopped, contact_joint):
+    def advance(self, library: Library, obj: jax.Array, data, action: jax.Array, phase, stopped, contact_joint,
+                phase_steps=0):
         """One decision step of one env in any phase (env.lift): the physics substeps under the
         phase's control law. REACH: the policy's action (wrist target interpolated, finger
         targets from the adapter). CLOSE: unstopped flexion targets move at their closing
         velocity; a link touching the object stops its own and its ancestors' joints, held
-        where they are. SQUEEZE: the contact joints move on at squeeze_factor x. LIFT: the
-        wrist target rises. Other phases hold still. Returns (data, action parts, stopped,
+        where they are. SQUEEZE: the contact joints move on at squeeze_factor x, their targets
+        up to `target_margin` past the joint range. LIFT: the wrist target rises on a smooth
+        profile (`lift.lift_rise`; `phase_steps` is the step within the phase). Other phases
+        hold still. Returns (data, action parts, stopped,
         contact_joint)."""
         model = env_model(library.model, self.scene.per_object, obj)
         parts = self.split_action(action)
@@ -421,13 +429,16 @@ class GraspEnv:
         target = jnp.clip(data.ctrl + self.ik_adapter(model, data, parts["keypoints"]), self.act_lo, self.act_hi)
         ctrl0 = jnp.where(reach, target, data.ctrl)
         p0, r0 = data.mocap_pos[0], quat_to_mat(data.mocap_quat[0])
-        rise = jnp.array([0.0, 0.0, cfg.lift_height / cfg.steps(cfg.lift_seconds)])
+        rise = jnp.array([0.0, 0.0, 1.0]) * lift_rise(cfg, phase_steps)
         p1 = jnp.where(reach, p0 + r0 @ parts["translation"], jnp.where(phase == LIFT, p0 + rise, p0))
         rotation = jnp.where(reach, parts["rotation"], 0.0)
         n, dt = self.config.physics.substeps, self.config.physics.timestep
         velocity = jnp.asarray(table.velocity()) * dt  # target change per substep
         flex = jnp.asarray(table.flex)
         joints = jnp.asarray(self.act_qadr)
+        margin = self.config.physics.target_margin  # squeezing targets may pass the joint range
+        lo = jnp.where(squeezing, self.act_lo - margin, self.act_lo)
+        hi = jnp.where(squeezing, self.act_hi + margin, self.act_hi)
 
         def substep(k, carry):
             d, stopped, contact_joint = carry
@@ -435,7 +446,7 @@ class GraspEnv:
             quat = mat_to_quat(r0 @ rotvec_to_mat(frac * rotation))
             moving = (closing & flex & ~stopped) | (squeezing & contact_joint)
             rate = jnp.where(squeezing, cfg.squeeze_factor, 1.0) * velocity
-            ctrl = jnp.clip(jnp.where(moving, d.ctrl + rate, d.ctrl), self.act_lo, self.act_hi)
+            ctrl = jnp.clip(jnp.where(moving, d.ctrl + rate, d.ctrl), lo, hi)
             d = mjx.step(model, d.replace(ctrl=ctrl, mocap_pos=(p0 + frac * (p1 - p0))[None], mocap_quat=quat[None]))
             touch = touching_bodies(table, d, cfg.contact_distance).astype(jnp.float32)
             newly = closing & flex & ~stopped & ((touch @ jnp.asarray(table.stops, jnp.float32)) > 0)
@@ -515,13 +526,13 @@ class GraspEnv:
         start = state.phase
         reaching = start == REACH
 
-        def advance(obj, data, phase, stopped, contact_joint, action):
+        def advance(obj, data, phase, since, stopped, contact_joint, action):
             data, parts, stopped, contact_joint = self.advance(library, obj, data, action, phase, stopped,
-                                                               contact_joint)
+                                                               contact_joint, since)
             return data, parts["stop"], stopped, contact_joint
 
-        data, stop, stopped, contact_joint = jax.vmap(advance)(state.obj, state.data, start, state.stopped,
-                                                               state.contact_joint, action)
+        data, stop, stopped, contact_joint = jax.vmap(advance)(state.obj, state.data, start, state.phase_steps,
+                                                               state.stopped, state.contact_joint, action)
         keys = jax.vmap(lambda k: jax.random.split(k, 3))(state.key)
         observe = jax.vmap(self.observe, in_axes=(None, 0, 0, 0))
         # envs all in their lift tests (the tail of an evaluation) skip the IBS

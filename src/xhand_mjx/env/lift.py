@@ -14,7 +14,10 @@ test costs the batch nothing extra and stalls no one. Its phases, one per decisi
            Ends after `close_seconds` (0.5 s) or when every flexion joint has stopped.
   SQUEEZE  only the contact joints move on, at `squeeze_factor` (2) x their speed, for 0.5 s:
            position targets past the blocked joint make the squeezing force.
-  LIFT     the wrist target rises `lift_height` (0.6 m) at constant speed over `lift_seconds`.
+  LIFT     the wrist target rises `lift_height` (0.6 m) over `lift_seconds` (1 s) on a smoothstep
+           profile (3u^2 - 2u^3: peak 0.9 m/s, at most 3.6 m/s^2). A constant 0.6 m/s that
+           stops dead at the top threw a held cylinder out of a Shadow grasp in a C MuJoCo
+           trial; the smooth stop did not.
   HOLD     the hand holds `hold_seconds`; then S = 1 when the object's centre rose more than
            `success_rise` (0.2 m) since the lift began (the original waits for the object to
            come to rest, up to 2 s; a fixed hold keeps every env's test the same length).
@@ -56,7 +59,8 @@ class LiftConfig:
     finger_speed: tuple = (0.8, 0.8, 0.6)  # rad/s, proximal, middle, distal (and beyond) flexion
     thumb_speed: float = 1.2  # rad/s, every thumb flexion joint
     squeeze_factor: float = 2.0
-    contact_distance: float = 1e-3  # m, a hand link this near the object touches it
+    contact_distance: float = 0.0  # m, a hand link this near the object touches it (0: in contact;
+    # a positive value stops fingers short of the surface, where they press on nothing)
     q1_capacity: int = 256  # envs whose Q1 is computed per step (the rest wait a step)
     q1_mode: str = "fast"  # geometry.q1 mode; "fast" is what the reward weight was set for
 
@@ -145,6 +149,16 @@ def closing_table(m: mujoco.MjModel, sidecar: dict, config: LiftConfig = LiftCon
     return ClosingTable(flex=flex, sign=sign, speed=speed, stops=stops, own=own,
                         geom_body=np.asarray(m.geom_bodyid, np.int32),
                         object_geom=np.asarray(m.geom_bodyid == obj))
+
+
+def lift_rise(config: LiftConfig, step) -> jax.Array:
+    """Height (m) the wrist target gains during decision step `step` of the LIFT phase: the
+    smoothstep profile h (3u^2 - 2u^3) at u = (step + 1) / n minus its value at step / n."""
+    n = config.steps(config.lift_seconds)
+    smooth = lambda u: 3.0 * u * u - 2.0 * u * u * u
+    u0 = jnp.clip(jnp.asarray(step, jnp.float32) / n, 0.0, 1.0)
+    u1 = jnp.clip((jnp.asarray(step, jnp.float32) + 1.0) / n, 0.0, 1.0)
+    return config.lift_height * (smooth(u1) - smooth(u0))
 
 
 def touching_bodies(table: ClosingTable, data, distance: float) -> jax.Array:

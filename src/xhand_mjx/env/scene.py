@@ -57,6 +57,10 @@ class PhysicsConfig:
     max_geom_pairs: per collision group (one group per pair of geom types and mesh), keep only
       the nearest pairs by bounding spheres (MJX's broad phase); -1 keeps all.
     max_contact_points: cap on contacts per condim group (the most penetrating kept); -1 off.
+    target_margin: rad; the finger actuators accept position targets this far past their
+      joint's range, so that a joint blocked by the object (or at its limit) presses with kp x
+      the overshoot when the lift test squeezes (env.lift); the policy's targets stay within
+      the joint range (env.core clips them there).
     """
 
     substeps: int = 9
@@ -64,6 +68,7 @@ class PhysicsConfig:
     ls_iterations: int = 8
     max_geom_pairs: int = -1
     max_contact_points: int = -1
+    target_margin: float = 0.5
 
     @property
     def timestep(self) -> float:
@@ -115,6 +120,8 @@ def _scene_spec(hand: Hand, obj: ObjectBody, physics: PhysicsConfig) -> mujoco.M
                         ("max_contact_points", physics.max_contact_points)):
         if value > -1:
             spec.add_numeric(name=name, data=[float(value)])
+    for act in spec.actuators:
+        act.ctrlrange = [act.ctrlrange[0] - physics.target_margin, act.ctrlrange[1] + physics.target_margin]
     spec.worldbody.add_geom(name=FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
                             contype=FLOOR_CONTYPE, conaffinity=FLOOR_CONAFFINITY,
                             friction=[1.0, 0.005, 0.0001])
