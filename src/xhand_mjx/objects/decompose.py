@@ -195,6 +195,14 @@ def fit_ok(fit: dict, margin: float = 0.0, coverage_margin: float = 0.0) -> bool
             and fit["coverage_2mm"] >= 0.99 + coverage_margin)
 
 
+# The fit that decompose asks of its own checks (50,000 box points, 5,000 surface points), so that
+# the fit holds on other samples too: YCB's hammer fills 13% of its box, so the union's volume has
+# ~1.2% standard error on 50,000 points (0.6% on the report's 200,000); 5,000 surface points:
+# 0.14%. Without the margins on the first check, CoACD's 5 hulls of the hammer were kept untrimmed
+# at 1.141 x its volume; trimmed, they are at 1.038 (experiments/results/objects_ycb.md).
+_CHECK_MARGINS = {"margin": 0.02, "coverage_margin": 0.003}
+
+
 def _final_hull(points: np.ndarray, max_vertices: int) -> np.ndarray:
     return match_volume(reduce_hull(points, max_vertices), points)
 
@@ -218,7 +226,7 @@ def decompose(
     parts = [p for p in parts[: settings.max_hulls] if _hull_volume(p) > 0]
     hulls = [_final_hull(p, settings.max_vertices) for p in parts]
     fit = hull_fit(mesh, hulls, samples=50_000, surface_samples=5_000)
-    if not fit_ok(fit):
+    if not fit_ok(fit, **_CHECK_MARGINS):
         solid = SolidSamples(mesh, distance, seed=settings.seed)
         checked = {}  # the last checked parts' hulls and fit, reused when refine stops there
 
@@ -231,8 +239,7 @@ def decompose(
             final = trim_covering(final, solid, settings.max_vertices, mesh, trimmed=trimmed)
             checked.update(n=len(parts), hulls=final,
                            fit=hull_fit(mesh, final, samples=50_000, surface_samples=5_000))
-            # the margins absorb Monte-Carlo noise (5,000 surface points: 0.14% standard error)
-            return fit_ok(checked["fit"], margin=0.02, coverage_margin=0.003)
+            return fit_ok(checked["fit"], **_CHECK_MARGINS)
 
         if not good_enough(parts, always=True) and len(parts) < settings.max_hulls:
             refined = refine(mesh, parts, settings.max_hulls, solid, seed=settings.seed,
@@ -247,8 +254,10 @@ def decompose(
 
 
 def _fit_score(fit: dict) -> tuple:
-    """Orders fits: passing first, then covering the surface, then the volume ratio nearest 1."""
-    return (fit_ok(fit), fit["coverage_2mm"] >= 0.99, -abs(np.log(fit["volume_ratio"])), fit["coverage_2mm"])
+    """Orders fits: passing with the margins first, then passing, then covering the surface, then
+    the volume ratio nearest 1."""
+    return (fit_ok(fit, **_CHECK_MARGINS), fit_ok(fit), fit["coverage_2mm"] >= 0.99,
+            -abs(np.log(fit["volume_ratio"])), fit["coverage_2mm"])
 
 
 class SolidSamples:

@@ -23,9 +23,9 @@ from xhand_mjx.objects.decompose import DecomposeSettings, Hulls, decompose, hul
 from xhand_mjx.objects.meshio import LoadedMesh, MeshError, Skipped, load_folder, load_mesh
 from xhand_mjx.objects.sdf import SdfGrid, build_sdf, make_grid, sdf_distance
 
-CACHE_VERSION = 6  # 2: hulls scaled to their part volume; 3: threshold retries; 4: one retry;
+CACHE_VERSION = 7  # 2: hulls scaled to their part volume; 3: threshold retries; 4: one retry;
 # 5: no retry, refinement up to 64 hulls of 64 vertices; 6: exact inside labels, facet trimming,
-# splits chosen by the phantom they remove
+# splits chosen by the phantom they remove; 7: CoACD's hulls kept only if they fit with margins
 BUILTIN_DIR = Path(__file__).resolve().parents[3] / "objects"
 # The paper's rule for every object (SPEC.md §5.6): 0.1 kg, lateral friction 1.0.
 DEFAULT_MASS = 0.1
