@@ -102,3 +102,15 @@ def test_objects_prepare_folder_and_show(tmp_path):
     assert Image.open(png).size[0] > 600
     r = run("objects", "show", "no_such_object", "--out", png)
     assert r.returncode == 2 and "unknown object" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_env_show_draws_hand_object_and_ibs(tmp_path):
+    png = tmp_path / "env.png"
+    out = xhand("env", "show", "--hand", "allegro", "--object", "box_7x7x3", "--latitude", 45, "--out", png).stdout
+    assert "IBS points" in out and "near-object counts" in out
+    image = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    assert image.shape == (400, 800, 3)
+    orange = (image[..., 0] > 150) & (image[..., 1] > 80) & (image[..., 1] < 170) & (image[..., 2] < 110)
+    assert orange.sum() > 200, "the object is drawn"
+    bad = xhand("env", "show", "--object", "no_such_thing", "--out", png, check=False)
+    assert bad.returncode == 2 and "unknown object" in bad.stderr

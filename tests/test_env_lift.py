@@ -1,7 +1,8 @@
 """The lift test inside the batch (env.lift, env.core.step) and the scripted expert, on CPU.
 
 One Shadow env set (a 2 cm cube and the box of test_env_core) serves every test here: its step
-limit is 4 and its Q1 capacity 1, so truncation and the Q1 deferral show within a few steps.
+limit is 4, its Q1 capacity 1 and its lift test phases short (3 + 3 + 6 + 3 decision steps), so
+truncation, the Q1 deferral and a whole lift test show within a few steps.
 """
 
 import jax
@@ -22,8 +23,10 @@ from xhand_mjx.geometry.ibs import Ibs, IbsConfig
 from conftest import TABLE1
 from test_env_core import made_object
 
+E = 3  # envs in every batch here: one compile of init and step serves all tests
 CFG = EnvConfig(ibs=IbsConfig(n_points=128, max_cells=1024), rewards=RewardConfig(max_steps=4),
-                lift=lift.LiftConfig(q1_capacity=1))
+                lift=lift.LiftConfig(q1_capacity=1, close_seconds=0.125, squeeze_seconds=0.125, lift_seconds=0.25,
+                                     hold_seconds=0.125))
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +38,15 @@ def env(all_hands):
 
 @pytest.fixture(scope="module")
 def step(env):
-    return jax.jit(env.step)
+    return env.jit_step
+
+
+@pytest.fixture(scope="module")
+def init(env):
+    """The env's compiled init, always called with (E,) latitudes and longitudes (one compile)."""
+    return lambda lib, key, obj, lat, lon, joint_noise: env.jit_init(
+        lib, key, obj, jnp.broadcast_to(jnp.asarray(lat, jnp.float32), (E,)),
+        jnp.broadcast_to(jnp.asarray(lon, jnp.float32), (E,)), joint_noise=joint_noise)
 
 
 @pytest.mark.parametrize("hand_name", list(TABLE1))
@@ -104,7 +115,7 @@ def _hand_at(env, palm, rot, obj: int):
     return mjx.com_pos(model, mjx.kinematics(model, data))
 
 
-def test_a_touching_finger_stops_and_holds_while_the_others_close(env, step):
+def test_a_touching_finger_stops_and_holds_while_the_others_close(env, step, init):
     """The index tip pressed 1 mm into the top of the 2 cm cube, fingers pointing down, one
     CLOSE step: the index's joints stop (held where they are) and their distal link is a
     contact joint; every other flexion target moved on at its closing speed."""
@@ -118,11 +129,11 @@ def test_a_touching_finger_stops_and_holds_while_the_others_close(env, step):
             if env.scene.mj_model.geom_bodyid[g] == env.scene.mj_model.site_bodyid[tip]][0]
     radius = float(env.scene.mj_model.geom_size[geom, 0])
     palm = target - np.asarray(probe.site_xpos[tip]) + np.array([0.0, 0.0, radius])
-    data = jax.tree.map(lambda x: x[None], _hand_at(env, palm, rot, 0))
-    state, _ = env.init(env.library, jax.random.PRNGKey(0), jnp.array([0]), 0.0, 0.0, joint_noise=False)
-    state = state.replace(data=data, phase=jnp.array([lift.CLOSE]), obj_start=data.qpos[:, env.obj_qadr:env.obj_qadr + 3])
+    data = jax.tree.map(lambda x: jnp.stack([x] * E), _hand_at(env, palm, rot, 0))  # E copies
+    state, _ = init(env.library, jax.random.PRNGKey(0), jnp.zeros(E, jnp.int32), 0.0, 0.0, joint_noise=False)
+    state = state.replace(data=data, phase=jnp.full(E, lift.CLOSE), obj_start=data.qpos[:, env.obj_qadr:env.obj_qadr + 3])
     ctrl0 = np.asarray(data.ctrl[0])
-    state, _, _, flags = step(env.library, state, jnp.zeros((1, ACTION_DIM)))
+    state, _, _, flags = step(env.library, state, jnp.zeros((E, ACTION_DIM)))
     m = env.scene.mj_model
     name = {m.actuator(a).name: a for a in range(m.nu)}
     stopped = np.asarray(state.stopped[0])
@@ -142,12 +153,11 @@ def test_a_touching_finger_stops_and_holds_while_the_others_close(env, step):
     assert not bool(flags["unstable"][0])
 
 
-def test_lift_test_of_an_open_hand_far_away(env, step):
+def test_lift_test_of_an_open_hand_far_away(env, step, init):
     """Three envs stop at once with Q1 capacity 1: one Q1 per step, lowest index first, none
-    dropped; then close (0.5 s), squeeze (0.5 s), lift (0.6 m over 1 s) and hold (0.5 s) take
-    their decision steps; the hand, 20 cm from the object, lifts nothing (S = 0) and the
+    dropped; then close, squeeze, lift (0.6 m) and hold take their decision steps; the hand, 20 cm from the object, lifts nothing (S = 0) and the
     terminal reward is 1200 Q1."""
-    state, _ = env.init(env.library, jax.random.PRNGKey(1), jnp.array([0, 1, 0]), jnp.radians(45.0),
+    state, _ = init(env.library, jax.random.PRNGKey(1), jnp.array([0, 1, 0]), jnp.radians(45.0),
                         jnp.radians(jnp.array([0.0, 90.0, 180.0])), joint_noise=False)
     state = state.replace(phase=jnp.full(3, lift.WAIT_Q1))
     lc = env.config.lift
@@ -188,10 +198,10 @@ def test_lift_test_of_an_open_hand_far_away(env, step):
     np.testing.assert_allclose(closed, want * env.closing.sign, atol=1e-4)
 
 
-def test_a_hand_that_never_stops_times_out(env, step):
-    state, _ = env.init(env.library, jax.random.PRNGKey(2), jnp.array([1, 1]), jnp.radians(45.0),
-                        jnp.radians(jnp.array([0.0, 180.0])), joint_noise=False)
-    never = jnp.zeros((2, ACTION_DIM)).at[:, -1].set(-1.0)
+def test_a_hand_that_never_stops_times_out(env, step, init):
+    state, _ = init(env.library, jax.random.PRNGKey(2), jnp.array([1, 1, 0]), jnp.radians(45.0),
+                        jnp.radians(jnp.array([0.0, 180.0, 90.0])), joint_noise=False)
+    never = jnp.zeros((E, ACTION_DIM)).at[:, -1].set(-1.0)
     for k in range(env.config.rewards.max_steps):
         state, _, rewards, flags = step(env.library, state, never)
         last = k == env.config.rewards.max_steps - 1
@@ -234,13 +244,14 @@ def test_scripted_expert_approaches_closes_and_stops():
 
 
 def test_evaluate_runs_every_pose_to_its_end(env):
-    """The expert on two objects x two poses with a 4-step limit: every episode ends (stopped
-    or truncated) within the step budget; the table lists each object."""
-    res = evaluate(env, expert_policy(), None, jax.random.PRNGKey(0), latitude=np.radians([45.0, 89.1]),
-                   longitude=np.radians([0.0, 90.0]))
-    assert res.success.shape == (2, 2)
+    """The expert on one object x three poses (E envs: the compiled step of the other tests)
+    with a 4-step limit: every episode ends (stopped or truncated) within the step budget, the
+    loop stops when they have; the table lists the object."""
+    res = evaluate(env, expert_policy(), None, jax.random.PRNGKey(0), objects=["box"],
+                   latitude=np.radians([45.0, 89.1, 0.0]), longitude=np.radians([0.0, 90.0, 180.0]))
+    assert res.success.shape == (1, E)
     assert np.all(res.stopped | res.truncated | res.unstable)
-    assert res.decision_steps <= step_budget(env, 4)
+    assert res.decision_steps <= step_budget(env, E)
     assert not res.success[~res.stopped].any()
     table = res.table()
-    assert "cube2" in table and "box" in table and "mean" in table
+    assert "box" in table and "mean" in table

@@ -242,6 +242,10 @@ class GraspEnv:
         surface = np.stack([trimesh.sample.sample_surface(trimesh.Trimesh(v, f, process=False),
                                                           config.surface_samples, seed=k)[0]
                             for k, (v, f) in enumerate(meshes)])
+        # the compiled init and step every caller shares (evaluation, training, tests): one
+        # compile per batch size
+        self.jit_init = jax.jit(self.init, static_argnames=("joint_noise",))
+        self.jit_step = jax.jit(self.step)
         self.library = Library(model=self.scene.model, sdf=grid_library(grids),
                                settled_qpos=jnp.asarray(self._settle(bodies), jnp.float32),
                                surface=jnp.asarray(surface, jnp.float32))

@@ -1,13 +1,14 @@
-"""Batch evaluation over the paper's 8 x 3 grid of start poses (SPEC.md §1), jitted.
+"""Batch evaluation over the paper's 8 x 3 grid of start poses (SPEC.md §1).
 
-Every (object, pose) pair is one env of one batch: B objects x 24 poses. The batch runs until
-every env's episode has ended (the stop and its lift test, the step limit, or an unstable
-state) inside one `lax.while_loop`, so the whole evaluation is one compiled program. Once every
-env has left its policy phase the IBS is skipped (env.core.step), and the tail of lift tests
-costs physics only.
+Every (object, pose) pair is one env of one batch: B objects x 24 poses. Each decision step is
+the env's own compiled step (`GraspEnv.jit_step`, shared with training and the tests: one
+compile per env and batch size) after the jitted policy; the loop ends as soon as every env's
+episode has ended (the stop and its lift test, the step limit, or an unstable state). Once
+every env has left its policy phase the IBS is skipped (env.core.step), and the tail of lift
+tests costs physics only.
 
 The policy is a function `policy(params, obs, key) -> actions (E, ACTION_DIM)`; `params` is
-any pytree (None for the scripted expert) and is an argument of the compiled program, so new
+any pytree (None for the scripted expert), an argument of the compiled policy, so new
 parameters do not recompile it.
 """
 
@@ -75,37 +76,47 @@ def step_budget(env: GraspEnv, n_envs: int) -> int:
     return env.config.rewards.max_steps + lift.post_steps + waits + 2
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _run(env: GraspEnv, policy, params, library, key, obj, latitude, longitude):
-    k_init, k_loop = jax.random.split(key)
-    state, obs = env.init(library, k_init, obj, latitude, longitude, joint_noise=False)
+@jax.jit
+def _track(seen: dict, live: jax.Array, flags: dict) -> dict:
+    """Outcomes seen so far, per env; `live`: the env's episode had not ended before the step."""
+    return {"truncated": seen["truncated"] | (live & flags["truncated"]),
+            "unstable": seen["unstable"] | (live & flags["unstable"]),
+            "stopped": seen["stopped"] | (live & flags["terminate"])}
+
+
+@functools.lru_cache(maxsize=None)
+def _jit_policy(policy):
+    return jax.jit(policy)
+
+
+def _run(env: GraspEnv, policy, params, key, obj, latitude, longitude, progress: bool):
+    k_init, key = jax.random.split(key)
+    library = env.library
+    state, obs = env.jit_init(library, k_init, obj, latitude, longitude, joint_noise=False)
     n = obj.shape[0]
+    seen = {k: jnp.zeros(n, bool) for k in ("truncated", "unstable", "stopped")}
+    act = _jit_policy(policy)
     budget = step_budget(env, n)
-    seen = {"truncated": jnp.zeros(n, bool), "unstable": jnp.zeros(n, bool), "stopped": jnp.zeros(n, bool)}
+    steps = range(budget)
+    if progress:
+        from rich.progress import track
 
-    def cond(carry):
-        state, _, _, t, _ = carry
-        return jnp.any(state.phase != DONE) & (t < budget)
-
-    def body(carry):
-        state, obs, key, t, seen = carry
+        steps = track(steps, description=f"evaluating {n} episodes", transient=True)
+    t = 0
+    for t in steps:
         key, k_act = jax.random.split(key)
-        action = policy(params, obs, k_act)
         live = state.phase != DONE
-        state, obs, _, flags = env.step(library, state, action)
-        seen = {"truncated": seen["truncated"] | (live & flags["truncated"]),
-                "unstable": seen["unstable"] | (live & flags["unstable"]),
-                "stopped": seen["stopped"] | (live & flags["terminate"])}
-        return state, obs, key, t + 1, seen
-
-    state, _, _, t, seen = jax.lax.while_loop(cond, body, (state, obs, k_loop, jnp.int32(0), seen))
+        state, obs, _, flags = env.jit_step(library, state, act(params, obs, k_act))
+        seen = _track(seen, live, flags)
+        if t % 8 == 7 and bool(jnp.all(state.phase == DONE)):  # a host sync every 8 steps
+            break
     return {"success": state.success & ~seen["unstable"], "q1": jnp.where(seen["stopped"], state.q1, 0.0),
             "length": jnp.where(state.length > 0, state.length, state.steps), "raised": state.raised,
-            "steps": t, **seen}
+            "steps": t + 1, **seen}
 
 
 def evaluate(env: GraspEnv, policy, params=None, key=None, objects=None, latitude=None,
-             longitude=None) -> EvalResult:
+             longitude=None, progress: bool = False) -> EvalResult:
     """Run `policy` from every start pose on every object; see the module docstring.
 
     objects: indices (or names) into the env's library (default all); latitude, longitude:
@@ -119,8 +130,8 @@ def evaluate(env: GraspEnv, policy, params=None, key=None, objects=None, latitud
     latitude, longitude = np.asarray(latitude, np.float32), np.asarray(longitude, np.float32)
     b, p = len(index), len(latitude)
     obj = jnp.asarray(np.repeat(index, p))
-    out = _run(env, policy, params, env.library, key, obj, jnp.asarray(np.tile(latitude, b)),
-               jnp.asarray(np.tile(longitude, b)))
+    out = _run(env, policy, params, key, obj, jnp.asarray(np.tile(latitude, b)),
+               jnp.asarray(np.tile(longitude, b)), progress)
     out = {k: np.asarray(v) for k, v in out.items()}
     shaped = {k: out[k].reshape(b, p) for k in ("success", "q1", "length", "stopped", "truncated",
                                                  "unstable", "raised")}

@@ -1,0 +1,71 @@
+"""The scripted expert over the paper's 8 x 3 grid: lift success per hand and object.
+
+    python experiments/check_expert.py                                   # Shadow, Allegro; box, cylinder
+    python experiments/check_expert.py --hands shadow --objects test     # every built-in test object
+
+For each hand, one GraspEnv over the objects; `env.evaluate.evaluate` runs the expert
+(env.expert) from all 24 start poses per object in one jitted batch. Reported per object:
+success (the lift test: the object's centre rose > 0.2 m), mean Q1 of the stopped episodes,
+mean episode length, and how many episodes stopped, timed out, went unstable or started from a
+raised pose; compile and run time apart. Writes experiments/results/expert_grid_<device>.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+from xhand_mjx import hands
+from xhand_mjx.env.core import EnvConfig, GraspEnv
+from xhand_mjx.env.evaluate import evaluate
+from xhand_mjx.env.expert import expert_policy
+from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--hands", default="shadow,allegro")
+    ap.add_argument("--objects", default="box_7x7x3,cylinder_r2.5_h6", help="comma list, or 'test'")
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    names = (tuple(e["name"] for e in builtin_manifest() if e["split"] == "test") if args.objects == "test"
+             else tuple(args.objects.split(",")))
+    objects = prepare_builtin(names=names, progress=False)
+    dev = jax.devices()[0]
+    device = dev.device_kind if dev.platform != "cpu" else "CPU"
+    out = args.out or REPO / "experiments" / "results" / f"expert_grid_{device.lower().replace(' ', '_')}.md"
+    sections = [f"# Scripted expert on the 8 x 3 grid ({device})", "",
+                f"- date {datetime.date.today()}, jax {jax.__version__}; command "
+                f"`python experiments/check_expert.py {' '.join(sys.argv[1:])}`",
+                "- env defaults (EnvConfig()); start poses without joint noise; one batch per hand", ""]
+    for hand_name in args.hands.split(","):
+        t0 = time.perf_counter()
+        env = GraspEnv(hands.load(hand_name), objects, EnvConfig())
+        build_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        result = evaluate(env, expert_policy(), None, jax.random.PRNGKey(0))
+        first_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        again = evaluate(env, expert_policy(), None, jax.random.PRNGKey(0))
+        run_s = time.perf_counter() - t0
+        same = bool((again.success == result.success).all())
+        sections += [result.table(f"## {hand_name}"), "",
+                     f"- {result.success.size} episodes, {result.decision_steps} decision steps; env build "
+                     f"{build_s:.0f} s, first evaluation (compile + run) {first_s:.0f} s, second {run_s:.1f} s; "
+                     f"second run identical: {same}", ""]
+        print("\n".join(sections[-3:]), flush=True)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text("\n".join(sections) + "\n")
+    print(out.read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
