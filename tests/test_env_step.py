@@ -81,3 +81,15 @@ def test_a_nan_env_is_flagged_reset_and_leaves_the_others_bit_identical(stepper,
         np.testing.assert_array_equal(np.asarray(a)[[0, 2]], np.asarray(b)[[0, 2]])
     for a, b in zip(jax.tree.leaves(clean_obs), jax.tree.leaves(fixed_obs)):
         np.testing.assert_array_equal(np.asarray(a)[[0, 2]], np.asarray(b)[[0, 2]])
+
+
+def test_reset_in_chunks_equals_reset_at_once(env, monkeypatch):
+    """Large batches reset in chunks (core.RESET_CHUNK, for memory); the states are the same."""
+    from xhand_mjx.env import core
+
+    obj, lat, lon = jnp.array([0, 1, 0, 1]), jnp.array([0.3, 0.8, 1.2, 0.5]), jnp.array([0.0, 1.0, 2.0, -1.0])
+    whole = jax.jit(lambda lib, key: env.reset(lib, key, obj, lat, lon))(env.library, jax.random.PRNGKey(4))
+    monkeypatch.setattr(core, "RESET_CHUNK", 2)
+    chunked = jax.jit(lambda lib, key: env.reset(lib, key, obj, lat, lon))(env.library, jax.random.PRNGKey(4))
+    for a, b in zip(jax.tree.leaves(whole), jax.tree.leaves(chunked)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-6)

@@ -76,6 +76,7 @@ from xhand_mjx.objects.sdf import grid_library, library_grid
 from xhand_mjx.objects.sdf import query as sdf_query
 
 FINGER_SLOTS = SLOTS[1:]  # pinky .. thumb: the action's finger order
+RESET_CHUNK = 256  # envs reset at once (a batch that is a multiple of it is reset in chunks)
 ACTION_DIM = 3 + 3 + 6 * len(FINGER_SLOTS) + 1  # wrist translation, rotation, keypoints, a_s
 
 
@@ -330,8 +331,16 @@ class GraspEnv:
         n = obj.shape[0]
         keys = jax.random.split(key, n)
         bcast = lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float32), (n,))
-        return jax.vmap(self._reset_one, in_axes=(None, 0, 0, 0, 0, 0, 0, None))(
-            library, keys, obj, bcast(latitude), bcast(longitude), bcast(radius), bcast(roll), joint_noise)
+        # in chunks of 256 envs: the clearance test of 61 heights x 512 object points x the
+        # hand's primitives asked for 103 GiB at 4096 envs at once
+        args = (keys, obj, bcast(latitude), bcast(longitude), bcast(radius), bcast(roll))
+        batched = jax.vmap(lambda *a: self._reset_one(library, *a, joint_noise))
+        chunk = RESET_CHUNK
+        if n <= chunk or n % chunk:
+            return batched(*args)
+        split = lambda x: x.reshape((n // chunk, chunk) + x.shape[1:])
+        out = jax.lax.map(lambda a: batched(*a), jax.tree.map(split, args))
+        return jax.tree.map(lambda x: x.reshape((n,) + x.shape[2:]), out)
 
     def _reset_one(self, library, key, obj, latitude, longitude, radius, roll, joint_noise):
         model = env_model(library.model, self.scene.per_object, obj)
