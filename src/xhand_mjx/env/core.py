@@ -68,10 +68,10 @@ from xhand_mjx.geometry.hand_distance import (
     pose_primitives,
 )
 from xhand_mjx.geometry.ibs import HandPose, IbsConfig, sample_ibs
+from xhand_mjx.geometry.q1 import q1
 from xhand_mjx.geometry.scene_distance import ScenePose, scene_sdf
 from xhand_mjx.hands.hand import Hand
 from xhand_mjx.objects.prepare import PreparedObject
-from xhand_mjx.geometry.q1 import q1
 from xhand_mjx.objects.sdf import grid_library, library_grid
 from xhand_mjx.objects.sdf import query as sdf_query
 

@@ -84,7 +84,7 @@ def _track(seen: dict, live: jax.Array, flags: dict) -> dict:
             "stopped": seen["stopped"] | (live & flags["terminate"])}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _jit_policy(policy):
     return jax.jit(policy)
 

@@ -84,7 +84,7 @@ def grasp_centre(obs: Obs, depth: float) -> jax.Array:
     return jnp.where(count > 0, mean, jnp.array([depth, 0.0, 0.0]))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def expert_policy(config: ExpertConfig = ExpertConfig(), rewards: RewardConfig = RewardConfig()):
     """The expert as a policy `(params, obs, key) -> actions` (env.evaluate's form; params and
     key are unused: it is deterministic). The same configs give the same function, so a
