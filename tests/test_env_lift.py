@@ -166,7 +166,7 @@ def test_lift_test_of_an_open_hand_far_away(env, step, init):
     mocap0 = np.asarray(state.data.mocap_pos[:, 0])
     obj0 = np.asarray(state.data.qpos[:, env.obj_qadr:env.obj_qadr + 3])
     ctrl0 = np.asarray(state.data.ctrl)
-    for k in range(lc.post_steps + 3):
+    for _ in range(lc.post_steps + 3):
         state, _, rewards, flags = step(env.library, state, zero)
         phases.append(np.asarray(state.phase))
         done.append(np.asarray(flags["lift_done"]))

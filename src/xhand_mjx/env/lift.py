@@ -172,5 +172,4 @@ def touching_bodies(table: ClosingTable, data, distance: float) -> jax.Array:
     other = jnp.where(obj[g1], g2, g1)
     hit = with_object & (con.dist < distance)
     body = jnp.asarray(table.geom_body)[other]
-    nbody = table.geom_body.max() + 1
-    return jnp.zeros(max(nbody, table.stops.shape[0]), bool).at[body].max(hit)[: table.stops.shape[0]]
+    return jnp.zeros(table.stops.shape[0], bool).at[body].max(hit)
