@@ -54,12 +54,29 @@ def bench(hand_name, objects, batch, n_points, args):
     obj = jnp.arange(batch) % len(objects)
     lat, lon, radius, roll = poses.random_angles(jax.random.PRNGKey(0), (batch,))
     init = jax.jit(lambda lib, key: env.init(lib, key, obj, lat, lon, radius, roll))
-    init_s, _, (state, _) = timed(init, env.library, jax.random.PRNGKey(1), repeats=1)
-    action = jax.random.uniform(jax.random.PRNGKey(2), (batch, ACTION_DIM), minval=-1, maxval=1).at[:, -1].set(-1.0)
-
     step = jax.jit(lambda lib, s, a: env.step(lib, s, a)[0])
     act = jax.jit(lambda lib, s, a: jax.vmap(env.act, in_axes=(None, 0, 0, 0))(lib, s.obj, s.data, a)[0])
     observe = jax.jit(lambda lib, s: jax.vmap(env.observe, in_axes=(None, 0, 0, 0))(lib, s.obj, s.data, s.key))
+    if args.compile_only:
+        # Fill the persistent compilation cache without running anything: several of these can
+        # compile side by side on a many-core host, then the timed runs load from the cache.
+        # The lowered text (the cache key) must match the timed run's: the state there comes out of
+        # a jit, committed to the device (a sharding annotation); the action is uncommitted.
+        key = jax.random.PRNGKey(1)
+        device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        state = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=x.weak_type, sharding=device),
+                             jax.eval_shape(init, env.library, key)[0])
+        action = jax.ShapeDtypeStruct((batch, ACTION_DIM), jnp.float32)
+        compile_s = {}
+        for name, fn, fargs in (("init", init, (env.library, key)), ("step", step, (env.library, state, action)),
+                                ("act", act, (env.library, state, action)), ("observe", observe, (env.library, state))):
+            t0 = time.perf_counter()
+            fn.lower(*fargs).compile()
+            compile_s[name] = time.perf_counter() - t0
+        return {"hand": hand_name, "batch": batch, "N": n_points, "compile_only": True, "compile_s": compile_s}
+    init_s, _, (state, _) = timed(init, env.library, jax.random.PRNGKey(1), repeats=1)
+    action = jax.random.uniform(jax.random.PRNGKey(2), (batch, ACTION_DIM), minval=-1, maxval=1).at[:, -1].set(-1.0)
+
     step_c, step_t, _ = timed(step, env.library, state, action, repeats=args.steps)
     act_c, act_t, _ = timed(act, env.library, state, action, repeats=args.steps)
     obs_c, obs_t, _ = timed(observe, env.library, state, repeats=args.steps)
@@ -96,6 +113,8 @@ def main() -> int:
     ap.add_argument("--max-geom-pairs", type=int, default=4)
     ap.add_argument("--max-contact-points", type=int, default=32)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--compile-only", action="store_true",
+                    help="only compile (fills JAX's persistent cache); prints compile times, writes no table")
     args = ap.parse_args()
     dev = jax.devices()[0]
     device = dev.device_kind if dev.platform != "cpu" else "CPU"
@@ -107,7 +126,10 @@ def main() -> int:
             for n_points in (int(n) for n in args.points.split(",")):
                 rows.append(bench(hand_name, objects, batch, n_points, args))
                 print(json.dumps(rows[-1]), flush=True)
-                write_table(out, device, rows)
+                if not args.compile_only:
+                    write_table(out, device, rows)
+    if args.compile_only:
+        return 0
     print(out.read_text())
     return 0
 
