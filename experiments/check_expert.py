@@ -13,26 +13,40 @@ raised pose; compile and run time apart. Writes experiments/results/expert_grid_
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import sys
 import time
 from pathlib import Path
 
 import jax
+import numpy as np
 
 from xhand_mjx import hands
 from xhand_mjx.env.core import EnvConfig, GraspEnv
 from xhand_mjx.env.evaluate import evaluate
-from xhand_mjx.env.expert import expert_policy
+from xhand_mjx.env.expert import ExpertConfig, expert_policy
 from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def overridden(config, text: str):
+    """`config` with the "key=value,..." overrides of `text`, each value read as the field's type."""
+    pairs = [kv.split("=") for kv in text.split(",") if kv]
+    return dataclasses.replace(config, **{k: type(getattr(config, k))(v) for k, v in pairs})
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--hands", default="shadow,allegro")
     ap.add_argument("--objects", default="box_7x7x3,cylinder_r2.5_h6", help="comma list, or 'test'")
+    ap.add_argument("--poses", default="grid", help="'grid' (8 x 3) or latitude:longitude degrees, comma list")
+    ap.add_argument("--points", type=int, default=None, help="IBS points (default the env's)")
+    ap.add_argument("--expert", default="", help="ExpertConfig overrides, e.g. standoff=0.015,stop_fingers=1")
+    ap.add_argument("--lift", default="", help="LiftConfig overrides, e.g. close_seconds=1.0")
+    ap.add_argument("--physics", default="", help="PhysicsConfig overrides, e.g. impratio=10")
+    ap.add_argument("--once", action="store_true", help="skip the second (determinism) run")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     names = (tuple(e["name"] for e in builtin_manifest() if e["split"] == "test") if args.objects == "test"
@@ -44,22 +58,39 @@ def main() -> int:
     sections = [f"# Scripted expert on the 8 x 3 grid ({device})", "",
                 f"- date {datetime.date.today()}, jax {jax.__version__}; command "
                 f"`python experiments/check_expert.py {' '.join(sys.argv[1:])}`",
-                "- env defaults (EnvConfig()); start poses without joint noise; one batch per hand", ""]
+                "- env defaults (EnvConfig()) but for the overrides in the command; start poses without joint noise; "
+                "one batch per hand", ""]
+    config = EnvConfig()
+    config = dataclasses.replace(config, lift=overridden(config.lift, args.lift),
+                                 physics=overridden(config.physics, args.physics))
+    if args.points:
+        config = dataclasses.replace(config, ibs=dataclasses.replace(config.ibs, n_points=args.points))
+    expert = overridden(ExpertConfig(), args.expert)
+    latitude = longitude = None
+    if args.poses != "grid":
+        latitude, longitude = np.radians(np.array([[float(v) for v in p.split(":")] for p in args.poses.split(",")]).T)
     for hand_name in args.hands.split(","):
         t0 = time.perf_counter()
-        env = GraspEnv(hands.load(hand_name), objects, EnvConfig())
+        env = GraspEnv(hands.load(hand_name), objects, config)
         build_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        result = evaluate(env, expert_policy(), None, jax.random.PRNGKey(0))
+        result = evaluate(env, expert_policy(expert), None, jax.random.PRNGKey(0), latitude=latitude,
+                          longitude=longitude)
         first_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        again = evaluate(env, expert_policy(), None, jax.random.PRNGKey(0))
+        again = result if args.once else evaluate(env, expert_policy(expert), None, jax.random.PRNGKey(0),
+                                                  latitude=latitude, longitude=longitude)
         run_s = time.perf_counter() - t0
-        same = bool((again.success == result.success).all())
+        same = "not checked (--once)" if args.once else bool((again.success == result.success).all())
         sections += [result.table(f"## {hand_name}"), "",
                      f"- {result.success.size} episodes, {result.decision_steps} decision steps; env build "
                      f"{build_s:.0f} s, first evaluation (compile + run) {first_s:.0f} s, second {run_s:.1f} s; "
-                     f"second run identical: {same}", ""]
+                     f"second run identical: {same}"]
+        for name, won in zip(result.names, result.success):
+            lat, lon = np.degrees(result.latitude[won]), np.degrees(result.longitude[won])
+            sections.append(f"- {name} lifted from (latitude:longitude) "
+                            + (" ".join(f"{a:.0f}:{o:.0f}" for a, o in zip(lat, lon)) or "no pose"))
+        sections.append("")
         print("\n".join(sections[-3:]), flush=True)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text("\n".join(sections) + "\n")

@@ -9,16 +9,17 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 export PYTHONPATH=/tmp/site:$PWD/src XHAND_CACHE=$PWD/gpu_carry/cache JAX_COMPILATION_CACHE_DIR=/tmp/jaxcache
 mkdir -p $OUT/results $OUT/compile
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
+configs=("$@")
 t0=$SECONDS
-for cfg in "$@"; do
+for cfg in "${configs[@]}"; do
   set -- $cfg
   XLA_PYTHON_CLIENT_PREALLOCATE=false timeout 400 python3 experiments/bench_env.py --compile-only \
     --hands $1 --batches $2 --points $3 > $OUT/compile/$1_$2_$3.log 2>&1 &
 done
 wait
-echo "phase 1 (parallel compile of $# configs): $((SECONDS - t0)) s"
+echo "phase 1 (parallel compile of ${#configs[@]} configs): $((SECONDS - t0)) s"
 grep -h '^{' $OUT/compile/*.log
-for cfg in "$@"; do
+for cfg in "${configs[@]}"; do
   set -- $cfg
   XLA_PYTHON_CLIENT_MEM_FRACTION=.92 timeout 150 python3 experiments/bench_env.py --hands $1 --batches $2 \
     --points $3 --steps 5 --out $OUT/results/bench_env_$1_$2_$3.md 2>&1 | grep -E '^\{|Error' | tail -2

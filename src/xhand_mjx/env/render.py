@@ -35,7 +35,8 @@ def env_arrays(state, obs, index: int) -> dict:
             "phase": int(pick(state.phase))}
 
 
-def render_env(env, state, obs, index: int = 0, size: int = 400, points: bool = True) -> np.ndarray:
+def render_env(env, state, obs, index: int = 0, size: int = 400, points: bool = True,
+               distance: float = 0.55) -> np.ndarray:
     """An RGB image (size, 2 size, 3) of env `index` of a batch (GraspEnv, EnvState, Obs)."""
     a = env_arrays(state, obs, index)
     model = compile_scene(env.hand, env.bodies[a["obj"]], env.config.physics)
@@ -54,7 +55,7 @@ def render_env(env, state, obs, index: int = 0, size: int = 400, points: bool = 
     obj = data.xpos[env.obj_body]
     camera = mujoco.MjvCamera()
     camera.lookat[:] = (palm + obj) / 2
-    camera.distance = 0.55
+    camera.distance = distance
     # look along the thumb axis (the fingers' curl in profile) and along the fingers, each
     # projected on the floor (the palm normal when the other is vertical)
     views = []

@@ -61,6 +61,8 @@ class PhysicsConfig:
       joint's range, so that a joint blocked by the object (or at its limit) presses with kp x
       the overshoot when the lift test squeezes (env.lift); the policy's targets stay within
       the joint range (env.core clips them there).
+    impratio: frictional-to-normal constraint impedance ratio (MuJoCo's option); above 1 a
+      held object creeps less under its weight in the soft contacts.
     """
 
     substeps: int = 9
@@ -69,6 +71,7 @@ class PhysicsConfig:
     max_geom_pairs: int = -1
     max_contact_points: int = -1
     target_margin: float = 0.5
+    impratio: float = 1.0
 
     @property
     def timestep(self) -> float:
@@ -116,6 +119,7 @@ def _scene_spec(hand: Hand, obj: ObjectBody, physics: PhysicsConfig) -> mujoco.M
     spec.option.timestep = physics.timestep
     spec.option.iterations = physics.iterations
     spec.option.ls_iterations = physics.ls_iterations
+    spec.option.impratio = physics.impratio
     for name, value in (("max_geom_pairs", physics.max_geom_pairs),
                         ("max_contact_points", physics.max_contact_points)):
         if value > -1:
