@@ -61,7 +61,7 @@ def main() -> int:
         for i in np.flatnonzero((new != phase) | (np.asarray(flags["truncated"]) & (phase != DONE))):
             z = float(state.data.xpos[i, env.obj_body, 2])
             palm = float(state.data.xpos[i, env.palm_body, 2])
-            one = jax.tree.map(lambda x: x[i], state.data)
+            one = jax.tree.map(lambda x, i=i: x[i], state.data)
             touch = np.flatnonzero(np.asarray(touching_bodies(env.closing, one, 0.001)))
             names = ",".join(env.scene.mj_model.body(int(b)).name for b in touch)
             log[i].append(f"t{t + 1} {PHASES[new[i]]} z_obj {z:.3f} z_palm {palm:.3f} touching [{names}]")
