@@ -9,7 +9,9 @@ import jax  # noqa: E402
 import pytest  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-jax.config.update("jax_compilation_cache_dir", str(REPO / ".cache" / "jax"))
+# JAX_COMPILATION_CACHE_DIR, when set, picks another cache (a fresh folder measures a cold run)
+CACHE = os.environ.get("JAX_COMPILATION_CACHE_DIR", str(REPO / ".cache" / "jax"))
+jax.config.update("jax_compilation_cache_dir", CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 from xhand_mjx import hands  # noqa: E402

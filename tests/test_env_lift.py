@@ -1,8 +1,10 @@
 """The lift test inside the batch (env.lift, env.core.step) and the scripted expert, on CPU.
 
-One Shadow env set (a 2 cm cube and the box of test_env_core) serves every test here: its step
-limit is 4, its Q1 capacity 1 and its lift test phases short (3 + 3 + 6 + 3 decision steps), so
-truncation, the Q1 deferral and a whole lift test show within a few steps.
+One env set of the small test-written URDF hand (tests/urdf_hand.py: three fingers, 7 actuators,
+fast to compile; a 2 cm cube and the box of test_env_core) serves every stepping test here: its
+step limit is 4, its Q1 capacity 1 and its lift test phases short (3 + 3 + 6 + 3 decision steps),
+so truncation, the Q1 deferral and a whole lift test show within a few steps. The closing tables
+of the built-in hands (Shadow's contact maps included) are read off their C models, no env step.
 """
 
 import jax
@@ -33,12 +35,16 @@ CFG = EnvConfig(ibs=IbsConfig(n_points=128, max_cells=1024), rewards=RewardConfi
 def env(all_hands):
     objects = [made_object("cube2", trimesh.creation.box((0.02, 0.02, 0.02))),
                made_object("box", trimesh.creation.box((0.06, 0.04, 0.05)))]
-    return GraspEnv(all_hands["shadow"], objects, CFG)
+    return GraspEnv(all_hands["urdf_hand"], objects, CFG)
 
 
 @pytest.fixture(scope="module")
 def step(env):
-    return env.jit_step
+    """The env's compiled step, its state and actions committed to the device as jit outputs
+    (and evaluate's) are: JAX compiles anew for uncommitted arrays made outside jit, so one
+    compile serves every test here."""
+    device = jax.devices()[0]
+    return lambda lib, state, action: env.jit_step(lib, *jax.device_put((state, action), device))
 
 
 @pytest.fixture(scope="module")
@@ -49,15 +55,20 @@ def init(env):
         jnp.broadcast_to(jnp.asarray(lon, jnp.float32), (E,)), joint_noise=joint_noise)
 
 
+def _cube_scene(hand):
+    """The C model of `hand` with a 2 cm cube and its closing table (no MJX, no compile)."""
+    cube = made_object("cube", trimesh.creation.box((0.02, 0.02, 0.02)))
+    m = compile_scene(hand, ObjectBody.from_prepared(cube))
+    return m, lift.closing_table(m, hand.sidecar)
+
+
 @pytest.mark.parametrize("hand_name", list(TABLE1))
 def test_flexion_joints_close_toward_the_palmar_side(all_hands, hand_name):
     """Forward kinematics (C MuJoCo) as the reference: turning a flexion actuator its closing
     way moves its finger tip toward the link's palmar side; every finger has >= 2 flexion
     joints, the thumb's go at 1.2 rad/s, a finger's first two at 0.8 and the rest at 0.6."""
     hand = all_hands[hand_name]
-    cube = made_object("cube", trimesh.creation.box((0.02, 0.02, 0.02)))
-    m = compile_scene(hand, ObjectBody.from_prepared(cube))
-    table = lift.closing_table(m, hand.sidecar)
+    m, table = _cube_scene(hand)
     d = mujoco.MjData(m)
     rest = m.key("rest").qpos
     act_of = {int(j): a for a, j in enumerate(m.actuator_trnid[:, 0])}
@@ -87,10 +98,10 @@ def test_flexion_joints_close_toward_the_palmar_side(all_hands, hand_name):
             assert moved @ palmar > 0.8 * np.linalg.norm(moved), (hand_name, m.joint(j).name)
 
 
-def test_contact_maps_of_the_shadow_index(env):
+def test_contact_maps_of_the_shadow_index(all_hands):
     """A contact on the index distal link (moved by the coupled j3, whose leader is j2) stops
     j2, j1 and the abduction j0 of the index and nothing else; its own (contact) joint is j2."""
-    m, t = env.scene.mj_model, env.closing
+    m, t = _cube_scene(all_hands["shadow"])
     act = {m.actuator(a).name: a for a in range(m.nu)}
     distal = m.jnt_bodyid[m.joint("index_j3").id]
     stopped = {m.actuator(a).name for a in np.flatnonzero(t.stops[distal])}
@@ -117,27 +128,33 @@ def _hand_at(env, palm, rot, obj: int):
 
 def test_a_touching_finger_stops_and_holds_while_the_others_close(env, step, init):
     """The index tip pressed 1 mm into the top of the 2 cm cube, fingers pointing down, one
-    CLOSE step: the index's joints stop (held where they are) and their distal link is a
-    contact joint; every other flexion target moved on at its closing speed."""
+    CLOSE step: the index's joints (j0, j1 and j2, all flexion on this hand) stop (held where
+    they are) and the distal link's own j2 is a contact joint; every other flexion target
+    (middle, thumb) moved on at its closing speed."""
+    m = env.scene.mj_model
     rot = np.diag([1.0, -1.0, -1.0])  # palm normal +x, thumb -y, fingers down
     probe = _hand_at(env, np.zeros(3), rot, 0)
-    tip = env.scene.mj_model.site("kp_index_tip").id
     top = float(env.library.settled_qpos[0, 2]) + 0.01
     target = np.array([0.0, 0.0, top - 0.001])
-    # the tip site is the centre of the distal capsule's end cap: its surface is a radius lower
-    geom = [g for g in range(env.scene.mj_model.ngeom)
-            if env.scene.mj_model.geom_bodyid[g] == env.scene.mj_model.site_bodyid[tip]][0]
-    radius = float(env.scene.mj_model.geom_size[geom, 0])
-    palm = target - np.asarray(probe.site_xpos[tip]) + np.array([0.0, 0.0, radius])
+    # the distal link's capsule (the tip site's body is a fixed link without geoms): its lowest
+    # point is a radius below its lower end-cap centre
+    geom = [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body("index_l2").id]
+    assert len(geom) == 1 and m.geom_type[geom[0]] == mujoco.mjtGeom.mjGEOM_CAPSULE
+    radius, half = (float(x) for x in m.geom_size[geom[0], :2])
+    axis = np.asarray(probe.geom_xmat[geom[0]])[:, 2]
+    caps = np.asarray(probe.geom_xpos[geom[0]]) + np.array([half, -half])[:, None] * axis
+    lowest = caps[np.argmin(caps[:, 2])] - np.array([0.0, 0.0, radius])
+    palm = target - lowest
     data = jax.tree.map(lambda x: jnp.stack([x] * E), _hand_at(env, palm, rot, 0))  # E copies
     state, _ = init(env.library, jax.random.PRNGKey(0), jnp.zeros(E, jnp.int32), 0.0, 0.0, joint_noise=False)
-    state = state.replace(data=data, phase=jnp.full(E, lift.CLOSE), obj_start=data.qpos[:, env.obj_qadr:env.obj_qadr + 3])
+    state = state.replace(data=data, phase=jnp.full(E, lift.CLOSE, jnp.int32),
+                          obj_start=data.qpos[:, env.obj_qadr:env.obj_qadr + 3])
     ctrl0 = np.asarray(data.ctrl[0])
     state, _, _, flags = step(env.library, state, jnp.zeros((E, ACTION_DIM)))
-    m = env.scene.mj_model
     name = {m.actuator(a).name: a for a in range(m.nu)}
     stopped = np.asarray(state.stopped[0])
-    index = [name[f"act_index_j{k}"] for k in (1, 2)]
+    index = [name[f"act_index_j{k}"] for k in (0, 1, 2)]
+    assert env.closing.flex[index].all()
     assert stopped[index].all(), stopped
     assert np.asarray(state.contact_joint[0])[name["act_index_j2"]]
     others = env.closing.flex & ~np.isin(np.arange(m.nu), index)
@@ -145,8 +162,10 @@ def test_a_touching_finger_stops_and_holds_while_the_others_close(env, step, ini
     dt = DECISION_DT
     moved = (np.asarray(state.data.ctrl[0]) - ctrl0) * env.closing.sign
     lo, hi = env.act_lo, env.act_hi
-    expect = np.minimum(ctrl0 + env.closing.speed * dt, hi) - ctrl0
-    np.testing.assert_allclose(moved[others], np.maximum(expect[others], lo[others] - ctrl0[others]), atol=1e-5)
+    # the target moved its closing way by speed x dt, clipped to the joint's range (this hand's
+    # thumb closes toward negative angles; its j1 rests at its lower limit and cannot move)
+    expect = (np.clip(ctrl0 + env.closing.sign * env.closing.speed * dt, lo, hi) - ctrl0) * env.closing.sign
+    np.testing.assert_allclose(moved[others], expect[others], atol=1e-5)
     held = np.asarray(state.data.ctrl[0])[index]
     qpos = np.asarray(state.data.qpos[0])[env.act_qadr[index]]
     assert np.all(np.abs(held - qpos) < 0.02), (held, qpos)  # held near where they stopped
@@ -159,7 +178,7 @@ def test_lift_test_of_an_open_hand_far_away(env, step, init):
     terminal reward is 1200 Q1."""
     state, _ = init(env.library, jax.random.PRNGKey(1), jnp.array([0, 1, 0]), jnp.radians(45.0),
                         jnp.radians(jnp.array([0.0, 90.0, 180.0])), joint_noise=False)
-    state = state.replace(phase=jnp.full(3, lift.WAIT_Q1))
+    state = state.replace(phase=jnp.full(E, lift.WAIT_Q1, jnp.int32))  # int32, not weak: no recompile
     lc = env.config.lift
     zero = jnp.zeros((3, ACTION_DIM))
     phases, done, terminal = [], [], []
