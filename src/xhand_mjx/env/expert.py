@@ -39,6 +39,16 @@ class ExpertConfig:
     standoff: float = 0.025  # m between palm and object where the approach ends
     grasp_depth: float = 0.04  # m in front of the palm centre, where the fingers close to
     stop_fingers: int = 3  # close fingers that end the closing
+    # While approaching, the wrist also moves across the palm so that the grasp centre comes to
+    # lie `centre_fraction` of the way from the palm centre to the fingers' middle keypoints
+    # (palm frame z): the fingers then curl around the object's far side rather than beside it,
+    # and the thumb's side of the palm faces its near side. 0 keeps it on the palm centre.
+    centre_fraction: float = 0.3
+    centre_gain: float = 0.5  # of the lateral error corrected per step (within the range)
+    # While approaching, the thumb opposes: its keypoints move as when closing (toward the
+    # grasp centre) until its tip is this far in front of the palm (palm frame x). A thumb
+    # that starts in the palm plane (Shadow's rest) would otherwise close beside the object.
+    thumb_depth: float = 0.03
 
 
 def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: RewardConfig = RewardConfig()):
@@ -58,11 +68,31 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     middle = jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0]), toward.shape)
     keypoints = jnp.stack([middle, toward - middle], axis=2)
     keypoints = jnp.clip(keypoints, -1.0, 1.0) * present[:, :, None, None]
+    # which fingers move: all once the approach is over; while approaching, only an unopposed thumb
+    opposing = approaching & (fingers[:, -1, 1, 0] < config.thumb_depth)
+    moving = jnp.where(approaching[:, None], jnp.zeros(len(FINGER_SLOTS), bool).at[-1].set(True)[None]
+                       & opposing[:, None], True)
+    keypoints = keypoints * moving[:, :, None, None]
     stop = ~approaching & (jnp.sum(close[:, 1:], axis=-1) >= config.stop_fingers)
     action = jnp.zeros((n, ACTION_DIM))
     action = action.at[:, 0].set(jnp.where(approaching, config.approach, 0.0))
-    action = action.at[:, 6:36].set(jnp.where(approaching[:, None], 0.0, keypoints.reshape(n, -1)))
+    action = action.at[:, 1:3].set(jnp.where(approaching[:, None], centring(obs, centre[:, 0], config), 0.0))
+    action = action.at[:, 6:36].set(keypoints.reshape(n, -1))
     return action.at[:, -1].set(jnp.where(stop, 1.0, -1.0))
+
+
+def centring(obs: Obs, centre: jax.Array, config: ExpertConfig, translation_range: float = 0.025) -> jax.Array:
+    """(E, 2) wrist translation actions along palm y, z (fractions of the range) that move the
+    grasp centre `centre` (E, 3, palm frame) toward its target across the palm: y = 0 and z =
+    `centre_fraction` x the mean z of the present non-thumb fingers' middle keypoints."""
+    middle = obs.keypoints[:, 2:-2:2, 2]  # (E, 4): non-thumb slots' middle keypoints, z
+    present = obs.keypoint_mask[:, 2:-2:2]
+    reach = jnp.sum(jnp.where(present, middle, 0.0), axis=-1) / jnp.maximum(jnp.sum(present, axis=-1), 1)
+    target = jnp.stack([jnp.zeros_like(reach), config.centre_fraction * reach], axis=-1)
+    # the object appears where it is; the wrist moves the other way to bring it to the target
+    move = config.centre_gain * (centre[:, 1:3] - target) / translation_range
+    seen = jnp.any(obs.ibs.valid & (obs.ibs.features[..., 12] > 0.5), axis=-1)  # else centre is a guess
+    return jnp.where(seen[:, None], jnp.clip(move, -1.0, 1.0), 0.0)
 
 
 def palm_gap(obs: Obs) -> jax.Array:
