@@ -249,16 +249,20 @@ def test_scripted_expert_approaches_closes_and_stops():
     cfg = ExpertConfig()
     far = scripted_expert(_obs([0] * 6, 0.05))
     assert float(far[0, 0]) == pytest.approx(cfg.approach) and float(far[0, -1]) == -1.0
-    # approaching, only the thumb moves (its tip is in the palm plane: it opposes), palmar
+    assert np.all(np.asarray(far[0, 1:36]) == 0)  # by default only the approach moves
+    # the pre-shaping options: approaching, only the thumb moves (its tip is in the palm plane:
+    # it opposes), palmar; an opposed thumb stays
+    shaping = ExpertConfig(centre_fraction=0.3, oppose_thumb=True)
+    far = scripted_expert(_obs([0] * 6, 0.05), shaping)
     far_kp = np.asarray(far[0, 6:36]).reshape(5, 2, 3)
     assert np.all(far_kp[:4] == 0) and far_kp[4, 0, 0] > 0.9
     opposed = _obs([0] * 6, 0.05)
-    opposed = opposed.replace(keypoints=opposed.keypoints.at[:, 11, 0].set(cfg.thumb_depth + 0.01))
-    assert np.all(np.asarray(scripted_expert(opposed)[0, 6:36]) == 0)  # an opposed thumb stays
+    opposed = opposed.replace(keypoints=opposed.keypoints.at[:, 11, 0].set(shaping.thumb_depth + 0.01))
+    assert np.all(np.asarray(scripted_expert(opposed, shaping)[0, 6:36]) == 0)
     # centring: the object point seen at (0.03, 0, 0) lies short of its target z = 0.3 x 0.06 m
     # (the mean middle keypoint); the wrist moves -z, by the gain x the error over the range
     assert float(far[0, 1]) == pytest.approx(0.0, abs=1e-6)
-    assert float(far[0, 2]) == pytest.approx(-cfg.centre_gain * cfg.centre_fraction * 0.06 / 0.025, rel=1e-5)
+    assert float(far[0, 2]) == pytest.approx(-shaping.centre_gain * 0.3 * 0.06 / 0.025, rel=1e-5)
     near = scripted_expert(_obs([10, 0, 0, 0, 0, 0], 0.01))  # palm 2 cm off: close the fingers
     a = np.asarray(near[0])
     assert a[0] == 0 and a[-1] == -1.0

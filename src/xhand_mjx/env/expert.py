@@ -39,15 +39,17 @@ class ExpertConfig:
     standoff: float = 0.025  # m between palm and object where the approach ends
     grasp_depth: float = 0.04  # m in front of the palm centre, where the fingers close to
     stop_fingers: int = 3  # close fingers that end the closing
-    # While approaching, the wrist also moves across the palm so that the grasp centre comes to
-    # lie `centre_fraction` of the way from the palm centre to the fingers' middle keypoints
-    # (palm frame z): the fingers then curl around the object's far side rather than beside it,
-    # and the thumb's side of the palm faces its near side. 0 keeps it on the palm centre.
-    centre_fraction: float = 0.3
+    # Two pre-shaping options, off by default: on 8 grid poses x box and cylinder (Shadow, CPU)
+    # neither raised the lift success (see experiments/check_expert.py and the issue notes).
+    # centre_fraction > 0: while approaching, the wrist also moves across the palm so that the
+    # grasp centre comes to lie this fraction of the way from the palm centre to the fingers'
+    # middle keypoints (palm frame z), for the fingers to curl around the object's far side;
+    # 0: the approach goes straight along the palm normal.
+    centre_fraction: float = 0.0
     centre_gain: float = 0.5  # of the lateral error corrected per step (within the range)
-    # While approaching, the thumb opposes: its keypoints move as when closing (toward the
-    # grasp centre) until its tip is this far in front of the palm (palm frame x). A thumb
-    # that starts in the palm plane (Shadow's rest) would otherwise close beside the object.
+    # oppose_thumb: while approaching, the thumb's keypoints move as when closing until its tip
+    # is `thumb_depth` in front of the palm (palm frame x); Shadow's thumb rests in the palm plane.
+    oppose_thumb: bool = False
     thumb_depth: float = 0.03
 
 
@@ -69,14 +71,15 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     keypoints = jnp.stack([middle, toward - middle], axis=2)
     keypoints = jnp.clip(keypoints, -1.0, 1.0) * present[:, :, None, None]
     # which fingers move: all once the approach is over; while approaching, only an unopposed thumb
-    opposing = approaching & (fingers[:, -1, 1, 0] < config.thumb_depth)
+    opposing = approaching & config.oppose_thumb & (fingers[:, -1, 1, 0] < config.thumb_depth)
     moving = jnp.where(approaching[:, None], jnp.zeros(len(FINGER_SLOTS), bool).at[-1].set(True)[None]
                        & opposing[:, None], True)
     keypoints = keypoints * moving[:, :, None, None]
     stop = ~approaching & (jnp.sum(close[:, 1:], axis=-1) >= config.stop_fingers)
     action = jnp.zeros((n, ACTION_DIM))
     action = action.at[:, 0].set(jnp.where(approaching, config.approach, 0.0))
-    action = action.at[:, 1:3].set(jnp.where(approaching[:, None], centring(obs, centre[:, 0], config), 0.0))
+    if config.centre_fraction > 0:  # 0: the approach goes straight along the palm normal
+        action = action.at[:, 1:3].set(jnp.where(approaching[:, None], centring(obs, centre[:, 0], config), 0.0))
     action = action.at[:, 6:36].set(keypoints.reshape(n, -1))
     return action.at[:, -1].set(jnp.where(stop, 1.0, -1.0))
 
