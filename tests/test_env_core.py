@@ -132,12 +132,17 @@ def test_ik_adapter_reaches_reachable_keypoint_targets(all_hands, objects, hand_
     data = jax.tree.map(lambda x: x[0], data)
     model = env_model(env.library.model, env.scene.per_object, 0)
     sites = env.kp_sites[2:]
+    ik_adapter = jax.jit(env.ik_adapter)
 
     @jax.jit
-    def keypoints_after(ctrl_change, d):
+    def _keypoints_after(ctrl_change, d):
         ctrl = jnp.clip(d.ctrl + ctrl_change, env.act_lo, env.act_hi)
         d = mjx.com_pos(model, mjx.kinematics(model, d.replace(qpos=env._set_fingers(d.qpos, ctrl), ctrl=ctrl)))
         return d.site_xpos[sites], d
+
+    # arguments committed to the device (as jit outputs are): JAX compiles anew for uncommitted
+    # arrays made outside jit, so one compile serves the zero change, dj and the adapter's dq
+    keypoints_after = lambda c, d: _keypoints_after(*jax.device_put((c, d), jax.devices()[0]))  # noqa: E731
 
     base, data = keypoints_after(jnp.zeros(model.nu), data)
     rot = data.xmat[env.palm_body].reshape(3, 3)
@@ -152,7 +157,7 @@ def test_ik_adapter_reaches_reachable_keypoint_targets(all_hands, objects, hand_
             continue
         disp = (np.asarray(target - base) @ np.asarray(rot)).reshape(5, 2, 3)  # palm frame
         kp_action = np.stack([disp[:, 0], disp[:, 1] - disp[:, 0]], axis=1)  # middle, tip - middle
-        dq = jax.jit(env.ik_adapter)(model, data, jnp.asarray(kp_action, jnp.float32))
+        dq = ik_adapter(model, data, jnp.asarray(kp_action, jnp.float32))
         reached, _ = keypoints_after(dq, data)
         err = np.linalg.norm(np.asarray(reached - target)[mask], axis=-1).mean()
         err0 = np.linalg.norm(moved[mask], axis=-1).mean()
