@@ -88,6 +88,15 @@ def test_library_shapes(scene):
         build_scene(scene.hand, [OBJECTS[0], one_slot])
 
 
+def test_physics_knobs_reach_the_model(scene):
+    """PhysicsConfig's solver fields land in the compiled C model (and so in MJX's)."""
+    knobs = PhysicsConfig(substeps=6, iterations=3, ls_iterations=5, impratio=10.0)
+    m = compile_scene(scene.hand, OBJECTS[0], knobs)
+    assert (m.opt.iterations, m.opt.ls_iterations, m.opt.impratio) == (3, 5, 10.0)
+    assert m.opt.timestep == pytest.approx(knobs.timestep)
+    assert compile_scene(scene.hand, OBJECTS[0]).opt.impratio == 1.0  # MuJoCo's default stays
+
+
 def test_batched_objects_follow_their_own_models(scene):
     """Env i of the batch (object i) == object i in its own unbatched MJX model, to 1e-5 m; and a
     wrong assignment differs (the per-env data is really used)."""
