@@ -12,12 +12,12 @@ fine at a few poses.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from check_expert import overridden  # the experiments folder is on the path when run as a script
 
 from xhand_mjx import hands
 from xhand_mjx.env.core import EnvConfig, GraspEnv
@@ -42,9 +42,7 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=Path("trace.png"))
     args = ap.parse_args()
     poses = [tuple(float(v) for v in p.split(":")) for p in args.poses.split(",")]
-    overrides = {k: type(getattr(ExpertConfig(), k))(v) for k, v in
-                 (kv.split("=") for kv in args.expert.split(",") if kv)}
-    expert = dataclasses.replace(ExpertConfig(), **overrides)
+    expert = overridden(ExpertConfig(), args.expert)
     config = EnvConfig(ibs=IbsConfig(n_points=args.points, max_cells=2048))
     env = GraspEnv(hands.load(args.hand), prepare_builtin(names=(args.object,), progress=False), config)
     n = len(poses)

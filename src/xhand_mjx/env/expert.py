@@ -29,7 +29,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from xhand_mjx.env.core import ACTION_DIM, FINGER_SLOTS, Obs
+from xhand_mjx.env.core import ACTION_DIM, FINGER_SLOTS, ActionConfig, Obs
 from xhand_mjx.env.rewards import RewardConfig, close_components
 
 
@@ -72,8 +72,8 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     keypoints = jnp.clip(keypoints, -1.0, 1.0) * present[:, :, None, None]
     # which fingers move: all once the approach is over; while approaching, only an unopposed thumb
     opposing = approaching & config.oppose_thumb & (fingers[:, -1, 1, 0] < config.thumb_depth)
-    moving = jnp.where(approaching[:, None], jnp.zeros(len(FINGER_SLOTS), bool).at[-1].set(True)[None]
-                       & opposing[:, None], True)
+    is_thumb = jnp.arange(len(FINGER_SLOTS)) == len(FINGER_SLOTS) - 1
+    moving = ~approaching[:, None] | (is_thumb[None] & opposing[:, None])
     keypoints = keypoints * moving[:, :, None, None]
     stop = ~approaching & (jnp.sum(close[:, 1:], axis=-1) >= config.stop_fingers)
     action = jnp.zeros((n, ACTION_DIM))
@@ -84,7 +84,8 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     return action.at[:, -1].set(jnp.where(stop, 1.0, -1.0))
 
 
-def centring(obs: Obs, centre: jax.Array, config: ExpertConfig, translation_range: float = 0.025) -> jax.Array:
+def centring(obs: Obs, centre: jax.Array, config: ExpertConfig,
+             translation_range: float = ActionConfig.translation) -> jax.Array:
     """(E, 2) wrist translation actions along palm y, z (fractions of the range) that move the
     grasp centre `centre` (E, 3, palm frame) toward its target across the palm: y = 0 and z =
     `centre_fraction` x the mean z of the present non-thumb fingers' middle keypoints."""
@@ -94,7 +95,7 @@ def centring(obs: Obs, centre: jax.Array, config: ExpertConfig, translation_rang
     target = jnp.stack([jnp.zeros_like(reach), config.centre_fraction * reach], axis=-1)
     # the object appears where it is; the wrist moves the other way to bring it to the target
     move = config.centre_gain * (centre[:, 1:3] - target) / translation_range
-    seen = jnp.any(obs.ibs.valid & (obs.ibs.features[..., 12] > 0.5), axis=-1)  # else centre is a guess
+    seen = jnp.any(on_object(obs), axis=-1)  # else `centre` is grasp_centre's fallback guess
     return jnp.where(seen[:, None], jnp.clip(move, -1.0, 1.0), 0.0)
 
 
@@ -102,18 +103,23 @@ def palm_gap(obs: Obs) -> jax.Array:
     """(E,) m: twice the least hand distance (feature channel 9) of the IBS points between the
     palm (slot 0) and the object; inf where the IBS has none."""
     f = obs.ibs.features
-    between = obs.ibs.valid & (obs.ibs.slot == 0) & (f[..., 12] > 0.5)
+    between = on_object(obs) & (obs.ibs.slot == 0)
     return 2.0 * jnp.min(jnp.where(between, f[..., 9], jnp.inf), axis=-1)
+
+
+def on_object(obs: Obs) -> jax.Array:
+    """(E, N) bool: valid IBS points whose nearest scene point is on the object (channel 12)."""
+    return obs.ibs.valid & (obs.ibs.features[..., 12] > 0.5)
 
 
 def grasp_centre(obs: Obs, depth: float) -> jax.Array:
     """(E, 3) palm frame: the mean object point seen by the IBS (feature channels 0-2 position,
     6-8 direction to the scene, 10 scene distance, 12 on the object), or (depth, 0, 0)."""
     f = obs.ibs.features
-    on_object = obs.ibs.valid & (f[..., 12] > 0.5)
+    seen = on_object(obs)
     witness = f[..., 0:3] + f[..., 6:9] * f[..., 10:11]
-    count = jnp.sum(on_object, axis=-1, keepdims=True)
-    mean = jnp.sum(jnp.where(on_object[..., None], witness, 0.0), axis=-2) / jnp.maximum(count, 1)
+    count = jnp.sum(seen, axis=-1, keepdims=True)
+    mean = jnp.sum(jnp.where(seen[..., None], witness, 0.0), axis=-2) / jnp.maximum(count, 1)
     return jnp.where(count > 0, mean, jnp.array([depth, 0.0, 0.0]))
 
 
