@@ -2,6 +2,7 @@
 
     python experiments/check_object_batching.py                 # every built-in test object
     python experiments/check_object_batching.py --objects mug,bowl --hand allegro
+    python experiments/check_object_batching.py --jobs 8       # own models in 8 processes
 
 For a hand (parked 0.5 m up, out of the way) and a set of objects, one scene model holds every
 object's hulls (env.scene); the batch has one env per object. Each object is dropped 1 cm,
@@ -15,10 +16,16 @@ experiments/results/object_batching_<device>.md.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import datetime
+import multiprocessing
+import os
 import sys
 import time
 from pathlib import Path
+
+# several processes may share one GPU (--jobs): none may take most of its memory up front
+os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 
 import jax
 import jax.numpy as jnp
@@ -60,45 +67,74 @@ def up_axis(q):
     return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
 
 
+def scene_bodies(hand_name: str, names: tuple):
+    """The hand, the prepared objects and their bodies, padded to one hull-slot count."""
+    hand = hands.load(hand_name)
+    prepared = prepare_builtin(names=names, progress=False)
+    slots = max(int(o.hulls.valid.sum()) for o in prepared)
+    return hand, prepared, [ObjectBody.from_prepared(o, slots) for o in prepared]
+
+
+def own_rollouts(hand_name: str, names: tuple, indices: list) -> list:
+    """The rollouts (T, 7) of objects `indices` of `names`, each in its own unbatched MJX model
+    (one compile per object: their hull data differ in shape). Runs in a worker with --jobs."""
+    hand, _, bodies = scene_bodies(hand_name, names)
+    physics = build_scene(hand, bodies).physics
+    own_fn = jax.jit(lambda m, d, k: rollout(mjx.step, m, d, k))
+    out = []
+    for i in indices:
+        m = compile_scene(hand, bodies[i], physics)
+        out.append(np.asarray(own_fn(mjx.put_model(m, impl="jax"), mjx.put_data(m, start(m), impl="jax"), KICK)))
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--hand", default="shadow")
     ap.add_argument("--objects", default=None, help="comma list (default: every built-in test object)")
+    ap.add_argument("--jobs", type=int, default=1, help="processes compiling the objects' own models")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     names = tuple(args.objects.split(",")) if args.objects else tuple(
         e["name"] for e in builtin_manifest() if e["split"] == "test")
-    hand = hands.load(args.hand)
-    prepared = prepare_builtin(names=names, progress=False)
-    slots = max(int(o.hulls.valid.sum()) for o in prepared)
-    bodies = [ObjectBody.from_prepared(o, slots) for o in prepared]
+    hand, prepared, bodies = scene_bodies(args.hand, names)
+    slots = len(bodies[0].hull_valid)
     scene = build_scene(hand, bodies)
-    own_traj, starts, c_settled = [], [], []
+    starts, c_settled = [], []
     t0 = time.perf_counter()
-    own_fn = jax.jit(lambda m, d, k: rollout(mjx.step, m, d, k))
-    for body in bodies:
+    for body in bodies:  # the start states and the C MuJoCo reference (no compile)
         m = compile_scene(hand, body, scene.physics)
         d = start(m)
-        dx = mjx.put_data(m, d, impl="jax")
-        starts.append(dx)
-        own_traj.append(np.asarray(own_fn(mjx.put_model(m, impl="jax"), dx, KICK)))
+        starts.append(mjx.put_data(m, d, impl="jax"))
         for _ in range(SETTLE):
             mujoco.mj_step(m, d)
         c_settled.append(d.qpos[-7:].copy())
-    own_s = time.perf_counter() - t0
     batch = jax.tree.map(lambda *x: jnp.stack(x), *starts)
     ids = jnp.arange(len(bodies))
     step = jax.vmap(mjx.step, in_axes=(scene.model_axes, 0))
-    traj = np.asarray(jax.jit(lambda m, d, k: rollout(step, env_model(m, scene.per_object, ids), d, k))(
+    batched = lambda: np.asarray(jax.jit(lambda m, d, k: rollout(step, env_model(m, scene.per_object, ids), d, k))(
         scene.model, batch, KICK))
+    chunks = [list(range(len(bodies)))[k::args.jobs] for k in range(args.jobs)]
+    own_traj = [None] * len(bodies)
+    if args.jobs == 1:
+        own_traj = own_rollouts(args.hand, names, chunks[0])
+        traj = batched()
+    else:  # the workers compile the own models while this process compiles the batched one
+        with concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = [pool.submit(own_rollouts, args.hand, names, chunk) for chunk in chunks]
+            traj = batched()
+            for chunk, future in zip(chunks, futures):
+                for i, tr in zip(chunk, future.result()):
+                    own_traj[i] = tr
+    own_s = time.perf_counter() - t0
     dev = jax.devices()[0]
     device = dev.device_kind if dev.platform != "cpu" else "CPU"
     lines = [f"# Per-env objects vs their own models ({device})", "",
              f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}; command "
              f"`python experiments/check_object_batching.py {' '.join(sys.argv[1:])}`",
              f"- hand {args.hand} (parked), {len(bodies)} objects in one scene model, {slots} hull slots; "
-             f"{SETTLE} steps of settling then a kick {KICK.tolist()} and {PUSH} steps; own models took "
-             f"{own_s:.0f} s", "",
+             f"{SETTLE} steps of settling then a kick {KICK.tolist()} and {PUSH} steps; own and batched models took "
+             f"{own_s:.0f} s with --jobs {args.jobs}", "",
              "| object | max |batched - own| (m) | pushed (mm) | settled z: MJX - C (mm) | up axis: MJX vs C (deg) | ok |",
              "|---|---|---|---|---|---|"]
     bad = 0

@@ -17,7 +17,7 @@ import trimesh
 from xhand_mjx.env import lift
 from xhand_mjx.env.core import ACTION_DIM, EnvConfig, GraspEnv, Obs
 from xhand_mjx.env.evaluate import evaluate, step_budget
-from xhand_mjx.env.expert import ExpertConfig, expert_policy, scripted_expert
+from xhand_mjx.env.expert import ExpertConfig, expert_policy, finger_gaps, scripted_expert
 from xhand_mjx.env.rewards import RewardConfig
 from xhand_mjx.env.scene import DECISION_DT, ObjectBody, compile_scene
 from xhand_mjx.geometry.ibs import Ibs, IbsConfig
@@ -273,6 +273,25 @@ def test_scripted_expert_approaches_closes_and_stops():
     assert np.all(tip[:, 2] < 0) and np.all(tip[:, 0] < 1.0)
     stop = scripted_expert(_obs([10, 0, 4, 3, 0, 5], 0.01))  # three fingers close
     assert float(stop[0, -1]) == 1.0
+
+
+def test_expert_stop_gap_counts_fingers_by_their_gap():
+    """With stop_gap > 0 the stop counts fingers nearer than it to the object (twice the hand
+    distance of their IBS points on the object), whatever their counts m_i."""
+    obs = _obs([10, 0, 4, 3, 0, 5], 0.01)  # three fingers close by the counts ...
+    f = obs.ibs.features.at[:, 1:4, 12].set(1.0)  # ... and IBS points of ring, middle, thumb
+    f = f.at[:, 1, 9].set(0.001).at[:, 2, 9].set(0.002).at[:, 3, 9].set(0.004)  # gaps 2, 4, 8 mm
+    obs = obs.replace(ibs=obs.ibs.replace(features=f, valid=obs.ibs.valid.at[:, 1:4].set(True),
+                                          slot=obs.ibs.slot.at[:, 1:4].set(jnp.array([2, 3, 5]))))
+    np.testing.assert_allclose(np.asarray(finger_gaps(obs))[0], [np.inf, 0.002, 0.004, np.inf, 0.008])
+    stop_at = lambda gap, fingers: float(scripted_expert(obs, ExpertConfig(stop_gap=gap, stop_fingers=fingers))[0, -1])
+    assert stop_at(0.005, 2) == 1.0 and stop_at(0.005, 3) == -1.0 and stop_at(0.009, 3) == 1.0
+    assert stop_at(0.0, 3) == 1.0  # 0: by the counts, as before
+
+
+def test_lift_config_rejects_an_unknown_squeeze():
+    with pytest.raises(ValueError, match="squeeze_joints"):
+        lift.LiftConfig(squeeze_joints="everything")
 
 
 def test_evaluate_runs_every_pose_to_its_end(env):

@@ -453,11 +453,13 @@ class GraspEnv:
         lo = jnp.where(squeezing, self.act_lo - margin, self.act_lo)
         hi = jnp.where(squeezing, self.act_hi + margin, self.act_hi)
 
+        squeezed = {"contact": contact_joint, "stopped": flex & stopped, "flexion": flex}[cfg.squeeze_joints]
+
         def substep(k, carry):
             d, stopped, contact_joint = carry
             frac = (k + 1.0) / n
             quat = mat_to_quat(r0 @ rotvec_to_mat(frac * rotation))
-            moving = (closing & flex & ~stopped) | (squeezing & contact_joint)
+            moving = (closing & flex & ~stopped) | (squeezing & squeezed)
             rate = jnp.where(squeezing, cfg.squeeze_factor, 1.0) * velocity
             ctrl = jnp.clip(jnp.where(moving, d.ctrl + rate, d.ctrl), lo, hi)
             d = mjx.step(model, d.replace(ctrl=ctrl, mocap_pos=(p0 + frac * (p1 - p0))[None], mocap_quat=quat[None]))

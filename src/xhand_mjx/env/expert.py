@@ -14,7 +14,10 @@ and reads only its observation:
    scene, where the nearest scene point is on the object), or `grasp_depth` in front of the
    palm centre when it sees none;
 3. stop (a_s = +1) once `stop_fingers` fingers (the thumb counts; the palm does not) are
-   close. A hand that closes on nothing
+   close (m_i >= 3), or, with `stop_gap` > 0, once that many fingers are nearer than
+   `stop_gap` to the object (twice the least hand distance of their IBS points on the
+   object), so that the fingers close on the object before the lift test. A hand that closes
+   on nothing
    keeps closing until the step limit.
    With two components close the stop always terminates (u < 1); the lift test (env.lift)
    then closes the fingers the last bit, squeezes and lifts.
@@ -39,6 +42,7 @@ class ExpertConfig:
     standoff: float = 0.025  # m between palm and object where the approach ends
     grasp_depth: float = 0.04  # m in front of the palm centre, where the fingers close to
     stop_fingers: int = 3  # close fingers that end the closing
+    stop_gap: float = 0.0  # m; > 0: a finger counts for the stop when nearer than this (0: m_i >= 3)
     # Two pre-shaping options, off by default: on 8 grid poses x box and cylinder (Shadow, CPU)
     # neither raised the lift success (see experiments/check_expert.py and the issue notes).
     # centre_fraction > 0: while approaching, the wrist also moves across the palm so that the
@@ -75,7 +79,8 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     is_thumb = jnp.arange(len(FINGER_SLOTS)) == len(FINGER_SLOTS) - 1
     moving = ~approaching[:, None] | (is_thumb[None] & opposing[:, None])
     keypoints = keypoints * moving[:, :, None, None]
-    stop = ~approaching & (jnp.sum(close[:, 1:], axis=-1) >= config.stop_fingers)
+    holding = close[:, 1:] if config.stop_gap <= 0 else finger_gaps(obs) < config.stop_gap
+    stop = ~approaching & (jnp.sum(holding, axis=-1) >= config.stop_fingers)
     action = jnp.zeros((n, ACTION_DIM))
     action = action.at[:, 0].set(jnp.where(approaching, config.approach, 0.0))
     if config.centre_fraction > 0:  # 0: the approach goes straight along the palm normal
@@ -99,12 +104,22 @@ def centring(obs: Obs, centre: jax.Array, config: ExpertConfig,
     return jnp.where(seen[:, None], jnp.clip(move, -1.0, 1.0), 0.0)
 
 
+def component_gaps(obs: Obs) -> jax.Array:
+    """(E, 6) m: per component slot (palm, pinky .. thumb), twice the least hand distance
+    (feature channel 9) of its IBS points on the object (the IBS lies halfway); inf where the
+    IBS has none."""
+    between = on_object(obs)[..., None] & (obs.ibs.slot[..., None] == jnp.arange(1 + len(FINGER_SLOTS)))
+    return 2.0 * jnp.min(jnp.where(between, obs.ibs.features[..., 9:10], jnp.inf), axis=-2)
+
+
 def palm_gap(obs: Obs) -> jax.Array:
-    """(E,) m: twice the least hand distance (feature channel 9) of the IBS points between the
-    palm (slot 0) and the object; inf where the IBS has none."""
-    f = obs.ibs.features
-    between = on_object(obs) & (obs.ibs.slot == 0)
-    return 2.0 * jnp.min(jnp.where(between, f[..., 9], jnp.inf), axis=-1)
+    """(E,) m: the palm's gap to the object (`component_gaps`, slot 0)."""
+    return component_gaps(obs)[:, 0]
+
+
+def finger_gaps(obs: Obs) -> jax.Array:
+    """(E, 5) m: the fingers' gaps to the object (`component_gaps`, slots 1-5)."""
+    return component_gaps(obs)[:, 1:]
 
 
 def on_object(obs: Obs) -> jax.Array:

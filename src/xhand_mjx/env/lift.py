@@ -13,7 +13,8 @@ test costs the batch nothing extra and stalls no one. Its phases, one per decisi
            held where they are; the touching link's own flexion joints are "contact joints".
            Ends after `close_seconds` (0.5 s) or when every flexion joint has stopped.
   SQUEEZE  only the contact joints move on, at `squeeze_factor` (2) x their speed, for 0.5 s:
-           position targets past the blocked joint make the squeezing force.
+           position targets past the blocked joint make the squeezing force
+           (`squeeze_joints` may widen this to every stopped or every flexion joint).
   LIFT     the wrist target rises `lift_height` (0.6 m) over `lift_seconds` (1 s) on a smoothstep
            profile (3u^2 - 2u^3: peak 0.9 m/s, at most 3.6 m/s^2). A constant 0.6 m/s that
            stops dead at the top threw a held cylinder out of a Shadow grasp in a C MuJoCo
@@ -59,10 +60,18 @@ class LiftConfig:
     finger_speed: tuple = (0.8, 0.8, 0.6)  # rad/s, proximal, middle, distal (and beyond) flexion
     thumb_speed: float = 1.2  # rad/s, every thumb flexion joint
     squeeze_factor: float = 2.0
+    # which joints the squeeze moves: "contact" (SPEC.md §5.5: the touching links' own flexion
+    # joints), "stopped" (every flexion joint a contact stopped, ancestors too) or "flexion"
+    # (every flexion joint)
+    squeeze_joints: str = "contact"
     contact_distance: float = 0.0  # m, a hand link this near the object touches it (0: in contact;
     # a positive value stops fingers short of the surface, where they press on nothing)
     q1_capacity: int = 256  # envs whose Q1 is computed per step (the rest wait a step)
     q1_mode: str = "fast"  # geometry.q1 mode; "fast" is what the reward weight was set for
+
+    def __post_init__(self):
+        if self.squeeze_joints not in ("contact", "stopped", "flexion"):
+            raise ValueError(f"squeeze_joints {self.squeeze_joints!r}: want 'contact', 'stopped' or 'flexion'")
 
     @staticmethod
     def steps(seconds: float) -> int:
