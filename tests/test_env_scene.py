@@ -34,13 +34,15 @@ def prism(r, hz, n=12, centre=(0.0, 0.0, 0.0)):
     return np.concatenate([np.c_[ring, -hz * np.ones(n)], np.c_[ring, hz * np.ones(n)]]) + centre
 
 
-def body(name, hulls, inertia):
+def body(name, hulls, inertia, rest=None):
     h = pad_hulls(hulls, SLOTS, 24, np.zeros(3))
-    return ObjectBody(name, h.vertices, h.counts, h.valid, 0.1, 1.0, np.diag(inertia))
+    return ObjectBody(name, h.vertices, h.counts, h.valid, 0.1, 1.0, np.diag(inertia), rest)
 
 
-OBJECTS = [
-    body("box", [box(0.03, 0.02, 0.015)], [1.7e-5, 2.5e-5, 3.3e-5]),  # one hull + a buried filler
+ON_ITS_SIDE = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # a quarter turn about x
+
+OBJECTS = [  # the box rests on another face: the start orientation is per object too
+    body("box", [box(0.03, 0.02, 0.015)], [1.7e-5, 2.5e-5, 3.3e-5], ON_ITS_SIDE),  # one hull + a buried filler
     body("can", [prism(0.025, 0.03), prism(0.012, 0.01, 8, (0.0, 0.0, 0.04))], [2.5e-5, 2.5e-5, 3.1e-5]),
     body("ell", [box(0.04, 0.01, 0.01), box(0.01, 0.01, 0.03, (0.03, 0.0, 0.02))], [1e-5, 6e-5, 6e-5]),
 ]
@@ -86,6 +88,16 @@ def test_library_shapes(scene):
                           OBJECTS[0].hull_valid[:1], 0.1, 1.0, np.eye(3) * 1e-5)
     with pytest.raises(ValueError, match="hull-slot"):
         build_scene(scene.hand, [OBJECTS[0], one_slot])
+
+
+def test_objects_start_in_their_rest_orientation(scene):
+    """The box starts turned onto its side (its 2 cm half-width now vertical), on the floor."""
+    m = compile_scene(scene.hand, OBJECTS[0])
+    q = m.qpos0[m.joint("object_free").qposadr[0]:][:7]
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, q[3:])
+    np.testing.assert_allclose(rot.reshape(3, 3), ON_ITS_SIDE, atol=1e-9)
+    assert q[2] == pytest.approx(0.02)
 
 
 def test_physics_knobs_reach_the_model(scene):

@@ -1,7 +1,8 @@
 """One MJX model per hand that serves every object of a set (DESIGN.md §3.2).
 
 The scene of a grasping env is the mounted hand, a floor plane at z = 0 and one free object
-body with a fixed number H of convex-mesh geoms ("hull slots"). A jitted MJX step bakes the
+body with a fixed number H of convex-mesh geoms ("hull slots"), the object resting on the floor
+in its rest orientation (objects.rest: its own frame where that is stable). A jitted MJX step bakes the
 geom types, mesh ids and every `mesh_*` array into the compiled graph, so one compiled model per
 object is not an option. What MJX (impl="jax") does read at run time for a mesh geom is the
 convex data in `Model._impl.mesh_convex[slot]` (vertices, faces, normals, edges) and the
@@ -38,6 +39,7 @@ from mujoco import mjx
 
 from xhand_mjx.hands.hand import Hand
 from xhand_mjx.objects.prepare import PreparedObject
+from xhand_mjx.objects.rest import rest_rotation
 
 OBJECT_BODY = "object"
 FLOOR_GEOM = "floor"
@@ -81,8 +83,9 @@ class PhysicsConfig:
 @dataclasses.dataclass(frozen=True)
 class ObjectBody:
     """What the scene needs of one object: hull slots (H, V, 3) in the object frame (origin at
-    the centre of mass), their true vertex counts and validity, mass, friction and the inertia
-    about the centre of mass (3, 3)."""
+    the centre of mass), their true vertex counts and validity, mass, friction, the inertia
+    about the centre of mass (3, 3) and the rest orientation `rest` (3, 3, object frame ->
+    world; None: the identity), the one the object starts in on the floor (objects.rest)."""
 
     name: str
     hull_vertices: np.ndarray
@@ -91,6 +94,7 @@ class ObjectBody:
     mass: float
     friction: float
     inertia: np.ndarray
+    rest: np.ndarray | None = None
 
     @classmethod
     def from_prepared(cls, obj: PreparedObject, slots: int | None = None) -> ObjectBody:
@@ -101,8 +105,10 @@ class ObjectBody:
         if n < int(h.valid.sum()) or n > len(h.valid):
             raise ValueError(f"object {obj.name!r}: {int(h.valid.sum())} hulls, {len(h.valid)} slots; "
                              f"asked for {n}")
+        # at rest on the hulls the simulator collides, not on the mesh
+        points = np.concatenate([h.vertices[i, : h.counts[i]] for i in range(len(h.valid)) if h.valid[i]])
         return cls(obj.name, h.vertices[:n], h.counts[:n], h.valid[:n], obj.mass, obj.friction,
-                   mesh_inertia(obj.vertices, obj.faces, obj.mass))
+                   mesh_inertia(obj.vertices, obj.faces, obj.mass), rest_rotation(points))
 
 
 def mesh_inertia(vertices: np.ndarray, faces: np.ndarray, mass: float) -> np.ndarray:
@@ -129,9 +135,12 @@ def _scene_spec(hand: Hand, obj: ObjectBody, physics: PhysicsConfig) -> mujoco.M
     spec.worldbody.add_geom(name=FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
                             contype=FLOOR_CONTYPE, conaffinity=FLOOR_CONAFFINITY,
                             friction=[1.0, 0.005, 0.0001])
-    lowest = min(obj.hull_vertices[h, : obj.hull_counts[h], 2].min()
+    rest = np.eye(3) if obj.rest is None else np.asarray(obj.rest, float)
+    lowest = min((obj.hull_vertices[h, : obj.hull_counts[h]] @ rest.T)[:, 2].min()
                  for h in range(len(obj.hull_counts)) if obj.hull_valid[h])
-    body = spec.worldbody.add_body(name=OBJECT_BODY, pos=[0.0, 0.0, -lowest])
+    rest_quat = np.zeros(4)
+    mujoco.mju_mat2Quat(rest_quat, rest.reshape(-1))
+    body = spec.worldbody.add_body(name=OBJECT_BODY, pos=[0.0, 0.0, -lowest], quat=rest_quat)
     body.add_freejoint(name="object_free")
     # The hulls overlap, so their summed volumes would overstate the mass: the body's inertia
     # is the mesh's own (mass from the manifest, uniform density).
