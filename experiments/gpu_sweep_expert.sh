@@ -7,8 +7,7 @@
 source experiments/gpu_setup.sh
 mkdir -p $OUT/results
 many=(--expert "" --expert stop_gap=0.004 --expert stop_gap=0.008 --expert stop_gap=0.004,stop_fingers=2
-      --expert standoff=0.015 --expert standoff=0.04 --expert oppose_thumb=1 --expert centre_fraction=0.3
-      --expert stop_gap=0.004,oppose_thumb=1 --expert stop_fingers=2)
+      --expert standoff=0.015 --expert oppose_thumb=1 --expert centre_fraction=0.3 --expert stop_fingers=2)
 few=(--expert "" --expert stop_gap=0.004 --expert oppose_thumb=1 --expert stop_gap=0.004,oppose_thumb=1)
 run() {  # name, then check_expert.py arguments
   local name=$1; shift
@@ -17,10 +16,11 @@ run() {  # name, then check_expert.py arguments
 }
 t0=$SECONDS
 run default "${many[@]}"
-run squeeze_stopped --lift squeeze_joints=stopped "${few[@]}"
-run squeeze_flexion --lift squeeze_joints=flexion "${few[@]}"
+run condim4 --physics object_condim=4 "${few[@]}"
 run impratio10 --physics impratio=10 "${few[@]}"
-run impratio10_squeeze_stopped --physics impratio=10 --lift squeeze_joints=stopped "${few[@]}"
+run condim4_impratio10 --physics object_condim=4,impratio=10 "${few[@]}"
+run condim4_impratio10_elliptic --physics object_condim=4,impratio=10,cone=elliptic "${few[@]}"
+run condim4_squeeze_stopped --physics object_condim=4 --lift squeeze_joints=stopped "${few[@]}"
 wait
 echo "all variants: $((SECONDS - t0)) s"
 for f in $OUT/results/expert_*.md; do sed -n '/## Summary/,$p' $f; done

@@ -102,11 +102,19 @@ def test_objects_start_in_their_rest_orientation(scene):
 
 def test_physics_knobs_reach_the_model(scene):
     """PhysicsConfig's solver fields land in the compiled C model (and so in MJX's)."""
-    knobs = PhysicsConfig(substeps=6, iterations=3, ls_iterations=5, impratio=10.0)
+    knobs = PhysicsConfig(substeps=6, iterations=3, ls_iterations=5, impratio=10.0, object_condim=4,
+                          cone="elliptic")
     m = compile_scene(scene.hand, OBJECTS[0], knobs)
     assert (m.opt.iterations, m.opt.ls_iterations, m.opt.impratio) == (3, 5, 10.0)
     assert m.opt.timestep == pytest.approx(knobs.timestep)
-    assert compile_scene(scene.hand, OBJECTS[0]).opt.impratio == 1.0  # MuJoCo's default stays
+    assert m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+    obj = m.geom_bodyid == m.body("object").id
+    assert np.all(m.geom_condim[obj] == 4) and np.all(m.geom_condim[~obj] == 3)  # the hand's stay
+    default = compile_scene(scene.hand, OBJECTS[0])  # MuJoCo's defaults stay
+    assert default.opt.impratio == 1.0 and default.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
+    assert np.all(default.geom_condim == 3)
+    with pytest.raises(ValueError, match="condim"):
+        PhysicsConfig(object_condim=2)
 
 
 def test_batched_objects_follow_their_own_models(scene):

@@ -65,6 +65,12 @@ class PhysicsConfig:
       the joint range (env.core clips them there).
     impratio: frictional-to-normal constraint impedance ratio (MuJoCo's option); above 1 a
       held object creeps less under its weight in the soft contacts.
+    object_condim: contact dimensionality of the object's contacts (with the hand and the
+      floor): 3 (MuJoCo's default) sliding friction only; 4 adds torsional friction, which a
+      pinch needs to stop the object turning about the line between two fingertips (SPEC.md
+      §5.6: the original's hand links have spinning friction); 6 adds rolling friction. More
+      rows per contact in the constraint solver.
+    cone: "pyramidal" (MuJoCo's default) or "elliptic" friction cones.
     """
 
     substeps: int = 9
@@ -74,6 +80,14 @@ class PhysicsConfig:
     max_contact_points: int = -1
     target_margin: float = 0.5
     impratio: float = 1.0
+    object_condim: int = 3
+    cone: str = "pyramidal"
+
+    def __post_init__(self):
+        if self.object_condim not in (1, 3, 4, 6):
+            raise ValueError(f"object_condim {self.object_condim}: MuJoCo takes 1, 3, 4 or 6")
+        if self.cone not in ("pyramidal", "elliptic"):
+            raise ValueError(f"cone {self.cone!r}: want 'pyramidal' or 'elliptic'")
 
     @property
     def timestep(self) -> float:
@@ -126,6 +140,7 @@ def _scene_spec(hand: Hand, obj: ObjectBody, physics: PhysicsConfig) -> mujoco.M
     spec.option.iterations = physics.iterations
     spec.option.ls_iterations = physics.ls_iterations
     spec.option.impratio = physics.impratio
+    spec.option.cone = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}[physics.cone]
     for name, value in (("max_geom_pairs", physics.max_geom_pairs),
                         ("max_contact_points", physics.max_contact_points)):
         if value > -1:
@@ -158,7 +173,7 @@ def _scene_spec(hand: Hand, obj: ObjectBody, physics: PhysicsConfig) -> mujoco.M
         name = f"hull{h}"
         spec.add_mesh(name=name, uservert=obj.hull_vertices[h, : obj.hull_counts[h]].reshape(-1).tolist())
         body.add_geom(name=f"object_{name}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name,
-                      contype=OBJECT_CONTYPE, conaffinity=OBJECT_CONAFFINITY,
+                      contype=OBJECT_CONTYPE, conaffinity=OBJECT_CONAFFINITY, condim=physics.object_condim,
                       friction=[obj.friction, 0.005, 0.0001], group=3 if not obj.hull_valid[h] else 0,
                       rgba=[0.8, 0.55, 0.3, 1.0])
     return spec
