@@ -12,6 +12,7 @@ fine at a few poses.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 import jax
@@ -39,11 +40,15 @@ def main() -> int:
     ap.add_argument("--size", type=int, default=320)
     ap.add_argument("--distance", type=float, default=0.3, help="camera distance, m")
     ap.add_argument("--expert", default="", help="ExpertConfig overrides, e.g. standoff=0.03,grasp_depth=0.05")
+    ap.add_argument("--lift", default="", help="LiftConfig overrides, e.g. squeeze_joints=stopped")
+    ap.add_argument("--physics", default="", help="PhysicsConfig overrides, e.g. object_condim=4")
     ap.add_argument("--out", type=Path, default=Path("trace.png"))
     args = ap.parse_args()
     poses = [tuple(float(v) for v in p.split(":")) for p in args.poses.split(",")]
     expert = overridden(ExpertConfig(), args.expert)
     config = EnvConfig(ibs=IbsConfig(n_points=args.points, max_cells=2048))
+    config = dataclasses.replace(config, lift=overridden(config.lift, args.lift),
+                                 physics=overridden(config.physics, args.physics))
     env = GraspEnv(hands.load(args.hand), prepare_builtin(names=(args.object,), progress=False), config)
     n = len(poses)
     lat = jnp.radians(jnp.array([p[0] for p in poses], jnp.float32))
