@@ -170,6 +170,13 @@ def test_a_touching_finger_stops_and_holds_while_the_others_close(env, step, ini
     qpos = np.asarray(state.data.qpos[0])[env.act_qadr[index]]
     assert np.all(np.abs(held - qpos) < 0.02), (held, qpos)  # held near where they stopped
     assert not bool(flags["unstable"][0])
+    # a squeezed target past the joint range keeps pressing through the lift (no clip back)
+    a = name["act_index_j2"]
+    past = float(env.act_hi[a]) + 0.3
+    lifting = state.replace(data=state.data.replace(ctrl=state.data.ctrl.at[:, a].set(past)),
+                            phase=jnp.full(E, lift.LIFT, jnp.int32), phase_steps=jnp.zeros(E, jnp.int32))
+    lifted, _, _, _ = step(env.library, jax.device_put(lifting), jnp.zeros((E, ACTION_DIM)))
+    assert float(lifted.data.ctrl[0, a]) == pytest.approx(past, abs=1e-6)
 
 
 def test_lift_test_of_an_open_hand_far_away(env, step, init):

@@ -431,7 +431,7 @@ class GraspEnv:
         targets from the adapter). CLOSE: unstopped flexion targets move at their closing
         velocity; a link touching the object stops its own and its ancestors' joints, held
         where they are. SQUEEZE: the contact joints move on at squeeze_factor x, their targets
-        up to `target_margin` past the joint range. LIFT: the wrist target rises on a smooth
+        up to `target_margin` past the joint range (kept there through LIFT and HOLD). LIFT: the wrist target rises on a smooth
         profile (`lift.lift_rise`; `phase_steps` is the step within the phase). Other phases
         hold still. Returns (data, action parts, stopped,
         contact_joint)."""
@@ -449,9 +449,12 @@ class GraspEnv:
         velocity = jnp.asarray(table.velocity()) * dt  # target change per substep
         flex = jnp.asarray(table.flex)
         joints = jnp.asarray(self.act_qadr)
-        margin = self.config.physics.target_margin  # squeezing targets may pass the joint range
-        lo = jnp.where(squeezing, self.act_lo - margin, self.act_lo)
-        hi = jnp.where(squeezing, self.act_hi + margin, self.act_hi)
+        # squeezing targets may pass the joint range, and keep pressing through the lift and the
+        # hold: clipped back to the range, a squeezed joint near its limit would let go
+        margin = self.config.physics.target_margin
+        pressing = phase >= SQUEEZE
+        lo = jnp.where(pressing, self.act_lo - margin, self.act_lo)
+        hi = jnp.where(pressing, self.act_hi + margin, self.act_hi)
 
         squeezed = {"contact": contact_joint, "stopped": flex & stopped, "flexion": flex}[cfg.squeeze_joints]
 
