@@ -20,7 +20,8 @@ run condim4 --physics object_condim=4 "${few[@]}"
 run impratio10 --physics impratio=10 "${few[@]}"
 run condim4_impratio10 --physics object_condim=4,impratio=10 "${few[@]}"
 run condim4_impratio10_elliptic --physics object_condim=4,impratio=10,cone=elliptic "${few[@]}"
-run condim4_squeeze_stopped --physics object_condim=4 --lift squeeze_joints=stopped "${few[@]}"
+run keep_squeezing --lift keep_squeezing=1 "${few[@]}"
+run condim4_impratio10_keep_squeezing --physics object_condim=4,impratio=10 --lift keep_squeezing=1 "${few[@]}"
 wait
 echo "all variants: $((SECONDS - t0)) s"
 for f in $OUT/results/expert_*.md; do sed -n '/## Summary/,$p' $f; done

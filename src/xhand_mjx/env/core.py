@@ -457,13 +457,14 @@ class GraspEnv:
         hi = jnp.where(pressing, self.act_hi + margin, self.act_hi)
 
         squeezed = {"contact": contact_joint, "stopped": flex & stopped, "flexion": flex}[cfg.squeeze_joints]
+        tightening = squeezing | (cfg.keep_squeezing & ((phase == LIFT) | (phase == HOLD)))
 
         def substep(k, carry):
             d, stopped, contact_joint = carry
             frac = (k + 1.0) / n
             quat = mat_to_quat(r0 @ rotvec_to_mat(frac * rotation))
-            moving = (closing & flex & ~stopped) | (squeezing & squeezed)
-            rate = jnp.where(squeezing, cfg.squeeze_factor, 1.0) * velocity
+            moving = (closing & flex & ~stopped) | (tightening & squeezed)
+            rate = jnp.where(tightening, cfg.squeeze_factor, 1.0) * velocity
             ctrl = jnp.clip(jnp.where(moving, d.ctrl + rate, d.ctrl), lo, hi)
             d = mjx.step(model, d.replace(ctrl=ctrl, mocap_pos=(p0 + frac * (p1 - p0))[None], mocap_quat=quat[None]))
             touch = touching_bodies(table, d, cfg.contact_distance).astype(jnp.float32)

@@ -14,7 +14,8 @@ test costs the batch nothing extra and stalls no one. Its phases, one per decisi
            Ends after `close_seconds` (0.5 s) or when every flexion joint has stopped.
   SQUEEZE  only the contact joints move on, at `squeeze_factor` (2) x their speed, for 0.5 s:
            position targets past the blocked joint make the squeezing force
-           (`squeeze_joints` may widen this to every stopped or every flexion joint).
+           (`squeeze_joints` may widen this to every stopped or every flexion joint). The
+           targets stay past the range through LIFT and HOLD (`keep_squeezing`: still moving).
   LIFT     the wrist target rises `lift_height` (0.6 m) over `lift_seconds` (1 s) on a smoothstep
            profile (3u^2 - 2u^3: peak 0.9 m/s, at most 3.6 m/s^2). A constant 0.6 m/s that
            stops dead at the top threw a held cylinder out of a Shadow grasp in a C MuJoCo
@@ -64,6 +65,10 @@ class LiftConfig:
     # joints), "stopped" (every flexion joint a contact stopped, ancestors too) or "flexion"
     # (every flexion joint)
     squeeze_joints: str = "contact"
+    # True: the squeezed joints keep moving through LIFT and HOLD (up to target_margin past their
+    # range), as velocity-controlled joints whose command is never changed would; False: their
+    # targets stay where the squeeze left them
+    keep_squeezing: bool = False
     contact_distance: float = 0.0  # m, a hand link this near the object touches it (0: in contact;
     # a positive value stops fingers short of the surface, where they press on nothing)
     q1_capacity: int = 256  # envs whose Q1 is computed per step (the rest wait a step)
