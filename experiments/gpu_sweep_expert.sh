@@ -7,7 +7,7 @@
 source experiments/gpu_setup.sh
 mkdir -p $OUT/results
 many=(--expert "" --expert stop_gap=0.006 --expert standoff=0.015 --expert oppose_thumb=1
-      --expert centre_fraction=0.3 --expert stop_fingers=2)
+      --expert centre_fraction=0.6,standoff=0.012 --expert centre_fraction=0.6,standoff=0.012,oppose_thumb=1)
 few=(--expert "" --expert stop_gap=0.006)
 run() {  # name, then check_expert.py arguments
   local name=$1; shift
@@ -15,12 +15,12 @@ run() {  # name, then check_expert.py arguments
     > $OUT/results/expert_$name.log 2>&1 &
 }
 t0=$SECONDS
-run default "${many[@]}"
+run keep_squeezing --lift keep_squeezing=1 "${many[@]}"
 run condim4 --physics object_condim=4 "${few[@]}"
 run impratio10 --physics impratio=10 "${few[@]}"
 run condim4_impratio10 --physics object_condim=4,impratio=10 "${few[@]}"
 run condim4_impratio10_elliptic --physics object_condim=4,impratio=10,cone=elliptic "${few[@]}"
-run keep_squeezing --lift keep_squeezing=1 "${few[@]}"
+run plain "${few[@]}"
 run condim4_impratio10_keep_squeezing --physics object_condim=4,impratio=10 --lift keep_squeezing=1 "${few[@]}"
 wait
 echo "all variants: $((SECONDS - t0)) s"
