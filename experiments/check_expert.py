@@ -92,6 +92,7 @@ def main() -> int:
             run_s = time.perf_counter() - t0
             same = "not checked (--once)" if args.once else bool((again.success == result.success).all())
             label = variant or "default"
+            first = len(sections)
             sections += [result.table(f"## {hand_name}, expert {label}"), "",
                          f"- {result.success.size} episodes, {result.decision_steps} decision steps; env build "
                          f"{build_s:.0f} s, first evaluation (compile + run) {first_s:.0f} s, second {run_s:.1f} s; "
@@ -104,7 +105,7 @@ def main() -> int:
             rates = result.per_object()
             summary.append(f"| {hand_name} | {label} | " + " | ".join(f"{rates[n]['success']:.1%}" for n in names)
                            + f" | {result.success.mean():.1%} |")
-            print("\n".join(sections[-3:]), flush=True)
+            print("\n".join(sections[first:]), flush=True)
             out.parent.mkdir(parents=True, exist_ok=True)
             out.write_text("\n".join(sections + [""] + summary) + "\n")
     print(out.read_text())
