@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -62,7 +63,7 @@ def main() -> int:
     out = args.out or REPO / "experiments" / "results" / f"expert_grid_{device.lower().replace(' ', '_')}.md"
     sections = [f"# Scripted expert on the 8 x 3 grid ({device})", "",
                 f"- date {datetime.date.today()}, jax {jax.__version__}; command "
-                f"`python experiments/check_expert.py {' '.join(sys.argv[1:])}`",
+                f"`python experiments/check_expert.py {shlex.join(sys.argv[1:])}`",
                 "- env defaults (EnvConfig()) but for the overrides in the command; start poses without joint noise; "
                 "one batch per hand", ""]
     config = EnvConfig()

@@ -20,6 +20,7 @@ import concurrent.futures
 import datetime
 import multiprocessing
 import os
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -79,11 +80,10 @@ def own_rollouts(hand_name: str, names: tuple, indices: list) -> list:
     """The rollouts (T, 7) of objects `indices` of `names`, each in its own unbatched MJX model
     (one compile per object: their hull data differ in shape). Runs in a worker with --jobs."""
     hand, _, bodies = scene_bodies(hand_name, names)
-    physics = build_scene(hand, bodies).physics
     own_fn = jax.jit(lambda m, d, k: rollout(mjx.step, m, d, k))
     out = []
     for i in indices:
-        m = compile_scene(hand, bodies[i], physics)
+        m = compile_scene(hand, bodies[i])  # the scene's physics: PhysicsConfig()
         out.append(np.asarray(own_fn(mjx.put_model(m, impl="jax"), mjx.put_data(m, start(m), impl="jax"), KICK)))
     return out
 
@@ -131,7 +131,7 @@ def main() -> int:
     device = dev.device_kind if dev.platform != "cpu" else "CPU"
     lines = [f"# Per-env objects vs their own models ({device})", "",
              f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}; command "
-             f"`python experiments/check_object_batching.py {' '.join(sys.argv[1:])}`",
+             f"`python experiments/check_object_batching.py {shlex.join(sys.argv[1:])}`",
              f"- hand {args.hand} (parked), {len(bodies)} objects in one scene model, {slots} hull slots; "
              f"{SETTLE} steps of settling then a kick {KICK.tolist()} and {PUSH} steps; own and batched models took "
              f"{own_s:.0f} s with --jobs {args.jobs}", "",

@@ -2,8 +2,8 @@
 
 The scene of a grasping env is the mounted hand, a floor plane at z = 0 and one free object
 body with a fixed number H of convex-mesh geoms ("hull slots"), the object resting on the floor
-in its rest orientation (objects.rest: its own frame where that is stable). A jitted MJX step bakes the
-geom types, mesh ids and every `mesh_*` array into the compiled graph, so one compiled model per
+in its rest orientation (objects.rest: its own frame where that is stable). A jitted MJX step
+bakes the geom types, mesh ids and every `mesh_*` array into the compiled graph, so one compiled model per
 object is not an option. What MJX (impl="jax") does read at run time for a mesh geom is the
 convex data in `Model._impl.mesh_convex[slot]` (vertices, faces, normals, edges) and the
 geom/body fields that follow the geometry (geom_pos/quat/size/aabb/rbound, body mass, inertia,
@@ -119,10 +119,9 @@ class ObjectBody:
         if n < int(h.valid.sum()) or n > len(h.valid):
             raise ValueError(f"object {obj.name!r}: {int(h.valid.sum())} hulls, {len(h.valid)} slots; "
                              f"asked for {n}")
-        # at rest on the hulls the simulator collides, not on the mesh
-        points = np.concatenate([h.vertices[i, : h.counts[i]] for i in range(len(h.valid)) if h.valid[i]])
+        rest = rest_rotation(np.concatenate(h.hulls))  # on the hulls the simulator collides, not the mesh
         return cls(obj.name, h.vertices[:n], h.counts[:n], h.valid[:n], obj.mass, obj.friction,
-                   mesh_inertia(obj.vertices, obj.faces, obj.mass), rest_rotation(points))
+                   mesh_inertia(obj.vertices, obj.faces, obj.mass), rest)
 
 
 def mesh_inertia(vertices: np.ndarray, faces: np.ndarray, mass: float) -> np.ndarray:
@@ -140,7 +139,8 @@ def _scene_spec(hand: Hand, obj: ObjectBody, physics: PhysicsConfig) -> mujoco.M
     spec.option.iterations = physics.iterations
     spec.option.ls_iterations = physics.ls_iterations
     spec.option.impratio = physics.impratio
-    spec.option.cone = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}[physics.cone]
+    spec.option.cone = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL,
+                        "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}[physics.cone]
     for name, value in (("max_geom_pairs", physics.max_geom_pairs),
                         ("max_contact_points", physics.max_contact_points)):
         if value > -1:

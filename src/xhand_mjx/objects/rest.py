@@ -15,19 +15,18 @@ nearest facet edge (the margin from the projection to it) that brings the centre
 its end, 12 degrees, does). Among those facets the one whose outward normal is nearest the
 object's -z is chosen; facets within `TIE` (5 degrees) of the nearest are ties, and the one that
 holds the centre of mass lowest wins (a bowl on its foot, not its rim). When no facet holds the
-object, the facet of the largest angle. The object is turned by the smallest rotation that brings that normal to world -z, so an
-object that already rests on its own base is left as it is (the identity).
+object, the facet of the largest angle. The object is turned by the smallest rotation that
+brings that normal to world -z, so an object that already rests on its own base is left as it is
+(the identity).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, QhullError
 
 PLANE_TOL = 5e-4  # m: hull vertices this near a facet plane bear load on it (decomposed hulls
 # are not exactly flat where the mesh is)
-
-
 MIN_TIP = np.radians(10.0)
 TIE = np.radians(5.0)
 
@@ -46,8 +45,7 @@ def rest_facets(points: np.ndarray) -> list[tuple[np.ndarray, float, float]]:
         seen.append((normal, offset))
         on_plane = hull.points[np.abs(hull.points @ normal + offset) < PLANE_TOL]
         # 2-D coordinates in the plane, origin at the centre of mass's projection (-offset n)
-        u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
-        u /= np.linalg.norm(u)
+        u = _perpendicular(normal)
         v = np.cross(normal, u)
         flat = (on_plane + offset * normal) @ np.stack([u, v], axis=1)
         inside = _inside_margin(flat)
@@ -63,7 +61,7 @@ def _inside_margin(polygon: np.ndarray) -> float:
         return -np.inf
     try:
         hull = ConvexHull(polygon)
-    except Exception:  # collinear points: no area to rest on
+    except QhullError:  # collinear points: no area to rest on
         return -np.inf
     # equations: n . x + c <= 0 inside, |n| = 1, so -c is the origin's distance to each edge line
     return float(np.min(-hull.equations[:, 2]))
@@ -94,10 +92,14 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     if s < 1e-9:
         if c > 0:
             return np.eye(3)
-        # opposite: a half turn about any axis perpendicular to a
-        p = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        p /= np.linalg.norm(p)
+        p = _perpendicular(a)  # opposite: a half turn about any axis perpendicular to a
         return 2.0 * np.outer(p, p) - np.eye(3)
     k = axis / s
     kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
     return np.eye(3) + s * kx + (1 - c) * kx @ kx
+
+
+def _perpendicular(a: np.ndarray) -> np.ndarray:
+    """A unit vector perpendicular to unit vector a."""
+    p = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+    return p / np.linalg.norm(p)
