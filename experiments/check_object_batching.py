@@ -3,6 +3,7 @@
     python experiments/check_object_batching.py                 # every built-in test object
     python experiments/check_object_batching.py --objects mug,bowl --hand allegro
     python experiments/check_object_batching.py --jobs 8       # own models in 8 processes
+    python experiments/check_object_batching.py --x64          # in float64 (see below)
 
 For a hand (parked 0.5 m up, out of the way) and a set of objects, one scene model holds every
 object's hulls (env.scene); the batch has one env per object. Each object is dropped 1 cm,
@@ -10,7 +11,17 @@ settles, and is kicked sideways with a spin (the same rollout as tests/test_env_
 Reported per object: the largest deviation of its trajectory in the batched model from the same
 object in its own unbatched MJX model (a separately compiled program; acceptance: 1e-5 m), and,
 after settling, the height and up-axis difference from C MuJoCo (1 mm, 2 degrees). Writes
-experiments/results/object_batching_<device>.md.
+experiments/results/object_batching_<device>[_x64].md.
+
+Why float64. The batched program is a different XLA program (model leaves with an env axis), so
+in float32 its rounding differs from the own model's in the last bits. A resting object's
+contact set is chosen by argmax over near-tied vertices (four of a cylinder's 32 rim vertices,
+mjx collision_convex._manifold_points), so a 1e-7 difference can pick other contact points and
+the trajectories part by 1e-4 m within a second (box_7x7x3 and cylinder_r2.5_h6: first over 1e-6
+during the settle). With the same object alone in the batch (no env axis on the model), or its
+gathered model stepped unbatched, the float32 rollout is bit-identical to the own model's; in
+float64 the batched and own rollouts of both agree to 1e-15 m. So --x64 tests the batching
+itself; float32 shows how much rounding alone moves an object.
 """
 
 from __future__ import annotations
@@ -27,6 +38,8 @@ from pathlib import Path
 
 # several processes may share one GPU (--jobs): none may take most of its memory up front
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+if "--x64" in sys.argv:  # before jax is imported, so that the spawned workers inherit it too
+    os.environ["JAX_ENABLE_X64"] = "1"
 
 import jax
 import jax.numpy as jnp
@@ -53,6 +66,8 @@ def start(m):
 
 def rollout(step, model, d, kick):
     nq = d.qpos.shape[-1]
+    if jax.config.jax_enable_x64:  # put_data makes some int fields int32, the step int64
+        d = jax.tree.map(lambda x: x.astype(jnp.int64) if x.dtype == jnp.int32 else x, d)
     kick = jnp.zeros(d.qvel.shape[-1]).at[-6:].set(kick)
 
     def body(d, t):
@@ -93,6 +108,7 @@ def main() -> int:
     ap.add_argument("--hand", default="shadow")
     ap.add_argument("--objects", default=None, help="comma list (default: every built-in test object)")
     ap.add_argument("--jobs", type=int, default=1, help="processes compiling the objects' own models")
+    ap.add_argument("--x64", action="store_true", help="run in float64 (the batching alone; see the docstring)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     names = tuple(args.objects.split(",")) if args.objects else tuple(
@@ -129,17 +145,26 @@ def main() -> int:
     own_s = time.perf_counter() - t0
     dev = jax.devices()[0]
     device = dev.device_kind if dev.platform != "cpu" else "CPU"
-    lines = [f"# Per-env objects vs their own models ({device})", "",
+    precision = "float64" if jax.config.jax_enable_x64 else "float32"
+    lines = [f"# Per-env objects vs their own models ({device}, {precision})", "",
              f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}; command "
              f"`python experiments/check_object_batching.py {shlex.join(sys.argv[1:])}`",
              f"- hand {args.hand} (parked), {len(bodies)} objects in one scene model, {slots} hull slots; "
              f"{SETTLE} steps of settling then a kick {KICK.tolist()} and {PUSH} steps; own and batched models took "
              f"{own_s:.0f} s with --jobs {args.jobs}", "",
-             "| object | max |batched - own| (m) | pushed (mm) | settled z: MJX - C (mm) | up axis: MJX vs C (deg) | ok |",
-             "|---|---|---|---|---|---|"]
+             "| object | max |batched - own| (m) | before the kick (m) | first step over 1e-6 | pushed (mm) | "
+             "tilt in the push (deg) | settled z: MJX - C (mm) | up axis: MJX vs C (deg) | ok |",
+             "|---|---|---|---|---|---|---|---|---|"]
     bad = 0
     for i, o in enumerate(prepared):
-        deviation = float(np.max(np.abs(traj[:, i, :3] - own_traj[i][:, :3])))
+        per_step = np.max(np.abs(traj[:, i, :3] - own_traj[i][:, :3]), axis=-1)  # (T,)
+        deviation, settled_dev = float(per_step.max()), float(per_step[:SETTLE].max())
+        over = np.flatnonzero(per_step > 1e-6)
+        first = f"{over[0]} ({'settle' if over[0] < SETTLE else 'push'})" if len(over) else "-"
+        # how far the object's up axis swings while pushed: a tipping or rocking body is chaotic
+        ups = np.stack([up_axis(q[3:]) for q in own_traj[i][SETTLE - 1:]])
+        tilt = float(np.degrees(np.arccos(np.clip(ups @ ups[0] / np.linalg.norm(ups, axis=-1)
+                                                  / np.linalg.norm(ups[0]), -1, 1))).max())
         pushed = float(np.linalg.norm(own_traj[i][-1, :2] - own_traj[i][SETTLE - 1, :2])) * 1e3
         q_mjx, q_c = own_traj[i][SETTLE - 1], c_settled[i]
         dz = (q_mjx[2] - q_c[2]) * 1e3
@@ -147,9 +172,11 @@ def main() -> int:
         angle = float(np.degrees(np.arccos(np.clip(u @ v / np.linalg.norm(u) / np.linalg.norm(v), -1, 1))))
         ok = deviation < 1e-5 and abs(dz) < 1.0 and angle < 2.0
         bad += not ok
-        lines.append(f"| {o.name} | {deviation:.1e} | {pushed:.1f} | {dz:+.2f} | {angle:.2f} | {'yes' if ok else 'NO'} |")
+        lines.append(f"| {o.name} | {deviation:.1e} | {settled_dev:.1e} | {first} | {pushed:.1f} | {tilt:.1f} | "
+                     f"{dz:+.2f} | {angle:.2f} | {'yes' if ok else 'NO'} |")
     lines += ["", f"{len(bodies) - bad} of {len(bodies)} objects within all three bounds."]
-    out = args.out or REPO / "experiments" / "results" / f"object_batching_{device.lower().replace(' ', '_')}.md"
+    out = args.out or REPO / "experiments" / "results" / (
+        f"object_batching_{device.lower().replace(' ', '_')}{'_x64' if args.x64 else ''}.md")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -313,3 +313,34 @@ def test_evaluate_runs_every_pose_to_its_end(env):
     assert not res.success[~res.stopped].any()
     table = res.table()
     assert "box" in table and "mean" in table
+
+
+def test_expert_shaping_knobs_aim_the_tips():
+    """tip_depth moves the tips' target beyond the grasp centre along the palm normal;
+    thumb_to_fingers aims the thumb at the other fingers' mean tip; preshape_depth curls the
+    fingers while approaching (middle keypoints only) and sends the thumb toward the point in
+    front of the palm where centre_fraction puts the object, until each tip is deep enough."""
+    near = _obs([10, 0, 0, 0, 0, 0], 0.01)  # closing: the IBS point (0.03, 0, 0) sees the object at x 0.04
+    flat = np.asarray(scripted_expert(near)[0, 6:36]).reshape(5, 2, 3)
+    deep = np.asarray(scripted_expert(near, ExpertConfig(tip_depth=0.05))[0, 6:36]).reshape(5, 2, 3)
+    # tips at x = 0, z = 0.1 toward (0.04, 0, 0) vs (0.09, 0, 0): a larger palm-normal share
+    unit = lambda v: v / np.linalg.norm(v)
+    np.testing.assert_allclose((deep[1:, 0] + deep[1:, 1])[:, [0, 2]],
+                               np.tile(unit(np.array([0.09, -0.1])), (4, 1)), rtol=1e-5)
+    assert np.all(deep[1:, 1, 0] > flat[1:, 1, 0])
+    aside = near.replace(keypoints=near.keypoints.at[:, 11].set(jnp.array([0.0, 0.08, 0.02])))  # thumb tip
+    thumb = np.asarray(scripted_expert(aside, ExpertConfig(thumb_to_fingers=True))[0, 6:36]).reshape(5, 2, 3)
+    np.testing.assert_array_equal(thumb[:4], flat[:4])  # the other fingers are unchanged
+    # the thumb's tip aims at the others' mean tip (0, 0, 0.1)
+    np.testing.assert_allclose(thumb[4, 0] + thumb[4, 1], unit(np.array([0.0, -0.08, 0.08])), atol=1e-6)
+    far = _obs([0] * 6, 0.05)
+    far = far.replace(keypoints=far.keypoints.at[:, 11].set(jnp.array([0.0, 0.08, 0.02])))  # thumb aside
+    cfg = ExpertConfig(preshape_depth=0.04, centre_fraction=0.5)
+    shaped = np.asarray(scripted_expert(far, cfg)[0, 6:36]).reshape(5, 2, 3)
+    assert float(scripted_expert(far, cfg)[0, 0]) == pytest.approx(cfg.approach)  # still approaching
+    np.testing.assert_array_equal(shaped[1:4, 0], np.tile([1.0, 0.0, 0.0], (3, 1)))  # curl ...
+    np.testing.assert_array_equal(shaped[1:4, 1], 0.0)  # ... with the tips riding along
+    # thumb tip (0, 0.08, 0.02) toward (0.04, 0, 0.5 x 0.06 mean middle z)
+    np.testing.assert_allclose(shaped[4, 0] + shaped[4, 1], unit(np.array([0.04, -0.08, 0.01])), rtol=1e-5)
+    deep_tips = far.replace(keypoints=far.keypoints.at[:, 3::2, 0].set(0.05))  # every tip deep enough
+    np.testing.assert_array_equal(np.asarray(scripted_expert(deep_tips, cfg)[0, 6:36]), 0.0)

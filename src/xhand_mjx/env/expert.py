@@ -55,6 +55,19 @@ class ExpertConfig:
     # is `thumb_depth` in front of the palm (palm frame x); Shadow's thumb rests in the palm plane.
     oppose_thumb: bool = False
     thumb_depth: float = 0.03
+    # tip_depth > 0: the finger tips close toward a point this far beyond the grasp centre along
+    # the palm normal, inside the object rather than on the surface the IBS sees (from above,
+    # the top face), so that they wrap its sides; 0: toward the grasp centre itself.
+    tip_depth: float = 0.0
+    # thumb_to_fingers: the thumb tip closes toward the mean tip of the other present fingers
+    # (opposition across the object) instead of toward the grasp centre.
+    thumb_to_fingers: bool = False
+    # preshape_depth > 0: a claw pre-shape while approaching, until each tip is this far in front
+    # of the palm: the fingers curl (middle keypoints along the palm normal) and the thumb tip
+    # moves toward the point this far in front of the palm where centre_fraction puts the
+    # object (palm y = 0), to oppose the fingers; so the hand comes down with its tips beside
+    # the object rather than its flat fingers on top of it.
+    preshape_depth: float = 0.0
 
 
 def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: RewardConfig = RewardConfig()):
@@ -67,17 +80,33 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     fingers = obs.keypoints[:, 2:].reshape(n, len(FINGER_SLOTS), 2, 3)
     present = obs.keypoint_mask[:, 2::2]  # (E, 5)
     centre = grasp_centre(obs, config.grasp_depth)[:, None]  # (E, 1, 3)
-    toward = centre - fingers[:, :, 1]
+    target = jnp.broadcast_to(centre + jnp.array([config.tip_depth, 0.0, 0.0]), fingers[:, :, 1].shape)
+    if config.thumb_to_fingers:  # the thumb (last slot) aims at the other fingers' mean tip
+        tips, others = fingers[:, :-1, 1], present[:, :-1, None]
+        mean_tip = jnp.sum(tips * others, axis=1) / jnp.maximum(jnp.sum(others, axis=1), 1)
+        target = target.at[:, -1].set(mean_tip)
+    is_thumb = jnp.arange(len(FINGER_SLOTS)) == len(FINGER_SLOTS) - 1
+    if config.preshape_depth > 0:  # while approaching, the thumb aims where the object will be
+        across = jnp.stack([jnp.full(n, config.preshape_depth), jnp.zeros(n),
+                            config.centre_fraction * finger_reach(obs)], axis=-1)
+        target = jnp.where((approaching[:, None] & is_thumb[None])[..., None], across[:, None], target)
+    toward = target - fingers[:, :, 1]
     toward = toward / jnp.maximum(jnp.linalg.norm(toward, axis=-1, keepdims=True), 1e-6)
     # the middle keypoint curls the finger in; the action moves the tip with the middle one,
     # so the tip's own part is the difference
     middle = jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0]), toward.shape)
     keypoints = jnp.stack([middle, toward - middle], axis=2)
     keypoints = jnp.clip(keypoints, -1.0, 1.0) * present[:, :, None, None]
-    # which fingers move: all once the approach is over; while approaching, only an unopposed thumb
+    # which fingers move: all once the approach is over; while approaching, only an unopposed
+    # thumb, or with the pre-shape every finger whose tip is not yet deep enough (non-thumb
+    # fingers then only curl: their tips move with the middle keypoints)
     opposing = approaching & config.oppose_thumb & (fingers[:, -1, 1, 0] < config.thumb_depth)
-    is_thumb = jnp.arange(len(FINGER_SLOTS)) == len(FINGER_SLOTS) - 1
     moving = ~approaching[:, None] | (is_thumb[None] & opposing[:, None])
+    if config.preshape_depth > 0:
+        shaping = approaching[:, None] & (fingers[:, :, 1, 0] < config.preshape_depth)
+        keypoints = keypoints.at[:, :, 1].set(jnp.where((approaching[:, None] & ~is_thumb[None])[..., None],
+                                                        0.0, keypoints[:, :, 1]))
+        moving = moving | shaping
     keypoints = keypoints * moving[:, :, None, None]
     holding = close[:, 1:] if config.stop_gap <= 0 else finger_gaps(obs) < config.stop_gap
     stop = ~approaching & (jnp.sum(holding, axis=-1) >= config.stop_fingers)
@@ -94,14 +123,20 @@ def centring(obs: Obs, centre: jax.Array, config: ExpertConfig,
     """(E, 2) wrist translation actions along palm y, z (fractions of the range) that move the
     grasp centre `centre` (E, 3, palm frame) toward its target across the palm: y = 0 and z =
     `centre_fraction` x the mean z of the present non-thumb fingers' middle keypoints."""
-    middle = obs.keypoints[:, 2:-2:2, 2]  # (E, 4): non-thumb slots' middle keypoints, z
-    present = obs.keypoint_mask[:, 2:-2:2]
-    reach = jnp.sum(jnp.where(present, middle, 0.0), axis=-1) / jnp.maximum(jnp.sum(present, axis=-1), 1)
+    reach = finger_reach(obs)
     target = jnp.stack([jnp.zeros_like(reach), config.centre_fraction * reach], axis=-1)
     # the object appears where it is; the wrist moves the other way to bring it to the target
     move = config.centre_gain * (centre[:, 1:3] - target) / translation_range
     seen = jnp.any(on_object(obs), axis=-1)  # else `centre` is grasp_centre's fallback guess
     return jnp.where(seen[:, None], jnp.clip(move, -1.0, 1.0), 0.0)
+
+
+def finger_reach(obs: Obs) -> jax.Array:
+    """(E,) m: the mean palm-frame z (along the fingers) of the present non-thumb fingers'
+    middle keypoints."""
+    middle = obs.keypoints[:, 2:-2:2, 2]  # (E, 4): non-thumb slots' middle keypoints, z
+    present = obs.keypoint_mask[:, 2:-2:2]
+    return jnp.sum(jnp.where(present, middle, 0.0), axis=-1) / jnp.maximum(jnp.sum(present, axis=-1), 1)
 
 
 def component_gaps(obs: Obs) -> jax.Array:
