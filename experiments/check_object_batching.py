@@ -97,9 +97,14 @@ def own_rollouts(hand_name: str, names: tuple, indices: list) -> list:
     hand, _, bodies = scene_bodies(hand_name, names)
     own_fn = jax.jit(lambda m, d, k: rollout(mjx.step, m, d, k))
     out = []
-    for i in indices:
+    t0 = time.perf_counter()
+    for k, i in enumerate(indices):
+        print(f"own model {k + 1}/{len(indices)}: {names[i]} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
         m = compile_scene(hand, bodies[i])  # the scene's physics: PhysicsConfig()
         out.append(np.asarray(own_fn(mjx.put_model(m, impl="jax"), mjx.put_data(m, start(m), impl="jax"), KICK)))
+        # each object's program is used once: free it, or 32 of them exhaust the process's memory
+        # maps (LLVM "Cannot allocate memory" on a CPU host, with float64)
+        jax.clear_caches()
     return out
 
 

@@ -7,14 +7,16 @@
 # Tables land in $OUT/results. Carry .whl and gpu_carry/cache (gpu_setup.sh).
 source experiments/gpu_setup.sh
 mkdir -p $OUT/results
-variants=(--expert "" --expert stop_fingers=2 --expert tip_depth=0.02 --expert tip_depth=0.02,stop_fingers=2
-          --expert tip_depth=0.02,thumb_to_fingers=1 --expert oppose_thumb=1,tip_depth=0.02
-          --expert standoff=0.015,tip_depth=0.02 --expert stop_gap=0.006,tip_depth=0.02
-          --expert centre_fraction=0.6,standoff=0.012,tip_depth=0.02
-          --expert preshape_depth=0.04,centre_fraction=0.6,standoff=0.015,tip_depth=0.02
-          --expert preshape_depth=0.04,centre_fraction=0.6,standoff=0.015
-          --expert preshape_depth=0.03,centre_fraction=0.5,standoff=0.015,tip_depth=0.02,stop_fingers=2
-          --expert preshape_depth=0.05,centre_fraction=0.6,standoff=0.02,tip_depth=0.03)
+variants=(--expert "" --expert stop_fingers=2 --expert tip_depth=0.02 --expert oppose_thumb=1,tip_depth=0.02
+          --expert centre_fraction=0.6,standoff=0.012,tip_depth=0.02)
+claw=preshape_depth=0.045,centre_fraction=0.5,standoff=0.015  # the claw pre-shape, then variations
+variants+=(--expert $claw,tip_depth=0.02 --expert $claw,tip_depth=0.02,stop_fingers=2 --expert $claw
+           --expert $claw,tip_depth=0.035 --expert $claw,tip_depth=0.02,standoff=0.01
+           --expert preshape_depth=0.055,centre_fraction=0.5,standoff=0.015,tip_depth=0.02
+           --expert preshape_depth=0.035,centre_fraction=0.5,standoff=0.015,tip_depth=0.02
+           --expert preshape_depth=0.045,centre_fraction=0.4,standoff=0.015,tip_depth=0.02
+           --expert preshape_depth=0.045,centre_fraction=0.6,standoff=0.015,tip_depth=0.02
+           --expert $claw,tip_depth=0.02,approach=0.1)
 run() {  # name, then check_expert.py arguments
   local name=$1; shift
   timeout ${DEADLINE:-560} python3 experiments/check_expert.py --once --out $OUT/results/expert_$name.md "$@" \

@@ -318,7 +318,7 @@ def test_evaluate_runs_every_pose_to_its_end(env):
 def test_expert_shaping_knobs_aim_the_tips():
     """tip_depth moves the tips' target beyond the grasp centre along the palm normal;
     thumb_to_fingers aims the thumb at the other fingers' mean tip; preshape_depth curls the
-    fingers while approaching (middle keypoints only) and sends the thumb toward the point in
+    fingers while approaching (tip keypoints only) and sends the thumb toward the point in
     front of the palm where centre_fraction puts the object, until each tip is deep enough."""
     near = _obs([10, 0, 0, 0, 0, 0], 0.01)  # closing: the IBS point (0.03, 0, 0) sees the object at x 0.04
     flat = np.asarray(scripted_expert(near)[0, 6:36]).reshape(5, 2, 3)
@@ -338,8 +338,8 @@ def test_expert_shaping_knobs_aim_the_tips():
     cfg = ExpertConfig(preshape_depth=0.04, centre_fraction=0.5)
     shaped = np.asarray(scripted_expert(far, cfg)[0, 6:36]).reshape(5, 2, 3)
     assert float(scripted_expert(far, cfg)[0, 0]) == pytest.approx(cfg.approach)  # still approaching
-    np.testing.assert_array_equal(shaped[1:4, 0], np.tile([1.0, 0.0, 0.0], (3, 1)))  # curl ...
-    np.testing.assert_array_equal(shaped[1:4, 1], 0.0)  # ... with the tips riding along
+    np.testing.assert_array_equal(shaped[1:4, 0], 0.0)  # the fingers hook: middle keypoints stay ...
+    np.testing.assert_array_equal(shaped[1:4, 1], np.tile([1.0, 0.0, 0.0], (3, 1)))  # ... tips go palmar
     # thumb tip (0, 0.08, 0.02) toward (0.04, 0, 0.5 x 0.06 mean middle z)
     np.testing.assert_allclose(shaped[4, 0] + shaped[4, 1], unit(np.array([0.04, -0.08, 0.01])), rtol=1e-5)
     deep_tips = far.replace(keypoints=far.keypoints.at[:, 3::2, 0].set(0.05))  # every tip deep enough

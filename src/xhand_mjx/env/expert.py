@@ -63,7 +63,7 @@ class ExpertConfig:
     # (opposition across the object) instead of toward the grasp centre.
     thumb_to_fingers: bool = False
     # preshape_depth > 0: a claw pre-shape while approaching, until each tip is this far in front
-    # of the palm: the fingers curl (middle keypoints along the palm normal) and the thumb tip
+    # of the palm: the fingers hook (tip keypoints along the palm normal) and the thumb tip
     # moves toward the point this far in front of the palm where centre_fraction puts the
     # object (palm y = 0), to oppose the fingers; so the hand comes down with its tips beside
     # the object rather than its flat fingers on top of it.
@@ -98,14 +98,15 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     keypoints = jnp.stack([middle, toward - middle], axis=2)
     keypoints = jnp.clip(keypoints, -1.0, 1.0) * present[:, :, None, None]
     # which fingers move: all once the approach is over; while approaching, only an unopposed
-    # thumb, or with the pre-shape every finger whose tip is not yet deep enough (non-thumb
-    # fingers then only curl: their tips move with the middle keypoints)
+    # thumb, or with the pre-shape every finger whose tip is not yet deep enough
     opposing = approaching & config.oppose_thumb & (fingers[:, -1, 1, 0] < config.thumb_depth)
     moving = ~approaching[:, None] | (is_thumb[None] & opposing[:, None])
     if config.preshape_depth > 0:
         shaping = approaching[:, None] & (fingers[:, :, 1, 0] < config.preshape_depth)
-        keypoints = keypoints.at[:, :, 1].set(jnp.where((approaching[:, None] & ~is_thumb[None])[..., None],
-                                                        0.0, keypoints[:, :, 1]))
+        # the other fingers hook: the tip moves along the palm normal, the middle keypoint stays
+        # (the distal joints bend, the finger's base stays in the palm plane)
+        hook = jnp.broadcast_to(jnp.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), keypoints.shape)
+        keypoints = jnp.where((approaching[:, None] & ~is_thumb[None])[..., None, None], hook, keypoints)
         moving = moving | shaping
     keypoints = keypoints * moving[:, :, None, None]
     holding = close[:, 1:] if config.stop_gap <= 0 else finger_gaps(obs) < config.stop_gap
