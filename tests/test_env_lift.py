@@ -338,6 +338,7 @@ def test_expert_shaping_knobs_aim_the_tips():
     cfg = ExpertConfig(preshape_depth=0.04, centre_fraction=0.5)
     shaped = np.asarray(scripted_expert(far, cfg)[0, 6:36]).reshape(5, 2, 3)
     assert float(scripted_expert(far, cfg)[0, 0]) == pytest.approx(cfg.approach)  # still approaching
+    np.testing.assert_array_equal(shaped[0], 0.0)  # the absent pinky asks for nothing
     np.testing.assert_array_equal(shaped[1:4, 0], 0.0)  # the fingers hook: middle keypoints stay ...
     np.testing.assert_array_equal(shaped[1:4, 1], np.tile([1.0, 0.0, 0.0], (3, 1)))  # ... tips go palmar
     # thumb tip (0, 0.08, 0.02) toward (0.04, 0, 0.5 x 0.06 mean middle z)

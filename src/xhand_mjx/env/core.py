@@ -432,8 +432,8 @@ class GraspEnv:
         velocity; a link touching the object stops its own and its ancestors' joints, held
         where they are. SQUEEZE: the contact joints move on at squeeze_factor x, their targets
         up to `target_margin` past the joint range (kept there through LIFT and HOLD). LIFT:
-        the wrist target rises on a smooth profile (`lift.lift_rise`; `phase_steps` is the step within the phase). Other phases
-        hold still. Returns (data, action parts, stopped,
+        the wrist target rises on a smooth profile (`lift.lift_rise`; `phase_steps` is the step
+        within the phase). Other phases hold still. Returns (data, action parts, stopped,
         contact_joint)."""
         model = env_model(library.model, self.scene.per_object, obj)
         parts = self.split_action(action)

@@ -82,9 +82,7 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     centre = grasp_centre(obs, config.grasp_depth)[:, None]  # (E, 1, 3)
     target = jnp.broadcast_to(centre + jnp.array([config.tip_depth, 0.0, 0.0]), fingers[:, :, 1].shape)
     if config.thumb_to_fingers:  # the thumb (last slot) aims at the other fingers' mean tip
-        tips, others = fingers[:, :-1, 1], present[:, :-1, None]
-        mean_tip = jnp.sum(tips * others, axis=1) / jnp.maximum(jnp.sum(others, axis=1), 1)
-        target = target.at[:, -1].set(mean_tip)
+        target = target.at[:, -1].set(non_thumb_mean(obs, fingers[:, :-1, 1]))
     is_thumb = jnp.arange(len(FINGER_SLOTS)) == len(FINGER_SLOTS) - 1
     if config.preshape_depth > 0:  # while approaching, the thumb aims where the object will be
         across = jnp.stack([jnp.full(n, config.preshape_depth), jnp.zeros(n),
@@ -105,7 +103,7 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
         shaping = approaching[:, None] & (fingers[:, :, 1, 0] < config.preshape_depth)
         # the other fingers hook: the tip moves along the palm normal, the middle keypoint stays
         # (the distal joints bend, the finger's base stays in the palm plane)
-        hook = jnp.broadcast_to(jnp.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), keypoints.shape)
+        hook = jnp.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]) * present[:, :, None, None]
         keypoints = jnp.where((approaching[:, None] & ~is_thumb[None])[..., None, None], hook, keypoints)
         moving = moving | shaping
     keypoints = keypoints * moving[:, :, None, None]
@@ -132,12 +130,16 @@ def centring(obs: Obs, centre: jax.Array, config: ExpertConfig,
     return jnp.where(seen[:, None], jnp.clip(move, -1.0, 1.0), 0.0)
 
 
+def non_thumb_mean(obs: Obs, values: jax.Array) -> jax.Array:
+    """The mean of per-slot `values` (E, 4, ...) over the present non-thumb finger slots."""
+    present = obs.keypoint_mask[:, 2:-2:2].reshape(values.shape[:2] + (1,) * (values.ndim - 2))
+    return jnp.sum(jnp.where(present, values, 0.0), axis=1) / jnp.maximum(jnp.sum(present, axis=1), 1)
+
+
 def finger_reach(obs: Obs) -> jax.Array:
     """(E,) m: the mean palm-frame z (along the fingers) of the present non-thumb fingers'
     middle keypoints."""
-    middle = obs.keypoints[:, 2:-2:2, 2]  # (E, 4): non-thumb slots' middle keypoints, z
-    present = obs.keypoint_mask[:, 2:-2:2]
-    return jnp.sum(jnp.where(present, middle, 0.0), axis=-1) / jnp.maximum(jnp.sum(present, axis=-1), 1)
+    return non_thumb_mean(obs, obs.keypoints[:, 2:-2:2, 2])
 
 
 def component_gaps(obs: Obs) -> jax.Array:

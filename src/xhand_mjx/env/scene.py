@@ -3,8 +3,8 @@
 The scene of a grasping env is the mounted hand, a floor plane at z = 0 and one free object
 body with a fixed number H of convex-mesh geoms ("hull slots"), the object resting on the floor
 in its rest orientation (objects.rest: its own frame where that is stable). A jitted MJX step
-bakes the geom types, mesh ids and every `mesh_*` array into the compiled graph, so one compiled model per
-object is not an option. What MJX (impl="jax") does read at run time for a mesh geom is the
+bakes the geom types, mesh ids and every `mesh_*` array into the compiled graph, so one compiled
+model per object is not an option. What MJX (impl="jax") does read at run time for a mesh geom is the
 convex data in `Model._impl.mesh_convex[slot]` (vertices, faces, normals, edges) and the
 geom/body fields that follow the geometry (geom_pos/quat/size/aabb/rbound, body mass, inertia,
 ...), all array leaves. So:
