@@ -4,9 +4,10 @@
     python experiments/check_object_batching.py --objects mug,bowl --hand allegro
     python experiments/check_object_batching.py --jobs 8       # own models in 8 processes
     python experiments/check_object_batching.py --x64          # in float64 (see below)
+    python experiments/check_object_batching.py --x64 --batch 8   # the batched model in groups of 8 envs
 
 For a hand (parked 0.5 m up, out of the way) and a set of objects, one scene model holds every
-object's hulls (env.scene); the batch has one env per object. Each object is dropped 1 cm,
+object's hulls (env.scene); the batch has one env per object (`--batch` envs at a time). Each object is dropped 1 cm,
 settles, and is kicked sideways with a spin (the same rollout as tests/test_env_scene.py).
 Reported per object: the largest deviation of its trajectory in the batched model from the same
 object in its own unbatched MJX model (a separately compiled program; acceptance: 1e-5 m), and,
@@ -114,6 +115,8 @@ def main() -> int:
     ap.add_argument("--objects", default=None, help="comma list (default: every built-in test object)")
     ap.add_argument("--jobs", type=int, default=1, help="processes compiling the objects' own models")
     ap.add_argument("--x64", action="store_true", help="run in float64 (the batching alone; see the docstring)")
+    ap.add_argument("--batch", type=int, default=0,
+                    help="envs per batched rollout (0: all objects in one batch); the model holds every object")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     names = tuple(args.objects.split(",")) if args.objects else tuple(
@@ -131,10 +134,23 @@ def main() -> int:
             mujoco.mj_step(m, d)
         c_settled.append(d.qpos[-7:].copy())
     batch = jax.tree.map(lambda *x: jnp.stack(x), *starts)
-    ids = jnp.arange(len(bodies))
     step = jax.vmap(mjx.step, in_axes=(scene.model_axes, 0))
-    batched = lambda: np.asarray(jax.jit(lambda m, d, k: rollout(step, env_model(m, scene.per_object, ids), d, k))(
-        scene.model, batch, KICK))
+    batched_fn = jax.jit(lambda m, d, ids, k: rollout(step, env_model(m, scene.per_object, ids), d, k))
+
+    def batched():
+        """(T, n_objects, 7): every object's rollout in the one scene model, `--batch` envs at a
+        time (each group gathers its objects from the full library; the last group is padded
+        with repeats of its last object to keep one compiled shape)."""
+        n = len(bodies)
+        size = min(args.batch or n, n)
+        out = []
+        for g0 in range(0, n, size):
+            ids = np.minimum(np.arange(g0, g0 + size), n - 1)
+            print(f"batched group {g0 // size + 1}/{-(-n // size)} ({time.perf_counter() - t0:.0f} s)",
+                  file=sys.stderr, flush=True)
+            group = jax.tree.map(lambda x, i=ids: x[i], batch)
+            out.append(np.asarray(batched_fn(scene.model, group, jnp.asarray(ids), KICK))[:, :min(size, n - g0)])
+        return np.concatenate(out, axis=1)
     chunks = [list(range(len(bodies)))[k::args.jobs] for k in range(args.jobs)]
     own_traj = [None] * len(bodies)
     if args.jobs == 1:
@@ -155,7 +171,8 @@ def main() -> int:
              f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}; command "
              f"`python experiments/check_object_batching.py {shlex.join(sys.argv[1:])}`",
              f"- hand {args.hand} (parked), {len(bodies)} objects in one scene model, {slots} hull slots; "
-             f"{SETTLE} steps of settling then a kick {KICK.tolist()} and {PUSH} steps; own and batched models took "
+             f"{SETTLE} steps of settling then a kick {KICK.tolist()} and {PUSH} steps; batched rollouts of "
+             f"{min(args.batch or len(bodies), len(bodies))} envs; own and batched models took "
              f"{own_s:.0f} s with --jobs {args.jobs}", "",
              "| object | max |batched - own| (m) | before the kick (m) | first step over 1e-6 | pushed (mm) | "
              "tilt in the push (deg) | settled z: MJX - C (mm) | up axis: MJX vs C (deg) | ok |",

@@ -7,6 +7,8 @@ so truncation, the Q1 deferral and a whole lift test show within a few steps. Th
 of the built-in hands (Shadow's contact maps included) are read off their C models, no env step.
 """
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -15,9 +17,9 @@ import pytest
 import trimesh
 
 from xhand_mjx.env import lift
-from xhand_mjx.env.core import ACTION_DIM, EnvConfig, GraspEnv, Obs
+from xhand_mjx.env.core import ACTION_DIM, ActionConfig, EnvConfig, GraspEnv, Obs
 from xhand_mjx.env.evaluate import evaluate, step_budget
-from xhand_mjx.env.expert import ExpertConfig, expert_policy, finger_gaps, scripted_expert
+from xhand_mjx.env.expert import ExpertConfig, alignment, expert_policy, finger_gaps, scripted_expert
 from xhand_mjx.env.rewards import RewardConfig
 from xhand_mjx.env.scene import DECISION_DT, ObjectBody, compile_scene
 from xhand_mjx.geometry.ibs import Ibs, IbsConfig
@@ -343,5 +345,35 @@ def test_expert_shaping_knobs_aim_the_tips():
     np.testing.assert_array_equal(shaped[1:4, 1], np.tile([1.0, 0.0, 0.0], (3, 1)))  # ... tips go palmar
     # thumb tip (0, 0.08, 0.02) toward (0.04, 0, 0.5 x 0.06 mean middle z)
     np.testing.assert_allclose(shaped[4, 0] + shaped[4, 1], unit(np.array([0.04, -0.08, 0.01])), rtol=1e-5)
+    # thumb_gap: the thumb aims short of the nearest seen object point (z 0) instead: z -0.01
+    gap = np.asarray(scripted_expert(far, dataclasses.replace(cfg, thumb_gap=0.01))[0, 6:36]).reshape(5, 2, 3)
+    np.testing.assert_allclose(gap[4, 0] + gap[4, 1], unit(np.array([0.04, -0.08, -0.03])), rtol=1e-5)
+    np.testing.assert_array_equal(gap[:4], shaped[:4])
     deep_tips = far.replace(keypoints=far.keypoints.at[:, 3::2, 0].set(0.05))  # every tip deep enough
     np.testing.assert_array_equal(np.asarray(scripted_expert(deep_tips, cfg)[0, 6:36]), 0.0)
+
+
+def test_expert_alignment_rolls_the_long_axis_onto_the_finger_row():
+    """align_gain: the seen object points' long axis at angle a from palm y (in the palm y-z
+    plane) asks for a roll of gain x a about the palm normal, the smaller turn (the axis has
+    no sign: 120 degrees is -60); a round patch, or too few points, asks for none."""
+    def patch(angle_deg, long=0.03, short=0.005):
+        a = np.radians(angle_deg)
+        u, v = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
+        yz = [s * long * u + t * short * v for s in (-1, -0.5, 0.5, 1) for t in (-1, 1)]
+        pts = np.array([[0.04, y, z] for y, z in yz], np.float32)
+        obs = _obs([0] * 6, 0.05)
+        f = jnp.zeros((1, len(pts), 18)).at[0, :, 0:3].set(pts).at[:, :, 12].set(1.0).at[:, :, 9].set(0.05)
+        return obs.replace(ibs=obs.ibs.replace(features=f, valid=jnp.ones((1, len(pts)), bool),
+                                               slot=jnp.zeros((1, len(pts)), jnp.int32)))
+    cfg = ExpertConfig(align_gain=0.02)
+    per_rad = cfg.align_gain / ActionConfig.rotation
+    for angle, want in ((30.0, 30.0), (-60.0, -60.0), (120.0, -60.0), (0.0, 0.0)):
+        np.testing.assert_allclose(float(alignment(patch(angle), cfg)[0]), per_rad * np.radians(want), atol=1e-5)
+    assert float(alignment(patch(30.0, long=0.005), cfg)[0]) == 0.0  # round: no preferred axis
+    few = patch(30.0)
+    few = few.replace(ibs=few.ibs.replace(valid=few.ibs.valid.at[:, 4:].set(False)))  # 4 points
+    assert float(alignment(few, cfg)[0]) == 0.0
+    # in the expert: the roll is the action's rotation about palm x while approaching, clipped
+    act = scripted_expert(patch(30.0), ExpertConfig(align_gain=0.5))
+    assert float(act[0, 3]) == 1.0 and np.all(np.asarray(act[0, 4:6]) == 0)

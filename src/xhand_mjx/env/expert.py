@@ -68,6 +68,19 @@ class ExpertConfig:
     # object (palm y = 0), to oppose the fingers; so the hand comes down with its tips beside
     # the object rather than its flat fingers on top of it.
     preshape_depth: float = 0.0
+    # align_gain > 0: while approaching, the wrist rolls about the palm normal to lay the long
+    # axis of the object points the IBS sees (in the palm plane) along palm y, the row of the
+    # fingers, so that fingers and thumb close across the object's thin side; this fraction of
+    # the angle per step (within the rotation range), and only where the seen points are
+    # elongated: (l1 - l2) / (l1 + l2) of their covariance in the palm plane above align_min
+    # (a cylinder seen from above is not, and is left alone).
+    align_gain: float = 0.0
+    align_min: float = 0.3
+    # thumb_gap > 0 (with the claw): the thumb's pre-shape target moves from the object's centre
+    # to this far short of the nearest seen object point along the fingers (palm z), so that
+    # the thumb comes down beside the object's near face, opposite the hooked fingers, instead
+    # of onto its top.
+    thumb_gap: float = 0.0
 
 
 def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: RewardConfig = RewardConfig()):
@@ -85,8 +98,11 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
         target = target.at[:, -1].set(non_thumb_mean(obs, fingers[:, :-1, 1]))
     is_thumb = jnp.arange(len(FINGER_SLOTS)) == len(FINGER_SLOTS) - 1
     if config.preshape_depth > 0:  # while approaching, the thumb aims where the object will be
-        across = jnp.stack([jnp.full(n, config.preshape_depth), jnp.zeros(n),
-                            config.centre_fraction * finger_reach(obs)], axis=-1)
+        beside = config.centre_fraction * finger_reach(obs)
+        if config.thumb_gap > 0:  # short of the object's near face, where one is seen
+            near_z = jnp.min(jnp.where(on_object(obs), witness_points(obs)[..., 2], jnp.inf), axis=-1)
+            beside = jnp.where(jnp.isfinite(near_z), near_z - config.thumb_gap, beside)
+        across = jnp.stack([jnp.full(n, config.preshape_depth), jnp.zeros(n), beside], axis=-1)
         target = jnp.where((approaching[:, None] & is_thumb[None])[..., None], across[:, None], target)
     toward = target - fingers[:, :, 1]
     toward = toward / jnp.maximum(jnp.linalg.norm(toward, axis=-1, keepdims=True), 1e-6)
@@ -113,6 +129,8 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     action = action.at[:, 0].set(jnp.where(approaching, config.approach, 0.0))
     if config.centre_fraction > 0:  # 0: the approach goes straight along the palm normal
         action = action.at[:, 1:3].set(jnp.where(approaching[:, None], centring(obs, centre[:, 0], config), 0.0))
+    if config.align_gain > 0:
+        action = action.at[:, 3].set(jnp.where(approaching, alignment(obs, config), 0.0))
     action = action.at[:, 6:36].set(keypoints.reshape(n, -1))
     return action.at[:, -1].set(jnp.where(stop, 1.0, -1.0))
 
@@ -128,6 +146,24 @@ def centring(obs: Obs, centre: jax.Array, config: ExpertConfig,
     move = config.centre_gain * (centre[:, 1:3] - target) / translation_range
     seen = jnp.any(on_object(obs), axis=-1)  # else `centre` is grasp_centre's fallback guess
     return jnp.where(seen[:, None], jnp.clip(move, -1.0, 1.0), 0.0)
+
+
+def alignment(obs: Obs, config: ExpertConfig, rotation_range: float = ActionConfig.rotation) -> jax.Array:
+    """(E,) wrist roll actions about the palm normal (palm x, fractions of the range) that turn
+    the long axis of the seen object points (their covariance in the palm y-z plane) onto palm
+    y: `align_gain` x its angle from y, the smaller of the two turns (the axis has no sign).
+    Zero where fewer than 8 points are seen or their spread is rounder than `align_min`."""
+    seen = on_object(obs)
+    yz = witness_points(obs)[..., 1:3]  # (E, N, 2)
+    count = jnp.sum(seen, axis=-1)
+    mean = jnp.sum(jnp.where(seen[..., None], yz, 0.0), axis=-2) / jnp.maximum(count, 1)[:, None]
+    d = jnp.where(seen[..., None], yz - mean[:, None], 0.0)
+    c_yy, c_zz, c_yz = (jnp.sum(d[..., 0] ** 2, -1), jnp.sum(d[..., 1] ** 2, -1), jnp.sum(d[..., 0] * d[..., 1], -1))
+    angle = 0.5 * jnp.arctan2(2.0 * c_yz, c_yy - c_zz)  # of the major axis from palm y, in (-pi/2, pi/2]
+    elongation = jnp.sqrt((c_yy - c_zz) ** 2 + 4.0 * c_yz**2) / jnp.maximum(c_yy + c_zz, 1e-12)
+    # a hand rolled by phi about x sees a fixed axis at angle - phi: roll by the angle itself
+    move = jnp.clip(config.align_gain * angle / rotation_range, -1.0, 1.0)
+    return jnp.where((count >= 8) & (elongation > config.align_min), move, 0.0)
 
 
 def non_thumb_mean(obs: Obs, values: jax.Array) -> jax.Array:
@@ -166,14 +202,21 @@ def on_object(obs: Obs) -> jax.Array:
 
 
 def grasp_centre(obs: Obs, depth: float) -> jax.Array:
-    """(E, 3) palm frame: the mean object point seen by the IBS (feature channels 0-2 position,
-    6-8 direction to the scene, 10 scene distance, 12 on the object), or (depth, 0, 0)."""
-    f = obs.ibs.features
+    """(E, 3) palm frame: the mean object point seen by the IBS (`witness_points` where
+    `on_object`), or (depth, 0, 0) where it sees none."""
     seen = on_object(obs)
-    witness = f[..., 0:3] + f[..., 6:9] * f[..., 10:11]
+    witness = witness_points(obs)
     count = jnp.sum(seen, axis=-1, keepdims=True)
     mean = jnp.sum(jnp.where(seen[..., None], witness, 0.0), axis=-2) / jnp.maximum(count, 1)
     return jnp.where(count > 0, mean, jnp.array([depth, 0.0, 0.0]))
+
+
+def witness_points(obs: Obs) -> jax.Array:
+    """(E, N, 3) palm frame: each IBS point's nearest scene point (feature channels 0-2
+    position, 6-8 unit direction to the scene, 10 scene distance); on the object where
+    `on_object`."""
+    f = obs.ibs.features
+    return f[..., 0:3] + f[..., 6:9] * f[..., 10:11]
 
 
 @functools.cache
