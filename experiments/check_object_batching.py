@@ -53,6 +53,10 @@ from xhand_mjx.env.scene import ObjectBody, build_scene, compile_scene, env_mode
 from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin
 
 REPO = Path(__file__).resolve().parents[1]
+# 33 programs, minutes each on a CPU: keep them in JAX's persistent cache (the tests' folder), so a
+# run that is stopped or repeated does not compile them again
+jax.config.update("jax_compilation_cache_dir", os.environ.get("JAX_COMPILATION_CACHE_DIR", str(REPO / ".cache" / "jax")))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 SETTLE, PUSH = 216, 40  # 1 s of settling: the comparison with C is of objects at rest
 KICK = np.array([0.3, 0.1, 0.0, 0.0, 0.0, 4.0], np.float32)
 

@@ -7,16 +7,14 @@
 # Tables land in $OUT/results. Carry .whl and gpu_carry/cache (gpu_setup.sh).
 source experiments/gpu_setup.sh
 mkdir -p $OUT/results
-variants=(--expert "" --expert stop_fingers=2 --expert tip_depth=0.02 --expert oppose_thumb=1,tip_depth=0.02
-          --expert centre_fraction=0.6,standoff=0.012,tip_depth=0.02)
-claw=preshape_depth=0.045,centre_fraction=0.5,standoff=0.015  # the claw pre-shape, then variations
-variants+=(--expert $claw,tip_depth=0.02 --expert $claw,tip_depth=0.02,stop_fingers=2 --expert $claw
-           --expert $claw,tip_depth=0.035 --expert $claw,tip_depth=0.02,standoff=0.01
-           --expert preshape_depth=0.055,centre_fraction=0.5,standoff=0.015,tip_depth=0.02
-           --expert preshape_depth=0.035,centre_fraction=0.5,standoff=0.015,tip_depth=0.02
-           --expert preshape_depth=0.045,centre_fraction=0.4,standoff=0.015,tip_depth=0.02
-           --expert preshape_depth=0.045,centre_fraction=0.6,standoff=0.015,tip_depth=0.02
-           --expert $claw,tip_depth=0.02,approach=0.1)
+claw=preshape_depth=0.045,centre_fraction=0.5,standoff=0.015,tip_depth=0.02  # the claw pre-shape
+best=$claw,align_gain=0.5,thumb_gap=0.01  # + roll onto the object's long axis, thumb beside its near face
+variants=(--expert "" --expert $claw --expert $claw,align_gain=0.5 --expert $best
+          --expert $claw,thumb_gap=0.01 --expert $best,thumb_gap=0.005 --expert $best,thumb_gap=0.02
+          --expert $best,standoff=0.01 --expert $best,standoff=0.02 --expert $best,preshape_depth=0.055
+          --expert $best,preshape_depth=0.035 --expert $best,centre_fraction=0.4
+          --expert $best,centre_fraction=0.6 --expert $best,tip_depth=0.035 --expert $best,stop_fingers=2
+          --expert $best,align_gain=0.25)
 run() {  # name, then check_expert.py arguments
   local name=$1; shift
   timeout ${DEADLINE:-560} python3 experiments/check_expert.py --once --out $OUT/results/expert_$name.md "$@" \
