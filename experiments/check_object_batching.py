@@ -123,6 +123,8 @@ def main() -> int:
                     help="envs per batched rollout (0: all objects in one batch); the model holds every object")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
+    if args.batch < 0:
+        ap.error(f"--batch {args.batch}: want 0 (one batch) or a positive number of envs")
     names = tuple(args.objects.split(",")) if args.objects else tuple(
         e["name"] for e in builtin_manifest() if e["split"] == "test")
     hand, prepared, bodies = scene_bodies(args.hand, names)

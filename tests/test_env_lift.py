@@ -17,9 +17,10 @@ import pytest
 import trimesh
 
 from xhand_mjx.env import lift
-from xhand_mjx.env.core import ACTION_DIM, ActionConfig, EnvConfig, GraspEnv, Obs
+from xhand_mjx.env.core import ACTION_DIM, ActionConfig, EnvConfig, GraspEnv, Obs, rotvec_to_mat
 from xhand_mjx.env.evaluate import evaluate, step_budget
-from xhand_mjx.env.expert import ExpertConfig, alignment, expert_policy, finger_gaps, scripted_expert
+from xhand_mjx.env.expert import (ExpertConfig, alignment, expert_policy, finger_gaps, scripted_expert,
+                                   witness_points)
 from xhand_mjx.env.rewards import RewardConfig
 from xhand_mjx.env.scene import DECISION_DT, ObjectBody, compile_scene
 from xhand_mjx.geometry.ibs import Ibs, IbsConfig
@@ -345,10 +346,19 @@ def test_expert_shaping_knobs_aim_the_tips():
     np.testing.assert_array_equal(shaped[1:4, 1], np.tile([1.0, 0.0, 0.0], (3, 1)))  # ... tips go palmar
     # thumb tip (0, 0.08, 0.02) toward (0.04, 0, 0.5 x 0.06 mean middle z)
     np.testing.assert_allclose(shaped[4, 0] + shaped[4, 1], unit(np.array([0.04, -0.08, 0.01])), rtol=1e-5)
-    # thumb_gap: the thumb aims short of the nearest seen object point (z 0) instead: z -0.01
-    gap = np.asarray(scripted_expert(far, dataclasses.replace(cfg, thumb_gap=0.01))[0, 6:36]).reshape(5, 2, 3)
-    np.testing.assert_allclose(gap[4, 0] + gap[4, 1], unit(np.array([0.04, -0.08, -0.03])), rtol=1e-5)
+    # thumb_gap: the thumb aims 1 cm short (palm -z) of the seen object point of least z: of
+    # points at z 0.02 and 0.05 seen on the object, 0.02 (an invalid row at -0.05 and a floor
+    # row at -0.04 do not count), so at z 0.01; where none is seen, where centring puts the object
+    f = jnp.zeros((1, 4, 18)).at[0, :, 0].set(0.03).at[0, :, 2].set(jnp.array([0.02, 0.05, -0.05, -0.04]))
+    f = f.at[0, :, 9].set(0.05).at[0, :, 12].set(jnp.array([1.0, 1.0, 1.0, 0.0]))
+    seen = far.replace(ibs=far.ibs.replace(features=f, valid=jnp.array([[True, True, False, True]])))
+    gap_cfg = dataclasses.replace(cfg, thumb_gap=0.01)
+    gap = np.asarray(scripted_expert(seen, gap_cfg)[0, 6:36]).reshape(5, 2, 3)
+    np.testing.assert_allclose(gap[4, 0] + gap[4, 1], unit(np.array([0.04, -0.08, -0.01])), rtol=1e-5)
     np.testing.assert_array_equal(gap[:4], shaped[:4])
+    unseen = far.replace(ibs=far.ibs.replace(valid=jnp.zeros((1, 4), bool)))
+    fallback = np.asarray(scripted_expert(unseen, gap_cfg)[0, 6:36]).reshape(5, 2, 3)
+    np.testing.assert_allclose(fallback[4, 0] + fallback[4, 1], unit(np.array([0.04, -0.08, 0.01])), rtol=1e-5)
     deep_tips = far.replace(keypoints=far.keypoints.at[:, 3::2, 0].set(0.05))  # every tip deep enough
     np.testing.assert_array_equal(np.asarray(scripted_expert(deep_tips, cfg)[0, 6:36]), 0.0)
 
@@ -356,24 +366,58 @@ def test_expert_shaping_knobs_aim_the_tips():
 def test_expert_alignment_rolls_the_long_axis_onto_the_finger_row():
     """align_gain: the seen object points' long axis at angle a from palm y (in the palm y-z
     plane) asks for a roll of gain x a about the palm normal, the smaller turn (the axis has
-    no sign: 120 degrees is -60); a round patch, or too few points, asks for none."""
-    def patch(angle_deg, long=0.03, short=0.005):
-        a = np.radians(angle_deg)
-        u, v = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
-        yz = [s * long * u + t * short * v for s in (-1, -0.5, 0.5, 1) for t in (-1, 1)]
+    no sign: 120 degrees is -60); points not seen on the object do not count; a round patch,
+    or too few points, asks for none. The roll, applied as the env applies it, turns the axis
+    toward palm y."""
+    def patch(angle_deg, long=0.03, short=0.005, distractors=0):
+        """8 seen object points along angle_deg, then `distractors` rows of a long line at
+        angle_deg + 90: half invalid, half valid but on the floor (channel 12 = 0)."""
+        def line(a_deg, ln, sh):
+            a = np.radians(a_deg)
+            u, v = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
+            return [s * ln * u + t * sh * v for s in (-1, -0.5, 0.5, 1) for t in (-1, 1)]
+        yz = line(angle_deg, long, short) + line(angle_deg + 90, 0.1, 0.0)[:distractors]
         pts = np.array([[0.04, y, z] for y, z in yz], np.float32)
+        n = len(pts)
+        on_obj = np.arange(n) < 8 + distractors // 2
         obs = _obs([0] * 6, 0.05)
-        f = jnp.zeros((1, len(pts), 18)).at[0, :, 0:3].set(pts).at[:, :, 12].set(1.0).at[:, :, 9].set(0.05)
-        return obs.replace(ibs=obs.ibs.replace(features=f, valid=jnp.ones((1, len(pts)), bool),
-                                               slot=jnp.zeros((1, len(pts)), jnp.int32)))
+        f = jnp.zeros((1, n, 18)).at[0, :, 0:3].set(pts).at[0, :, 12].set(on_obj.astype(np.float32))
+        f = f.at[:, :, 9].set(0.05)
+        valid = (np.arange(n) < 8) | (np.arange(n) >= 8 + distractors // 2)
+        return obs.replace(ibs=obs.ibs.replace(features=f, valid=jnp.asarray(valid)[None],
+                                               slot=jnp.zeros((1, n), jnp.int32))), pts[:8]
     cfg = ExpertConfig(align_gain=0.02)
     per_rad = cfg.align_gain / ActionConfig.rotation
     for angle, want in ((30.0, 30.0), (-60.0, -60.0), (120.0, -60.0), (0.0, 0.0)):
-        np.testing.assert_allclose(float(alignment(patch(angle), cfg)[0]), per_rad * np.radians(want), atol=1e-5)
-    assert float(alignment(patch(30.0, long=0.005), cfg)[0]) == 0.0  # round: no preferred axis
-    few = patch(30.0)
+        np.testing.assert_allclose(float(alignment(patch(angle)[0], cfg)[0]), per_rad * np.radians(want), atol=1e-5)
+    masked = patch(30.0, distractors=8)[0]  # invalid and floor rows along -60 leave the answer
+    np.testing.assert_allclose(float(alignment(masked, cfg)[0]), per_rad * np.radians(30.0), atol=1e-5)
+    round_patch = patch(30.0, long=0.01, short=0.01 * np.sqrt(0.625))[0]  # equal variances
+    assert float(alignment(round_patch, cfg)[0]) == 0.0
+    few, _ = patch(30.0)
     few = few.replace(ibs=few.ibs.replace(valid=few.ibs.valid.at[:, 4:].set(False)))  # 4 points
     assert float(alignment(few, cfg)[0]) == 0.0
-    # in the expert: the roll is the action's rotation about palm x while approaching, clipped
-    act = scripted_expert(patch(30.0), ExpertConfig(align_gain=0.5))
-    assert float(act[0, 3]) == 1.0 and np.all(np.asarray(act[0, 4:6]) == 0)
+    # applied as the env applies it (the wrist frame times rotvec_to_mat of the action's rotation),
+    # a roll by gain x a leaves the axis at (1 - gain) x a in the new palm frame
+    gain, angle = 0.5, 0.5
+    obs, pts = patch(angle)
+    act = scripted_expert(obs, ExpertConfig(align_gain=gain))
+    assert abs(float(act[0, 3])) < 1.0 and np.all(np.asarray(act[0, 4:6]) == 0)  # unclipped, roll only
+    r = np.asarray(rotvec_to_mat(act[0, 3:6] * ActionConfig.rotation))
+    new = pts @ r  # palm coordinates after the roll: R^T p for each point p
+    w, v = np.linalg.eigh(np.cov(new[:, 1:3].T))
+    major = v[:, np.argmax(w)]
+    seen_at = np.degrees(np.arctan(major[1] / major[0]))
+    np.testing.assert_allclose(seen_at, (1 - gain) * angle, atol=0.01)
+    assert float(scripted_expert(patch(30.0)[0], ExpertConfig(align_gain=0.5))[0, 3]) == 1.0  # clipped
+
+
+def test_witness_points_reach_the_surface_from_outside_and_inside():
+    """An IBS point's nearest scene point: its direction channels point at the surface from
+    either side (geometry.scene_distance), its distance is signed; 1 cm outside at x 0.03 and
+    1 cm inside at x 0.05, a surface at x 0.04 is reached both times."""
+    f = jnp.zeros((1, 2, 18)).at[0, :, 0].set(jnp.array([0.03, 0.05]))
+    f = f.at[0, 0, 6].set(1.0).at[0, 1, 6].set(-1.0).at[0, :, 10].set(jnp.array([0.01, -0.01]))
+    obs = _obs([0] * 6, 0.05)
+    obs = obs.replace(ibs=obs.ibs.replace(features=f))
+    np.testing.assert_allclose(np.asarray(witness_points(obs))[0, :, 0], [0.04, 0.04], atol=1e-7)

@@ -43,8 +43,7 @@ class ExpertConfig:
     grasp_depth: float = 0.04  # m in front of the palm centre, where the fingers close to
     stop_fingers: int = 3  # close fingers that end the closing
     stop_gap: float = 0.0  # m; > 0: a finger counts for the stop when nearer than this (0: m_i >= 3)
-    # Two pre-shaping options, off by default: on 8 grid poses x box and cylinder (Shadow, CPU)
-    # neither raised the lift success (see experiments/check_expert.py and the issue notes).
+    # Pre-shaping options, all off by default (results: experiments/results/expert_*_cpu.md).
     # centre_fraction > 0: while approaching, the wrist also moves across the palm so that the
     # grasp centre comes to lie this fraction of the way from the palm centre to the fingers'
     # middle keypoints (palm frame z), for the fingers to curl around the object's far side;
@@ -73,13 +72,13 @@ class ExpertConfig:
     # fingers, so that fingers and thumb close across the object's thin side; this fraction of
     # the angle per step (within the rotation range), and only where the seen points are
     # elongated: (l1 - l2) / (l1 + l2) of their covariance in the palm plane above align_min
-    # (a cylinder seen from above is not, and is left alone).
+    # (a cylinder seen from above is not, and is left alone), and at least 8 are seen.
     align_gain: float = 0.0
     align_min: float = 0.3
-    # thumb_gap > 0 (with the claw): the thumb's pre-shape target moves from the object's centre
-    # to this far short of the nearest seen object point along the fingers (palm z), so that
-    # the thumb comes down beside the object's near face, opposite the hooked fingers, instead
-    # of onto its top.
+    # thumb_gap > 0 (with the claw): the thumb's pre-shape target moves from where centring puts
+    # the object's centre to this far (palm -z) short of the seen object point of least palm z,
+    # the object's face nearest the wrist, so that the thumb comes down beside that face,
+    # opposite the hooked fingers, instead of onto the object's top.
     thumb_gap: float = 0.0
 
 
@@ -213,10 +212,11 @@ def grasp_centre(obs: Obs, depth: float) -> jax.Array:
 
 def witness_points(obs: Obs) -> jax.Array:
     """(E, N, 3) palm frame: each IBS point's nearest scene point (feature channels 0-2
-    position, 6-8 unit direction to the scene, 10 scene distance); on the object where
-    `on_object`."""
+    position, 6-8 unit direction toward the nearest surface, 10 signed scene distance); on the
+    object where `on_object`. The direction points at the surface from outside and from inside
+    alike (geometry.scene_distance), so the step is the distance's magnitude."""
     f = obs.ibs.features
-    return f[..., 0:3] + f[..., 6:9] * f[..., 10:11]
+    return f[..., 0:3] + f[..., 6:9] * jnp.abs(f[..., 10:11])
 
 
 @functools.cache
