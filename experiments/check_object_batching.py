@@ -7,8 +7,9 @@
     python experiments/check_object_batching.py --x64 --batch 8   # the batched model in groups of 8 envs
 
 For a hand (parked 0.5 m up, out of the way) and a set of objects, one scene model holds every
-object's hulls (env.scene); the batch has one env per object (`--batch` envs at a time). Each object is dropped 1 cm,
-settles, and is kicked sideways with a spin (the same rollout as tests/test_env_scene.py).
+object's hulls (env.scene); the batch has one env per object (`--batch` envs at a time). Each
+object is dropped 1 cm, settles, and is kicked sideways with a spin (the same rollout as
+tests/test_env_scene.py).
 Reported per object: the largest deviation of its trajectory in the batched model from the same
 object in its own unbatched MJX model (a separately compiled program; acceptance: 1e-5 m), and,
 after settling, the height and up-axis difference from C MuJoCo (1 mm, 2 degrees). Writes

@@ -19,8 +19,8 @@ import trimesh
 from xhand_mjx.env import lift
 from xhand_mjx.env.core import ACTION_DIM, ActionConfig, EnvConfig, GraspEnv, Obs, rotvec_to_mat
 from xhand_mjx.env.evaluate import evaluate, step_budget
-from xhand_mjx.env.expert import (ExpertConfig, alignment, expert_policy, finger_gaps, scripted_expert,
-                                   witness_points)
+from xhand_mjx.env.expert import (ExpertConfig, alignment, expert_policy, finger_gaps, grasp_centre,
+                                   scripted_expert, witness_points)
 from xhand_mjx.env.rewards import RewardConfig
 from xhand_mjx.env.scene import DECISION_DT, ObjectBody, compile_scene
 from xhand_mjx.geometry.ibs import Ibs, IbsConfig
@@ -386,17 +386,19 @@ def test_expert_alignment_rolls_the_long_axis_onto_the_finger_row():
         valid = (np.arange(n) < 8) | (np.arange(n) >= 8 + distractors // 2)
         return obs.replace(ibs=obs.ibs.replace(features=f, valid=jnp.asarray(valid)[None],
                                                slot=jnp.zeros((1, n), jnp.int32))), pts[:8]
+    def _align(obs, cfg):  # as scripted_expert calls it: about the seen points' mean
+        return alignment(obs, grasp_centre(obs, cfg.grasp_depth), cfg)[0]
     cfg = ExpertConfig(align_gain=0.02)
     per_rad = cfg.align_gain / ActionConfig.rotation
     for angle, want in ((30.0, 30.0), (-60.0, -60.0), (120.0, -60.0), (0.0, 0.0)):
-        np.testing.assert_allclose(float(alignment(patch(angle)[0], cfg)[0]), per_rad * np.radians(want), atol=1e-5)
+        np.testing.assert_allclose(float(_align(patch(angle)[0], cfg)), per_rad * np.radians(want), atol=1e-5)
     masked = patch(30.0, distractors=8)[0]  # invalid and floor rows along -60 leave the answer
-    np.testing.assert_allclose(float(alignment(masked, cfg)[0]), per_rad * np.radians(30.0), atol=1e-5)
+    np.testing.assert_allclose(float(_align(masked, cfg)), per_rad * np.radians(30.0), atol=1e-5)
     round_patch = patch(30.0, long=0.01, short=0.01 * np.sqrt(0.625))[0]  # equal variances
-    assert float(alignment(round_patch, cfg)[0]) == 0.0
+    assert float(_align(round_patch, cfg)) == 0.0
     few, _ = patch(30.0)
     few = few.replace(ibs=few.ibs.replace(valid=few.ibs.valid.at[:, 4:].set(False)))  # 4 points
-    assert float(alignment(few, cfg)[0]) == 0.0
+    assert float(_align(few, cfg)) == 0.0
     # applied as the env applies it (the wrist frame times rotvec_to_mat of the action's rotation),
     # a roll by gain x a leaves the axis at (1 - gain) x a in the new palm frame
     gain, angle = 0.5, 0.5

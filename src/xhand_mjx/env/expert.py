@@ -129,7 +129,7 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     if config.centre_fraction > 0:  # 0: the approach goes straight along the palm normal
         action = action.at[:, 1:3].set(jnp.where(approaching[:, None], centring(obs, centre[:, 0], config), 0.0))
     if config.align_gain > 0:
-        action = action.at[:, 3].set(jnp.where(approaching, alignment(obs, config), 0.0))
+        action = action.at[:, 3].set(jnp.where(approaching, alignment(obs, centre[:, 0], config), 0.0))
     action = action.at[:, 6:36].set(keypoints.reshape(n, -1))
     return action.at[:, -1].set(jnp.where(stop, 1.0, -1.0))
 
@@ -147,16 +147,16 @@ def centring(obs: Obs, centre: jax.Array, config: ExpertConfig,
     return jnp.where(seen[:, None], jnp.clip(move, -1.0, 1.0), 0.0)
 
 
-def alignment(obs: Obs, config: ExpertConfig, rotation_range: float = ActionConfig.rotation) -> jax.Array:
+def alignment(obs: Obs, centre: jax.Array, config: ExpertConfig,
+              rotation_range: float = ActionConfig.rotation) -> jax.Array:
     """(E,) wrist roll actions about the palm normal (palm x, fractions of the range) that turn
-    the long axis of the seen object points (their covariance in the palm y-z plane) onto palm
-    y: `align_gain` x its angle from y, the smaller of the two turns (the axis has no sign).
-    Zero where fewer than 8 points are seen or their spread is rounder than `align_min`."""
+    the long axis of the seen object points (their covariance in the palm y-z plane about their
+    mean `centre` (E, 3), `grasp_centre`) onto palm y: `align_gain` x its angle from y, the
+    smaller of the two turns (the axis has no sign). Zero where fewer than 8 points are seen or
+    their spread is rounder than `align_min`."""
     seen = on_object(obs)
-    yz = witness_points(obs)[..., 1:3]  # (E, N, 2)
     count = jnp.sum(seen, axis=-1)
-    mean = jnp.sum(jnp.where(seen[..., None], yz, 0.0), axis=-2) / jnp.maximum(count, 1)[:, None]
-    d = jnp.where(seen[..., None], yz - mean[:, None], 0.0)
+    d = jnp.where(seen[..., None], witness_points(obs)[..., 1:3] - centre[:, None, 1:3], 0.0)  # (E, N, 2)
     c_yy, c_zz, c_yz = (jnp.sum(d[..., 0] ** 2, -1), jnp.sum(d[..., 1] ** 2, -1), jnp.sum(d[..., 0] * d[..., 1], -1))
     angle = 0.5 * jnp.arctan2(2.0 * c_yz, c_yy - c_zz)  # of the major axis from palm y, in (-pi/2, pi/2]
     elongation = jnp.sqrt((c_yy - c_zz) ** 2 + 4.0 * c_yz**2) / jnp.maximum(c_yy + c_zz, 1e-12)
