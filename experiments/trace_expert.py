@@ -5,7 +5,8 @@
 Runs the env's compiled step with the expert (env.expert) from the given (latitude:longitude,
 degrees) poses in one batch, and renders each env when its phase changes (reach -> wait_q1 ->
 close -> squeeze -> lift -> hold -> done) and at the step limit. Prints per env the step of each
-phase change, the object height and the palm height there. A debugging aid for people: CPU is
+phase change, the object height, the palm height, the touching links and the finger tips
+(palm frame, cm) there. A debugging aid for people: CPU is
 fine at a few poses.
 """
 
@@ -21,7 +22,7 @@ import numpy as np
 from check_expert import overridden  # the experiments folder is on the path when run as a script
 
 from xhand_mjx import hands
-from xhand_mjx.env.core import EnvConfig, GraspEnv
+from xhand_mjx.env.core import FINGER_SLOTS, EnvConfig, GraspEnv
 from xhand_mjx.env.evaluate import step_budget
 from xhand_mjx.env.expert import ExpertConfig, scripted_expert
 from xhand_mjx.env.lift import DONE, PHASES, touching_bodies
@@ -42,6 +43,7 @@ def main() -> int:
     ap.add_argument("--expert", default="", help="ExpertConfig overrides, e.g. standoff=0.03,grasp_depth=0.05")
     ap.add_argument("--lift", default="", help="LiftConfig overrides, e.g. squeeze_joints=stopped")
     ap.add_argument("--physics", default="", help="PhysicsConfig overrides, e.g. object_condim=4")
+    ap.add_argument("--every", type=int, default=0, help="also log (no frame) every K steps before the close")
     ap.add_argument("--out", type=Path, default=Path("trace.png"))
     args = ap.parse_args()
     poses = [tuple(float(v) for v in p.split(":")) for p in args.poses.split(",")]
@@ -61,13 +63,21 @@ def main() -> int:
     for t in range(step_budget(env, n)):
         state, obs, _, flags = env.jit_step(env.library, state, act(obs))
         new = np.asarray(state.phase)
-        for i in np.flatnonzero((new != phase) | (np.asarray(flags["truncated"]) & (phase != DONE))):
+        changed = (new != phase) | (np.asarray(flags["truncated"]) & (phase != DONE))
+        logged = changed | ((args.every > 0) & ((t + 1) % max(args.every, 1) == 0) & (new <= 1))
+        for i in np.flatnonzero(logged):
             z = float(state.data.xpos[i, env.obj_body, 2])
             palm = float(state.data.xpos[i, env.palm_body, 2])
             one = jax.tree.map(lambda x, i=i: x[i], state.data)
             touch = np.flatnonzero(np.asarray(touching_bodies(env.closing, one, 0.001)))
             names = ",".join(env.scene.mj_model.body(int(b)).name for b in touch)
-            log[i].append(f"t{t + 1} {PHASES[new[i]]} z_obj {z:.3f} z_palm {palm:.3f} touching [{names}]")
+            tips = np.asarray(obs.keypoints[i, 3::2]) * 100  # palm frame, cm: pinky .. thumb tips
+            shown = " ".join(f"{s[0]}({','.join(f'{v:.1f}' for v in tip)})"
+                             for s, tip, on in zip(FINGER_SLOTS, tips, np.asarray(obs.keypoint_mask[i, 3::2])) if on)
+            log[i].append(f"t{t + 1} {PHASES[new[i]]} z_obj {z:.3f} z_palm {palm:.3f} touching [{names}] "
+                          f"tips cm {shown}")
+            if not changed[i]:
+                continue
             frames[i].append(render_env(env, state, obs, i, size=args.size, points=bool(new[i] <= 1),
                                         distance=args.distance))
         phase = new

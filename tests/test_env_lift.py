@@ -359,8 +359,43 @@ def test_expert_shaping_knobs_aim_the_tips():
     unseen = far.replace(ibs=far.ibs.replace(valid=jnp.zeros((1, 4), bool)))
     fallback = np.asarray(scripted_expert(unseen, gap_cfg)[0, 6:36]).reshape(5, 2, 3)
     np.testing.assert_allclose(fallback[4, 0] + fallback[4, 1], unit(np.array([0.04, -0.08, 0.01])), rtol=1e-5)
-    deep_tips = far.replace(keypoints=far.keypoints.at[:, 3::2, 0].set(0.05))  # every tip deep enough
-    np.testing.assert_array_equal(np.asarray(scripted_expert(deep_tips, cfg)[0, 6:36]), 0.0)
+    # the fingers stop hooking once their tips are deep enough; the thumb shapes on until its tip
+    # is within THUMB_REACHED of its target, then nothing moves
+    deep_tips = far.replace(keypoints=far.keypoints.at[:, 3::2, 0].set(0.05))
+    deep = np.asarray(scripted_expert(deep_tips, cfg)[0, 6:36]).reshape(5, 2, 3)
+    np.testing.assert_array_equal(deep[:4], 0.0)
+    assert np.abs(deep[4]).max() > 0.5
+    at_target = deep_tips.replace(keypoints=deep_tips.keypoints.at[:, 11].set(jnp.array([0.045, 0.005, 0.03])))
+    np.testing.assert_array_equal(np.asarray(scripted_expert(at_target, cfg)[0, 6:36]), 0.0)
+
+
+def test_expert_claw_waits_for_its_shape_and_brings_the_near_face_to_the_thumb():
+    """shape_wait slows the approach while a finger tip is short of preshape_depth or the thumb
+    tip is off its target, and not once the claw is shaped; near_to_thumb centres the object's
+    near face (least seen z) near_to_thumb beyond the thumb tip (palm z), not the grasp centre
+    at centre_fraction x reach, and falls back to that without a thumb."""
+    cfg = ExpertConfig(preshape_depth=0.04, centre_fraction=0.5, shape_wait=0.25)
+    far = _obs([0] * 6, 0.05)
+    far = far.replace(keypoints=far.keypoints.at[:, 11].set(jnp.array([0.0, 0.08, 0.02])))  # thumb aside
+    assert float(scripted_expert(far, cfg)[0, 0]) == pytest.approx(0.25 * cfg.approach)
+    shaped = far.replace(keypoints=far.keypoints.at[:, 3::2, 0].set(0.05).at[:, 11].set(jnp.array([0.045, 0.005, 0.03])))
+    assert float(scripted_expert(shaped, cfg)[0, 0]) == pytest.approx(cfg.approach)
+    thumb_off = shaped.replace(keypoints=shaped.keypoints.at[:, 11, 1].set(0.03))  # 2.5 cm off target
+    assert float(scripted_expert(thumb_off, cfg)[0, 0]) == pytest.approx(0.25 * cfg.approach)
+    assert float(scripted_expert(far, dataclasses.replace(cfg, shape_wait=1.0))[0, 0]) == pytest.approx(cfg.approach)
+    # seen object points at z 0.02 and 0.05 (y 0): the near face at z 0.02, the thumb tip at z 0.02
+    f = jnp.zeros((1, 4, 18)).at[0, :, 0].set(0.03).at[0, :, 2].set(jnp.array([0.02, 0.05, -0.05, -0.04]))
+    f = f.at[0, :, 9].set(0.05).at[0, :, 12].set(jnp.array([1.0, 1.0, 1.0, 0.0]))
+    seen = far.replace(ibs=far.ibs.replace(features=f, valid=jnp.array([[True, True, False, True]])))
+    near_cfg = ExpertConfig(preshape_depth=0.04, centre_fraction=0.5, near_to_thumb=0.01)
+    move = np.asarray(scripted_expert(seen, near_cfg)[0, 1:3])
+    # the near face 0.02 short of thumb z + 0.01 = 0.03: the wrist moves -z by gain x 0.01 / range
+    np.testing.assert_allclose(move, [0.0, -near_cfg.centre_gain * 0.01 / 0.025], atol=1e-6)
+    # without near_to_thumb: the grasp centre z 0.035 beyond 0.5 x 0.06, the wrist moves +z
+    plain = np.asarray(scripted_expert(seen, dataclasses.replace(near_cfg, near_to_thumb=0.0))[0, 1:3])
+    np.testing.assert_allclose(plain, [0.0, near_cfg.centre_gain * 0.005 / 0.025], atol=1e-6)
+    no_thumb = seen.replace(keypoint_mask=seen.keypoint_mask.at[:, 10:].set(False))
+    np.testing.assert_allclose(np.asarray(scripted_expert(no_thumb, near_cfg)[0, 1:3]), plain, atol=1e-6)
 
 
 def test_expert_alignment_rolls_the_long_axis_onto_the_finger_row():

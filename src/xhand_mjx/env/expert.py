@@ -35,6 +35,8 @@ import jax.numpy as jnp
 from xhand_mjx.env.core import ACTION_DIM, FINGER_SLOTS, ActionConfig, Obs
 from xhand_mjx.env.rewards import RewardConfig, close_components
 
+THUMB_REACHED = 0.015  # m: the claw's thumb tip is shaped this near its target
+
 
 @dataclasses.dataclass(frozen=True)
 class ExpertConfig:
@@ -61,11 +63,11 @@ class ExpertConfig:
     # thumb_to_fingers: the thumb tip closes toward the mean tip of the other present fingers
     # (opposition across the object) instead of toward the grasp centre.
     thumb_to_fingers: bool = False
-    # preshape_depth > 0: a claw pre-shape while approaching, until each tip is this far in front
-    # of the palm: the fingers hook (tip keypoints along the palm normal) and the thumb tip
+    # preshape_depth > 0: a claw pre-shape while approaching: the fingers hook (tip keypoints
+    # along the palm normal) until each tip is this far in front of the palm, and the thumb tip
     # moves toward the point this far in front of the palm where centre_fraction puts the
-    # object (palm y = 0), to oppose the fingers; so the hand comes down with its tips beside
-    # the object rather than its flat fingers on top of it.
+    # object (palm y = 0) until it is within THUMB_REACHED of it, to oppose the fingers; so the
+    # hand comes down with its tips beside the object rather than its flat fingers on top of it.
     preshape_depth: float = 0.0
     # align_gain > 0: while approaching, the wrist rolls about the palm normal to lay the long
     # axis of the object points the IBS sees (in the palm plane) along palm y, the row of the
@@ -80,6 +82,17 @@ class ExpertConfig:
     # the object's face nearest the wrist, so that the thumb comes down beside that face,
     # opposite the hooked fingers, instead of onto the object's top.
     thumb_gap: float = 0.0
+    # shape_wait < 1 (with the claw): while the pre-shape is unfinished (a present finger's tip
+    # more than 5 mm short of preshape_depth, or the thumb tip more than 1 cm from its target),
+    # the approach runs at this fraction of its speed, so that the fingers, the thumb above all
+    # (its opposition joint turns 1.2 rad at 0.025 rad a step: 50 steps), are shaped before the
+    # hand arrives; 1: the approach does not wait.
+    shape_wait: float = 1.0
+    # near_to_thumb > 0 (with centre_fraction): the centring brings the object's near face (the
+    # least palm z of the seen object points) this far beyond the thumb tip along the fingers
+    # (palm z), where the thumb can oppose it, instead of the grasp centre to centre_fraction x
+    # the fingers' reach; across the palm (palm y) it still centres the object.
+    near_to_thumb: float = 0.0
 
 
 def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: RewardConfig = RewardConfig()):
@@ -99,10 +112,16 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     if config.preshape_depth > 0:  # while approaching, the thumb aims where the object will be
         beside = config.centre_fraction * finger_reach(obs)
         if config.thumb_gap > 0:  # short of the object's near face, where one is seen
-            near_z = jnp.min(jnp.where(on_object(obs), witness_points(obs)[..., 2], jnp.inf), axis=-1)
+            near_z = near_face(obs)
             beside = jnp.where(jnp.isfinite(near_z), near_z - config.thumb_gap, beside)
         across = jnp.stack([jnp.full(n, config.preshape_depth), jnp.zeros(n), beside], axis=-1)
         target = jnp.where((approaching[:, None] & is_thumb[None])[..., None], across[:, None], target)
+        tips = fingers[:, :, 1]
+        short = present[:, :-1] & (tips[:, :-1, 0] < config.preshape_depth - 0.005)
+        thumb_off = present[:, -1] & (jnp.linalg.norm(tips[:, -1] - across, axis=-1) > THUMB_REACHED)
+        unshaped = jnp.any(short, axis=-1) | thumb_off
+    else:
+        unshaped = jnp.zeros(n, bool)
     toward = target - fingers[:, :, 1]
     toward = toward / jnp.maximum(jnp.linalg.norm(toward, axis=-1, keepdims=True), 1e-6)
     # the middle keypoint curls the finger in; the action moves the tip with the middle one,
@@ -115,7 +134,9 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     opposing = approaching & config.oppose_thumb & (fingers[:, -1, 1, 0] < config.thumb_depth)
     moving = ~approaching[:, None] | (is_thumb[None] & opposing[:, None])
     if config.preshape_depth > 0:
-        shaping = approaching[:, None] & (fingers[:, :, 1, 0] < config.preshape_depth)
+        # a finger shapes until its tip is deep enough, the thumb until its tip is at its target
+        shaping = approaching[:, None] & jnp.where(is_thumb[None], thumb_off[:, None],
+                                                   fingers[:, :, 1, 0] < config.preshape_depth)
         # the other fingers hook: the tip moves along the palm normal, the middle keypoint stays
         # (the distal joints bend, the finger's base stays in the palm plane)
         hook = jnp.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]) * present[:, :, None, None]
@@ -125,7 +146,8 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     holding = close[:, 1:] if config.stop_gap <= 0 else finger_gaps(obs) < config.stop_gap
     stop = ~approaching & (jnp.sum(holding, axis=-1) >= config.stop_fingers)
     action = jnp.zeros((n, ACTION_DIM))
-    action = action.at[:, 0].set(jnp.where(approaching, config.approach, 0.0))
+    speed = jnp.where(unshaped, config.shape_wait * config.approach, config.approach)
+    action = action.at[:, 0].set(jnp.where(approaching, speed, 0.0))
     if config.centre_fraction > 0:  # 0: the approach goes straight along the palm normal
         action = action.at[:, 1:3].set(jnp.where(approaching[:, None], centring(obs, centre[:, 0], config), 0.0))
     if config.align_gain > 0:
@@ -138,11 +160,17 @@ def centring(obs: Obs, centre: jax.Array, config: ExpertConfig,
              translation_range: float = ActionConfig.translation) -> jax.Array:
     """(E, 2) wrist translation actions along palm y, z (fractions of the range) that move the
     grasp centre `centre` (E, 3, palm frame) toward its target across the palm: y = 0 and z =
-    `centre_fraction` x the mean z of the present non-thumb fingers' middle keypoints."""
+    `centre_fraction` x the mean z of the present non-thumb fingers' middle keypoints (with
+    `near_to_thumb`, z: the near face to that far beyond the thumb tip)."""
     reach = finger_reach(obs)
     target = jnp.stack([jnp.zeros_like(reach), config.centre_fraction * reach], axis=-1)
     # the object appears where it is; the wrist moves the other way to bring it to the target
-    move = config.centre_gain * (centre[:, 1:3] - target) / translation_range
+    error = centre[:, 1:3] - target
+    if config.near_to_thumb > 0:  # z: the near face to near_to_thumb beyond the thumb tip
+        near_z, thumb_z = near_face(obs), obs.keypoints[:, -1, 2]
+        usable = jnp.isfinite(near_z) & obs.keypoint_mask[:, -1]
+        error = error.at[:, 1].set(jnp.where(usable, near_z - (thumb_z + config.near_to_thumb), error[:, 1]))
+    move = config.centre_gain * error / translation_range
     seen = jnp.any(on_object(obs), axis=-1)  # else `centre` is grasp_centre's fallback guess
     return jnp.where(seen[:, None], jnp.clip(move, -1.0, 1.0), 0.0)
 
@@ -193,6 +221,12 @@ def palm_gap(obs: Obs) -> jax.Array:
 def finger_gaps(obs: Obs) -> jax.Array:
     """(E, 5) m: the fingers' gaps to the object (`component_gaps`, slots 1-5)."""
     return component_gaps(obs)[:, 1:]
+
+
+def near_face(obs: Obs) -> jax.Array:
+    """(E,) m: the least palm-frame z (toward the wrist) of the object points the IBS sees
+    (`witness_points` where `on_object`): the object's face nearest the wrist; inf where none."""
+    return jnp.min(jnp.where(on_object(obs), witness_points(obs)[..., 2], jnp.inf), axis=-1)
 
 
 def on_object(obs: Obs) -> jax.Array:
