@@ -14,9 +14,9 @@ old=$claw,centre_fraction=0.5,align_gain=0.5,thumb_gap=0.01  # the last sweep's 
 # the object's near face to 1 cm beyond the thumb tip, the approach slowed until the claw is shaped
 new=$claw,centre_fraction=0.3,align_gain=0.5,near_to_thumb=0.01,shape_wait=0.25
 first=(--expert $new --expert $old --expert $new,near_to_thumb=0.005 --expert $new,near_to_thumb=0.02
-       --expert $new,shape_wait=0.5 --expert $new,shape_wait=0.1 --expert $new,align_gain=0)
+       --expert $new,shape_wait=0.5 --expert $new,shape_wait=1 --expert $new,stop_gap=0.01)
 second=(--expert $new,centre_fraction=0.2 --expert $new,centre_fraction=0.4 --expert $new,standoff=0.01
-        --expert $new,standoff=0.025 --expert $new,tip_depth=0.035 --expert $new,preshape_depth=0.055
+        --expert $new,standoff=0.025 --expert $new,tip_depth=0.035 --expert $new,stop_gap=0.005
         --expert $new,stop_fingers=2)
 run() {  # name, then check_expert.py arguments
   local name=$1; shift

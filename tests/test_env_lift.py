@@ -382,6 +382,10 @@ def test_expert_claw_waits_for_its_shape_and_brings_the_near_face_to_the_thumb()
     assert float(scripted_expert(shaped, cfg)[0, 0]) == pytest.approx(cfg.approach)
     thumb_off = shaped.replace(keypoints=shaped.keypoints.at[:, 11, 1].set(0.03))  # 2.5 cm off target
     assert float(scripted_expert(thumb_off, cfg)[0, 0]) == pytest.approx(0.25 * cfg.approach)
+    shallow = shaped.replace(keypoints=shaped.keypoints.at[:, 11, 0].set(0.03))  # 1 cm short of the depth
+    assert float(scripted_expert(shallow, cfg)[0, 0]) == pytest.approx(0.25 * cfg.approach)
+    deeper = shaped.replace(keypoints=shaped.keypoints.at[:, 11, 0].set(0.09))  # past the depth: shaped
+    assert float(scripted_expert(deeper, cfg)[0, 0]) == pytest.approx(cfg.approach)
     assert float(scripted_expert(far, dataclasses.replace(cfg, shape_wait=1.0))[0, 0]) == pytest.approx(cfg.approach)
     # seen object points at z 0.02 and 0.05 (y 0): the near face at z 0.02, the thumb tip at z 0.02
     f = jnp.zeros((1, 4, 18)).at[0, :, 0].set(0.03).at[0, :, 2].set(jnp.array([0.02, 0.05, -0.05, -0.04]))

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 from xhand_mjx.env.core import ACTION_DIM, FINGER_SLOTS, ActionConfig, Obs
 from xhand_mjx.env.rewards import RewardConfig, close_components
 
-THUMB_REACHED = 0.015  # m: the claw's thumb tip is shaped this near its target
+THUMB_REACHED = 0.015  # m: the claw's thumb tip is shaped this near its target across the palm (y, z)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,8 +66,9 @@ class ExpertConfig:
     # preshape_depth > 0: a claw pre-shape while approaching: the fingers hook (tip keypoints
     # along the palm normal) until each tip is this far in front of the palm, and the thumb tip
     # moves toward the point this far in front of the palm where centre_fraction puts the
-    # object (palm y = 0) until it is within THUMB_REACHED of it, to oppose the fingers; so the
-    # hand comes down with its tips beside the object rather than its flat fingers on top of it.
+    # object (palm y = 0) until it is that deep and within THUMB_REACHED of it across the palm,
+    # to oppose the fingers; so the hand comes down with its tips beside the object rather than
+    # its flat fingers on top of it.
     preshape_depth: float = 0.0
     # align_gain > 0: while approaching, the wrist rolls about the palm normal to lay the long
     # axis of the object points the IBS sees (in the palm plane) along palm y, the row of the
@@ -118,7 +119,10 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
         target = jnp.where((approaching[:, None] & is_thumb[None])[..., None], across[:, None], target)
         tips = fingers[:, :, 1]
         short = present[:, :-1] & (tips[:, :-1, 0] < config.preshape_depth - 0.005)
-        thumb_off = present[:, -1] & (jnp.linalg.norm(tips[:, -1] - across, axis=-1) > THUMB_REACHED)
+        # the thumb is shaped when deep enough and across the palm within THUMB_REACHED of its
+        # target; deeper is fine (a long thumb, Allegro's, swings out past preshape_depth)
+        thumb_off = present[:, -1] & ((tips[:, -1, 0] < config.preshape_depth - 0.005)
+                                      | (jnp.linalg.norm(tips[:, -1, 1:] - across[:, 1:], axis=-1) > THUMB_REACHED))
         unshaped = jnp.any(short, axis=-1) | thumb_off
     else:
         unshaped = jnp.zeros(n, bool)
