@@ -462,3 +462,26 @@ def test_witness_points_reach_the_surface_from_outside_and_inside():
     obs = _obs([0] * 6, 0.05)
     obs = obs.replace(ibs=obs.ibs.replace(features=f))
     np.testing.assert_allclose(np.asarray(witness_points(obs))[0, :, 0], [0.04, 0.04], atol=1e-7)
+
+
+def test_expert_overhead_turns_the_palm_down_and_hovers_before_descending():
+    """overhead: a palm facing sideways (world up = palm y, as at latitude 0) tilts toward world
+    down (checked by applying the rotation as the env does) and, with the object seen 20 cm
+    ahead and 3 cm below, moves toward the point `overhead` above its top instead of along the
+    palm normal; a palm facing down with the object right below descends as without it."""
+    def seen_at(obs, point, up):
+        f = jnp.zeros((1, 1, 18)).at[0, 0, 0:3].set(jnp.asarray(point)).at[0, 0, 12].set(1.0).at[0, 0, 9].set(0.05)
+        ibs = obs.ibs.replace(features=f, valid=jnp.ones((1, 1), bool), slot=jnp.zeros((1, 1), jnp.int32))
+        return obs.replace(ibs=ibs, up=jnp.asarray(up, jnp.float32)[None])
+    cfg = ExpertConfig(overhead=0.06)
+    side = seen_at(_obs([0] * 6, 0.05), [0.2, -0.03, 0.0], [0.0, 1.0, 0.0])
+    a = np.asarray(scripted_expert(side, cfg)[0])
+    # the point: 0.2 ahead (palm x, horizontal here), (-0.03 + 0.06) up (palm y): 0.5 x offset / range
+    np.testing.assert_allclose(a[0:3], np.clip(0.5 * np.array([0.2, 0.03, 0.0]) / 0.025, -1, 1), atol=1e-6)
+    assert a[3] == 0.0 and a[5] == pytest.approx(-1.0)  # a 90-degree tilt about palm -z, clipped
+    turned = np.asarray(rotvec_to_mat(jnp.asarray(a[3:6]) * ActionConfig.rotation)) @ np.array([1.0, 0.0, 0.0])
+    assert turned @ np.array([0.0, -1.0, 0.0]) > 0.02  # the palm normal turns toward world down
+    below = seen_at(_obs([0] * 6, 0.05), [0.05, 0.0, 0.0], [-1.0, 0.0, 0.0])
+    plain = np.asarray(scripted_expert(below, ExpertConfig())[0])
+    np.testing.assert_allclose(np.asarray(scripted_expert(below, cfg)[0]), plain, atol=1e-6)
+    assert plain[0] == pytest.approx(cfg.approach)

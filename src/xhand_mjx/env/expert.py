@@ -35,6 +35,8 @@ import jax.numpy as jnp
 from xhand_mjx.env.core import ACTION_DIM, FINGER_SLOTS, ActionConfig, Obs
 from xhand_mjx.env.rewards import RewardConfig, close_components
 
+OVERHEAD_TILT = 0.26  # rad (15 degrees): the overhead approach descends once the palm faces this near down ...
+OVERHEAD_NEAR = 0.02  # m: ... and is this near over the object's centre
 THUMB_REACHED = 0.015  # m: the claw's thumb tip is shaped this near its target across the palm (y, z)
 
 
@@ -94,6 +96,14 @@ class ExpertConfig:
     # (palm z), where the thumb can oppose it, instead of the grasp centre to centre_fraction x
     # the fingers' reach; across the palm (palm y) it still centres the object.
     near_to_thumb: float = 0.0
+    # overhead > 0: from any start, the wrist first turns the palm to face world down and moves
+    # the palm centre to this far above the top of the seen object, over its centre (`overhead`:
+    # hover), and only then approaches along the palm normal as above; so a start from the side
+    # (latitude 0, raised clear of the floor) grasps from above; with the claw, the descent also
+    # waits until the claw is shaped. overhead_gain: of the angle and of the offset per step
+    # (within the ranges).
+    overhead: float = 0.0
+    overhead_gain: float = 0.5
 
 
 def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: RewardConfig = RewardConfig()):
@@ -156,6 +166,11 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
         action = action.at[:, 1:3].set(jnp.where(approaching[:, None], centring(obs, centre[:, 0], config), 0.0))
     if config.align_gain > 0:
         action = action.at[:, 3].set(jnp.where(approaching, alignment(obs, centre[:, 0], config), 0.0))
+    if config.overhead > 0:  # first over the object, palm down; then the descent above
+        hover, move, tilt = overhead(obs, centre[:, 0], config)
+        hovering = approaching & (hover | unshaped)  # the descent waits for the claw's shape too
+        action = action.at[:, 0:3].set(jnp.where(hovering[:, None], move, action[:, 0:3]))
+        action = action.at[:, 4:6].set(jnp.where(approaching[:, None], tilt, 0.0))
     action = action.at[:, 6:36].set(keypoints.reshape(n, -1))
     return action.at[:, -1].set(jnp.where(stop, 1.0, -1.0))
 
@@ -166,17 +181,22 @@ def centring(obs: Obs, centre: jax.Array, config: ExpertConfig,
     grasp centre `centre` (E, 3, palm frame) toward its target across the palm: y = 0 and z =
     `centre_fraction` x the mean z of the present non-thumb fingers' middle keypoints (with
     `near_to_thumb`, z: the near face to that far beyond the thumb tip)."""
+    # the object appears where it is; the wrist moves the other way to bring it to the target
+    move = config.centre_gain * centring_error(obs, centre, config) / translation_range
+    seen = jnp.any(on_object(obs), axis=-1)  # else `centre` is grasp_centre's fallback guess
+    return jnp.where(seen[:, None], jnp.clip(move, -1.0, 1.0), 0.0)
+
+
+def centring_error(obs: Obs, centre: jax.Array, config: ExpertConfig) -> jax.Array:
+    """(E, 2) m: how far (palm y, z) the object lies from where `centring` brings it."""
     reach = finger_reach(obs)
     target = jnp.stack([jnp.zeros_like(reach), config.centre_fraction * reach], axis=-1)
-    # the object appears where it is; the wrist moves the other way to bring it to the target
     error = centre[:, 1:3] - target
     if config.near_to_thumb > 0:  # z: the near face to near_to_thumb beyond the thumb tip
         near_z, thumb_z = near_face(obs), obs.keypoints[:, -1, 2]
         usable = jnp.isfinite(near_z) & obs.keypoint_mask[:, -1]
         error = error.at[:, 1].set(jnp.where(usable, near_z - (thumb_z + config.near_to_thumb), error[:, 1]))
-    move = config.centre_gain * error / translation_range
-    seen = jnp.any(on_object(obs), axis=-1)  # else `centre` is grasp_centre's fallback guess
-    return jnp.where(seen[:, None], jnp.clip(move, -1.0, 1.0), 0.0)
+    return error
 
 
 def alignment(obs: Obs, centre: jax.Array, config: ExpertConfig,
@@ -195,6 +215,36 @@ def alignment(obs: Obs, centre: jax.Array, config: ExpertConfig,
     # a hand rolled by phi about x sees a fixed axis at angle - phi: roll by the angle itself
     move = jnp.clip(config.align_gain * angle / rotation_range, -1.0, 1.0)
     return jnp.where((count >= 8) & (elongation > config.align_min), move, 0.0)
+
+
+def overhead(obs: Obs, centre: jax.Array, config: ExpertConfig,
+             translation_range: float = ActionConfig.translation, rotation_range: float = ActionConfig.rotation):
+    """The overhead approach: (hover (E,) bool, translation (E, 3), tilt (E, 2): rotation about
+    palm y, z), actions as fractions of their ranges.
+
+    The tilt turns the palm normal toward world down (obs.up is world up in the palm frame), by
+    `overhead_gain` x the angle between them about their common normal. Hover is true while
+    that angle exceeds OVERHEAD_TILT or the object lies more than OVERHEAD_NEAR (horizontally)
+    from where `centring` wants it; while hovering the wrist moves (`overhead_gain` x the offset)
+    to where it would be then, `overhead` above the seen object's top, instead of descending."""
+    up = obs.up
+    down = -up
+    angle = jnp.arccos(jnp.clip(down[:, 0], -1.0, 1.0))
+    axis = jnp.stack([-down[:, 2], down[:, 1]], axis=-1)  # e_x cross down: (0, -down_z, down_y)
+    axis = axis / jnp.maximum(jnp.linalg.norm(axis, axis=-1, keepdims=True), 1e-9)
+    tilt = jnp.clip(config.overhead_gain * angle[:, None] * axis / rotation_range, -1.0, 1.0)
+    seen = on_object(obs)
+    top = jnp.max(jnp.where(seen, jnp.einsum("end,ed->en", witness_points(obs), up), -jnp.inf), axis=-1)
+    # where centring wants the object (and the approach, along the palm normal, the object
+    # itself), seen from the palm centre, horizontally
+    error = jnp.concatenate([centre[:, :1], centring_error(obs, centre, config)], axis=-1)
+    across = error - jnp.einsum("ed,ed->e", error, up)[:, None] * up
+    target = across + (top + config.overhead)[:, None] * up
+    any_seen = jnp.any(seen, axis=-1)
+    move = jnp.clip(config.overhead_gain * target / translation_range, -1.0, 1.0)
+    far = jnp.linalg.norm(across, axis=-1) > OVERHEAD_NEAR
+    hover = any_seen & ((angle > OVERHEAD_TILT) | far)
+    return hover, jnp.where(any_seen[:, None], move, 0.0), jnp.where(any_seen[:, None], tilt, 0.0)
 
 
 def non_thumb_mean(obs: Obs, values: jax.Array) -> jax.Array:
