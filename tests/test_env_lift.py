@@ -467,8 +467,9 @@ def test_witness_points_reach_the_surface_from_outside_and_inside():
 def test_expert_overhead_turns_the_palm_down_and_hovers_before_descending():
     """overhead: a palm facing sideways (world up = palm y, as at latitude 0) tilts toward world
     down (checked by applying the rotation as the env does) and, with the object seen 20 cm
-    ahead and 3 cm below, moves toward the point `overhead` above its top instead of along the
-    palm normal; a palm facing down with the object right below descends as without it."""
+    ahead and 3 cm below, moves to where its lowest finger tip is `overhead` above the top
+    instead of along the palm normal; a palm facing down with the object right below descends
+    as without it."""
     def seen_at(obs, point, up):
         f = jnp.zeros((1, 1, 18)).at[0, 0, 0:3].set(jnp.asarray(point)).at[0, 0, 12].set(1.0).at[0, 0, 9].set(0.05)
         ibs = obs.ibs.replace(features=f, valid=jnp.ones((1, 1), bool), slot=jnp.zeros((1, 1), jnp.int32))
@@ -476,7 +477,15 @@ def test_expert_overhead_turns_the_palm_down_and_hovers_before_descending():
     cfg = ExpertConfig(overhead=0.06)
     side = seen_at(_obs([0] * 6, 0.05), [0.2, -0.03, 0.0], [0.0, 1.0, 0.0])
     a = np.asarray(scripted_expert(side, cfg)[0])
-    # the point: 0.2 ahead (palm x, horizontal here), (-0.03 + 0.06) up (palm y): 0.5 x offset / range
+    # the point: 0.2 ahead (palm x, horizontal here), up (palm y) by the top's -0.03, plus 0.06,
+    # plus 0.03 for the lowest tip (the pinky is absent; the others' tips sit at palm y 0 but the
+    # thumb's, moved to y -0.03): 0.5 x offset / range
+    low_thumb = side.replace(keypoints=side.keypoints.at[:, 11, 1].set(-0.03))
+    a = np.asarray(scripted_expert(low_thumb, cfg)[0])
+    np.testing.assert_allclose(a[0:3], np.clip(0.5 * np.array([0.2, 0.06, 0.0]) / 0.025, -1, 1), atol=1e-6)
+    absent = low_thumb.replace(keypoint_mask=low_thumb.keypoint_mask.at[:, 10:].set(False))  # no thumb
+    np.testing.assert_allclose(np.asarray(scripted_expert(absent, cfg)[0, 1]), 0.5 * 0.03 / 0.025, atol=1e-6)
+    a = np.asarray(scripted_expert(side, cfg)[0])
     np.testing.assert_allclose(a[0:3], np.clip(0.5 * np.array([0.2, 0.03, 0.0]) / 0.025, -1, 1), atol=1e-6)
     assert a[3] == 0.0 and a[5] == pytest.approx(-1.0)  # a 90-degree tilt about palm -z, clipped
     turned = np.asarray(rotvec_to_mat(jnp.asarray(a[3:6]) * ActionConfig.rotation)) @ np.array([1.0, 0.0, 0.0])

@@ -97,11 +97,11 @@ class ExpertConfig:
     # the fingers' reach; across the palm (palm y) it still centres the object.
     near_to_thumb: float = 0.0
     # overhead > 0: from any start, the wrist first turns the palm to face world down and moves
-    # the palm centre to this far above the top of the seen object, over its centre (`overhead`:
-    # hover), and only then approaches along the palm normal as above; so a start from the side
-    # (latitude 0, raised clear of the floor) grasps from above; with the claw, the descent also
-    # waits until the claw is shaped. overhead_gain: of the angle and of the offset per step
-    # (within the ranges).
+    # the hand over the seen object's centre, its lowest finger tip this far above the object's
+    # top (`overhead`: hover), and only then approaches along the palm normal as above; so a
+    # start from the side (latitude 0, raised clear of the floor) grasps from above; with the
+    # claw, the descent also waits until the claw is shaped. overhead_gain: of the angle and of
+    # the offset per step (within the ranges).
     overhead: float = 0.0
     overhead_gain: float = 0.5
 
@@ -226,7 +226,8 @@ def overhead(obs: Obs, centre: jax.Array, config: ExpertConfig,
     `overhead_gain` x the angle between them about their common normal. Hover is true while
     that angle exceeds OVERHEAD_TILT or the object lies more than OVERHEAD_NEAR (horizontally)
     from where `centring` wants it; while hovering the wrist moves (`overhead_gain` x the offset)
-    to where it would be then, `overhead` above the seen object's top, instead of descending."""
+    to where it would be then, with the lowest present finger tip (or the palm centre, if none is
+    lower) `overhead` above the seen object's top, instead of descending."""
     up = obs.up
     down = -up
     angle = jnp.arccos(jnp.clip(down[:, 0], -1.0, 1.0))
@@ -239,7 +240,10 @@ def overhead(obs: Obs, centre: jax.Array, config: ExpertConfig,
     # itself), seen from the palm centre, horizontally
     error = jnp.concatenate([centre[:, :1], centring_error(obs, centre, config)], axis=-1)
     across = error - jnp.einsum("ed,ed->e", error, up)[:, None] * up
-    target = across + (top + config.overhead)[:, None] * up
+    # the lowest present finger tip (or the palm centre) `overhead` above the object's top
+    tips = jnp.einsum("ekd,ed->ek", obs.keypoints[:, 3::2], up)
+    lowest = jnp.min(jnp.where(obs.keypoint_mask[:, 3::2], tips, 0.0), axis=-1, initial=0.0)
+    target = across + (top - lowest + config.overhead)[:, None] * up
     any_seen = jnp.any(seen, axis=-1)
     move = jnp.clip(config.overhead_gain * target / translation_range, -1.0, 1.0)
     far = jnp.linalg.norm(across, axis=-1) > OVERHEAD_NEAR
