@@ -29,7 +29,7 @@ import numpy as np
 from xhand_mjx import hands
 from xhand_mjx.env.core import EnvConfig, GraspEnv
 from xhand_mjx.env.evaluate import evaluate
-from xhand_mjx.env.expert import ExpertConfig, expert_policy
+from xhand_mjx.env.expert import CLAW_EXPERT, ExpertConfig, expert_policy
 from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin
 
 REPO = Path(__file__).resolve().parents[1]
@@ -42,6 +42,12 @@ def overridden(config, text: str):
     return dataclasses.replace(config, **{k: read(getattr(config, k), v) for k, v in pairs})
 
 
+def expert_config(text: str) -> ExpertConfig:
+    """ExpertConfig from "key=value,..." overrides; a leading "claw" starts from CLAW_EXPERT."""
+    head, _, rest = text.partition(",")
+    return overridden(CLAW_EXPERT, rest) if head == "claw" else overridden(ExpertConfig(), text)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--hands", default="shadow,allegro")
@@ -49,7 +55,8 @@ def main() -> int:
     ap.add_argument("--poses", default="grid", help="'grid' (8 x 3) or latitude:longitude degrees, comma list")
     ap.add_argument("--points", type=int, default=None, help="IBS points (default the env's)")
     ap.add_argument("--expert", action="append", default=None,
-                    help="ExpertConfig overrides, e.g. standoff=0.015,stop_fingers=1; repeat for variants")
+                    help="ExpertConfig overrides, e.g. standoff=0.015,stop_fingers=1 ('claw,...': from "
+                         "CLAW_EXPERT); repeat for variants")
     ap.add_argument("--lift", default="", help="LiftConfig overrides, e.g. close_seconds=1.0")
     ap.add_argument("--physics", default="", help="PhysicsConfig overrides, e.g. impratio=10")
     ap.add_argument("--once", action="store_true", help="skip the second (determinism) run")
@@ -83,7 +90,7 @@ def main() -> int:
         env = GraspEnv(hands.load(hand_name), objects, config)
         build_s = time.perf_counter() - t0
         for variant in variants:
-            policy = expert_policy(overridden(ExpertConfig(), variant))
+            policy = expert_policy(expert_config(variant))
             t0 = time.perf_counter()
             result = evaluate(env, policy, None, jax.random.PRNGKey(0), latitude=latitude, longitude=longitude)
             first_s = time.perf_counter() - t0

@@ -19,12 +19,12 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from check_expert import overridden  # the experiments folder is on the path when run as a script
+from check_expert import expert_config, overridden  # experiments/ is on the path as a script
 
 from xhand_mjx import hands
 from xhand_mjx.env.core import FINGER_SLOTS, EnvConfig, GraspEnv
 from xhand_mjx.env.evaluate import step_budget
-from xhand_mjx.env.expert import ExpertConfig, scripted_expert
+from xhand_mjx.env.expert import scripted_expert
 from xhand_mjx.env.lift import DONE, PHASES, touching_bodies
 from xhand_mjx.env.render import render_env
 from xhand_mjx.geometry.ibs import IbsConfig
@@ -40,14 +40,15 @@ def main() -> int:
     ap.add_argument("--points", type=int, default=256, help="IBS points (fewer is faster on CPU)")
     ap.add_argument("--size", type=int, default=320)
     ap.add_argument("--distance", type=float, default=0.3, help="camera distance, m")
-    ap.add_argument("--expert", default="", help="ExpertConfig overrides, e.g. standoff=0.03,grasp_depth=0.05")
+    ap.add_argument("--expert", default="",
+                    help="ExpertConfig overrides, e.g. standoff=0.03,grasp_depth=0.05 ('claw,...': from CLAW_EXPERT)")
     ap.add_argument("--lift", default="", help="LiftConfig overrides, e.g. squeeze_joints=stopped")
     ap.add_argument("--physics", default="", help="PhysicsConfig overrides, e.g. object_condim=4")
     ap.add_argument("--every", type=int, default=0, help="also log (no frame) every K steps before the close")
     ap.add_argument("--out", type=Path, default=Path("trace.png"))
     args = ap.parse_args()
     poses = [tuple(float(v) for v in p.split(":")) for p in args.poses.split(",")]
-    expert = overridden(ExpertConfig(), args.expert)
+    expert = expert_config(args.expert)
     config = EnvConfig(ibs=IbsConfig(n_points=args.points, max_cells=2048))
     config = dataclasses.replace(config, lift=overridden(config.lift, args.lift),
                                  physics=overridden(config.physics, args.physics))

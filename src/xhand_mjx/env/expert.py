@@ -106,6 +106,14 @@ class ExpertConfig:
     overhead_gain: float = 0.5
 
 
+# The variant that lifted box_7x7x3 and cylinder_r2.5_h6 from all 24 grid poses with Shadow (CPU,
+# N = 128, PhysicsConfig(impratio=10); experiments/results/expert_overhead_cpu.md): the claw with
+# the object's near face at the thumb, the wrist roll and the overhead approach. Allegro never
+# ends its approach with it (same file). ExpertConfig() stays the plain definition above.
+CLAW_EXPERT = ExpertConfig(preshape_depth=0.035, standoff=0.015, tip_depth=0.02, centre_fraction=0.3,
+                           align_gain=0.5, near_to_thumb=0.01, shape_wait=0.25, overhead=0.015)
+
+
 def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: RewardConfig = RewardConfig()):
     """Actions (E, ACTION_DIM) in [-1, 1] of the scripted expert for a batch of observations."""
     close = close_components(obs.ibs.near_object, rewards)  # (E, 6)

@@ -136,4 +136,15 @@ class Hand:
 
 
 def sidecar_json(sidecar: dict) -> str:
-    return json.dumps(sidecar, indent=1) + "\n"
+    """The sidecar as JSON text. Zeros are written unsigned: a rounded value of order 1e-12 gets
+    the sign of its last bits, which differ between machines (CI wrote 0.0 where another
+    machine wrote -0.0), and `xhand hands build` must reproduce the committed files anywhere."""
+    def unsigned(x):
+        if isinstance(x, float):
+            return x + 0.0  # -0.0 + 0.0 == 0.0
+        if isinstance(x, dict):
+            return {k: unsigned(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [unsigned(v) for v in x]
+        return x
+    return json.dumps(unsigned(sidecar), indent=1) + "\n"
