@@ -20,7 +20,7 @@ from xhand_mjx.env import lift
 from xhand_mjx.env.core import ACTION_DIM, ActionConfig, EnvConfig, GraspEnv, Obs, rotvec_to_mat
 from xhand_mjx.env.evaluate import evaluate, step_budget
 from xhand_mjx.env.expert import (ExpertConfig, alignment, expert_policy, finger_gaps, grasp_centre,
-                                   scripted_expert, witness_points)
+                                   overhead, scripted_expert, witness_points)
 from xhand_mjx.env.rewards import RewardConfig
 from xhand_mjx.env.scene import DECISION_DT, ObjectBody, compile_scene
 from xhand_mjx.geometry.ibs import Ibs, IbsConfig
@@ -494,3 +494,23 @@ def test_expert_overhead_turns_the_palm_down_and_hovers_before_descending():
     plain = np.asarray(scripted_expert(below, ExpertConfig())[0])
     np.testing.assert_allclose(np.asarray(scripted_expert(below, cfg)[0]), plain, atol=1e-6)
     assert plain[0] == pytest.approx(cfg.approach)
+
+
+def test_expert_overhead_descent_waits_for_the_claw_and_wait_thumb_drops_the_thumb_place():
+    """With the claw and overhead, a palm facing down over the object (nothing to hover for)
+    with every tip deep enough but the thumb 5 cm off its place across the palm: by default the
+    descent waits (the wrist moves to the hover point, not along the palm normal at the slowed
+    speed); with wait_thumb=False it descends at shape_wait x approach."""
+    obs = _obs([0] * 6, 0.05)
+    f = jnp.zeros((1, 1, 18)).at[0, 0, 0:3].set(jnp.array([0.05, 0.0, 0.03])).at[0, 0, 12].set(1.0)
+    ibs = obs.ibs.replace(features=f.at[0, 0, 9].set(0.05), valid=jnp.ones((1, 1), bool), slot=jnp.zeros((1, 1), jnp.int32))
+    kp = obs.keypoints.at[:, 3::2, 0].set(0.05).at[:, 11].set(jnp.array([0.05, 0.05, 0.03]))
+    obs = obs.replace(ibs=ibs, keypoints=kp, up=jnp.array([[-1.0, 0.0, 0.0]]))
+    cfg = ExpertConfig(preshape_depth=0.04, centre_fraction=0.5, shape_wait=0.25, overhead=0.015)
+    waiting = np.asarray(scripted_expert(obs, cfg)[0])
+    hover, move, _ = overhead(obs, grasp_centre(obs, cfg.grasp_depth), cfg)
+    assert not bool(hover[0])  # facing down, over the object: only the claw's shape holds it
+    np.testing.assert_allclose(waiting[0:3], np.asarray(move[0]), atol=1e-6)
+    descending = np.asarray(scripted_expert(obs, dataclasses.replace(cfg, wait_thumb=False))[0])
+    assert descending[0] == pytest.approx(0.25 * cfg.approach)
+    assert waiting[0] != pytest.approx(descending[0])

@@ -104,6 +104,7 @@ class ExpertConfig:
     # the offset per step (within the ranges).
     overhead: float = 0.0
     overhead_gain: float = 0.5
+    wait_thumb: bool = True  # with overhead and the claw: the descent waits for the thumb's place
 
 
 # The variant that lifted box_7x7x3 and cylinder_r2.5_h6 from all 24 grid poses with Shadow (CPU,
@@ -136,14 +137,14 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
         across = jnp.stack([jnp.full(n, config.preshape_depth), jnp.zeros(n), beside], axis=-1)
         target = jnp.where((approaching[:, None] & is_thumb[None])[..., None], across[:, None], target)
         tips = fingers[:, :, 1]
-        short = present[:, :-1] & (tips[:, :-1, 0] < config.preshape_depth - 0.005)
-        # the thumb is shaped when deep enough and across the palm within THUMB_REACHED of its
-        # target; deeper is fine (a long thumb, Allegro's, swings out past preshape_depth)
-        thumb_off = present[:, -1] & ((tips[:, -1, 0] < config.preshape_depth - 0.005)
-                                      | (jnp.linalg.norm(tips[:, -1, 1:] - across[:, 1:], axis=-1) > THUMB_REACHED))
-        unshaped = jnp.any(short, axis=-1) | thumb_off
+        # a tip is deep enough within 5 mm of preshape_depth; deeper is fine (a long thumb,
+        # Allegro's, swings out past it). The thumb is shaped when deep enough and across the
+        # palm within THUMB_REACHED of its target.
+        shallow = jnp.any(present & (tips[..., 0] < config.preshape_depth - 0.005), axis=-1)
+        thumb_off = present[:, -1] & (jnp.linalg.norm(tips[:, -1, 1:] - across[:, 1:], axis=-1) > THUMB_REACHED)
+        unshaped = shallow | thumb_off
     else:
-        unshaped = jnp.zeros(n, bool)
+        shallow = unshaped = jnp.zeros(n, bool)
     toward = target - fingers[:, :, 1]
     toward = toward / jnp.maximum(jnp.linalg.norm(toward, axis=-1, keepdims=True), 1e-6)
     # the middle keypoint curls the finger in; the action moves the tip with the middle one,
@@ -176,7 +177,9 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
         action = action.at[:, 3].set(jnp.where(approaching, alignment(obs, centre[:, 0], config), 0.0))
     if config.overhead > 0:  # first over the object, palm down; then the descent above
         hover, move, tilt = overhead(obs, centre[:, 0], config)
-        hovering = approaching & (hover | unshaped)  # the descent waits for the claw's shape too
+        # the descent waits for the claw's shape too (with wait_thumb=False only for the tips'
+        # depth, not for the thumb's place across the palm, which Allegro's never reaches)
+        hovering = approaching & (hover | (unshaped if config.wait_thumb else shallow))
         action = action.at[:, 0:3].set(jnp.where(hovering[:, None], move, action[:, 0:3]))
         action = action.at[:, 4:6].set(jnp.where(approaching[:, None], tilt, 0.0))
     action = action.at[:, 6:36].set(keypoints.reshape(n, -1))
