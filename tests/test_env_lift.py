@@ -15,18 +15,25 @@ import mujoco
 import numpy as np
 import pytest
 import trimesh
+from conftest import TABLE1
+from test_env_core import made_object
 
 from xhand_mjx.env import lift
 from xhand_mjx.env.core import ACTION_DIM, ActionConfig, EnvConfig, GraspEnv, Obs, rotvec_to_mat
 from xhand_mjx.env.evaluate import evaluate, step_budget
-from xhand_mjx.env.expert import (ExpertConfig, alignment, expert_policy, finger_gaps, grasp_centre,
-                                   overhead, scripted_expert, witness_points)
+from xhand_mjx.env.expert import (
+    ExpertConfig,
+    alignment,
+    expert_policy,
+    finger_gaps,
+    grasp_centre,
+    overhead,
+    scripted_expert,
+    witness_points,
+)
 from xhand_mjx.env.rewards import RewardConfig
 from xhand_mjx.env.scene import DECISION_DT, ObjectBody, compile_scene
 from xhand_mjx.geometry.ibs import Ibs, IbsConfig
-
-from conftest import TABLE1
-from test_env_core import made_object
 
 E = 3  # envs in every batch here: one compile of init and step serves all tests
 CFG = EnvConfig(ibs=IbsConfig(n_points=128, max_cells=1024), rewards=RewardConfig(max_steps=4),
