@@ -390,7 +390,9 @@ def test_expert_claw_waits_for_its_shape_and_brings_the_near_face_to_the_thumb()
     thumb_off = shaped.replace(keypoints=shaped.keypoints.at[:, 11, 1].set(0.03))  # 2.5 cm off target
     assert float(scripted_expert(thumb_off, cfg)[0, 0]) == pytest.approx(0.25 * cfg.approach)
     shallow = shaped.replace(keypoints=shaped.keypoints.at[:, 11, 0].set(0.03))  # 1 cm short of the depth
-    assert float(scripted_expert(shallow, cfg)[0, 0]) == pytest.approx(0.25 * cfg.approach)
+    shallow_act = np.asarray(scripted_expert(shallow, cfg)[0])
+    assert shallow_act[0] == pytest.approx(0.25 * cfg.approach)
+    assert np.abs(shallow_act[30:36]).max() > 0.5  # ... and the thumb keeps shaping (it does not freeze)
     deeper = shaped.replace(keypoints=shaped.keypoints.at[:, 11, 0].set(0.09))  # past the depth: shaped
     assert float(scripted_expert(deeper, cfg)[0, 0]) == pytest.approx(cfg.approach)
     assert float(scripted_expert(far, dataclasses.replace(cfg, shape_wait=1.0))[0, 0]) == pytest.approx(cfg.approach)
@@ -483,7 +485,6 @@ def test_expert_overhead_turns_the_palm_down_and_hovers_before_descending():
         return obs.replace(ibs=ibs, up=jnp.asarray(up, jnp.float32)[None])
     cfg = ExpertConfig(overhead=0.06)
     side = seen_at(_obs([0] * 6, 0.05), [0.2, -0.03, 0.0], [0.0, 1.0, 0.0])
-    a = np.asarray(scripted_expert(side, cfg)[0])
     # the point: 0.2 ahead (palm x, horizontal here), up (palm y) by the top's -0.03, plus 0.06,
     # plus 0.03 for the lowest tip (the pinky is absent; the others' tips sit at palm y 0 but the
     # thumb's, moved to y -0.03): 0.5 x offset / range

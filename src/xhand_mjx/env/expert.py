@@ -86,8 +86,9 @@ class ExpertConfig:
     # opposite the hooked fingers, instead of onto the object's top.
     thumb_gap: float = 0.0
     # shape_wait < 1 (with the claw): while the pre-shape is unfinished (a present finger's tip
-    # more than 5 mm short of preshape_depth, or the thumb tip more than 1 cm from its target),
-    # the approach runs at this fraction of its speed, so that the fingers, the thumb above all
+    # more than 5 mm short of preshape_depth, or the thumb tip more than THUMB_REACHED from its
+    # target across the palm), the approach runs at this fraction of its speed (with overhead,
+    # the descent waits: see wait_thumb), so that the fingers, the thumb above all
     # (its opposition joint turns 1.2 rad at 0.025 rad a step: 50 steps), are shaped before the
     # hand arrives; 1: the approach does not wait.
     shape_wait: float = 1.0
@@ -140,8 +141,10 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
         # a tip is deep enough within 5 mm of preshape_depth; deeper is fine (a long thumb,
         # Allegro's, swings out past it). The thumb is shaped when deep enough and across the
         # palm within THUMB_REACHED of its target.
-        shallow = jnp.any(present & (tips[..., 0] < config.preshape_depth - 0.005), axis=-1)
-        thumb_off = present[:, -1] & (jnp.linalg.norm(tips[:, -1, 1:] - across[:, 1:], axis=-1) > THUMB_REACHED)
+        deep = tips[..., 0] >= config.preshape_depth - 0.005
+        shallow = jnp.any(present & ~deep, axis=-1)
+        thumb_off = present[:, -1] & (~deep[:, -1] | (jnp.linalg.norm(tips[:, -1, 1:] - across[:, 1:], axis=-1)
+                                                      > THUMB_REACHED))
         unshaped = shallow | thumb_off
     else:
         shallow = unshaped = jnp.zeros(n, bool)
@@ -243,10 +246,14 @@ def overhead(obs: Obs, centre: jax.Array, config: ExpertConfig,
     down = -up
     angle = jnp.arccos(jnp.clip(down[:, 0], -1.0, 1.0))
     axis = jnp.stack([-down[:, 2], down[:, 1]], axis=-1)  # e_x cross down: (0, -down_z, down_y)
-    axis = axis / jnp.maximum(jnp.linalg.norm(axis, axis=-1, keepdims=True), 1e-9)
+    norm = jnp.linalg.norm(axis, axis=-1, keepdims=True)
+    # a palm facing straight up has no common normal with down: turn about palm y
+    axis = jnp.where(norm > 1e-6, axis / jnp.maximum(norm, 1e-9), jnp.array([1.0, 0.0]))
     tilt = jnp.clip(config.overhead_gain * angle[:, None] * axis / rotation_range, -1.0, 1.0)
     seen = on_object(obs)
+    any_seen = jnp.any(seen, axis=-1)
     top = jnp.max(jnp.where(seen, jnp.einsum("end,ed->en", witness_points(obs), up), -jnp.inf), axis=-1)
+    top = jnp.where(any_seen, top, 0.0)  # no -inf into the arithmetic below (the result is masked)
     # where centring wants the object (and the approach, along the palm normal, the object
     # itself), seen from the palm centre, horizontally
     error = jnp.concatenate([centre[:, :1], centring_error(obs, centre, config)], axis=-1)
@@ -255,7 +262,6 @@ def overhead(obs: Obs, centre: jax.Array, config: ExpertConfig,
     tips = jnp.einsum("ekd,ed->ek", obs.keypoints[:, 3::2], up)
     lowest = jnp.min(jnp.where(obs.keypoint_mask[:, 3::2], tips, 0.0), axis=-1, initial=0.0)
     target = across + (top - lowest + config.overhead)[:, None] * up
-    any_seen = jnp.any(seen, axis=-1)
     move = jnp.clip(config.overhead_gain * target / translation_range, -1.0, 1.0)
     far = jnp.linalg.norm(across, axis=-1) > OVERHEAD_NEAR
     hover = any_seen & ((angle > OVERHEAD_TILT) | far)
