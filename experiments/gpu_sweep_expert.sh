@@ -9,14 +9,12 @@
 # Carry .whl and gpu_carry/cache (gpu_setup.sh).
 source experiments/gpu_setup.sh
 mkdir -p $OUT/results
-claw=preshape_depth=0.035,standoff=0.015,tip_depth=0.02  # the claw pre-shape
-# + roll onto the object's long axis, its near face 1 cm beyond the thumb tip, the approach
-# slowed until the claw is shaped, and from any start first over the object, palm down, the
-# lowest tip 1.5 cm above its top
-new=$claw,centre_fraction=0.3,align_gain=0.5,near_to_thumb=0.01,shape_wait=0.25,overhead=0.015
-variants=(--expert $new --expert $new,preshape_depth=0.045 --expert $new,preshape_depth=0.025
-          --expert $new,overhead=0.03 --expert $new,near_to_thumb=0.003 --expert $new,overhead=0
-          --expert $new,stop_gap=0.01 --expert $new,standoff=0.01 --expert $new,align_gain=0)
+# claw = CLAW_EXPERT (env/expert.py): the claw pre-shape, the object's near face at the thumb,
+# the wrist roll and the overhead approach; wait_thumb=0 is for Allegro, whose thumb never
+# reaches its pre-shape place (results/expert_overhead_cpu.md)
+variants=(--expert claw --expert claw,wait_thumb=0 --expert claw,preshape_depth=0.045
+          --expert claw,overhead=0.03 --expert claw,near_to_thumb=0.003 --expert claw,overhead=0
+          --expert claw,stop_gap=0.01 --expert claw,wait_thumb=0,stop_fingers=2 --expert "")
 run() {  # name, then check_expert.py arguments
   local name=$1; shift
   timeout ${DEADLINE:-560} python3 experiments/check_expert.py --once --out $OUT/results/expert_$name.md "$@" \
