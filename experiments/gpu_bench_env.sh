@@ -7,17 +7,18 @@
 # COMPILE_S / TIMED_S bound each compile / timed process (defaults 400 / 150 s).
 # Only for the team's lent-GPU calls: carry .whl and gpu_carry/cache (see gpu_setup.sh).
 source experiments/gpu_setup.sh
-mkdir -p $OUT/results /tmp/compile  # compile logs stay there: at most 8 files come back
+mkdir -p $OUT/results
+logs=$(mktemp -d)  # compile logs stay on the host: at most 8 files come back from $OUT
 configs=("$@")
 t0=$SECONDS
 for cfg in "${configs[@]}"; do
   set -- $cfg
   timeout ${COMPILE_S:-400} python3 experiments/bench_env.py --compile-only \
-    --hands $1 --batches $2 --points $3 > /tmp/compile/$1_$2_$3.log 2>&1 &
+    --hands $1 --batches $2 --points $3 > $logs/$1_$2_$3.log 2>&1 &
 done
 wait
 echo "phase 1 (parallel compile of ${#configs[@]} configs): $((SECONDS - t0)) s"
-grep -h '^{' /tmp/compile/*.log; grep -h -B2 -i error /tmp/compile/*.log | tail -20
+grep -h '^{' $logs/*.log; grep -h -B2 -i error $logs/*.log | tail -20
 for cfg in "${configs[@]}"; do
   set -- $cfg
   XLA_PYTHON_CLIENT_MEM_FRACTION=.92 timeout ${TIMED_S:-150} python3 experiments/bench_env.py --hands $1 --batches $2 \

@@ -22,6 +22,9 @@ and reads only its observation:
    With two components close the stop always terminates (u < 1); the lift test (env.lift)
    then closes the fingers the last bit, squeezes and lifts.
 The expert is memoryless: each step's action follows from that step's observation.
+ExpertConfig() is this plain definition; its other knobs (off by default) add a claw pre-shape,
+centring, a wrist roll and an overhead approach, and CLAW_EXPERT combines them (the variant
+measured in experiments/results/expert_overhead_cpu.md).
 """
 
 from __future__ import annotations
