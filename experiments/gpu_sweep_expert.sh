@@ -11,10 +11,13 @@ source experiments/gpu_setup.sh
 mkdir -p $OUT/results
 # claw = CLAW_EXPERT (env/expert.py): the claw pre-shape, the object's near face at the thumb,
 # the wrist roll and the overhead approach; wait_thumb=0 is for Allegro, whose thumb never
-# reaches its pre-shape place (results/expert_overhead_cpu.md)
-variants=(--expert claw --expert claw,wait_thumb=0 --expert claw,preshape_depth=0.045
-          --expert claw,overhead=0.03 --expert claw,near_to_thumb=0.003 --expert claw,overhead=0
-          --expert claw,stop_gap=0.01 --expert claw,wait_thumb=0,stop_fingers=2 --expert "")
+# reaches its pre-shape place, and stop_gap makes Allegro's long fingers close until they are
+# that near the object instead of stopping when the IBS counts them close
+# (results/expert_overhead_cpu.md)
+variants=(--expert claw --expert claw,wait_thumb=0 --expert claw,stop_gap=0.008
+          --expert claw,wait_thumb=0,stop_gap=0.008 --expert claw,wait_thumb=0,stop_gap=0.005
+          --expert claw,wait_thumb=0,stop_gap=0.012 --expert claw,wait_thumb=0,stop_gap=0.008,stop_fingers=2
+          --expert claw,wait_thumb=0,stop_gap=0.008,overhead=0.03 --expert "")
 run() {  # name, then check_expert.py arguments
   local name=$1; shift
   timeout ${DEADLINE:-560} python3 experiments/check_expert.py --once --out $OUT/results/expert_$name.md "$@" \

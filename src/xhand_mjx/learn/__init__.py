@@ -1,0 +1,1 @@
+"""Learning: networks, adapters, SAC (issue 6)."""

@@ -1,0 +1,212 @@
+"""The hand-agnostic policy and the multi-head critic (SPEC.md §4.2, §6.1; issue 6).
+
+Both read an observation (env.core.Obs) as one token per component slot: the palm and the five
+finger slots pinky .. thumb (geometry.hand_distance.SLOTS). A token is built from
+
+- a PointNet over that component's IBS points (the valid points whose nearest hand point is on
+  it): a per-point MLP over the 13 geometric feature channels (0-12; the one-hot 13-17 only says
+  which token a point belongs to, which the grouping already did), max-pooled over the points;
+  a component that sees no point gets zeros;
+- an MLP over its two keypoints (the palm: root and centre; a finger: middle and tip) and the
+  world up-vector, all in the palm frame;
+- a learned embedding of the slot (palm, pinky, ..., thumb), so that one set of weights knows
+  which finger it looks at, and a hand without a pinky only drops a token.
+
+A transformer encoder mixes the tokens; absent fingers are masked out of the attention, so
+their inputs (padding) cannot change any output. Decoders:
+
+- policy: a per-finger decoder (shared weights, applied to each finger token) gives that
+  finger's middle and tip keypoint displacements; a global decoder on the palm token gives the
+  wrist translation and rotation and the stop value. Outputs are the mean and log-std of a
+  tanh-Gaussian over the env's 37 action entries in [-1, 1] (env.core.ACTION_DIM; the env
+  scales them by its ranges); an absent finger's entries are 0 and leave the log-probability;
+- critic: the action of each component joins its token (palm: wrist and stop; finger: its six
+  keypoint entries); heads Q_g on the palm token and Q_c^i on token i (SPEC.md §6.1). An
+  ensemble axis (twin critics by default) comes from nn.vmap.
+
+Sizes are config knobs (NetConfig); the default is the issue's: PointNet 64-128-256, tokens of
+128, 2 layers of 4 heads.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from xhand_mjx.env.core import ACTION_DIM, FINGER_SLOTS
+
+N_COMPONENTS = 1 + len(FINGER_SLOTS)  # palm + finger slots
+POINT_CHANNELS = 13  # IBS feature channels 0-12 (13-17 are the slot one-hot)
+WRIST = 6  # action entries 0-5: wrist translation (3) and rotation (3)
+KEYPOINT_ACTIONS = 6  # per finger: middle (3) and tip (3) displacement
+STOP = ACTION_DIM - 1  # the last entry: a_s
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # the predecessor's clamp (SPEC.md §4.1)
+
+
+@dataclasses.dataclass(frozen=True)
+class NetConfig:
+    point_mlp: tuple[int, ...] = (64, 128, 256)  # PointNet per-point layers (max-pooled after the last)
+    keypoint_mlp: tuple[int, ...] = (128,)  # keypoint MLP hidden layers
+    width: int = 128  # token width
+    layers: int = 2  # transformer encoder layers
+    heads: int = 4
+    ffn: int = 256  # transformer feed-forward width
+    decoder: tuple[int, ...] = (256, 256)  # decoder hidden layers (policy and critic heads)
+    ensemble: int = 2  # critics (twin)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass
+class Tokens:
+    """Network input, batch-first: what `tokens_from_obs` extracts from an env.core.Obs."""
+
+    points: jax.Array  # (B, N, 13) IBS feature channels 0-12
+    point_slot: jax.Array  # (B, N) int32 component slot of each point, -1 where not valid
+    keypoints: jax.Array  # (B, 6, 2, 3) per component: (root, centre) or (middle, tip), palm frame
+    present: jax.Array  # (B, 6) bool: the component exists (the palm always does)
+    up: jax.Array  # (B, 3) world up in the palm frame
+
+
+def tokens_from_obs(obs) -> Tokens:
+    """The network input of a batch of observations (env.core.Obs with a leading env axis)."""
+    ibs = obs.ibs
+    b = obs.keypoints.shape[0]
+    return Tokens(
+        points=ibs.features[..., :POINT_CHANNELS],
+        point_slot=jnp.where(ibs.valid, ibs.slot, -1).astype(jnp.int32),
+        keypoints=obs.keypoints.reshape(b, N_COMPONENTS, 2, 3),
+        present=obs.keypoint_mask[:, ::2],
+        up=obs.up,
+    )
+
+
+def action_mask(present: jax.Array) -> jax.Array:
+    """(B, ACTION_DIM) bool: the action entries that exist for these components (wrist, stop and
+    the present fingers' keypoints)."""
+    fingers = jnp.repeat(present[:, 1:], KEYPOINT_ACTIONS, axis=-1)
+    always = jnp.ones(present.shape[:1] + (WRIST,), bool)
+    return jnp.concatenate([always, fingers, jnp.ones_like(always[:, :1])], axis=-1)
+
+
+class MLP(nn.Module):
+    sizes: tuple[int, ...]
+    final_activation: bool = True
+
+    @nn.compact
+    def __call__(self, x):
+        for i, size in enumerate(self.sizes):
+            x = nn.Dense(size, kernel_init=nn.initializers.xavier_uniform())(x)
+            if i < len(self.sizes) - 1 or self.final_activation:
+                x = nn.relu(x)
+        return x
+
+
+class TokenEncoder(nn.Module):
+    """Tokens (B, 6, width) from the input, plus per-token extras (B, 6, k) joined to the
+    keypoint MLP's input (the critic's per-component action); the transformer over them."""
+
+    config: NetConfig
+
+    @nn.compact
+    def __call__(self, inp: Tokens, extra: jax.Array | None = None) -> jax.Array:
+        c = self.config
+        per_point = MLP(c.point_mlp)(inp.points)  # (B, N, P)
+        # masked max over each component's points; ReLU features are >= 0, so an empty one gives
+        # 0 (one component at a time: the select fuses into the reduction, no (B, N, 6, P) array)
+        pooled = jnp.stack([jnp.max(jnp.where((inp.point_slot == i)[..., None], per_point, 0.0), axis=1)
+                            for i in range(N_COMPONENTS)], axis=1)  # (B, 6, P)
+        b = inp.keypoints.shape[0]
+        up = jnp.broadcast_to(inp.up[:, None, :], (b, N_COMPONENTS, 3))
+        kp_in = [inp.keypoints.reshape(b, N_COMPONENTS, 6), up]
+        if extra is not None:
+            kp_in.append(extra)
+        kp = MLP(c.keypoint_mlp)(jnp.concatenate(kp_in, axis=-1))
+        # padded (absent) slots: their inputs are zeroed so that nothing of them reaches a token
+        x = jnp.where(inp.present[..., None], jnp.concatenate([pooled, kp], axis=-1), 0.0)
+        x = nn.Dense(c.width)(x)
+        x = x + nn.Embed(N_COMPONENTS, c.width)(jnp.arange(N_COMPONENTS))[None]
+        attend = inp.present[:, None, None, :] & inp.present[:, None, :, None]  # (B, 1, 6, 6)
+        for _ in range(c.layers):
+            h = nn.LayerNorm()(x)
+            x = x + nn.MultiHeadDotProductAttention(num_heads=c.heads, qkv_features=c.width)(h, h, mask=attend)
+            h = nn.LayerNorm()(x)
+            x = x + nn.Dense(c.width)(nn.relu(nn.Dense(c.ffn)(h)))
+        return nn.LayerNorm()(x)
+
+
+class Policy(nn.Module):
+    """(mean, log_std) of the pre-tanh Gaussian over the action, each (B, ACTION_DIM); absent
+    fingers' entries are 0 (mean) and LOG_STD_MIN (log-std)."""
+
+    config: NetConfig = NetConfig()
+
+    @nn.compact
+    def __call__(self, inp: Tokens):
+        c = self.config
+        tokens = TokenEncoder(c)(inp)
+        fingers = MLP(c.decoder + (2 * KEYPOINT_ACTIONS,), final_activation=False)(tokens[:, 1:])  # (B, 5, 12)
+        wrist = MLP(c.decoder + (2 * (WRIST + 1),), final_activation=False)(tokens[:, 0])  # (B, 14)
+        b = tokens.shape[0]
+        mean = jnp.concatenate([wrist[:, :WRIST], fingers[..., :KEYPOINT_ACTIONS].reshape(b, -1),
+                                wrist[:, WRIST:WRIST + 1]], axis=-1)
+        log_std = jnp.concatenate([wrist[:, WRIST + 1:2 * WRIST + 1], fingers[..., KEYPOINT_ACTIONS:].reshape(b, -1),
+                                   wrist[:, 2 * WRIST + 1:]], axis=-1)
+        mask = action_mask(inp.present)
+        log_std = jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
+        return jnp.where(mask, mean, 0.0), jnp.where(mask, log_std, LOG_STD_MIN)
+
+
+def per_component_action(action: jax.Array) -> jax.Array:
+    """(B, 6, 7): the palm's wrist and stop entries, each finger's six keypoint entries (+ a 0)."""
+    b = action.shape[0]
+    palm = jnp.concatenate([action[:, :WRIST], action[:, STOP:]], axis=-1)[:, None]
+    fingers = action[:, WRIST:STOP].reshape(b, len(FINGER_SLOTS), KEYPOINT_ACTIONS)
+    fingers = jnp.concatenate([fingers, jnp.zeros_like(fingers[..., :1])], axis=-1)
+    return jnp.concatenate([palm, fingers], axis=1)
+
+
+class Critic(nn.Module):
+    """One critic: (B, 1 + 6) = (Q_g, Q_c^0 .. Q_c^5); Q_c^i of an absent component is 0."""
+
+    config: NetConfig = NetConfig()
+
+    @nn.compact
+    def __call__(self, inp: Tokens, action: jax.Array):
+        c = self.config
+        tokens = TokenEncoder(c)(inp, per_component_action(action * action_mask(inp.present)))
+        q_g = MLP(c.decoder + (1,), final_activation=False)(tokens[:, 0])
+        q_c = MLP(c.decoder + (1,), final_activation=False)(tokens)[..., 0] * inp.present
+        return jnp.concatenate([q_g, q_c], axis=-1)
+
+
+class CriticEnsemble(nn.Module):
+    """`config.ensemble` critics with their own weights: (ensemble, B, 7)."""
+
+    config: NetConfig = NetConfig()
+
+    @nn.compact
+    def __call__(self, inp: Tokens, action: jax.Array):
+        ensemble = nn.vmap(Critic, variable_axes={"params": 0}, split_rngs={"params": True},
+                           in_axes=None, out_axes=0, axis_size=self.config.ensemble)
+        return ensemble(self.config)(inp, action)
+
+
+def sample_action(mean: jax.Array, log_std: jax.Array, mask: jax.Array, key: jax.Array):
+    """A tanh-Gaussian sample (B, D) in [-1, 1] and its log-probability (B,), over the entries
+    where `mask` (absent fingers' entries are 0 and add nothing)."""
+    std = jnp.exp(log_std)
+    u = mean + std * jax.random.normal(key, mean.shape)
+    return squashed(u, mean, log_std, mask)
+
+
+def squashed(u: jax.Array, mean: jax.Array, log_std: jax.Array, mask: jax.Array):
+    """tanh(u) and the log-probability of it under the tanh-Gaussian (mean, log_std)."""
+    a = jnp.tanh(u)
+    z = (u - mean) * jnp.exp(-log_std)
+    gauss = -0.5 * z**2 - log_std - 0.5 * jnp.log(2.0 * jnp.pi)
+    # log |d tanh / du| = log(1 - tanh^2), in the overflow-free form 2 (log 2 - u - softplus(-2u))
+    jacobian = 2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u))
+    return jnp.where(mask, a, 0.0), jnp.sum(jnp.where(mask, gauss - jacobian, 0.0), axis=-1)

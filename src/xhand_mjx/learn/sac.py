@@ -1,0 +1,135 @@
+"""Soft actor-critic with a vector reward and a multi-head critic, pure functions (SPEC.md §6.1).
+
+The reward of a transition is a vector: the grasp reward R_g, bootstrapped, and per-component
+reaching rewards R_c^i, immediate (they say how good this step's motion of component i was).
+The critic has a head per term; with E critics (twin by default) and ã' ~ pi(.|s'):
+
+  L_Q = sum_e mean_batch[ (Q_g^e(s,a) - y_g)^2 + sum_i (Q_c^{e,i}(s,a) - R_c^i)^2 ]
+  y_g = R_g + gamma (1 - d) [ min_e Q_g'^e(s', ã') - alpha log pi(ã'|s') ]
+  L_pi = mean_batch[ alpha log pi(ã|s) - (min_e Q_g^e(s,ã) + sum_i min_e Q_c^{e,i}(s,ã)) ]
+  L_alpha = mean_batch[ -log alpha (log pi(ã|s) + H_target) ],  H_target = -entropy_scale x dims
+
+Q' are the Polyak-averaged target critics (tau per update). The networks enter as functions, so
+the same update serves the cross-hand networks (learn.networks) and the small probe of the tests:
+
+  actor(params, obs) -> (mean, log_std, mask)     pre-tanh Gaussian over the action; mask (B, D)
+                                                 says which entries exist (absent fingers' not)
+  critic(params, obs, action) -> (E, B, 1 + C)    Q_g then Q_c^1..C
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from xhand_mjx.learn.networks import sample_action
+
+
+@dataclasses.dataclass(frozen=True)
+class SacConfig:
+    gamma: float = 0.99
+    tau: float = 0.005  # Polyak rate of the target critics per update
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    alpha_lr: float = 3e-4  # Adam on log alpha (the predecessor used SGD at 3e-5, SPEC.md §6.2)
+    init_alpha: float = 0.02  # the predecessor's
+    entropy_scale: float = 1.0  # target entropy = -entropy_scale x the action entries that exist
+    max_grad_norm: float = 10.0
+
+
+@flax.struct.dataclass
+class Batch:
+    obs: Any
+    action: jax.Array  # (B, D) in [-1, 1]
+    reward_g: jax.Array  # (B,)
+    reward_c: jax.Array  # (B, C)
+    done: jax.Array  # (B,) 1.0 where s' is terminal (no bootstrap)
+    next_obs: Any
+
+
+@flax.struct.dataclass
+class SacState:
+    actor: Any
+    critic: Any
+    target: Any  # target critic parameters
+    log_alpha: jax.Array
+    actor_opt: Any
+    critic_opt: Any
+    alpha_opt: Any
+    updates: jax.Array  # () int32
+
+
+@dataclasses.dataclass(frozen=True)
+class Sac:
+    """The update of one SAC step, given the two network functions (module docstring)."""
+
+    actor: Callable
+    critic: Callable
+    config: SacConfig = SacConfig()
+
+    def optimizers(self):
+        c = self.config
+        clip = optax.clip_by_global_norm(c.max_grad_norm)
+        return (optax.chain(clip, optax.adam(c.actor_lr)), optax.chain(clip, optax.adam(c.critic_lr)),
+                optax.adam(c.alpha_lr))
+
+    def init(self, actor_params, critic_params) -> SacState:
+        a_opt, c_opt, al_opt = self.optimizers()
+        log_alpha = jnp.log(jnp.asarray(self.config.init_alpha, jnp.float32))
+        return SacState(actor=actor_params, critic=critic_params, target=critic_params, log_alpha=log_alpha,
+                        actor_opt=a_opt.init(actor_params), critic_opt=c_opt.init(critic_params),
+                        alpha_opt=al_opt.init(log_alpha), updates=jnp.zeros((), jnp.int32))
+
+    def policy_sample(self, actor_params, obs, key):
+        mean, log_std, mask = self.actor(actor_params, obs)
+        action, logp = sample_action(mean, log_std, mask, key)
+        return action, logp, mask
+
+    def critic_targets(self, state: SacState, batch: Batch, key) -> jax.Array:
+        """y_g (B,): the bootstrapped target of the grasp head."""
+        next_action, next_logp, _ = self.policy_sample(state.actor, batch.next_obs, key)
+        q_next = jnp.min(self.critic(state.target, batch.next_obs, next_action)[..., 0], axis=0)
+        alpha = jnp.exp(state.log_alpha)
+        return batch.reward_g + self.config.gamma * (1.0 - batch.done) * (q_next - alpha * next_logp)
+
+    def critic_loss(self, critic_params, batch: Batch, y_g: jax.Array):
+        q = self.critic(critic_params, batch.obs, batch.action)  # (E, B, 1 + C)
+        grasp = jnp.mean((q[..., 0] - y_g) ** 2, axis=-1)  # (E,)
+        reach = jnp.mean(jnp.sum((q[..., 1:] - batch.reward_c) ** 2, axis=-1), axis=-1)
+        return jnp.sum(grasp + reach), {"q_g": jnp.mean(q[..., 0]), "critic_loss": jnp.sum(grasp + reach)}
+
+    def actor_loss(self, actor_params, critic_params, log_alpha, obs, key):
+        action, logp, mask = self.policy_sample(actor_params, obs, key)
+        q = jnp.min(self.critic(critic_params, obs, action), axis=0)  # (B, 1 + C), min per head
+        alpha = jnp.exp(log_alpha)
+        loss = jnp.mean(alpha * logp - jnp.sum(q, axis=-1))
+        return loss, (logp, mask)
+
+    def update(self, state: SacState, batch: Batch, key) -> tuple[SacState, dict]:
+        """One gradient update of critic, actor and temperature, then the target critics."""
+        c = self.config
+        a_opt, c_opt, al_opt = self.optimizers()
+        k_target, k_actor = jax.random.split(key)
+        y_g = jax.lax.stop_gradient(self.critic_targets(state, batch, k_target))
+        (_, info), grads = jax.value_and_grad(self.critic_loss, has_aux=True)(state.critic, batch, y_g)
+        upd, critic_opt = c_opt.update(grads, state.critic_opt, state.critic)
+        critic = optax.apply_updates(state.critic, upd)
+        (a_loss, (logp, mask)), grads = jax.value_and_grad(self.actor_loss, has_aux=True)(
+            state.actor, critic, state.log_alpha, batch.obs, k_actor)
+        upd, actor_opt = a_opt.update(grads, state.actor_opt, state.actor)
+        actor = optax.apply_updates(state.actor, upd)
+        target_entropy = -c.entropy_scale * jnp.sum(mask, axis=-1)
+        slack = jax.lax.stop_gradient(logp + target_entropy)
+        a_grad = jax.grad(lambda la: -jnp.mean(la * slack))(state.log_alpha)
+        upd, alpha_opt = al_opt.update(a_grad, state.alpha_opt, state.log_alpha)
+        log_alpha = optax.apply_updates(state.log_alpha, upd)
+        target = jax.tree.map(lambda t, p: (1.0 - c.tau) * t + c.tau * p, state.target, critic)
+        info = info | {"actor_loss": a_loss, "alpha": jnp.exp(log_alpha), "entropy": -jnp.mean(logp)}
+        return SacState(actor=actor, critic=critic, target=target, log_alpha=log_alpha, actor_opt=actor_opt,
+                        critic_opt=critic_opt, alpha_opt=alpha_opt, updates=state.updates + 1), info

@@ -1,0 +1,111 @@
+"""The policy and critic networks: shapes, masking of absent fingers and points, the
+tanh-Gaussian log-probability (against a finite-difference change of variables)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from xhand_mjx.env.core import ACTION_DIM
+from xhand_mjx.learn.networks import (
+    N_COMPONENTS,
+    POINT_CHANNELS,
+    CriticEnsemble,
+    NetConfig,
+    Policy,
+    Tokens,
+    action_mask,
+    sample_action,
+)
+
+SMALL = NetConfig(point_mlp=(16, 32), keypoint_mlp=(16,), width=32, layers=2, heads=2, ffn=32, decoder=(32,))
+
+
+def random_tokens(key, b=3, n=64, present=None):
+    k1, k2, k3, k4 = jax.random.split(key, 4)
+    if present is None:
+        present = jnp.ones((b, N_COMPONENTS), bool)
+    slot = jax.random.randint(k2, (b, n), -1, N_COMPONENTS)
+    # no point belongs to an absent component (the IBS only has points on the hand's own parts)
+    slot = jnp.where(jnp.take_along_axis(present, jnp.maximum(slot, 0), axis=1), slot, -1)
+    up = jax.random.normal(k4, (b, 3))
+    return Tokens(points=jax.random.normal(k1, (b, n, POINT_CHANNELS)), point_slot=slot.astype(jnp.int32),
+                  keypoints=jax.random.normal(k3, (b, N_COMPONENTS, 2, 3)) * 0.05, present=present,
+                  up=up / jnp.linalg.norm(up, axis=-1, keepdims=True))
+
+
+def test_policy_and_critic_shapes_and_the_absent_finger_entries():
+    key = jax.random.PRNGKey(0)
+    present = jnp.array([[True] * 6, [True, False, True, True, True, True], [True, False, False, True, True, True]])
+    inp = random_tokens(key, present=present)
+    policy, critic = Policy(SMALL), CriticEnsemble(SMALL)
+    p_params = policy.init(key, inp)
+    mean, log_std = policy.apply(p_params, inp)
+    assert mean.shape == log_std.shape == (3, ACTION_DIM)
+    mask = action_mask(present)
+    assert int(mask[1].sum()) == ACTION_DIM - 6 and int(mask[2].sum()) == ACTION_DIM - 12
+    assert np.all(np.asarray(mean)[~np.asarray(mask)] == 0.0)
+    action, logp = sample_action(mean, log_std, mask, key)
+    assert action.shape == (3, ACTION_DIM) and logp.shape == (3,)
+    assert np.all(np.abs(np.asarray(action)) <= 1.0) and np.all(np.asarray(action)[~np.asarray(mask)] == 0.0)
+    c_params = critic.init(key, inp, action)
+    q = critic.apply(c_params, inp, action)
+    assert q.shape == (SMALL.ensemble, 3, 1 + N_COMPONENTS)
+    assert np.all(np.asarray(q)[:, 1, 2] == 0.0) and np.all(np.asarray(q)[:, 2, 2:4] == 0.0)
+    # the twin critics have their own weights
+    assert not np.allclose(np.asarray(q[0]), np.asarray(q[1]))
+
+
+def test_padding_and_masked_points_leave_every_output_unchanged():
+    """A 4-finger hand (no pinky): whatever sits in the pinky's keypoint slot, in the action's
+    pinky entries and in points that are not valid must not change any output."""
+    key = jax.random.PRNGKey(1)
+    present = jnp.tile(jnp.array([[True, False, True, True, True, True]]), (2, 1))
+    inp = random_tokens(key, b=2, present=present)
+    policy, critic = Policy(SMALL), CriticEnsemble(SMALL)
+    p_params = policy.init(key, inp)
+    action = jnp.tanh(jax.random.normal(key, (2, ACTION_DIM)))
+    c_params = critic.init(key, inp, action)
+    k1, k2, k3 = jax.random.split(jax.random.PRNGKey(7), 3)
+    invalid = inp.point_slot < 0
+    assert bool(invalid.any())
+    perturbed = Tokens(
+        points=jnp.where(invalid[..., None], jax.random.normal(k1, inp.points.shape) * 10.0, inp.points),
+        point_slot=inp.point_slot,
+        keypoints=inp.keypoints.at[:, 1].set(jax.random.normal(k2, (2, 2, 3))),
+        present=present, up=inp.up)
+    poked = action.at[:, 6:12].set(jax.random.uniform(k3, (2, 6), minval=-1, maxval=1))
+    for a, b in zip(policy.apply(p_params, inp), policy.apply(p_params, perturbed), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    np.testing.assert_array_equal(np.asarray(critic.apply(c_params, inp, action)),
+                                  np.asarray(critic.apply(c_params, perturbed, poked)))
+    # and the check can fail: a valid point moved does change the outputs
+    moved = Tokens(points=inp.points.at[:, :, 0].add(jnp.where(invalid, 0.0, 1.0)), point_slot=inp.point_slot,
+                   keypoints=inp.keypoints, present=present, up=inp.up)
+    assert not np.allclose(np.asarray(policy.apply(p_params, inp)[0]), np.asarray(policy.apply(p_params, moved)[0]))
+
+
+def test_the_same_parameters_act_on_five_and_four_finger_hands():
+    key = jax.random.PRNGKey(2)
+    five = random_tokens(key, b=2)
+    four = random_tokens(key, b=2, present=jnp.tile(jnp.array([[True, False, True, True, True, True]]), (2, 1)))
+    policy = Policy(SMALL)
+    params = policy.init(key, five)
+    m5, _ = policy.apply(params, five)
+    m4, _ = policy.apply(params, four)
+    assert np.all(np.isfinite(np.asarray(m5))) and np.all(np.isfinite(np.asarray(m4)))
+    assert np.all(np.asarray(m4)[:, 6:12] == 0.0) and not np.all(np.asarray(m5)[:, 6:12] == 0.0)
+
+
+def test_tanh_gaussian_log_prob_matches_the_change_of_variables():
+    """1-D: log p(a) = log N(u) - log |da/du|, with da/du by a central finite difference."""
+    mean, log_std = jnp.array([[0.3, -0.2]]), jnp.array([[-0.5, 0.1]])
+    mask = jnp.array([[True, False]])
+    action, logp = sample_action(mean, log_std, mask, jax.random.PRNGKey(3))
+    a = float(action[0, 0])
+    u = np.arctanh(a)
+    h = 1e-4
+    dadu = (np.tanh(u + h) - np.tanh(u - h)) / (2 * h)
+    std = np.exp(-0.5)
+    expect = -0.5 * ((u - 0.3) / std) ** 2 - np.log(std) - 0.5 * np.log(2 * np.pi) - np.log(dadu)
+    np.testing.assert_allclose(float(logp[0]), expect, rtol=1e-4, atol=1e-4)
+    assert float(action[0, 1]) == 0.0

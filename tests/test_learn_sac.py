@@ -1,0 +1,168 @@
+"""SAC with a vector reward: the losses against a hand computation on a fixed batch, the replay
+ring, and a probe task whose optimal return is known (a 1-D reach), learned for 3 of 3 seeds."""
+
+import functools
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from xhand_mjx.learn import replay
+from xhand_mjx.learn.networks import MLP
+from xhand_mjx.learn.sac import Batch, Sac, SacConfig
+
+# --- hand computation of the targets and losses ---------------------------------------------
+
+
+def linear_actor(params, obs):
+    """mean = w * x, log_std = b (one action entry, always present)."""
+    return obs * params["w"], jnp.full_like(obs, params["b"]), jnp.ones_like(obs, bool)
+
+
+def linear_critic(params, obs, action):
+    """E = 2 critics, heads (Q_g, Q_c^1, Q_c^2) = k_e * (x + a, x * a, a^2)."""
+    feats = jnp.concatenate([obs + action, obs * action, action**2], axis=-1)  # (B, 3)
+    return params["k"][:, None, :] * feats[None]
+
+
+def tanh_gauss(mean, log_std, eps):
+    u = mean + np.exp(log_std) * eps
+    a = np.tanh(u)
+    logp = -0.5 * eps**2 - log_std - 0.5 * np.log(2 * np.pi) - np.log(1 - a**2)
+    return a, logp
+
+
+def test_multi_head_targets_and_actor_loss_equal_a_hand_computation():
+    sac = Sac(linear_actor, linear_critic, SacConfig(gamma=0.9, init_alpha=0.5))
+    actor = {"w": jnp.array(0.7), "b": jnp.array(-0.3)}
+    critic = {"k": jnp.array([[1.0, 0.5, -0.2], [0.8, 0.6, -0.1]])}
+    target = {"k": jnp.array([[0.9, 0.4, -0.3], [1.1, 0.2, 0.1]])}
+    state = sac.init(actor, critic).replace(target=target)
+    obs = jnp.array([[0.2], [-0.5], [0.9]])
+    next_obs = jnp.array([[0.1], [0.4], [-0.3]])
+    batch = Batch(obs=obs, action=jnp.array([[0.3], [-0.6], [0.1]]), reward_g=jnp.array([1.0, -3.0, 0.5]),
+                  reward_c=jnp.array([[0.2, -1.0], [0.0, 0.5], [1.0, 1.0]]), done=jnp.array([0.0, 0.0, 1.0]),
+                  next_obs=next_obs)
+    key = jax.random.PRNGKey(4)
+    eps = np.asarray(jax.random.normal(key, (3, 1)))
+    # y_g = R_g + gamma (1 - d) (min_e Q'_g(s', a') - alpha log pi(a'|s'))
+    a2, logp2 = tanh_gauss(0.7 * np.asarray(next_obs), -0.3, eps)
+    qg_next = np.minimum(*(np.asarray(target["k"])[e, 0] * (np.asarray(next_obs) + a2)[:, 0] for e in range(2)))
+    y = np.array([1.0, -3.0, 0.5]) + 0.9 * np.array([1, 1, 0]) * (qg_next - 0.5 * logp2[:, 0])
+    np.testing.assert_allclose(np.asarray(sac.critic_targets(state, batch, key)), y, rtol=1e-5)
+    # L_Q = sum_e mean_b [(Q_g - y)^2 + sum_i (Q_c^i - R_c^i)^2]
+    x, a = np.asarray(obs)[:, 0], np.asarray(batch.action)[:, 0]
+    feats = np.stack([x + a, x * a, a**2], axis=-1)
+    loss = 0.0
+    for e in range(2):
+        q = np.asarray(critic["k"])[e] * feats
+        loss += np.mean((q[:, 0] - y) ** 2 + np.sum((q[:, 1:] - np.asarray(batch.reward_c)) ** 2, axis=-1))
+    got, _ = sac.critic_loss(critic, batch, jnp.asarray(y))
+    np.testing.assert_allclose(float(got), loss, rtol=1e-5)
+    # L_pi = mean_b [alpha log pi(a|s) - sum_heads min_e Q(s, a)]
+    a1, logp1 = tanh_gauss(0.7 * np.asarray(obs), -0.3, eps)
+    f1 = np.stack([x + a1[:, 0], x * a1[:, 0], a1[:, 0] ** 2], axis=-1)
+    q_min = np.minimum(np.asarray(critic["k"])[0] * f1, np.asarray(critic["k"])[1] * f1)
+    expect = np.mean(0.5 * logp1[:, 0] - q_min.sum(-1))
+    got, _ = sac.actor_loss(actor, critic, state.log_alpha, obs, key)
+    np.testing.assert_allclose(float(got), expect, rtol=1e-5)
+
+
+def test_update_moves_the_targets_by_tau_and_counts():
+    sac = Sac(linear_actor, linear_critic, SacConfig(tau=0.1))
+    state = sac.init({"w": jnp.array(0.1), "b": jnp.array(-1.0)}, {"k": jnp.ones((2, 3))})
+    batch = Batch(obs=jnp.ones((4, 1)), action=jnp.zeros((4, 1)), reward_g=jnp.ones(4),
+                  reward_c=jnp.zeros((4, 2)), done=jnp.zeros(4), next_obs=jnp.ones((4, 1)))
+    new, info = jax.jit(sac.update)(state, batch, jax.random.PRNGKey(0))
+    np.testing.assert_allclose(np.asarray(new.target["k"]), 0.9 * 1.0 + 0.1 * np.asarray(new.critic["k"]), rtol=1e-6)
+    assert int(new.updates) == 1 and not np.allclose(np.asarray(new.critic["k"]), 1.0)
+    assert all(np.isfinite(float(v)) for v in info.values())
+
+
+def test_replay_ring_wraps_and_samples_only_written_rows():
+    buf = replay.init({"x": jnp.zeros(2), "i": jnp.zeros((), jnp.int32)}, capacity=5)
+    buf = replay.add(buf, {"x": jnp.ones((3, 2)), "i": jnp.arange(3)})
+    assert int(buf.size) == 3 and int(buf.cursor) == 3
+    rows = replay.sample(buf, jax.random.PRNGKey(0), 200)
+    assert set(np.asarray(rows["i"]).tolist()) <= {0, 1, 2}
+    buf = replay.add(buf, {"x": jnp.ones((4, 2)), "i": jnp.arange(3, 7)})
+    assert int(buf.size) == 5 and int(buf.cursor) == 2
+    np.testing.assert_array_equal(np.asarray(buf.data["i"]), [5, 6, 2, 3, 4])
+    with pytest.raises(ValueError):
+        replay.add(buf, {"x": jnp.ones((6, 2)), "i": jnp.arange(6)})
+
+
+# --- the probe: a 1-D reach with a known optimum --------------------------------------------
+# x starts in [-1, 1]; each of T steps moves it by SPEED x a (a in [-1, 1]); the grasp-like
+# reward is 1 - |x'| each step, and one component's immediate reward is 0.1 (1 - |x'|). The best
+# policy runs to 0 at full speed and stays: the return from x0 is sum_k 1 - max(|x0| - SPEED k, 0).
+T, SPEED, ENVS = 8, 0.25, 32
+
+
+def optimal_return(x0):
+    return sum(1.0 - np.maximum(np.abs(x0) - SPEED * k, 0.0) for k in range(1, T + 1))
+
+
+class ProbeActor(nn.Module):
+    @nn.compact
+    def __call__(self, obs):
+        out = MLP((64, 64, 2), final_activation=False)(obs)
+        return out[:, :1], jnp.clip(out[:, 1:], -20.0, 2.0)
+
+
+class ProbeCritic(nn.Module):
+    @nn.compact
+    def __call__(self, obs, action):
+        twin = nn.vmap(MLP, variable_axes={"params": 0}, split_rngs={"params": True}, in_axes=None,
+                       out_axes=0, axis_size=2)
+        return twin((64, 64, 2), final_activation=False)(jnp.concatenate([obs, action], axis=-1))
+
+
+def probe_obs(x, t):
+    return jnp.stack([x, t / T], axis=-1)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def train_probe(key, iterations: int, batch: int):
+    actor, critic = ProbeActor(), ProbeCritic()
+    sac = Sac(lambda p, o: (*actor.apply(p, o), jnp.ones((o.shape[0], 1), bool)), critic.apply)
+    k_a, k_c, k_x, key = jax.random.split(key, 4)
+    obs0 = probe_obs(jnp.zeros(ENVS), jnp.zeros(ENVS))
+    state = sac.init(actor.init(k_a, obs0), critic.init(k_c, obs0, jnp.zeros((ENVS, 1))))
+    row = Batch(obs=jnp.zeros(2), action=jnp.zeros(1), reward_g=jnp.zeros(()), reward_c=jnp.zeros(1),
+                done=jnp.zeros(()), next_obs=jnp.zeros(2))
+    buf = replay.init(row, 20_000)
+    x = jax.random.uniform(k_x, (ENVS,), minval=-1, maxval=1)
+    t = jnp.zeros(ENVS)
+
+    def body(carry, k):
+        state, buf, x, t = carry
+        k_act, k_sample, k_update, k_reset = jax.random.split(k, 4)
+        obs = probe_obs(x, t)
+        action, _, _ = sac.policy_sample(state.actor, obs, k_act)
+        x2 = x + SPEED * action[:, 0]
+        r = 1.0 - jnp.abs(x2)
+        done = t + 1 >= T
+        buf = replay.add(buf, Batch(obs=obs, action=action, reward_g=r, reward_c=0.1 * r[:, None],
+                                    done=done.astype(jnp.float32), next_obs=probe_obs(x2, t + 1)))
+        state, _ = sac.update(state, replay.sample(buf, k_sample, batch), k_update)
+        x = jnp.where(done, jax.random.uniform(k_reset, (ENVS,), minval=-1, maxval=1), x2)
+        return (state, buf, x, jnp.where(done, 0.0, t + 1)), None
+
+    (state, *_), _ = jax.lax.scan(body, (state, buf, x, t), jax.random.split(key, iterations))
+    # the deterministic policy (tanh of the mean) from 21 fixed starts
+    x = jnp.linspace(-1, 1, 21)
+    ret = jnp.zeros_like(x)
+    for k in range(T):
+        mean, _ = actor.apply(state.actor, probe_obs(x, jnp.full_like(x, k)))
+        x = x + SPEED * jnp.tanh(mean[:, 0])
+        ret = ret + 1.0 - jnp.abs(x)
+    return ret
+
+
+def test_sac_reaches_95_percent_of_the_optimal_return_on_a_1d_reach_for_3_seeds():
+    best = optimal_return(np.linspace(-1, 1, 21)).mean()
+    ratios = [float(train_probe(jax.random.PRNGKey(seed), 3000, 128).mean()) / best for seed in range(3)]
+    assert min(ratios) >= 0.95, ratios
