@@ -193,6 +193,36 @@ def rotvec_to_mat(v: jax.Array) -> jax.Array:
     return jnp.eye(3) + s * k + c * (k @ k)
 
 
+def coupling_maps(m: mujoco.MjModel, couplings: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """(nv, nu) joint velocities per unit actuator change, and (nq, nu) the same for qpos
+    (couplings, the sidecar's: a follower joint moves `ratio` times its leader)."""
+    to_dof = np.zeros((m.nv, m.nu), np.float32)
+    to_qpos = np.zeros((m.nq, m.nu), np.float32)
+    act_of_joint = {int(j): a for a, j in enumerate(m.actuator_trnid[:, 0])}
+    for a, j in enumerate(m.actuator_trnid[:, 0]):
+        to_dof[m.jnt_dofadr[j], a] = 1.0
+        to_qpos[m.jnt_qposadr[j], a] = 1.0
+    for c in couplings:
+        follower, leader = m.joint(c["joint"]).id, m.joint(c["leader"]).id
+        a = act_of_joint[leader]
+        to_dof[m.jnt_dofadr[follower], a] = c["ratio"]
+        to_qpos[m.jnt_qposadr[follower], a] = c["ratio"]
+    return to_dof, to_qpos
+
+
+def keypoint_sites(m: mujoco.MjModel, hand: Hand) -> tuple[np.ndarray, np.ndarray]:
+    """Site ids (12,) of the keypoints by slot: palm root, palm centre, then (middle, tip) for
+    each finger slot pinky .. thumb (an absent finger's rows point at the palm centre), and
+    the mask (12,) of the present ones."""
+    fingers = {f["type"]: f for f in hand.fingers}
+    sites, mask = ["kp_palm_root", "kp_palm_centre"], [True, True]
+    for slot in FINGER_SLOTS:
+        f = fingers.get(slot)
+        sites += [f["middle_site"], f["tip_site"]] if f else ["kp_palm_centre"] * 2
+        mask += [f is not None] * 2
+    return np.array([m.site(s).id for s in sites], np.int32), np.array(mask)
+
+
 class GraspEnv:
     """The grasping environment of one hand over an object set.
 
@@ -225,18 +255,10 @@ class GraspEnv:
         self.act_lo, self.act_hi = (np.asarray(x, np.float32) for x in (m.actuator_ctrlrange.T + [[margin], [-margin]]))
         self.act_qadr = np.asarray(m.jnt_qposadr[m.actuator_trnid[:, 0]], np.int32)
         self.rest_ctrl = np.asarray(self._rest_ctrl(m), np.float32)
-        self.act_to_dof, self.act_to_qpos = self._coupling_maps(m)
+        self.act_to_dof, self.act_to_qpos = coupling_maps(m, hand.sidecar["couplings"])
         self.closing = closing_table(m, side, config.lift)
-        # keypoint sites by slot: palm root, palm centre, then (middle, tip) for each finger slot
-        fingers = {f["type"]: f for f in hand.fingers}
-        sites, mask = ["kp_palm_root", "kp_palm_centre"], [True, True]
-        for slot in FINGER_SLOTS:
-            f = fingers.get(slot)
-            sites += [f["middle_site"], f["tip_site"]] if f else ["kp_palm_centre"] * 2
-            mask += [f is not None] * 2
-        self.kp_sites = np.array([m.site(s).id for s in sites], np.int32)
+        self.kp_sites, self.kp_mask = keypoint_sites(m, hand)
         self.kp_bodies = np.asarray(m.site_bodyid[self.kp_sites], np.int32)
-        self.kp_mask = np.array(mask)
         points = side["contact_points"]  # virtual contact points (GraspIt-style), body frames
         self.cp_body = np.array([m.body(c["body"]).id for c in points], np.int32)
         self.cp_pos = np.array([c["pos"] for c in points], np.float32)
@@ -259,22 +281,6 @@ class GraspEnv:
         margin = self.config.physics.target_margin
         lo, hi = m.actuator_ctrlrange.T + [[margin], [-margin]]
         return np.clip([qpos[m.jnt_qposadr[j]] for j in m.actuator_trnid[:, 0]], lo, hi)
-
-    def _coupling_maps(self, m: mujoco.MjModel):
-        """(nv, nu) joint velocities per unit actuator change, and (nq, nu) the same for qpos
-        (couplings: a follower joint moves `ratio` times its leader)."""
-        to_dof = np.zeros((m.nv, m.nu), np.float32)
-        to_qpos = np.zeros((m.nq, m.nu), np.float32)
-        act_of_joint = {int(j): a for a, j in enumerate(m.actuator_trnid[:, 0])}
-        for a, j in enumerate(m.actuator_trnid[:, 0]):
-            to_dof[m.jnt_dofadr[j], a] = 1.0
-            to_qpos[m.jnt_qposadr[j], a] = 1.0
-        for c in self.hand.sidecar["couplings"]:
-            follower, leader = m.joint(c["joint"]).id, m.joint(c["leader"]).id
-            a = act_of_joint[leader]
-            to_dof[m.jnt_dofadr[follower], a] = c["ratio"]
-            to_qpos[m.jnt_qposadr[follower], a] = c["ratio"]
-        return to_dof, to_qpos
 
     def _settle(self, bodies: list[ObjectBody]) -> np.ndarray:
         """Each object dropped onto the floor in C MuJoCo with the hand parked 1 m up, then
