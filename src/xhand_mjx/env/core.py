@@ -431,10 +431,11 @@ class GraspEnv:
         return data, parts
 
     def advance(self, library: Library, obj: jax.Array, data, action: jax.Array, phase, stopped, contact_joint,
-                phase_steps=0):
+                phase_steps=0, joint_change=None):
         """One decision step of one env in any phase (env.lift): the physics substeps under the
         phase's control law. REACH: the policy's action (wrist target interpolated, finger
-        targets from the adapter). CLOSE: unstopped flexion targets move at their closing
+        targets from the adapter: `joint_change` (nu,) where a learned adapter gave one, else
+        the IK adapter of the action's keypoint displacements). CLOSE: unstopped flexion targets move at their closing
         velocity; a link touching the object stops its own and its ancestors' joints, held
         where they are. SQUEEZE: the contact joints move on at squeeze_factor x, their targets
         up to `target_margin` past the joint range (kept there through LIFT and HOLD). LIFT:
@@ -445,7 +446,9 @@ class GraspEnv:
         parts = self.split_action(action)
         cfg, table = self.config.lift, self.closing
         reach, closing, squeezing = phase == REACH, phase == CLOSE, phase == SQUEEZE
-        target = jnp.clip(data.ctrl + self.ik_adapter(model, data, parts["keypoints"]), self.act_lo, self.act_hi)
+        if joint_change is None:
+            joint_change = self.ik_adapter(model, data, parts["keypoints"])
+        target = jnp.clip(data.ctrl + joint_change, self.act_lo, self.act_hi)
         ctrl0 = jnp.where(reach, target, data.ctrl)
         p0, r0 = data.mocap_pos[0], quat_to_mat(data.mocap_quat[0])
         rise = jnp.array([0.0, 0.0, 1.0]) * lift_rise(cfg, phase_steps)
@@ -529,9 +532,10 @@ class GraspEnv:
         obs = jax.vmap(self.observe, in_axes=(None, 0, 0, 0))(library, obj, data, jax.random.split(k_obs, n))
         return state, obs
 
-    def step(self, library: Library, state: EnvState, action: jax.Array):
+    def step(self, library: Library, state: EnvState, action: jax.Array, joint_change=None):
         """One decision step of every env, whatever its phase (env.lift): act or run the lift
-        test, observe, reward, decide.
+        test, observe, reward, decide. `joint_change` (E, nu): the finger joint-target changes
+        of a learned adapter (learn.adapter) for the reaching envs; None: the IK adapter.
 
         Returns (state, obs, rewards, flags), all (E, ...). Flags:
           "reaching": the env was in its policy phase; this step's action was the policy's and
@@ -551,13 +555,14 @@ class GraspEnv:
         start = state.phase
         reaching = start == REACH
 
-        def advance(obj, data, phase, since, stopped, contact_joint, action):
+        def advance(obj, data, phase, since, stopped, contact_joint, action, dj):
             data, parts, stopped, contact_joint = self.advance(library, obj, data, action, phase, stopped,
-                                                               contact_joint, since)
+                                                               contact_joint, since, dj)
             return data, parts["stop"], stopped, contact_joint
 
         data, stop, stopped, contact_joint = jax.vmap(advance)(state.obj, state.data, start, state.phase_steps,
-                                                               state.stopped, state.contact_joint, action)
+                                                               state.stopped, state.contact_joint, action,
+                                                               joint_change)
         keys = jax.vmap(lambda k: jax.random.split(k, 3))(state.key)
         observe = jax.vmap(self.observe, in_axes=(None, 0, 0, 0))
         # envs all in their lift tests (the tail of an evaluation) skip the IBS

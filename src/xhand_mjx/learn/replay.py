@@ -32,12 +32,19 @@ def init(example: Any, capacity: int) -> Replay:
 
 def add(buffer: Replay, rows: Any) -> Replay:
     """Writes a batch of rows (each leaf (n, ...), n <= capacity) at the cursor, wrapping."""
-    n = jax.tree.leaves(rows)[0].shape[0]
+    return add_masked(buffer, rows, jnp.ones(jax.tree.leaves(rows)[0].shape[0], bool))
+
+
+def add_masked(buffer: Replay, rows: Any, keep: jax.Array) -> Replay:
+    """Writes the rows where `keep` (n,) is True, in order, at the cursor (fixed shapes: the
+    others are dropped inside the scatter)."""
     cap = buffer.capacity
-    if n > cap:
-        raise ValueError(f"{n} rows do not fit a buffer of {cap}")
-    index = (buffer.cursor + jnp.arange(n)) % cap
-    data = jax.tree.map(lambda d, r: d.at[index].set(r.astype(d.dtype)), buffer.data, rows)
+    rank = jnp.cumsum(keep) - 1  # position among the kept rows
+    index = jnp.where(keep, (buffer.cursor + rank) % cap, cap)  # cap: out of bounds, dropped
+    n = jnp.sum(keep).astype(jnp.int32)
+    if keep.shape[0] > cap:
+        raise ValueError(f"{keep.shape[0]} rows do not fit a buffer of {cap}")
+    data = jax.tree.map(lambda d, r: d.at[index].set(r.astype(d.dtype), mode="drop"), buffer.data, rows)
     return Replay(data=data, cursor=(buffer.cursor + n) % cap, size=jnp.minimum(buffer.size + n, cap))
 
 

@@ -1,0 +1,98 @@
+"""Save and restore a training state with orbax, so that one run continues across processes.
+
+A run folder holds `checkpoints/<env steps>/` (the TrainState pytree, orbax's standard format)
+and `run.json` (what the run is: format version, hands, objects, configs as text). A restore
+checks run.json against the run asking for it, so a checkpoint of another run or another
+version of this code fails with a message instead of a shape error deep in orbax.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+
+FORMAT = 1  # bump when TrainState's layout changes
+
+
+class CheckpointError(ValueError):
+    pass
+
+
+def _steps_dirs(folder: Path) -> list[Path]:
+    root = Path(folder) / "checkpoints"
+    if not root.is_dir():
+        return []
+    return sorted((p for p in root.iterdir() if p.name.isdigit()), key=lambda p: int(p.name))
+
+
+def latest(folder: Path) -> Path | None:
+    """The newest checkpoint of a run folder, or None."""
+    dirs = _steps_dirs(folder)
+    return dirs[-1] if dirs else None
+
+
+def write_run(folder: Path, run: dict) -> None:
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "run.json").write_text(json.dumps({"format": FORMAT} | run, indent=1, sort_keys=True) + "\n")
+
+
+def check_run(folder: Path, run: dict) -> None:
+    """Raises CheckpointError unless the folder's run.json describes this run (format included)."""
+    path = Path(folder) / "run.json"
+    if not path.is_file():
+        raise CheckpointError(f"{path} is missing: {folder} is not a run folder of xhand train")
+    have = json.loads(path.read_text())
+    if have.get("format") != FORMAT:
+        raise CheckpointError(f"{folder} was written by checkpoint format {have.get('format')!r}, this code "
+                              f"reads {FORMAT}: start a new run folder (or use the version that wrote it)")
+    want = {"format": FORMAT} | json.loads(json.dumps(run))
+    diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
+    if diff:
+        raise CheckpointError(f"{folder} holds another run: {', '.join(diff)} differ "
+                              f"(saved {[have.get(k) for k in diff]}, asked {[want.get(k) for k in diff]})")
+
+
+def _leaves(state) -> dict:
+    """The state's leaves by index, without the empty ones (orbax cannot write zero-size arrays;
+    mjx.Data has some, e.g. `act` of a model without activations)."""
+    return {str(i): x for i, x in enumerate(jax.tree.leaves(state)) if np.size(x) > 0}
+
+
+def save(folder: Path, state, steps: int, keep: int = 2) -> Path:
+    """Writes the state as checkpoints/<steps>/ and keeps the newest `keep` checkpoints."""
+    path = (Path(folder) / "checkpoints" / str(int(steps))).absolute()
+    leaves = _leaves(jax.device_get(state))
+    with ocp.StandardCheckpointer() as ckpt:
+        ckpt.save(path, {"leaves": leaves, "count": np.int64(len(jax.tree.leaves(state)))}, force=True)
+    for old in _steps_dirs(folder)[:-keep]:
+        _remove(old)
+    return path
+
+
+def restore(path: Path, like):
+    """The state saved at `path`, with the structure, shapes and dtypes of `like` (a freshly
+    initialised state of the same run)."""
+    flat, treedef = jax.tree.flatten(like)
+    wanted = {"leaves": {k: jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype) for k, x in _leaves(like).items()},
+              "count": jax.ShapeDtypeStruct((), np.int64)}
+    try:
+        with ocp.StandardCheckpointer() as ckpt:
+            restored = ckpt.restore(Path(path).absolute(), wanted)
+    except (ValueError, KeyError, FileNotFoundError, TypeError) as e:
+        raise CheckpointError(f"cannot restore {path} into this run's state: {e}") from None
+    if int(restored["count"]) != len(flat):
+        raise CheckpointError(f"{path} holds a state of {int(restored['count'])} arrays, this run's has {len(flat)}")
+    leaves = [jax.numpy.asarray(restored["leaves"][str(i)], x.dtype) if str(i) in restored["leaves"] else x
+              for i, x in enumerate(flat)]
+    return jax.tree.unflatten(treedef, leaves)
+
+
+def _remove(path: Path) -> None:
+    for p in sorted(path.rglob("*"), key=lambda p: len(p.parts), reverse=True):
+        p.unlink() if p.is_file() or p.is_symlink() else p.rmdir()
+    path.rmdir()

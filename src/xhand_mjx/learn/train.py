@@ -1,0 +1,269 @@
+"""One jitted train step for every hand: act, step the envs, store, update (issue 6).
+
+A `Trainer` holds, per configured hand, its env (env.core.GraspEnv) and, when that hand uses
+the learned adapter, its kinematics (learn.adapter). Everything that changes lives in one
+pytree, `TrainState`, so a step is a pure function `state -> state, metrics` that jit compiles
+once:
+
+    for each hand (a static Python loop: each hand has its own MJX model):
+        tokens = the hand's observations as network input (learn.networks.tokens_from_obs)
+        action = policy sample (or, while warming up, the scripted expert env.expert)
+        dj = the hand's learned adapter (or None: the env's IK adapter)
+        env step -> rewards and flags; rows (s, a, R_g, R_c, done, s') into the replay:
+          - a reaching step that did not stop: R_g = -3 - 0.25 a_s, R_c its reaching reward;
+          - a stop: held per env until its lift test ends, then stored with R_g = 180 S +
+            1200 Q1 and done = 1 (the delayed terminal transition, DESIGN.md §3.4);
+          - a truncation (step limit): stored with done = 0 (the last state is bootstrapped);
+          - an unstable env: nothing; it is reset like every env whose episode ended.
+    K updates of the shared policy and critic (learn.sac) on batches that mix expert and agent
+    rows, with the expert's share n_expert / (n_expert + n_agent) (SPEC.md §6.2) or a fixed
+    `expert_fraction`; and K updates of each learned adapter on this step's (j, p, dp).
+
+Replay rows hold observations as network input (Tokens, float32): with N = 1024 IBS points a row
+is about 115 kB (s and s'), so 100k rows are 11.5 GB, which fits an 80 GB card.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from xhand_mjx.env import poses
+from xhand_mjx.env.core import ACTION_DIM, EnvState, GraspEnv, Obs
+from xhand_mjx.env.expert import CLAW_EXPERT, ExpertConfig, scripted_expert
+from xhand_mjx.learn import replay
+from xhand_mjx.learn.adapter import (
+    AdapterConfig,
+    HandKinematics,
+    adapter_loss,
+    init_adapter,
+    make_adapter,
+)
+from xhand_mjx.learn.networks import (
+    CriticEnsemble,
+    NetConfig,
+    Policy,
+    Tokens,
+    action_mask,
+    tokens_from_obs,
+)
+from xhand_mjx.learn.sac import Batch, Sac, SacConfig, SacState
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    envs: int = 256  # env batch per hand
+    batch: int = 256  # rows per gradient update
+    updates: int = 1  # K gradient updates per env step
+    buffer: int = 100_000  # agent rows (all hands together)
+    expert_buffer: int = 50_000  # rows of the scripted expert (SPEC.md §6.2: 50k)
+    expert_fraction: float = -1.0  # < 0: n_expert / (n_expert + n_agent) (SPEC.md §6.2); else fixed
+    adapters: tuple[str, ...] = ()  # hands that use the learned adapter (the others: IK)
+    expert: ExpertConfig = CLAW_EXPERT  # the warm-up's scripted expert
+    net: NetConfig = NetConfig()
+    sac: SacConfig = SacConfig()
+    adapter: AdapterConfig = AdapterConfig()
+
+
+@flax.struct.dataclass
+class HandRun:
+    """One hand's envs between steps, and the stop transitions waiting for their lift tests."""
+
+    env: EnvState
+    obs: Obs
+    pending: Batch  # per env: the stop's (s, a, R_c) (valid while its lift test runs)
+    adapter: dict  # learned adapter params ({} for the IK adapter)
+    adapter_opt: dict
+    episodes: jax.Array  # () int32 finished episodes (lift test ended, truncated or unstable)
+    successes: jax.Array  # () int32 of them lifted
+    unstable: jax.Array  # () int32 of them reset as unstable
+
+
+@flax.struct.dataclass
+class TrainState:
+    sac: SacState
+    agent: replay.Replay
+    expert: replay.Replay
+    hands: tuple  # HandRun per configured hand, in Trainer.names order
+    key: jax.Array
+    env_steps: jax.Array  # () int32 decision steps per hand so far
+
+
+def _empty_rows(example: Batch, n: int) -> Batch:
+    return jax.tree.map(lambda x: jnp.zeros((n,) + x.shape, x.dtype), example)
+
+
+def _where_rows(mask: jax.Array, a: Batch, b: Batch) -> Batch:
+    return jax.tree.map(lambda x, y: jnp.where(mask.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), a, b)
+
+
+def transition_rows(step_rows: Batch, pending: Batch, flags: dict, grasp_terminal: jax.Array):
+    """This step's learning rows (E,) and which to keep, and the stops still waiting.
+
+    `step_rows` are (s, a, R_g = the step's, R_c, done = 0, s') of every env. A reaching step
+    that did not stop is kept as it is (a truncation too: done stays 0, s' is bootstrapped). A
+    stop is not kept now: its row waits in `pending` until its lift test ends ("lift_done"),
+    when it is kept with R_g = `grasp_terminal` (180 S + 1200 Q1) and done = 1. An unstable env
+    keeps nothing."""
+    terminate, lift_done = flags["terminate"], flags["lift_done"]
+    pending = _where_rows(terminate, step_rows, pending)
+    terminal = pending.replace(reward_g=grasp_terminal, done=jnp.ones_like(pending.done))
+    rows = _where_rows(lift_done, terminal, step_rows)
+    keep = (flags["reaching"] & ~terminate & ~flags["unstable"]) | lift_done
+    return rows, keep, pending
+
+
+class Trainer:
+    """Joint training of one policy and critic over several hands' env batches."""
+
+    def __init__(self, envs: dict[str, GraspEnv], config: TrainConfig = TrainConfig()):
+        if not envs:
+            raise ValueError("Trainer needs at least one hand's env")
+        points = {e.config.ibs.n_points for e in envs.values()}
+        if len(points) != 1:
+            raise ValueError(f"every hand's env must sample the same number of IBS points, got {sorted(points)}")
+        unknown = set(config.adapters) - set(envs)
+        if unknown:
+            raise ValueError(f"learned adapters for hands that are not trained: {sorted(unknown)}")
+        self.envs, self.config = envs, config
+        self.names = tuple(envs)
+        self.policy, self.critic = Policy(config.net), CriticEnsemble(config.net)
+        self.sac = Sac(self.actor_fn, self.critic.apply, config.sac)
+        self.kinematics = {n: HandKinematics(envs[n].hand) for n in config.adapters}
+        self.adapters = {n: make_adapter(k, config.adapter) for n, k in self.kinematics.items()}
+        # one program for both: warming up and training differ by a traced flag, not a recompile
+        self.jit_step = jax.jit(self.step)
+
+    def actor_fn(self, params, tokens: Tokens):
+        mean, log_std = self.policy.apply(params, tokens)
+        return mean, log_std, action_mask(tokens.present)
+
+    # --- state -----------------------------------------------------------------------------
+
+    def _reset_envs(self, env: GraspEnv, key, obj):
+        lat, lon, radius, roll = poses.random_angles(key, obj.shape)
+        return env.jit_init(env.library, jax.random.fold_in(key, 1), obj, lat, lon, radius, roll)
+
+    def init(self, key: jax.Array) -> TrainState:
+        c = self.config
+        k_net, k_crit, k_env, k_ad, key = jax.random.split(key, 5)
+        runs, example = [], None
+        for i, name in enumerate(self.names):
+            env = self.envs[name]
+            obj = jnp.arange(c.envs, dtype=jnp.int32) % len(env.names)  # objects in turn
+            env_state, obs = self._reset_envs(env, jax.random.fold_in(k_env, i), obj)
+            tokens = tokens_from_obs(obs)
+            if example is None:
+                row = jax.tree.map(lambda x: x[0], tokens)
+                example = Batch(obs=row, action=jnp.zeros(ACTION_DIM),
+                                reward_g=jnp.zeros(()), reward_c=jnp.zeros(6), done=jnp.zeros(()), next_obs=row)
+            ad_params, ad_opt = {}, {}
+            if name in self.adapters:
+                ad_params = init_adapter(self.adapters[name], jax.random.fold_in(k_ad, i))
+                ad_opt = optax.adam(c.adapter.lr).init(ad_params)
+            zero = jnp.zeros((), jnp.int32)
+            runs.append(HandRun(env=env_state, obs=obs, pending=_empty_rows(example, c.envs), adapter=ad_params,
+                                adapter_opt=ad_opt, episodes=zero, successes=zero, unstable=zero))
+        tokens = tokens_from_obs(runs[0].obs)
+        actor = self.policy.init(k_net, tokens)
+        critic = self.critic.init(k_crit, tokens, jnp.zeros((c.envs, example.action.shape[-1])))
+        return TrainState(sac=self.sac.init(actor, critic), agent=replay.init(example, c.buffer),
+                          expert=replay.init(example, c.expert_buffer), hands=tuple(runs), key=key,
+                          env_steps=jnp.zeros((), jnp.int32))
+
+    # --- one step ----------------------------------------------------------------------------
+
+    def _act_hand(self, name: str, run: HandRun, actor_params, key, expert: jax.Array):
+        env = self.envs[name]
+        tokens = tokens_from_obs(run.obs)
+        sampled, _, _ = self.sac.policy_sample(actor_params, tokens, key)
+        action = jnp.where(expert, scripted_expert(run.obs, self.config.expert, env.config.rewards), sampled)
+        dj, displacements = None, None
+        if name in self.adapters:
+            displacements = action[:, 6:36].reshape(-1, 5, 2, 3) * env.config.actions.keypoint
+            dj = self.adapters[name].apply(run.adapter, run.obs.joints, run.obs.keypoints, displacements)
+        return tokens, action, dj, displacements
+
+    def _hand_step(self, name: str, run: HandRun, state: TrainState, key, expert: jax.Array):
+        """One env step of one hand: (new HandRun, rows (E,) and their mask, adapter data)."""
+        env = self.envs[name]
+        k_act, k_reset = jax.random.split(key)
+        tokens, action, dj, displacements = self._act_hand(name, run, state.sac.actor, k_act, expert)
+        env_state, obs, rewards, flags = env.step(env.library, run.env, action, dj)
+        next_tokens = tokens_from_obs(obs)
+        step_rows = Batch(obs=tokens, action=action, reward_g=rewards["grasp_step"], reward_c=rewards["reach"],
+                          done=jnp.zeros_like(rewards["grasp_step"]), next_obs=next_tokens)
+        rows, keep, pending = transition_rows(step_rows, run.pending, flags, rewards["grasp_terminal"])
+        lift_done, unstable, truncated = flags["lift_done"], flags["unstable"], flags["truncated"]
+        ended = lift_done | truncated | unstable
+        lifted = jnp.sum(lift_done & env_state.success)
+        env_state, obs = env.reset_where(env.library, env_state, obs, ended, k_reset)
+        run = run.replace(env=env_state, obs=obs, pending=pending, episodes=run.episodes + jnp.sum(ended),
+                          successes=run.successes + lifted, unstable=run.unstable + jnp.sum(unstable))
+        return run, rows, keep, displacements
+
+    def step(self, state: TrainState, expert=False):
+        """One env step for every hand and K updates (module docstring). With `expert` (a bool,
+        traced under jit), the scripted expert acts and its rows fill the expert buffer, and
+        nothing is updated."""
+        expert = jnp.asarray(expert)
+        key, k_upd, *k_hands = jax.random.split(state.key, 2 + len(self.names))
+        runs, adapter_data = [], {}
+        agent, expert_buf = state.agent, state.expert
+        for name, run, k in zip(self.names, state.hands, k_hands, strict=True):
+            old_obs = run.obs
+            run, rows, keep, displacements = self._hand_step(name, run, state, k, expert)
+            expert_buf = replay.add_masked(expert_buf, rows, keep & expert)
+            agent = replay.add_masked(agent, rows, keep & ~expert)
+            if name in self.adapters:
+                adapter_data[name] = (old_obs.joints, old_obs.keypoints, displacements)
+            runs.append(run)
+        def learn(sac_state, runs):
+            sac_state, metrics = self._updates(sac_state, agent, expert_buf, k_upd)
+            runs = tuple(self._adapter_updates(name, run, adapter_data) if name in self.adapters else run
+                         for name, run in zip(self.names, runs, strict=True))
+            return sac_state, runs, metrics
+
+        def skip(sac_state, runs):
+            metrics = jax.eval_shape(lambda: learn(sac_state, runs)[2])
+            return sac_state, runs, jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), metrics)
+
+        sac_state, runs, metrics = jax.lax.cond(expert, skip, learn, state.sac, tuple(runs))
+        new = state.replace(sac=sac_state, agent=agent, expert=expert_buf, hands=tuple(runs), key=key,
+                            env_steps=state.env_steps + 1)
+        return new, metrics
+
+    def _updates(self, sac_state: SacState, agent: replay.Replay, expert: replay.Replay, key):
+        c = self.config
+        n_a, n_e = agent.size.astype(jnp.float32), expert.size.astype(jnp.float32)
+        share = n_e / jnp.maximum(n_a + n_e, 1.0) if c.expert_fraction < 0 else jnp.float32(c.expert_fraction)
+        share = jnp.where(n_e > 0, jnp.where(n_a > 0, share, 1.0), 0.0)
+
+        def one(sac_state, k):
+            k_a, k_e, k_mix, k_u = jax.random.split(k, 4)
+            from_expert = jax.random.uniform(k_mix, (c.batch,)) < share
+            a_rows, e_rows = replay.sample(agent, k_a, c.batch), replay.sample(expert, k_e, c.batch)
+            batch = jax.tree.map(lambda e, a: jnp.where(from_expert.reshape((-1,) + (1,) * (e.ndim - 1)), e, a),
+                                 e_rows, a_rows)
+            return self.sac.update(sac_state, batch, k_u)
+
+        sac_state, metrics = jax.lax.scan(one, sac_state, jax.random.split(key, c.updates))
+        return sac_state, jax.tree.map(jnp.mean, metrics) | {"expert_share": share}
+
+    def _adapter_updates(self, name: str, run: HandRun, data):
+        adapter, kin = self.adapters[name], self.kinematics[name]
+        opt = optax.adam(self.config.adapter.lr)
+        joints, keypoints, displacements = data[name]
+
+        def one(carry, _):
+            params, opt_state = carry
+            grads = jax.grad(lambda p: adapter_loss(p, adapter, kin, joints, keypoints, displacements)[0])(params)
+            upd, opt_state = opt.update(grads, opt_state, params)
+            return (optax.apply_updates(params, upd), opt_state), None
+
+        (params, opt_state), _ = jax.lax.scan(one, (run.adapter, run.adapter_opt), None, length=self.config.updates)
+        return run.replace(adapter=params, adapter_opt=opt_state)

@@ -1,0 +1,110 @@
+"""The joint train step: two hands in one program, expert warm-up then SAC, the delayed terminal
+transition, and a checkpoint that continues bit-identically.
+
+Two small test-written URDF hands (3 fingers; one with a learned adapter, one with IK) and the
+test objects keep the CPU compile to minutes."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from test_env_core import objects  # noqa: F401  (the fixture)
+from urdf_hand import write_urdf_hand
+
+from xhand_mjx import hands
+from xhand_mjx.env.core import EnvConfig, GraspEnv
+from xhand_mjx.geometry.ibs import IbsConfig
+from xhand_mjx.learn import checkpoint
+from xhand_mjx.learn.networks import NetConfig
+from xhand_mjx.learn.sac import Batch
+from xhand_mjx.learn.train import TrainConfig, Trainer, transition_rows
+
+SMALL = NetConfig(point_mlp=(16, 32), keypoint_mlp=(16,), width=32, layers=1, heads=2, ffn=32, decoder=(32,))
+CONFIG = TrainConfig(envs=4, batch=16, updates=2, buffer=256, expert_buffer=64, adapters=("b",), net=SMALL)
+
+
+@pytest.fixture(scope="module")
+def trainer(objects, tmp_path_factory):  # noqa: F811
+    cfg = EnvConfig(ibs=IbsConfig(n_points=64, max_cells=512))
+    envs = {}
+    for name, coupled in (("a", "middle_j2"), ("b", "index_j2")):
+        folder = tmp_path_factory.mktemp(f"hand_{name}")
+        envs[name] = GraspEnv(hands.load_external(*write_urdf_hand(folder, coupled=coupled)), objects, cfg)
+    trainer = Trainer(envs, CONFIG)
+    traces = []
+
+    def counted(state, expert):
+        traces.append(1)
+        return trainer.step(state, expert)
+
+    # the tests step through this jit of Trainer.step (as Trainer.jit_step is) to count its traces
+    trainer.counted_step, trainer.traces = jax.jit(counted), traces
+    return trainer
+
+
+def leaves_equal(a, b) -> bool:
+    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b),
+                                                                              strict=True))
+
+
+def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(trainer):
+    state = trainer.init(jax.random.PRNGKey(0))
+    start = state
+    for _ in range(3):
+        state, _ = trainer.counted_step(state, True)
+    # warm-up: 2 hands x 4 envs x 3 steps of reaching rows, nothing learned
+    assert int(state.expert.size) == 24 and int(state.agent.size) == 0
+    assert leaves_equal(state.sac.actor, start.sac.actor) and leaves_equal(state.hands[1].adapter, start.hands[1].adapter)
+    for _ in range(2):
+        state, metrics = trainer.counted_step(state, False)
+    assert int(state.agent.size) == 16 and int(state.expert.size) == 24
+    assert int(state.sac.updates) == 2 * CONFIG.updates
+    assert not leaves_equal(state.sac.actor, start.sac.actor)
+    assert not leaves_equal(state.sac.critic, start.sac.critic)
+    assert not leaves_equal(state.hands[1].adapter, start.hands[1].adapter)  # hand b's learned adapter
+    assert state.hands[0].adapter == {}  # hand a: the IK adapter
+    # the share of expert rows: n_expert / (n_expert + n_agent) as rows stood before the update
+    np.testing.assert_allclose(float(metrics["expert_share"]), 24 / (24 + 16), rtol=1e-6)
+    assert all(np.isfinite(float(v)) for v in metrics.values())
+    assert len(trainer.traces) == 1  # warm-up and training: one traced (and compiled) program
+    assert int(state.env_steps) == 5
+
+
+def test_a_stop_waits_for_its_lift_test_and_is_stored_with_the_terminal_reward():
+    e = 4
+    rows = Batch(obs=jnp.arange(e, dtype=jnp.float32)[:, None], action=jnp.ones((e, 2)), reward_g=jnp.full(e, -3.0),
+                 reward_c=jnp.full((e, 6), 0.5), done=jnp.zeros(e), next_obs=jnp.zeros((e, 1)))
+    pending = rows.replace(obs=jnp.full((e, 1), 9.0), reward_c=jnp.full((e, 6), 7.0))
+    no = jnp.zeros(e, bool)
+    # env 0 reaches on, env 1 stops now, env 2's earlier stop finishes its lift test, env 3 is unstable
+    flags = {"reaching": jnp.array([True, True, False, True]), "terminate": jnp.array([False, True, False, False]),
+             "lift_done": jnp.array([False, False, True, False]), "unstable": jnp.array([False, False, False, True]),
+             "truncated": no}
+    out, keep, pend = transition_rows(rows, pending, flags, jnp.array([0.0, 0.0, 200.0, 0.0]))
+    np.testing.assert_array_equal(np.asarray(keep), [True, False, True, False])
+    # env 1's stop is held with its own (s, a, R_c)
+    assert float(pend.obs[1, 0]) == 1.0 and float(pend.reward_c[1, 0]) == 0.5
+    # env 2: the pending row of its stop, now with the terminal R_g and done
+    assert float(out.obs[2, 0]) == 9.0 and float(out.reward_g[2]) == 200.0 and float(out.done[2]) == 1.0
+    assert float(out.reward_c[2, 0]) == 7.0
+    # env 0: an ordinary step
+    assert float(out.reward_g[0]) == -3.0 and float(out.done[0]) == 0.0
+
+
+def test_a_checkpoint_continues_bit_identically(trainer, tmp_path):
+    state = trainer.init(jax.random.PRNGKey(1))
+    state, _ = trainer.counted_step(state, True)
+    state, _ = trainer.counted_step(state, False)
+    run = {"hands": ["a", "b"], "config": repr(CONFIG)}
+    checkpoint.write_run(tmp_path, run)
+    checkpoint.save(tmp_path, state, int(state.env_steps))
+    path = checkpoint.latest(tmp_path)
+    assert path is not None and path.name == "2"
+    checkpoint.check_run(tmp_path, run)
+    restored = checkpoint.restore(path, trainer.init(jax.random.PRNGKey(5)))
+    assert leaves_equal(restored, state)
+    a, _ = trainer.counted_step(state, False)
+    b, _ = trainer.counted_step(restored, False)
+    assert leaves_equal(a, b)
+    with pytest.raises(checkpoint.CheckpointError, match="another run"):
+        checkpoint.check_run(tmp_path, run | {"hands": ["a"]})
