@@ -17,7 +17,7 @@ from xhand_mjx.geometry.ibs import IbsConfig
 from xhand_mjx.learn import checkpoint
 from xhand_mjx.learn.networks import NetConfig
 from xhand_mjx.learn.sac import Batch
-from xhand_mjx.learn.train import TrainConfig, Trainer, transition_rows
+from xhand_mjx.learn.train import TrainConfig, Trainer, fit, transition_rows
 
 SMALL = NetConfig(point_mlp=(16, 32), keypoint_mlp=(16,), width=32, layers=1, heads=2, ffn=32, decoder=(32,))
 CONFIG = TrainConfig(envs=4, batch=16, updates=2, buffer=256, expert_buffer=64, adapters=("b",), net=SMALL)
@@ -39,6 +39,7 @@ def trainer(objects, tmp_path_factory):  # noqa: F811
 
     # the tests step through this jit of Trainer.step (as Trainer.jit_step is) to count its traces
     trainer.counted_step, trainer.traces = jax.jit(counted), traces
+    trainer.jit_step = trainer.counted_step  # fit() too: one compile for the module
     return trainer
 
 
@@ -108,3 +109,19 @@ def test_a_checkpoint_continues_bit_identically(trainer, tmp_path):
     assert leaves_equal(a, b)
     with pytest.raises(checkpoint.CheckpointError, match="another run"):
         checkpoint.check_run(tmp_path, run | {"hands": ["a"]})
+
+
+def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tmp_path):
+    run = {"hands": ["a", "b"], "config": repr(CONFIG)}
+    first = fit(trainer, tmp_path, run, steps=3, warmup=2, seed=3, save_every=2, progress=False)
+    assert int(first.env_steps) == 3 and int(first.sac.updates) == CONFIG.updates  # one training step
+    assert checkpoint.latest(tmp_path).name == "3"
+    more = fit(trainer, tmp_path, run, steps=4, warmup=2, seed=3, progress=False)
+    assert int(more.env_steps) == 4 and int(more.sac.updates) == 2 * CONFIG.updates
+    lines = (tmp_path / "log.jsonl").read_text().splitlines()
+    assert len(lines) == 2 and '"env_steps": 4' in lines[-1]  # the last step of each call
+    # the continued run equals one that ran straight through
+    straight = fit(trainer, tmp_path / "straight", run, steps=4, warmup=2, seed=3, progress=False)
+    assert leaves_equal(more, straight)
+    with pytest.raises(checkpoint.CheckpointError, match="another run"):
+        fit(trainer, tmp_path, run | {"hands": ["b"]}, steps=5, warmup=2, progress=False)

@@ -277,6 +277,63 @@ def env_show(
     typer.echo(f"wrote {save_png(render_env(env, state, obs, 0), out)}")
 
 
+@app.command("train")
+def train(
+    out: Path = typer.Option(Path("runs/train"), "--out", "-o", help="Run folder (continued when it has a checkpoint)."),
+    hand_names: str = typer.Option("shadow,allegro", "--hands", help="Comma-separated hands trained together."),
+    objects: str = typer.Option("train", help="Built-in split (train, test, all) or comma-separated object names."),
+    steps: int = typer.Option(2000, help="Env steps per hand in all, warm-up included."),
+    warmup: int = typer.Option(200, help="Env steps of the scripted expert at the start."),
+    envs: int = typer.Option(256, help="Envs per hand."),
+    batch: int = typer.Option(256, help="Rows per gradient update."),
+    updates: int = typer.Option(1, help="Gradient updates per env step."),
+    buffer: int = typer.Option(100_000, help="Agent replay rows."),
+    points: int = typer.Option(1024, help="IBS points per observation."),
+    learned_adapters: str = typer.Option("", help="Comma-separated hands that use the learned adapter (else IK)."),
+    seed: int = typer.Option(0),
+    save_every: int = typer.Option(500, help="Checkpoint every this many env steps."),
+):
+    """Joint training of one policy over several hands (SAC, expert warm-up); resumable."""
+    import dataclasses
+
+    from xhand_mjx.env.core import EnvConfig, GraspEnv
+    from xhand_mjx.learn.checkpoint import CheckpointError
+    from xhand_mjx.learn.train import TrainConfig, Trainer, fit
+    from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin
+
+    if warmup < 0 or steps < 1 or envs < 1 or batch < 1 or updates < 1:
+        _fail("--steps, --envs, --batch and --updates must be >= 1, --warmup >= 0")
+    names = [n for n in hand_names.split(",") if n]
+    known = [e["name"] for e in builtin_manifest()]
+    if objects in ("train", "test", "all"):
+        split, picked = (None if objects == "all" else objects), ()
+    else:
+        split, picked = None, tuple(o for o in objects.split(",") if o)
+        unknown = sorted(set(picked) - set(known))
+        if unknown:
+            _fail(f"unknown objects {unknown} (see `xhand objects list`)")
+    adapters = tuple(a for a in learned_adapters.split(",") if a)
+    if set(adapters) - set(names):
+        _fail(f"--learned-adapters names hands not in --hands: {sorted(set(adapters) - set(names))}")
+    env_config = EnvConfig()
+    env_config = dataclasses.replace(env_config, ibs=dataclasses.replace(env_config.ibs, n_points=points,
+                                                                          max_cells=max(points, env_config.ibs.max_cells)))
+    prepared = prepare_builtin(split=split, names=picked, progress=True)
+    typer.echo(f"{len(prepared)} objects; building the envs of {', '.join(names)} ...")
+    environments = {n: GraspEnv(_load(n, None), prepared, env_config) for n in names}
+    config = TrainConfig(envs=envs, batch=batch, updates=updates, buffer=buffer, adapters=adapters)
+    run = {"hands": names, "objects": [o.name for o in prepared], "seed": seed, "train": repr(config),
+           "env": repr(env_config)}
+    typer.echo("compiling the train step (minutes on a CPU) ...")
+    try:
+        state = fit(Trainer(environments, config), out, run, steps, warmup, seed, save_every)
+    except CheckpointError as e:
+        _fail(str(e))
+    for name, h in zip(names, state.hands, strict=True):
+        typer.echo(f"{name}: {int(h.episodes)} episodes, {int(h.successes)} lifted, {int(h.unstable)} unstable")
+    typer.echo(f"{int(state.sac.updates)} updates; checkpoints and log.jsonl in {out}")
+
+
 def main() -> None:
     app()
 

@@ -267,3 +267,46 @@ class Trainer:
 
         (params, opt_state), _ = jax.lax.scan(one, (run.adapter, run.adapter_opt), None, length=self.config.updates)
         return run.replace(adapter=params, adapter_opt=opt_state)
+
+
+def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int = 0, save_every: int = 500,
+        log_every: int = 10, progress: bool = True):
+    """Runs `trainer` to `steps` env steps (the first `warmup` with the scripted expert), in the
+    run folder `folder`: continues from its newest checkpoint when there is one (of this same
+    `run`, learn.checkpoint.check_run), saves every `save_every` steps and at the end, and
+    appends a JSON line of metrics every `log_every` steps to log.jsonl. Returns the state."""
+    import json
+    from pathlib import Path
+
+    from rich.progress import Progress
+
+    from xhand_mjx.learn import checkpoint
+
+    folder = Path(folder)
+    state = trainer.init(jax.random.PRNGKey(seed))
+    last = checkpoint.latest(folder)
+    if last is not None:
+        checkpoint.check_run(folder, run)
+        state = checkpoint.restore(last, state)
+    else:
+        checkpoint.write_run(folder, run)
+    done = int(state.env_steps)
+    with (folder / "log.jsonl").open("a") as log, Progress(disable=not progress, transient=False) as bar:
+        task = bar.add_task("training" if done >= warmup else "expert warm-up", total=steps, completed=done)
+        for k in range(done, steps):
+            state, metrics = trainer.jit_step(state, k < warmup)
+            bar.update(task, advance=1, description="training" if k + 1 >= warmup else "expert warm-up")
+            if (k + 1) % log_every == 0 or k + 1 == steps:
+                line = {"env_steps": k + 1, "updates": int(state.sac.updates),
+                        "agent_rows": int(state.agent.size), "expert_rows": int(state.expert.size)}
+                line |= {m: float(v) for m, v in metrics.items()}
+                for name, hand in zip(trainer.names, state.hands, strict=True):
+                    line |= {f"{name}/episodes": int(hand.episodes), f"{name}/successes": int(hand.successes),
+                             f"{name}/unstable": int(hand.unstable)}
+                log.write(json.dumps(line) + "\n")
+                log.flush()
+            if (k + 1) % save_every == 0 and k + 1 < steps:
+                checkpoint.save(folder, state, k + 1)
+    if steps > done or last is None:
+        checkpoint.save(folder, state, max(steps, done))
+    return state
