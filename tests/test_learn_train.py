@@ -20,7 +20,8 @@ from xhand_mjx.learn.sac import Batch
 from xhand_mjx.learn.train import TrainConfig, Trainer, fit, transition_rows
 
 SMALL = NetConfig(point_mlp=(16, 32), keypoint_mlp=(16,), width=32, layers=1, heads=2, ffn=32, decoder=(32,))
-CONFIG = TrainConfig(envs=4, batch=16, updates=2, buffer=256, expert_buffer=64, adapters=("b",), net=SMALL)
+CONFIG = TrainConfig(envs=4, batch=16, updates=2, buffer=256, expert_buffer=64, adapters=("b",), adapter_pretrain=3,
+                     net=SMALL)
 
 
 @pytest.fixture(scope="module")
@@ -53,16 +54,19 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(traine
     start = state
     for _ in range(3):
         state, _ = trainer.counted_step(state, True)
-    # warm-up: 2 hands x 4 envs x 3 steps of reaching rows, nothing learned
+    # warm-up: 2 hands x 4 envs x 3 steps of reaching rows; policy and critic unchanged, the
+    # learned adapter (hand b) learns from the start
     assert int(state.expert.size) == 24 and int(state.agent.size) == 0
-    assert leaves_equal(state.sac.actor, start.sac.actor) and leaves_equal(state.hands[1].adapter, start.hands[1].adapter)
+    assert leaves_equal(state.sac.actor, start.sac.actor) and leaves_equal(state.sac.critic, start.sac.critic)
+    assert not leaves_equal(state.hands[1].adapter, start.hands[1].adapter)
+    warm = state
     for _ in range(2):
         state, metrics = trainer.counted_step(state, False)
     assert int(state.agent.size) == 16 and int(state.expert.size) == 24
     assert int(state.sac.updates) == 2 * CONFIG.updates
     assert not leaves_equal(state.sac.actor, start.sac.actor)
     assert not leaves_equal(state.sac.critic, start.sac.critic)
-    assert not leaves_equal(state.hands[1].adapter, start.hands[1].adapter)  # hand b's learned adapter
+    assert not leaves_equal(state.hands[1].adapter, warm.hands[1].adapter)  # hand b's learned adapter
     assert state.hands[0].adapter == {}  # hand a: the IK adapter
     # the share of expert rows: n_expert / (n_expert + n_agent) as rows stood before the update
     np.testing.assert_allclose(float(metrics["expert_share"]), 24 / (24 + 16), rtol=1e-6)

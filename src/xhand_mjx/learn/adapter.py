@@ -183,13 +183,20 @@ def keypoint_error(kin: HandKinematics, joints, keypoints, displacements, dj) ->
     return jnp.sqrt(jnp.sum(err * mask, -1) / jnp.sum(mask))
 
 
-def adapter_loss(params, adapter: Adapter, kin: HandKinematics, joints, keypoints, displacements):
+def adapter_loss(params, adapter: Adapter, kin: HandKinematics, joints, keypoints, displacements, weight=None):
+    """The adapter's loss (module docstring) on a batch; `weight` (B,) weighs the rows (None:
+    all 1). The targets start from FK(joints), the keypoints the same kinematics gives, not the
+    observed ones the MLP reads (a coupled follower that lags its leader would otherwise leave an
+    offset that no change fits)."""
     dj = adapter.apply(params, joints, keypoints, displacements)
     after = kin.clamp(joints + dj)
     pts = jax.vmap(kin.keypoints)(after)[:, 2:]
-    err = jnp.sum((pts - keypoint_targets(keypoints, displacements)) ** 2, -1) * kin.mask[2:]
-    point = 0.5 * jnp.mean(jnp.sum(err, -1)) / SCALE**2
-    collide = jnp.mean(jax.vmap(kin.self_collision)(after, joints)) / SCALE**2
+    now = jax.vmap(kin.keypoints)(joints)
+    err = jnp.sum((pts - keypoint_targets(now, displacements)) ** 2, -1) * kin.mask[2:]
+    weight = jnp.ones(joints.shape[0]) if weight is None else weight.astype(jnp.float32)
+    total = jnp.maximum(jnp.sum(weight), 1.0)
+    point = 0.5 * jnp.sum(weight * jnp.sum(err, -1)) / total / SCALE**2
+    collide = jnp.sum(weight * jax.vmap(kin.self_collision)(after, joints)) / total / SCALE**2
     return point + adapter.config.self_collision * collide, {"point": point, "self_collision": collide}
 
 

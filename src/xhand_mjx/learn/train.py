@@ -17,7 +17,9 @@ once:
           - an unstable env: nothing; it is reset like every env whose episode ended.
     K updates of the shared policy and critic (learn.sac) on batches that mix expert and agent
     rows, with the expert's share n_expert / (n_expert + n_agent) (SPEC.md §6.2) or a fixed
-    `expert_fraction`; and K updates of each learned adapter on this step's (j, p, dp).
+    `expert_fraction`; and K updates of each learned adapter on this step's (j, p, dp) of its
+    reaching envs (in the warm-up too; each learned adapter is first pretrained on random
+    targets, `adapter_pretrain`).
 
 Replay rows hold observations as network input (Tokens, float32): with N = 1024 IBS points a row
 is about 115 kB (s and s'), so 100k rows are 11.5 GB, which fits an 80 GB card.
@@ -42,6 +44,7 @@ from xhand_mjx.learn.adapter import (
     adapter_loss,
     init_adapter,
     make_adapter,
+    train_adapter,
 )
 from xhand_mjx.learn.networks import (
     CriticEnsemble,
@@ -63,6 +66,7 @@ class TrainConfig:
     expert_buffer: int = 50_000  # rows of the scripted expert (SPEC.md §6.2: 50k)
     expert_fraction: float = -1.0  # < 0: n_expert / (n_expert + n_agent) (SPEC.md §6.2); else fixed
     adapters: tuple[str, ...] = ()  # hands that use the learned adapter (the others: IK)
+    adapter_pretrain: int = 2000  # updates of each learned adapter on random targets before step 0
     expert: ExpertConfig = CLAW_EXPERT  # the warm-up's scripted expert
     net: NetConfig = NetConfig()
     sac: SacConfig = SacConfig()
@@ -164,6 +168,9 @@ class Trainer:
             ad_params, ad_opt = {}, {}
             if name in self.adapters:
                 ad_params = init_adapter(self.adapters[name], jax.random.fold_in(k_ad, i))
+                if c.adapter_pretrain > 0:  # so that the warm-up's expert moves its fingers as asked
+                    ad_params, _ = train_adapter(ad_params, self.adapters[name], self.kinematics[name],
+                                                 jax.random.fold_in(k_ad, 100 + i), c.adapter_pretrain, 256)
                 ad_opt = optax.adam(c.adapter.lr).init(ad_params)
             zero = jnp.zeros((), jnp.int32)
             runs.append(HandRun(env=env_state, obs=obs, pending=_empty_rows(example, c.envs), adapter=ad_params,
@@ -204,7 +211,7 @@ class Trainer:
         env_state, obs = env.reset_where(env.library, env_state, obs, ended, k_reset)
         run = run.replace(env=env_state, obs=obs, pending=pending, episodes=run.episodes + jnp.sum(ended),
                           successes=run.successes + lifted, unstable=run.unstable + jnp.sum(unstable))
-        return run, rows, keep, displacements
+        return run, rows, keep, (displacements, flags["reaching"])
 
     def step(self, state: TrainState, expert=False):
         """One env step for every hand and K updates (module docstring). With `expert` (a bool,
@@ -216,23 +223,25 @@ class Trainer:
         agent, expert_buf = state.agent, state.expert
         for name, run, k in zip(self.names, state.hands, k_hands, strict=True):
             old_obs = run.obs
-            run, rows, keep, displacements = self._hand_step(name, run, state, k, expert)
+            run, rows, keep, (displacements, reaching) = self._hand_step(name, run, state, k, expert)
             expert_buf = replay.add_masked(expert_buf, rows, keep & expert)
             agent = replay.add_masked(agent, rows, keep & ~expert)
             if name in self.adapters:
-                adapter_data[name] = (old_obs.joints, old_obs.keypoints, displacements)
+                adapter_data[name] = (old_obs.joints, old_obs.keypoints, displacements, reaching)
             runs.append(run)
-        def learn(sac_state, runs):
-            sac_state, metrics = self._updates(sac_state, agent, expert_buf, k_upd)
-            runs = tuple(self._adapter_updates(name, run, adapter_data) if name in self.adapters else run
-                         for name, run in zip(self.names, runs, strict=True))
-            return sac_state, runs, metrics
+        # the adapters learn in the warm-up too (their loss needs no policy: no gradient flows
+        # between them and the policy), so the expert's finger moves improve as it fills its buffer
+        runs = tuple(self._adapter_updates(name, run, adapter_data) if name in self.adapters else run
+                     for name, run in zip(self.names, runs, strict=True))
 
-        def skip(sac_state, runs):
-            metrics = jax.eval_shape(lambda: learn(sac_state, runs)[2])
-            return sac_state, runs, jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), metrics)
+        def learn(sac_state):
+            return self._updates(sac_state, agent, expert_buf, k_upd)
 
-        sac_state, runs, metrics = jax.lax.cond(expert, skip, learn, state.sac, tuple(runs))
+        def skip(sac_state):
+            metrics = jax.eval_shape(lambda: learn(sac_state)[1])
+            return sac_state, jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), metrics)
+
+        sac_state, metrics = jax.lax.cond(expert, skip, learn, state.sac)
         new = state.replace(sac=sac_state, agent=agent, expert=expert_buf, hands=tuple(runs), key=key,
                             env_steps=state.env_steps + 1)
         return new, metrics
@@ -257,11 +266,12 @@ class Trainer:
     def _adapter_updates(self, name: str, run: HandRun, data):
         adapter, kin = self.adapters[name], self.kinematics[name]
         opt = optax.adam(self.config.adapter.lr)
-        joints, keypoints, displacements = data[name]
+        joints, keypoints, displacements, reaching = data[name]  # only reaching envs used the adapter
 
         def one(carry, _):
             params, opt_state = carry
-            grads = jax.grad(lambda p: adapter_loss(p, adapter, kin, joints, keypoints, displacements)[0])(params)
+            grads = jax.grad(lambda p: adapter_loss(p, adapter, kin, joints, keypoints, displacements,
+                                                    reaching)[0])(params)
             upd, opt_state = opt.update(grads, opt_state, params)
             return (optax.apply_updates(params, upd), opt_state), None
 
