@@ -71,6 +71,18 @@ def test_bad_input_is_a_clear_error_not_a_traceback(tmp_path, urdf_hand_files):
     assert r.returncode == 2 and "names body 'nowhere'" in r.stderr and "Traceback" not in r.stderr
 
 
+def test_train_refuses_bad_input_before_any_slow_work(tmp_path):
+    out = tmp_path / "run"
+    for args, message in [(("--hands", "nope"), "unknown hand 'nope'"),
+                          (("--hands", "shadow,shadow"), "distinct hand names"),
+                          (("--objects", "mug,no_such_thing"), "unknown objects ['no_such_thing']"),
+                          (("--hands", "shadow", "--learned-adapters", "allegro"), "not in --hands"),
+                          (("--steps", "0"), "must be >= 1")]:
+        r = xhand("train", "--out", out, *args, check=False)
+        assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+    assert not out.exists()
+
+
 def test_objects_list():
     out = xhand("objects", "list").stdout
     assert "cube_3" in out and "mug" in out

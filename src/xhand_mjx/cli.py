@@ -304,6 +304,9 @@ def train(
     if warmup < 0 or steps < 1 or envs < 1 or batch < 1 or updates < 1:
         _fail("--steps, --envs, --batch and --updates must be >= 1, --warmup >= 0")
     names = [n for n in hand_names.split(",") if n]
+    if not names or len(set(names)) != len(names):
+        _fail(f"--hands needs distinct hand names, got {hand_names!r}")
+    loaded = {n: _load(n, None) for n in names}  # unknown hands fail here, before any slow work
     known = [e["name"] for e in builtin_manifest()]
     if objects in ("train", "test", "all"):
         split, picked = (None if objects == "all" else objects), ()
@@ -320,7 +323,7 @@ def train(
                                                                           max_cells=max(points, env_config.ibs.max_cells)))
     prepared = prepare_builtin(split=split, names=picked, progress=True)
     typer.echo(f"{len(prepared)} objects; building the envs of {', '.join(names)} ...")
-    environments = {n: GraspEnv(_load(n, None), prepared, env_config) for n in names}
+    environments = {n: GraspEnv(loaded[n], prepared, env_config) for n in names}
     config = TrainConfig(envs=envs, batch=batch, updates=updates, buffer=buffer, adapters=adapters)
     run = {"hands": names, "objects": [o.name for o in prepared], "seed": seed, "train": repr(config),
            "env": repr(env_config)}
