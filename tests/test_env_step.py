@@ -83,6 +83,19 @@ def test_a_nan_env_is_flagged_reset_and_leaves_the_others_bit_identical(stepper,
         np.testing.assert_array_equal(np.asarray(a)[[0, 2]], np.asarray(b)[[0, 2]])
 
 
+def test_a_reset_with_a_capacity_resets_the_first_and_leaves_the_rest_for_later(stepper, env):
+    init, step, _, _ = stepper
+    state, obs = init(env.library, jax.random.PRNGKey(4), jnp.array([0, 1, 0]))
+    state, obs, _, _ = step(env.library, state, actions(0))
+    reset = jax.jit(env.reset_where, static_argnames="capacity")
+    fixed, fixed_obs = reset(env.library, state, obs, jnp.array([False, True, True]), jax.random.PRNGKey(9), capacity=1)
+    np.testing.assert_array_equal(np.asarray(fixed.steps), [1, 0, 1])  # env 1 restarted, env 2 waits
+    assert int(fixed.obj[1]) == 1  # with its own object
+    for a, b in zip(jax.tree.leaves((state, obs)), jax.tree.leaves((fixed, fixed_obs)), strict=True):
+        np.testing.assert_array_equal(np.asarray(a)[[0, 2]], np.asarray(b)[[0, 2]])
+    assert not np.array_equal(np.asarray(state.data.qpos[1]), np.asarray(fixed.data.qpos[1]))
+
+
 def test_reset_in_chunks_equals_reset_at_once(env, monkeypatch):
     """Large batches reset in chunks (core.RESET_CHUNK, for memory); the states are the same."""
     from xhand_mjx.env import core

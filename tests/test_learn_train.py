@@ -21,7 +21,7 @@ from xhand_mjx.learn.train import TrainConfig, Trainer, fit, transition_rows
 
 SMALL = NetConfig(point_mlp=(16, 32), keypoint_mlp=(16,), width=32, layers=1, heads=2, ffn=32, decoder=(32,))
 CONFIG = TrainConfig(envs=4, batch=16, updates=2, buffer=256, expert_buffer=64, adapters=("b",), adapter_pretrain=3,
-                     net=SMALL)
+                     reset_capacity=2, net=SMALL)
 
 
 @pytest.fixture(scope="module")

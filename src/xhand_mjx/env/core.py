@@ -620,17 +620,33 @@ class GraspEnv:
         q = jax.vmap(lambda o, f: self.grasp_quality(library, o, f, self.config.lift.q1_mode))(obj[safe], frames)
         return jnp.zeros(n).at[index].set(q, mode="drop"), measured
 
-    def reset_where(self, library: Library, state: EnvState, obs: Obs, mask: jax.Array, key: jax.Array):
+    def reset_where(self, library: Library, state: EnvState, obs: Obs, mask: jax.Array, key: jax.Array,
+                    capacity: int | None = None):
         """Envs where `mask` (E,) is True start a new training episode (same object, a random
-        start pose, `poses.random_angles`); the others are left bit-identical."""
-        lat, lon, radius, roll = poses.random_angles(key, mask.shape)
-        fresh, fresh_obs = self.init(library, jax.random.fold_in(key, 1), state.obj, lat, lon, radius, roll)
+        start pose, `poses.random_angles`); the others are left bit-identical. With `capacity`
+        (static), at most that many of them (the lowest indices) are reset, on a gathered batch
+        of that fixed size, so a step where a few episodes end does not pay for resetting (and
+        observing) all E envs; the others stay as they are for a later call (as `q1_batch`)."""
+        n = mask.shape[0]
+        if capacity is None or capacity >= n:
+            lat, lon, radius, roll = poses.random_angles(key, mask.shape)
+            fresh, fresh_obs = self.init(library, jax.random.fold_in(key, 1), state.obj, lat, lon, radius, roll)
 
-        def pick(new, old):
-            m = mask.reshape(mask.shape + (1,) * (new.ndim - 1))
-            return jnp.where(m, new, old)
+            def pick(new, old):
+                m = mask.reshape(mask.shape + (1,) * (new.ndim - 1))
+                return jnp.where(m, new, old)
 
-        return jax.tree.map(pick, fresh, state), jax.tree.map(pick, fresh_obs, obs)
+            return jax.tree.map(pick, fresh, state), jax.tree.map(pick, fresh_obs, obs)
+        chosen = mask & (jnp.cumsum(mask) <= capacity)
+        index = jnp.nonzero(chosen, size=capacity, fill_value=n)[0]  # n: an empty slot
+        lat, lon, radius, roll = poses.random_angles(key, (capacity,))
+        fresh, fresh_obs = self.init(library, jax.random.fold_in(key, 1), state.obj[jnp.minimum(index, n - 1)],
+                                     lat, lon, radius, roll)
+
+        def put(new, old):
+            return old.at[index].set(new.astype(old.dtype), mode="drop")
+
+        return jax.tree.map(put, fresh, state), jax.tree.map(put, fresh_obs, obs)
 
 
 class _Frames(NamedTuple):

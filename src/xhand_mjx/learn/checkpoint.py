@@ -78,7 +78,7 @@ def restore(path: Path, like):
     """The state saved at `path`, with the structure, shapes and dtypes of `like` (a freshly
     initialised state of the same run)."""
     flat, treedef = jax.tree.flatten(like)
-    wanted = {"leaves": {k: jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype) for k, x in _leaves(like).items()},
+    wanted = {"leaves": {k: jax.ShapeDtypeStruct(np.shape(x), x.dtype) for k, x in _leaves(like).items()},
               "count": jax.ShapeDtypeStruct((), np.int64)}
     try:
         with ocp.StandardCheckpointer() as ckpt:

@@ -37,6 +37,7 @@ import optax
 from xhand_mjx.env import poses
 from xhand_mjx.env.core import ACTION_DIM, EnvState, GraspEnv, Obs
 from xhand_mjx.env.expert import CLAW_EXPERT, ExpertConfig, scripted_expert
+from xhand_mjx.env.lift import DONE
 from xhand_mjx.learn import replay
 from xhand_mjx.learn.adapter import (
     AdapterConfig,
@@ -67,6 +68,7 @@ class TrainConfig:
     expert_fraction: float = -1.0  # < 0: n_expert / (n_expert + n_agent) (SPEC.md §6.2); else fixed
     adapters: tuple[str, ...] = ()  # hands that use the learned adapter (the others: IK)
     adapter_pretrain: int = 2000  # updates of each learned adapter on random targets before step 0
+    reset_capacity: int = 32  # envs per hand reset in a step at most (the others wait a step)
     expert: ExpertConfig = CLAW_EXPERT  # the warm-up's scripted expert
     net: NetConfig = NetConfig()
     sac: SacConfig = SacConfig()
@@ -177,7 +179,7 @@ class Trainer:
                                 adapter_opt=ad_opt, episodes=zero, successes=zero, unstable=zero))
         tokens = tokens_from_obs(runs[0].obs)
         actor = self.policy.init(k_net, tokens)
-        critic = self.critic.init(k_crit, tokens, jnp.zeros((c.envs, example.action.shape[-1])))
+        critic = self.critic.init(k_crit, tokens, jnp.zeros((c.envs, ACTION_DIM)))
         return TrainState(sac=self.sac.init(actor, critic), agent=replay.init(example, c.buffer),
                           expert=replay.init(example, c.expert_buffer), hands=tuple(runs), key=key,
                           env_steps=jnp.zeros((), jnp.int32))
@@ -187,8 +189,9 @@ class Trainer:
     def _act_hand(self, name: str, run: HandRun, actor_params, key, expert: jax.Array):
         env = self.envs[name]
         tokens = tokens_from_obs(run.obs)
-        sampled, _, _ = self.sac.policy_sample(actor_params, tokens, key)
-        action = jnp.where(expert, scripted_expert(run.obs, self.config.expert, env.config.rewards), sampled)
+        # only the acting one runs (a cond, not both and a select)
+        action = jax.lax.cond(expert, lambda: scripted_expert(run.obs, self.config.expert, env.config.rewards),
+                              lambda: self.sac.policy_sample(actor_params, tokens, key)[0])
         dj, displacements = None, None
         if name in self.adapters:
             displacements = action[:, 6:36].reshape(-1, 5, 2, 3) * env.config.actions.keypoint
@@ -205,10 +208,13 @@ class Trainer:
         step_rows = Batch(obs=tokens, action=action, reward_g=rewards["grasp_step"], reward_c=rewards["reach"],
                           done=jnp.zeros_like(rewards["grasp_step"]), next_obs=next_tokens)
         rows, keep, pending = transition_rows(step_rows, run.pending, flags, rewards["grasp_terminal"])
-        lift_done, unstable, truncated = flags["lift_done"], flags["unstable"], flags["truncated"]
+        lift_done, truncated = flags["lift_done"], flags["truncated"]
+        unstable = flags["unstable"] & (run.env.phase != DONE)  # a waiting env is not counted again
         ended = lift_done | truncated | unstable
         lifted = jnp.sum(lift_done & env_state.success)
-        env_state, obs = env.reset_where(env.library, env_state, obs, ended, k_reset)
+        # every env whose episode is over (this step or, over the reset capacity, before) restarts
+        env_state, obs = env.reset_where(env.library, env_state, obs, env_state.phase == DONE, k_reset,
+                                         self.config.reset_capacity)
         run = run.replace(env=env_state, obs=obs, pending=pending, episodes=run.episodes + jnp.sum(ended),
                           successes=run.successes + lifted, unstable=run.unstable + jnp.sum(unstable))
         return run, rows, keep, (displacements, flags["reaching"])
@@ -256,8 +262,7 @@ class Trainer:
             k_a, k_e, k_mix, k_u = jax.random.split(k, 4)
             from_expert = jax.random.uniform(k_mix, (c.batch,)) < share
             a_rows, e_rows = replay.sample(agent, k_a, c.batch), replay.sample(expert, k_e, c.batch)
-            batch = jax.tree.map(lambda e, a: jnp.where(from_expert.reshape((-1,) + (1,) * (e.ndim - 1)), e, a),
-                                 e_rows, a_rows)
+            batch = _where_rows(from_expert, e_rows, a_rows)
             return self.sac.update(sac_state, batch, k_u)
 
         sac_state, metrics = jax.lax.scan(one, sac_state, jax.random.split(key, c.updates))
