@@ -4,7 +4,8 @@
 # Phase 1 compiles every configuration side by side (compile is CPU work; the host has 16 cores)
 # into JAX's persistent cache; phase 2 times them one at a time, each in its own process, loading
 # the compiled programs from the cache. Tables land in $OUT/results, compile logs printed.
-# COMPILE_S / TIMED_S bound each compile / timed process (defaults 400 / 150 s).
+# COMPILE_S / TIMED_S bound each compile / timed process (defaults 400 / 150 s). LEARNING_ARGS,
+# when set, runs experiments/bench_learning.py with them during phase 1 (bounded by LEARNING_S).
 # Only for the team's lent-GPU calls: carry .whl and gpu_carry/cache (see gpu_setup.sh).
 source experiments/gpu_setup.sh
 mkdir -p $OUT/results
@@ -16,6 +17,13 @@ for cfg in "${configs[@]}"; do
   timeout ${COMPILE_S:-400} python3 experiments/bench_env.py --compile-only \
     --hands $1 --batches $2 --points $3 > $logs/$1_$2_$3.log 2>&1 &
 done
+if [ -n "${LEARNING_ARGS:-}" ]; then
+  # the learning benchmark (experiments/bench_learning.py) meanwhile: its timed parts run on the
+  # GPU, which the compiles above leave idle
+  timeout ${LEARNING_S:-280} python3 experiments/bench_learning.py $LEARNING_ARGS \
+    --out $OUT/results/bench_learning.md 2>&1 | grep -E '^\{|Error' | tail -8
+  echo "learning benchmark done: $((SECONDS - t0)) s"
+fi
 wait
 echo "phase 1 (parallel compile of ${#configs[@]} configs): $((SECONDS - t0)) s"
 grep -h '^{' $logs/*.log; grep -h -B2 -i error $logs/*.log | tail -20

@@ -77,7 +77,7 @@ def test_self_collision_is_zero_at_rest_and_counts_only_what_a_change_adds(kin):
 def test_a_short_training_cuts_the_keypoint_error_on_held_out_targets(kin):
     adapter = make_adapter(kin)
     params = init_adapter(adapter, jax.random.PRNGKey(0))
-    params, losses = train_adapter(params, adapter, kin, jax.random.PRNGKey(1), 300, 128)
+    params, losses = train_adapter(params, adapter, kin, jax.random.PRNGKey(1), 200, 32)
     j, p, d, dj = random_targets(kin, jax.random.PRNGKey(99), 256)
     zero = float(keypoint_error(kin, j, p, d, jnp.zeros_like(dj)).mean())
     learned = float(keypoint_error(kin, j, p, d, adapter.apply(params, j, p, d)).mean())

@@ -19,6 +19,9 @@ from xhand_mjx.learn.networks import NetConfig
 from xhand_mjx.learn.sac import Batch
 from xhand_mjx.learn.train import TrainConfig, Trainer, fit, transition_rows
 
+# one worker runs this module (make test: --dist loadgroup), so the train step compiles once
+pytestmark = pytest.mark.xdist_group("train_step")
+
 SMALL = NetConfig(point_mlp=(16, 32), keypoint_mlp=(16,), width=32, layers=1, heads=2, ffn=32, decoder=(32,))
 CONFIG = TrainConfig(envs=4, batch=16, updates=2, buffer=256, expert_buffer=64, adapters=("b",), adapter_pretrain=3,
                      reset_capacity=2, net=SMALL)
@@ -34,12 +37,16 @@ def trainer(objects, tmp_path_factory):  # noqa: F811
     trainer = Trainer(envs, CONFIG)
     traces = []
 
-    def counted(state, expert):
+    def counted(state, expert, learn_policy):
         traces.append(1)
-        return trainer.step(state, expert)
+        return trainer.step(state, expert, learn_policy)
 
     # the tests step through this jit of Trainer.step (as Trainer.jit_step is) to count its traces
-    trainer.counted_step, trainer.traces = jax.jit(counted), traces
+    step = jax.jit(counted)
+    trainer.counted_step = lambda state, expert, learn_policy=True: step(state, jnp.asarray(expert),
+                                                                          jnp.asarray(learn_policy))
+    trainer.traces = traces
+    trainer.compiles = step._cache_size  # (private jax API) programs compiled for this jit
     trainer.jit_step = trainer.counted_step  # fit() too: one compile for the module
     return trainer
 
@@ -71,8 +78,16 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(traine
     # the share of expert rows: n_expert / (n_expert + n_agent) as rows stood before the update
     np.testing.assert_allclose(float(metrics["expert_share"]), 24 / (24 + 16), rtol=1e-6)
     assert all(np.isfinite(float(v)) for v in metrics.values())
-    assert len(trainer.traces) == 1  # warm-up and training: one traced (and compiled) program
     assert int(state.env_steps) == 5
+    # transfer: the policy acts, frozen with its critic; the learned adapter trains on
+    trained = state
+    state, _ = trainer.counted_step(state, False, False)
+    assert leaves_equal(state.sac, trained.sac)
+    assert not leaves_equal(state.hands[1].adapter, trained.hands[1].adapter)
+    assert int(state.agent.size) == 24
+    # warm-up, training and transfer: one traced and compiled program (a state whose arrays are
+    # committed differently would compile it again under the same trace)
+    assert len(trainer.traces) == 1 and trainer.compiles() == 1
 
 
 def test_a_stop_waits_for_its_lift_test_and_is_stored_with_the_terminal_reward():
@@ -108,9 +123,11 @@ def test_a_checkpoint_continues_bit_identically(trainer, tmp_path):
     checkpoint.check_run(tmp_path, run)
     restored = checkpoint.restore(path, trainer.init(jax.random.PRNGKey(5)))
     assert leaves_equal(restored, state)
+    traces = len(trainer.traces)
     a, _ = trainer.counted_step(state, False)
     b, _ = trainer.counted_step(restored, False)
     assert leaves_equal(a, b)
+    assert len(trainer.traces) == traces and trainer.compiles() == 1  # a restored state: no recompile
     with pytest.raises(checkpoint.CheckpointError, match="another run"):
         checkpoint.check_run(tmp_path, run | {"hands": ["a"]})
 
@@ -127,5 +144,6 @@ def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tm
     # the continued run equals one that ran straight through
     straight = fit(trainer, tmp_path / "straight", run, steps=4, warmup=2, seed=3, progress=False)
     assert leaves_equal(more, straight)
+    assert trainer.compiles() == 1  # fresh, restored and stepped states: one program
     with pytest.raises(checkpoint.CheckpointError, match="another run"):
         fit(trainer, tmp_path, run | {"hands": ["b"]}, steps=5, warmup=2, progress=False)

@@ -7,9 +7,10 @@ episode has ended (the stop and its lift test, the step limit, or an unstable st
 every env has left its policy phase the IBS is skipped (env.core.step), and the tail of lift
 tests costs physics only.
 
-The policy is a function `policy(params, obs, key) -> actions (E, ACTION_DIM)`; `params` is
-any pytree (None for the scripted expert), an argument of the compiled policy, so new
-parameters do not recompile it.
+The policy is a function `policy(params, obs, key) -> actions (E, ACTION_DIM)`, or
+`(actions, joint_changes (E, nu))` when it brings its own adapter (a learned one, learn.adapter)
+in place of the env's IK adapter; `params` is any pytree (None for the scripted expert), an
+argument of the compiled policy, so new parameters do not recompile it.
 """
 
 from __future__ import annotations
@@ -106,7 +107,9 @@ def _run(env: GraspEnv, policy, params, key, obj, latitude, longitude, progress:
     for t in steps:
         key, k_act = jax.random.split(key)
         live = state.phase != DONE
-        state, obs, _, flags = env.jit_step(library, state, act(params, obs, k_act))
+        out = act(params, obs, k_act)
+        action, joint_change = out if isinstance(out, tuple) else (out, None)
+        state, obs, _, flags = env.jit_step(library, state, action, joint_change)
         seen = _track(seen, live, flags)
         if t % 8 == 7 and bool(jnp.all(state.phase == DONE)):  # a host sync every 8 steps
             break

@@ -89,7 +89,8 @@ def restore(path: Path, like):
         raise CheckpointError(f"{path} holds a state of {int(restored['count'])} arrays, this run's has {len(flat)}")
     leaves = [jax.numpy.asarray(restored["leaves"][str(i)], x.dtype) if str(i) in restored["leaves"] else x
               for i, x in enumerate(flat)]
-    return jax.tree.unflatten(treedef, leaves)
+    # committed to the device like a jitted step's outputs (else the next step compiles again)
+    return jax.device_put(jax.tree.unflatten(treedef, leaves), jax.devices()[0])
 
 
 def _remove(path: Path) -> None:

@@ -141,8 +141,11 @@ class Trainer:
         self.sac = Sac(self.actor_fn, self.critic.apply, config.sac)
         self.kinematics = {n: HandKinematics(envs[n].hand) for n in config.adapters}
         self.adapters = {n: make_adapter(k, config.adapter) for n, k in self.kinematics.items()}
-        # one program for both: warming up and training differ by a traced flag, not a recompile
-        self.jit_step = jax.jit(self.step)
+        # one program for all: warming up, training and transfer differ by traced flags, not a
+        # recompile; both flags always go in as arrays (a default left out would be another trace)
+        step = jax.jit(self.step)
+        self.jit_step = lambda state, expert=False, learn_policy=True: step(state, jnp.asarray(expert),
+                                                                             jnp.asarray(learn_policy))
 
     def actor_fn(self, params, tokens: Tokens):
         mean, log_std = self.policy.apply(params, tokens)
@@ -180,9 +183,12 @@ class Trainer:
         tokens = tokens_from_obs(runs[0].obs)
         actor = self.policy.init(k_net, tokens)
         critic = self.critic.init(k_crit, tokens, jnp.zeros((c.envs, ACTION_DIM)))
-        return TrainState(sac=self.sac.init(actor, critic), agent=replay.init(example, c.buffer),
-                          expert=replay.init(example, c.expert_buffer), hands=tuple(runs), key=key,
-                          env_steps=jnp.zeros((), jnp.int32))
+        state = TrainState(sac=self.sac.init(actor, critic), agent=replay.init(example, c.buffer),
+                           expert=replay.init(example, c.expert_buffer), hands=tuple(runs), key=key,
+                           env_steps=jnp.zeros((), jnp.int32))
+        # committed to the device, as the step's outputs are: a state of uncommitted arrays (or
+        # a mix) is another signature to XLA, and the step would compile twice
+        return jax.device_put(state, jax.devices()[0])
 
     # --- one step ----------------------------------------------------------------------------
 
@@ -219,11 +225,13 @@ class Trainer:
                           successes=run.successes + lifted, unstable=run.unstable + jnp.sum(unstable))
         return run, rows, keep, (displacements, flags["reaching"])
 
-    def step(self, state: TrainState, expert=False):
+    def step(self, state: TrainState, expert=False, learn_policy=True):
         """One env step for every hand and K updates (module docstring). With `expert` (a bool,
         traced under jit), the scripted expert acts and its rows fill the expert buffer, and
-        nothing is updated."""
-        expert = jnp.asarray(expert)
+        policy and critic are not updated. Without `learn_policy` (traced too: transfer, where
+        the policy is frozen) the policy acts but only the learned adapters train. Warm-up,
+        training and transfer are one compiled program."""
+        expert, frozen = jnp.asarray(expert), ~jnp.asarray(learn_policy)
         key, k_upd, *k_hands = jax.random.split(state.key, 2 + len(self.names))
         runs, adapter_data = [], {}
         agent, expert_buf = state.agent, state.expert
@@ -247,7 +255,7 @@ class Trainer:
             metrics = jax.eval_shape(lambda: learn(sac_state)[1])
             return sac_state, jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), metrics)
 
-        sac_state, metrics = jax.lax.cond(expert, skip, learn, state.sac)
+        sac_state, metrics = jax.lax.cond(expert | frozen, skip, learn, state.sac)
         new = state.replace(sac=sac_state, agent=agent, expert=expert_buf, hands=tuple(runs), key=key,
                             env_steps=state.env_steps + 1)
         return new, metrics
@@ -285,11 +293,13 @@ class Trainer:
 
 
 def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int = 0, save_every: int = 500,
-        log_every: int = 10, progress: bool = True):
+        log_every: int = 10, progress: bool = True, actor=None, learn_policy: bool = True):
     """Runs `trainer` to `steps` env steps (the first `warmup` with the scripted expert), in the
     run folder `folder`: continues from its newest checkpoint when there is one (of this same
     `run`, learn.checkpoint.check_run), saves every `save_every` steps and at the end, and
-    appends a JSON line of metrics every `log_every` steps to log.jsonl. Returns the state."""
+    appends a JSON line of metrics every `log_every` steps to log.jsonl. `actor`: policy
+    parameters to start from instead of fresh ones; with `learn_policy` False they stay frozen
+    and only the learned adapters train (transfer). Returns the state."""
     import json
     from pathlib import Path
 
@@ -299,6 +309,8 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
 
     folder = Path(folder)
     state = trainer.init(jax.random.PRNGKey(seed))
+    if actor is not None:
+        state = state.replace(sac=state.sac.replace(actor=actor))
     last = checkpoint.latest(folder)
     if last is not None:
         checkpoint.check_run(folder, run)
@@ -309,7 +321,7 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     with (folder / "log.jsonl").open("a") as log, Progress(disable=not progress, transient=False) as bar:
         task = bar.add_task("training" if done >= warmup else "expert warm-up", total=steps, completed=done)
         for k in range(done, steps):
-            state, metrics = trainer.jit_step(state, k < warmup)
+            state, metrics = trainer.jit_step(state, k < warmup, learn_policy)
             bar.update(task, advance=1, description="training" if k + 1 >= warmup else "expert warm-up")
             if (k + 1) % log_every == 0 or k + 1 == steps:
                 line = {"env_steps": k + 1, "updates": int(state.sac.updates),
@@ -325,3 +337,47 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     if steps > done or last is None:
         checkpoint.save(folder, state, max(steps, done))
     return state
+
+
+# --- the training stages (issue 6) -----------------------------------------------------------
+
+
+def train_joint(envs: dict[str, GraspEnv], config: TrainConfig, folder, steps: int, warmup: int, seed: int = 0,
+                **fit_args) -> tuple[Trainer, TrainState]:
+    """Stage 1: one policy and critic trained over several hands' env batches (scripted-expert
+    warm-up, then SAC). Continues `folder` when it holds a checkpoint of the same run."""
+    trainer = Trainer(envs, config)
+    run = {"stage": "joint", "hands": list(envs), "config": repr(config)}
+    return trainer, fit(trainer, folder, run, steps, warmup, seed, **fit_args)
+
+
+def train_transfer(actor, name: str, env: GraspEnv, config: TrainConfig, folder, steps: int, seed: int = 0,
+                   **fit_args) -> tuple[Trainer, TrainState]:
+    """Stage 2: a new hand under a trained policy `actor`, which stays frozen: only the hand's
+    learned adapter trains, on the keypoint moves that the policy asks of it (SPEC.md §4.3)."""
+    config = dataclasses.replace(config, adapters=(name,))
+    trainer = Trainer({name: env}, config)
+    run = {"stage": "transfer", "hands": [name], "config": repr(config)}
+    return trainer, fit(trainer, folder, run, steps, warmup=0, seed=seed, actor=actor, learn_policy=False,
+                        **fit_args)
+
+
+def greedy_policy(net: NetConfig, env: GraspEnv, adapter=None):
+    """The trained policy as env.evaluate reads it: `policy(params, obs, key)` acting with the
+    tanh of its mean (no exploration). params: {"actor": ...} and, with a learned `adapter`
+    (learn.adapter.Adapter), {"adapter": ...}, whose joint changes replace the env's IK adapter.
+    Stage 3, zero-shot on a new hand, is this policy with adapter=None on that hand's env."""
+    policy = Policy(net)
+    scale = env.config.actions.keypoint
+
+    def act(params, obs, key):
+        del key  # greedy
+        tokens = tokens_from_obs(obs)
+        mean, _ = policy.apply(params["actor"], tokens)
+        action = jnp.where(action_mask(tokens.present), jnp.tanh(mean), 0.0)
+        if adapter is None:
+            return action
+        displacements = action[:, 6:36].reshape(-1, 5, 2, 3) * scale
+        return action, adapter.apply(params["adapter"], obs.joints, obs.keypoints, displacements)
+
+    return act
