@@ -4,6 +4,8 @@ transition, and a checkpoint that continues bit-identically.
 Two small test-written URDF hands (3 fingers; one with a learned adapter, one with IK) and the
 test objects keep the CPU compile to minutes."""
 
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,17 +15,18 @@ from urdf_hand import write_urdf_hand
 
 from xhand_mjx import hands
 from xhand_mjx.env.core import EnvConfig, GraspEnv
+from xhand_mjx.env.evaluate import evaluate
 from xhand_mjx.geometry.ibs import IbsConfig
 from xhand_mjx.learn import checkpoint
 from xhand_mjx.learn.networks import NetConfig
 from xhand_mjx.learn.sac import Batch
-from xhand_mjx.learn.train import TrainConfig, Trainer, fit, transition_rows
+from xhand_mjx.learn.train import TrainConfig, Trainer, fit, save, trained_policy, transition_rows
 
 # one worker runs this module (make test: --dist loadgroup), so the train step compiles once
 pytestmark = pytest.mark.xdist_group("train_step")
 
 SMALL = NetConfig(point_mlp=(16, 32), keypoint_mlp=(16,), width=32, layers=1, heads=2, ffn=32, decoder=(32,))
-CONFIG = TrainConfig(envs=4, batch=16, updates=2, buffer=256, expert_buffer=64, adapters=("b",), adapter_pretrain=3,
+CONFIG = TrainConfig(envs=4, batch=16, updates=2, buffer=256, expert_buffer=64, adapters=("b",), adapter_pretrain=0,
                      reset_capacity=2, net=SMALL)
 
 
@@ -147,3 +150,34 @@ def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tm
     assert trainer.compiles() == 1  # fresh, restored and stepped states: one program
     with pytest.raises(checkpoint.CheckpointError, match="another run"):
         fit(trainer, tmp_path, run | {"hands": ["b"]}, steps=5, warmup=2, progress=False)
+
+
+def test_the_saved_policy_loads_checks_and_evaluates(trainer, tmp_path):
+    state = trainer.init(jax.random.PRNGKey(2))
+    save(trainer, tmp_path, state, 7)
+    net, actor, adapters, head = checkpoint.load_policy(tmp_path)
+    assert net == CONFIG.net and head["env_steps"] == 7 and head["points"] == 64
+    assert leaves_equal(actor, state.sac.actor) and list(adapters) == ["b"]
+    assert leaves_equal(adapters["b"], state.hands[1].adapter)
+    env = trainer.envs["b"]
+    policy, params = trained_policy(tmp_path, "b", env)  # auto: hand b has a learned adapter
+    assert set(params) == {"actor", "adapter"}
+    assert set(trained_policy(tmp_path, "b", env, "ik")[1]) == {"actor"}  # zero-shot form
+    with pytest.raises(checkpoint.CheckpointError, match="no learned adapter for a"):
+        trained_policy(tmp_path, "a", trainer.envs["a"], "learned")
+    # one greedy episode through the learned adapter: it ends (a stop, the step limit or a fault)
+    result = evaluate(env, policy, params, objects=[0], latitude=[1.2], longitude=[0.0])
+    assert result.success.shape == (1, 1)
+    assert bool(result.stopped[0, 0] | result.truncated[0, 0] | result.unstable[0, 0])
+    assert 1 <= int(result.length[0, 0]) <= env.config.rewards.max_steps
+    # damaged or foreign files: clear errors
+    (tmp_path / "policy.msgpack").write_bytes(b"\x00not a policy")
+    with pytest.raises(checkpoint.CheckpointError, match="cannot read|does not hold"):
+        checkpoint.load_policy(tmp_path)
+    save(trainer, tmp_path, state, 7)
+    head = json.loads((tmp_path / "policy.json").read_text())
+    (tmp_path / "policy.json").write_text(json.dumps(head | {"net": head["net"] | {"width": 64}}))
+    with pytest.raises(checkpoint.CheckpointError, match="does not hold the policy network"):
+        checkpoint.load_policy(tmp_path)
+    with pytest.raises(checkpoint.CheckpointError, match="holds no trained policy"):
+        checkpoint.load_policy(tmp_path / "elsewhere")

@@ -277,6 +277,38 @@ def env_show(
     typer.echo(f"wrote {save_png(render_env(env, state, obs, 0), out)}")
 
 
+def objects_known(objects: str) -> tuple:
+    """(split, names) of an --objects value: a built-in split or known object names; else a clear
+    error, before any slow work."""
+    from xhand_mjx.objects.prepare import builtin_manifest
+
+    if objects in ("train", "test", "all"):
+        return (None if objects == "all" else objects), ()
+    picked = tuple(o for o in objects.split(",") if o)
+    unknown = sorted(set(picked) - {e["name"] for e in builtin_manifest()})
+    if unknown or not picked:
+        _fail(f"unknown objects {unknown or objects!r} (see `xhand objects list`)")
+    return None, picked
+
+
+def _objects(objects: str) -> list:
+    from xhand_mjx.objects.prepare import prepare_builtin
+
+    split, picked = objects_known(objects)
+    return prepare_builtin(split=split, names=picked, progress=True)
+
+
+def _env_config(points: int):
+    """The env config of training and evaluation: the defaults with N IBS points."""
+    import dataclasses
+
+    from xhand_mjx.env.core import EnvConfig
+
+    cfg = EnvConfig()
+    return dataclasses.replace(cfg, ibs=dataclasses.replace(cfg.ibs, n_points=points,
+                                                            max_cells=max(points, cfg.ibs.max_cells)))
+
+
 @app.command("train")
 def train(
     out: Path = typer.Option(Path("runs/train"), "--out", "-o", help="Run folder (continued when it has a checkpoint)."),
@@ -294,12 +326,9 @@ def train(
     save_every: int = typer.Option(500, help="Checkpoint every this many env steps."),
 ):
     """Joint training of one policy over several hands (SAC, expert warm-up); resumable."""
-    import dataclasses
-
-    from xhand_mjx.env.core import EnvConfig, GraspEnv
+    from xhand_mjx.env.core import GraspEnv
     from xhand_mjx.learn.checkpoint import CheckpointError
     from xhand_mjx.learn.train import TrainConfig, Trainer, fit
-    from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin
 
     if warmup < 0 or steps < 1 or envs < 1 or batch < 1 or updates < 1:
         _fail("--steps, --envs, --batch and --updates must be >= 1, --warmup >= 0")
@@ -307,21 +336,12 @@ def train(
     if not names or len(set(names)) != len(names):
         _fail(f"--hands needs distinct hand names, got {hand_names!r}")
     loaded = {n: _load(n, None) for n in names}  # unknown hands fail here, before any slow work
-    known = [e["name"] for e in builtin_manifest()]
-    if objects in ("train", "test", "all"):
-        split, picked = (None if objects == "all" else objects), ()
-    else:
-        split, picked = None, tuple(o for o in objects.split(",") if o)
-        unknown = sorted(set(picked) - set(known))
-        if unknown:
-            _fail(f"unknown objects {unknown} (see `xhand objects list`)")
+    objects_known(objects)
     adapters = tuple(a for a in learned_adapters.split(",") if a)
     if set(adapters) - set(names):
         _fail(f"--learned-adapters names hands not in --hands: {sorted(set(adapters) - set(names))}")
-    env_config = EnvConfig()
-    env_config = dataclasses.replace(env_config, ibs=dataclasses.replace(env_config.ibs, n_points=points,
-                                                                          max_cells=max(points, env_config.ibs.max_cells)))
-    prepared = prepare_builtin(split=split, names=picked, progress=True)
+    env_config = _env_config(points)
+    prepared = _objects(objects)
     typer.echo(f"{len(prepared)} objects; building the envs of {', '.join(names)} ...")
     environments = {n: GraspEnv(loaded[n], prepared, env_config) for n in names}
     config = TrainConfig(envs=envs, batch=batch, updates=updates, buffer=buffer, adapters=adapters)
@@ -334,7 +354,50 @@ def train(
         _fail(str(e))
     for name, h in zip(names, state.hands, strict=True):
         typer.echo(f"{name}: {int(h.episodes)} episodes, {int(h.successes)} lifted, {int(h.unstable)} unstable")
-    typer.echo(f"{int(state.sac.updates)} updates; checkpoints and log.jsonl in {out}")
+    from xhand_mjx.learn.curve import plot_curve
+
+    curve = plot_curve(out / "log.jsonl", out / "curve.png", warmup=warmup)
+    typer.echo(f"{int(state.sac.updates)} updates; checkpoints, log.jsonl and the learning curve {curve} in {out}")
+
+
+@app.command("evaluate")
+def evaluate_run(
+    run: Path = typer.Option(..., "--run", "-r", help="Run folder of xhand train (its policy.json / policy.msgpack)."),
+    hand_name: str = typer.Option(..., "--hand", help="Hand to evaluate (one the run trained, or a new one)."),
+    objects: str = typer.Option("test", help="Built-in split (train, test, all) or comma-separated object names."),
+    adapter: str = typer.Option("auto", help="learned, ik (zero-shot), or auto (learned if the run has one)."),
+    seed: int = typer.Option(0),
+):
+    """The trained policy over the 8 x 3 grid of start poses: lift success per object (greedy)."""
+    import jax
+
+    from xhand_mjx.env.core import GraspEnv
+    from xhand_mjx.env.evaluate import evaluate
+    from xhand_mjx.learn.checkpoint import CheckpointError, load_policy
+    from xhand_mjx.learn.train import trained_policy
+
+    if adapter not in ("auto", "learned", "ik"):
+        _fail(f"--adapter must be auto, learned or ik, got {adapter!r}")
+    try:
+        head = load_policy(run)[3]
+    except CheckpointError as e:
+        _fail(str(e))
+    hand = _load(hand_name, None)
+    prepared = _objects(objects)
+    env_config = _env_config(head["points"])
+    env = GraspEnv(hand, prepared, env_config)
+    try:
+        policy, params = trained_policy(run, hand_name, env, adapter)
+    except CheckpointError as e:
+        _fail(str(e))
+    typer.echo(f"{len(prepared)} objects x 24 poses, {hand_name} ({'learned' if 'adapter' in params else 'IK'} "
+               f"adapter), policy of {run} at {head['env_steps']} env steps; compiling ...")
+    result = evaluate(env, policy, params, key=jax.random.PRNGKey(seed), progress=True)
+    table = result.table(f"{hand_name}, {run.name} at {head['env_steps']} env steps")
+    typer.echo(table)
+    out = run / f"eval_{hand_name}_{'learned' if 'adapter' in params else 'ik'}.md"
+    out.write_text(table + "\n")
+    typer.echo(f"written to {out}")
 
 
 def main() -> None:

@@ -93,6 +93,65 @@ def restore(path: Path, like):
     return jax.device_put(jax.tree.unflatten(treedef, leaves), jax.devices()[0])
 
 
+# --- the trained policy alone: what evaluation and export read ----------------------------------
+
+POLICY_FORMAT = 1  # bump when the policy networks' parameters change layout
+
+
+def save_policy(folder: Path, net, actor, adapters: dict, meta: dict) -> Path:
+    """Writes `policy.msgpack` (the actor's parameters and each learned adapter's, by hand) and
+    `policy.json` (formats, the network config, `meta`) to the run folder; small, and readable
+    without the training state (no replay, no envs)."""
+    import dataclasses
+
+    from flax import serialization
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    params = jax.device_get({"actor": actor, "adapters": adapters})
+    (folder / "policy.msgpack").write_bytes(serialization.msgpack_serialize(serialization.to_state_dict(params)))
+    head = {"format": POLICY_FORMAT, "net": dataclasses.asdict(net), "learned_adapters": sorted(adapters)} | meta
+    (folder / "policy.json").write_text(json.dumps(head, indent=1, sort_keys=True) + "\n")
+    return folder / "policy.msgpack"
+
+
+def load_policy(folder: Path):
+    """(NetConfig, actor parameters, {hand: adapter parameters}, policy.json) of a run folder;
+    CheckpointError when it holds none, another format, or parameters that do not fit the
+    network its policy.json describes."""
+    from flax import serialization
+
+    from xhand_mjx.learn.networks import NetConfig, Policy, Tokens
+
+    folder = Path(folder)
+    head_path, body_path = folder / "policy.json", folder / "policy.msgpack"
+    if not head_path.is_file() or not body_path.is_file():
+        raise CheckpointError(f"{folder} holds no trained policy (policy.json and policy.msgpack; "
+                              "xhand train writes them with every checkpoint)")
+    head = json.loads(head_path.read_text())
+    if head.get("format") != POLICY_FORMAT:
+        raise CheckpointError(f"{head_path} is policy format {head.get('format')!r}, this code reads "
+                              f"{POLICY_FORMAT}")
+    net = NetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in head["net"].items()})
+    try:
+        params = serialization.msgpack_restore(body_path.read_bytes())
+    except Exception as e:  # noqa: BLE001  (msgpack raises several types on a damaged file)
+        raise CheckpointError(f"cannot read {body_path}: {e}") from None
+    dummy = Tokens(points=np.zeros((1, 4, 13), np.float32), point_slot=np.zeros((1, 4), np.int32),
+                   keypoints=np.zeros((1, 6, 2, 3), np.float32), present=np.ones((1, 6), bool),
+                   up=np.zeros((1, 3), np.float32))
+    want = jax.eval_shape(Policy(net).init, jax.random.PRNGKey(0), dummy)
+    if not isinstance(params, dict) or param_shapes(params.get("actor", {})) != param_shapes(want):
+        raise CheckpointError(f"{body_path} does not hold the policy network that {head_path} describes")
+    return net, params["actor"], params.get("adapters", {}), head
+
+
+def param_shapes(tree) -> list:
+    """(key path, shape) of every leaf: two parameter trees of one network agree on these."""
+    return sorted((jax.tree_util.keystr(path), tuple(np.shape(x)))
+                  for path, x in jax.tree_util.tree_flatten_with_path(tree)[0])
+
+
 def _remove(path: Path) -> None:
     for p in sorted(path.rglob("*"), key=lambda p: len(p.parts), reverse=True):
         p.unlink() if p.is_file() or p.is_symlink() else p.rmdir()

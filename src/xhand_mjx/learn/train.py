@@ -333,10 +333,22 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
                 log.write(json.dumps(line) + "\n")
                 log.flush()
             if (k + 1) % save_every == 0 and k + 1 < steps:
-                checkpoint.save(folder, state, k + 1)
+                save(trainer, folder, state, k + 1)
     if steps > done or last is None:
-        checkpoint.save(folder, state, max(steps, done))
+        save(trainer, folder, state, max(steps, done))
     return state
+
+
+def save(trainer: Trainer, folder, state: TrainState, steps: int) -> None:
+    """A checkpoint of the training state, and the policy alone beside it (learn.checkpoint)."""
+    from xhand_mjx.learn import checkpoint
+
+    checkpoint.save(folder, state, steps)
+    adapters = {n: h.adapter for n, h in zip(trainer.names, state.hands, strict=True) if n in trainer.adapters}
+    points = next(iter(trainer.envs.values())).config.ibs.n_points
+    checkpoint.save_policy(folder, trainer.config.net, state.sac.actor, adapters,
+                           {"env_steps": int(steps), "hands": list(trainer.names), "points": points,
+                            "adapter": dataclasses.asdict(trainer.config.adapter)})
 
 
 # --- the training stages (issue 6) -----------------------------------------------------------
@@ -381,3 +393,27 @@ def greedy_policy(net: NetConfig, env: GraspEnv, adapter=None):
         return action, adapter.apply(params["adapter"], obs.joints, obs.keypoints, displacements)
 
     return act
+
+
+def trained_policy(folder, name: str, env: GraspEnv, adapter: str = "auto"):
+    """(policy, params) for env.evaluate.evaluate from a run folder's saved policy
+    (learn.checkpoint.load_policy), acting on hand `name` through `env`. adapter: "learned"
+    (the run's learned adapter of this hand), "ik" (the env's IK adapter: zero-shot on a hand
+    the run never saw), or "auto" (learned when the run has one for this hand, else IK)."""
+    from xhand_mjx.learn import checkpoint
+
+    net, actor, adapters, head = checkpoint.load_policy(folder)
+    if adapter not in ("auto", "learned", "ik"):
+        raise ValueError(f"adapter must be auto, learned or ik, got {adapter!r}")
+    if adapter == "learned" and name not in adapters:
+        raise checkpoint.CheckpointError(f"{folder} has no learned adapter for {name} (it has: "
+                                         f"{', '.join(sorted(adapters)) or 'none'})")
+    if adapter == "ik" or name not in adapters:
+        return greedy_policy(net, env), {"actor": actor}
+    config = AdapterConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in head["adapter"].items()})
+    learned = make_adapter(HandKinematics(env.hand), config)
+    want = jax.eval_shape(lambda: init_adapter(learned, jax.random.PRNGKey(0)))
+    if checkpoint.param_shapes(adapters[name]) != checkpoint.param_shapes(want):
+        raise checkpoint.CheckpointError(f"the learned adapter of {name} in {folder} does not fit this hand "
+                                         f"({env.hand.name}: {learned.nu} actuators)")
+    return greedy_policy(net, env, learned), {"actor": actor, "adapter": adapters[name]}

@@ -1,0 +1,78 @@
+"""The learning curve of a run, from its log.jsonl (learn.train.fit): a PNG for people.
+
+Each log line holds, per hand, the episodes ended and the lifts so far (cumulative counts). The
+success rate between two lines is (lifts added) / (episodes added): the rate of the episodes
+that ended in that window, which is what the policy did then, not an average since step 0.
+Windows with no ended episode are left out. Below it: the losses and the temperature.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def read_log(path: Path) -> list[dict]:
+    """The log's lines in order of env steps; a step logged twice (a run continued from an
+    older checkpoint repeats steps) keeps its last line."""
+    by_step = {}
+    for line in Path(path).read_text().splitlines():
+        if line.strip():
+            row = json.loads(line)
+            by_step[int(row["env_steps"])] = row
+    return [by_step[k] for k in sorted(by_step)]
+
+
+def window_success(rows: list[dict], hand: str) -> tuple[np.ndarray, np.ndarray]:
+    """(env steps at each window's end, success rate of the episodes that ended in the window)."""
+    steps = np.array([r["env_steps"] for r in rows])
+    episodes = np.array([r[f"{hand}/episodes"] for r in rows], float)
+    lifted = np.array([r[f"{hand}/successes"] for r in rows], float)
+    d_ep, d_lift = np.diff(episodes, prepend=0.0), np.diff(lifted, prepend=0.0)
+    keep = d_ep > 0
+    return steps[keep], d_lift[keep] / d_ep[keep]
+
+
+def hands_in(rows: list[dict]) -> list[str]:
+    return sorted({k.split("/")[0] for r in rows for k in r if k.endswith("/episodes")})
+
+
+def plot_curve(log: Path, out: Path, warmup: int | None = None) -> Path:
+    """Writes the learning curve of `log` (success per hand; losses, alpha) to `out` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = read_log(log)
+    if not rows:
+        raise ValueError(f"{log} holds no log lines")
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for hand in hands_in(rows):
+        steps, rate = window_success(rows, hand)
+        top.plot(steps, rate, marker=".", label=hand)
+    top.set_ylabel("lift success (episodes ended in the window)")
+    top.set_ylim(-0.02, 1.02)
+    top.legend()
+    steps = np.array([r["env_steps"] for r in rows])
+    for name in ("critic_loss", "actor_loss", "alpha"):
+        values = np.array([r.get(name, np.nan) for r in rows], float)
+        trained = np.array([r.get("updates", 0) for r in rows]) > 0
+        if np.any(trained & np.isfinite(values)):
+            bottom.plot(steps[trained], values[trained], label=name)
+    bottom.set_yscale("symlog", linthresh=1e-2)
+    bottom.set_xlabel("env steps (per hand)")
+    bottom.legend()
+    if warmup:
+        for ax in (top, bottom):
+            ax.axvline(warmup, color="grey", lw=0.8, ls="--")
+        top.text(warmup, 1.0, " expert warm-up ends", va="top", fontsize=8, color="grey")
+    fig.suptitle(Path(log).parent.name)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -1,0 +1,37 @@
+"""The learning curve: success rates per window from the cumulative counts of log.jsonl."""
+
+import json
+
+import numpy as np
+from PIL import Image
+
+from xhand_mjx.learn.curve import plot_curve, read_log, window_success
+
+
+def write_log(path, rows):
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+
+def row(step, updates, a_ep, a_ok, b_ep, b_ok, loss=1.0):
+    return {"env_steps": step, "updates": updates, "critic_loss": loss, "actor_loss": -loss, "alpha": 0.02,
+            "a/episodes": a_ep, "a/successes": a_ok, "b/episodes": b_ep, "b/successes": b_ok}
+
+
+def test_window_rates_come_from_the_episodes_that_ended_in_each_window(tmp_path):
+    log = tmp_path / "run" / "log.jsonl"
+    log.parent.mkdir()
+    rows = [row(10, 0, 4, 1, 0, 0), row(20, 10, 4, 1, 5, 5), row(30, 20, 12, 7, 10, 5)]
+    # a continued run repeats step 20 with what it counted then: the last line of a step is kept
+    write_log(log, rows[:2] + [row(20, 10, 4, 1, 5, 5, loss=3.0), rows[2]])
+    read = read_log(log)
+    assert [r["env_steps"] for r in read] == [10, 20, 30] and read[1]["critic_loss"] == 3.0
+    steps, rate = window_success(read, "a")
+    # hand a: 1 of 4 by step 10, none ended by 20 (window left out), 6 of 8 by 30
+    np.testing.assert_array_equal(steps, [10, 30])
+    np.testing.assert_allclose(rate, [0.25, 0.75])
+    steps, rate = window_success(read, "b")
+    np.testing.assert_array_equal(steps, [20, 30])
+    np.testing.assert_allclose(rate, [1.0, 0.0])
+    png = plot_curve(log, tmp_path / "curve.png", warmup=10)
+    with Image.open(png) as im:
+        assert im.size[0] > 400 and len(np.unique(np.asarray(im.convert("L")))) > 10  # drawn, not blank
