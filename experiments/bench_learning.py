@@ -75,8 +75,8 @@ def xla_flops(fn, *args) -> float:
     """Floating-point operations of one call of jitted `fn`, as XLA counts the compiled program."""
     cost = fn.lower(*args).compile().cost_analysis()
     if isinstance(cost, list | tuple):  # older jax: one dict per program
-        cost = cost[0]
-    return float(cost.get("flops", float("nan")))
+        cost = cost[0] if cost else None
+    return float(cost.get("flops", float("nan"))) if cost else float("nan")
 
 
 def synthetic_tokens(key, batch: int, n_points: int) -> Tokens:
@@ -109,7 +109,7 @@ def bench_updates(batch: int, n_points: int, per_call: int, repeats: int) -> dic
     params = sum(x.size for x in jax.tree.leaves((state.actor, state.critic)))
 
     @jax.jit
-    def updates(state, key):
+    def updates(state, rows, key):  # the batch an argument, as in the flop count (not a constant)
         def one(s, kk):
             s, metrics = sac.update(s, rows, kk)
             return s, metrics["critic_loss"]
@@ -117,7 +117,7 @@ def bench_updates(batch: int, n_points: int, per_call: int, repeats: int) -> dic
 
     one_update = jax.jit(sac.update)
     flops = xla_flops(one_update, state, rows, jax.random.PRNGKey(1))
-    first, per, _ = timed(updates, state, jax.random.PRNGKey(2), repeats=repeats)
+    first, per, _ = timed(updates, state, rows, jax.random.PRNGKey(2), repeats=repeats)
     return {"batch": batch, "N": n_points, "params": params, "updates_per_s": per_call / per,
             "update_ms": per / per_call * 1e3, "gflop_per_update": flops / 1e9,
             "tflops": flops * per_call / per / 1e12, "compile_s": first}
@@ -139,7 +139,8 @@ def bench_replay(env: GraspEnv, batch: int, n_points: int, buffer_rows: int, rep
     row = jax.tree.map(lambda x: x[0], tokens_from_obs(obs))
     example = Batch(obs=row, action=jnp.zeros(ACTION_DIM), reward_g=jnp.zeros(()), reward_c=jnp.zeros(6),
                     done=jnp.zeros(()), next_obs=row)
-    stored = replay.init(example, buffer_rows)
+    # a full ring (zeros: the gather costs the same), so draws spread over all of it
+    stored = replay.init(example, buffer_rows).replace(size=jnp.int32(buffer_rows))
     row_bytes = sum(x.nbytes for x in jax.tree.leaves(example))
     sample_obs = jax.jit(lambda buf, key: replay.sample(buf, key, batch))
     obs_first, obs_per, _ = timed(sample_obs, stored, jax.random.PRNGKey(2), repeats=repeats)
@@ -184,9 +185,8 @@ def bench_train(train_envs: dict, envs: int, batch: int, updates: int, repeats: 
     trainer = Trainer(train_envs, TrainConfig(envs=envs, batch=batch, updates=updates, buffer=max(4 * batch, 1024),
                                               expert_buffer=max(4 * batch, 1024)))
     state = trainer.init(jax.random.PRNGKey(0))
-    state, _ = trainer.jit_step(state, True)  # compiles; one expert row per env for the sampler
-    first = time.perf_counter()
-    state, _ = jax.block_until_ready(trainer.jit_step(state, False))
+    first = time.perf_counter()  # compiles (one program for both flags); expert rows for the sampler
+    state, _ = jax.block_until_ready(trainer.jit_step(state, True))
     first = time.perf_counter() - first
     t0 = time.perf_counter()
     for _ in range(repeats):
@@ -194,7 +194,7 @@ def bench_train(train_envs: dict, envs: int, batch: int, updates: int, repeats: 
     jax.block_until_ready(state)
     per = (time.perf_counter() - t0) / repeats
     return {"hands": list(train_envs), "envs_per_hand": envs, "batch": batch, "updates_per_step": updates,
-            "env_steps_per_s": len(train_envs) * envs / per, "step_ms": per * 1e3, "first_step_s": first}
+            "env_steps_per_s": len(train_envs) * envs / per, "step_ms": per * 1e3, "compile_s": first}
 
 
 def write_table(out: Path, device: str, matmul: float, upd: list, rep: list, train: list) -> None:
@@ -218,11 +218,11 @@ def write_table(out: Path, device: str, matmul: float, upd: list, rep: list, tra
                          f"| {r['compact_row_kB']:.2f} | {r['obs_sample_ms']:.2f} | {r['compact_sample_ms']:.2f} |")
     if train:
         lines += ["", "## Training step (env step of every hand + K updates)", "",
-                  "| hands | envs per hand | batch | K | env steps/s | ms/step | first step s |",
+                  "| hands | envs per hand | batch | K | env steps/s | ms/step | compile + first step s |",
                   "|---|---|---|---|---|---|---|"]
         for r in train:
             lines.append(f"| {'+'.join(r['hands'])} | {r['envs_per_hand']} | {r['batch']} | {r['updates_per_step']} "
-                         f"| {r['env_steps_per_s']:,.0f} | {r['step_ms']:.1f} | {r['first_step_s']:.0f} |")
+                         f"| {r['env_steps_per_s']:,.0f} | {r['step_ms']:.1f} | {r['compile_s']:.0f} |")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
 

@@ -83,6 +83,24 @@ def test_train_refuses_bad_input_before_any_slow_work(tmp_path):
     assert not out.exists()
 
 
+def test_evaluate_refuses_bad_input_before_any_slow_work(tmp_path):
+    import json
+
+    run = tmp_path / "run"
+    r = xhand("evaluate", "--run", run, "--hand", "shadow", check=False)
+    assert r.returncode == 2 and "holds no trained policy" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    run.mkdir()
+    (run / "policy.msgpack").write_bytes(b"")
+    (run / "policy.json").write_text("{not json")
+    r = xhand("evaluate", "--run", run, "--hand", "shadow", check=False)
+    assert r.returncode == 2 and "cannot read" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    (run / "policy.json").write_text(json.dumps({"format": 1, "net": {"no_such_knob": 3}}))
+    r = xhand("evaluate", "--run", run, "--hand", "shadow", check=False)
+    assert r.returncode == 2 and "lacks what this code reads" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    r = xhand("evaluate", "--run", run, "--hand", "shadow", "--adapter", "fancy", check=False)
+    assert r.returncode == 2 and "--adapter must be" in r.stderr, r.stderr
+
+
 def test_objects_list():
     out = xhand("objects", "list").stdout
     assert "cube_3" in out and "mug" in out

@@ -87,7 +87,7 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(traine
     state, _ = trainer.counted_step(state, False, False)
     assert leaves_equal(state.sac, trained.sac)
     assert not leaves_equal(state.hands[1].adapter, trained.hands[1].adapter)
-    assert int(state.agent.size) == 24
+    assert int(state.agent.size) == 16  # and it stores nothing
     # warm-up, training and transfer: one traced and compiled program (a state whose arrays are
     # committed differently would compile it again under the same trace)
     assert len(trainer.traces) == 1 and trainer.compiles() == 1
@@ -147,7 +147,17 @@ def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tm
     # the continued run equals one that ran straight through
     straight = fit(trainer, tmp_path / "straight", run, steps=4, warmup=2, seed=3, progress=False)
     assert leaves_equal(more, straight)
-    assert trainer.compiles() == 1  # fresh, restored and stepped states: one program
+    # transfer's form: a given policy, frozen; only the learned adapter trains (same program)
+    frozen = fit(trainer, tmp_path / "transfer", run, steps=2, warmup=0, seed=4, progress=False,
+                 actor=jax.device_get(more.sac.actor), learn_policy=False)
+    assert leaves_equal(frozen.sac.actor, more.sac.actor) and int(frozen.sac.updates) == 0
+    assert int(frozen.agent.size) == 0
+    fresh = trainer.init(jax.random.PRNGKey(4))
+    assert not leaves_equal(frozen.hands[1].adapter, fresh.hands[1].adapter)
+    assert trainer.compiles() == 1  # fresh, restored, loaded and stepped states: one program
+    with pytest.raises(checkpoint.CheckpointError, match="not of this trainer's network"):
+        fit(trainer, tmp_path / "other", run, steps=1, warmup=0, progress=False,
+            actor=jax.tree.map(lambda x: x[..., :1], more.sac.actor))
     with pytest.raises(checkpoint.CheckpointError, match="another run"):
         fit(trainer, tmp_path, run | {"hands": ["b"]}, steps=5, warmup=2, progress=False)
 

@@ -382,6 +382,8 @@ def evaluate_run(
         head = load_policy(run)[3]
     except CheckpointError as e:
         _fail(str(e))
+    if adapter == "learned" and hand_name not in head["learned_adapters"]:
+        _fail(f"{run} has no learned adapter for {hand_name} (it has: {', '.join(head['learned_adapters']) or 'none'})")
     hand = _load(hand_name, None)
     prepared = _objects(objects)
     env_config = _env_config(head["points"])
@@ -395,7 +397,8 @@ def evaluate_run(
     result = evaluate(env, policy, params, key=jax.random.PRNGKey(seed), progress=True)
     table = result.table(f"{hand_name}, {run.name} at {head['env_steps']} env steps")
     typer.echo(table)
-    out = run / f"eval_{hand_name}_{'learned' if 'adapter' in params else 'ik'}.md"
+    tag = objects if objects in ("train", "test", "all") else "objects"
+    out = run / f"eval_{hand_name}_{'learned' if 'adapter' in params else 'ik'}_{tag}.md"
     out.write_text(table + "\n")
     typer.echo(f"written to {out}")
 

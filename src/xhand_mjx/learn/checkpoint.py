@@ -128,11 +128,17 @@ def load_policy(folder: Path):
     if not head_path.is_file() or not body_path.is_file():
         raise CheckpointError(f"{folder} holds no trained policy (policy.json and policy.msgpack; "
                               "xhand train writes them with every checkpoint)")
-    head = json.loads(head_path.read_text())
-    if head.get("format") != POLICY_FORMAT:
-        raise CheckpointError(f"{head_path} is policy format {head.get('format')!r}, this code reads "
-                              f"{POLICY_FORMAT}")
-    net = NetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in head["net"].items()})
+    try:
+        head = json.loads(head_path.read_text())
+    except json.JSONDecodeError as e:
+        raise CheckpointError(f"cannot read {head_path}: {e}") from None
+    if not isinstance(head, dict) or head.get("format") != POLICY_FORMAT:
+        raise CheckpointError(f"{head_path} is not policy format {POLICY_FORMAT}, which this code reads")
+    try:
+        net = NetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in head["net"].items()})
+        head["points"], head["env_steps"], head["learned_adapters"]  # noqa: B018  (what readers use)
+    except (KeyError, TypeError, AttributeError) as e:
+        raise CheckpointError(f"{head_path} lacks what this code reads ({e!r})") from None
     try:
         params = serialization.msgpack_restore(body_path.read_bytes())
     except Exception as e:  # noqa: BLE001  (msgpack raises several types on a damaged file)

@@ -16,12 +16,14 @@ import numpy as np
 
 def read_log(path: Path) -> list[dict]:
     """The log's lines in order of env steps; a step logged twice (a run continued from an
-    older checkpoint repeats steps) keeps its last line."""
+    older checkpoint repeats steps) keeps its last line; lines that do not parse are skipped."""
     by_step = {}
     for line in Path(path).read_text().splitlines():
-        if line.strip():
+        try:
             row = json.loads(line)
             by_step[int(row["env_steps"])] = row
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            continue  # blank, or cut short by a killed run (the next append went on after it)
     return [by_step[k] for k in sorted(by_step)]
 
 

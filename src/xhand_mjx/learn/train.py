@@ -239,7 +239,7 @@ class Trainer:
             old_obs = run.obs
             run, rows, keep, (displacements, reaching) = self._hand_step(name, run, state, k, expert)
             expert_buf = replay.add_masked(expert_buf, rows, keep & expert)
-            agent = replay.add_masked(agent, rows, keep & ~expert)
+            agent = replay.add_masked(agent, rows, keep & ~expert & ~frozen)  # transfer stores nothing
             if name in self.adapters:
                 adapter_data[name] = (old_obs.joints, old_obs.keypoints, displacements, reaching)
             runs.append(run)
@@ -310,7 +310,11 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     folder = Path(folder)
     state = trainer.init(jax.random.PRNGKey(seed))
     if actor is not None:
-        state = state.replace(sac=state.sac.replace(actor=actor))
+        if checkpoint.param_shapes(actor) != checkpoint.param_shapes(state.sac.actor):
+            raise checkpoint.CheckpointError("the given policy parameters are not of this trainer's network "
+                                             f"({trainer.config.net})")
+        # committed like the rest (loaded parameters are host arrays: another compile otherwise)
+        state = jax.device_put(state.replace(sac=state.sac.replace(actor=actor)), jax.devices()[0])
     last = checkpoint.latest(folder)
     if last is not None:
         checkpoint.check_run(folder, run)
@@ -367,7 +371,8 @@ def train_transfer(actor, name: str, env: GraspEnv, config: TrainConfig, folder,
                    **fit_args) -> tuple[Trainer, TrainState]:
     """Stage 2: a new hand under a trained policy `actor`, which stays frozen: only the hand's
     learned adapter trains, on the keypoint moves that the policy asks of it (SPEC.md §4.3)."""
-    config = dataclasses.replace(config, adapters=(name,))
+    # the replay is never read here: the smallest rings that take a step's rows
+    config = dataclasses.replace(config, adapters=(name,), buffer=config.envs, expert_buffer=config.envs)
     trainer = Trainer({name: env}, config)
     run = {"stage": "transfer", "hands": [name], "config": repr(config)}
     return trainer, fit(trainer, folder, run, steps, warmup=0, seed=seed, actor=actor, learn_policy=False,
@@ -410,7 +415,10 @@ def trained_policy(folder, name: str, env: GraspEnv, adapter: str = "auto"):
                                          f"{', '.join(sorted(adapters)) or 'none'})")
     if adapter == "ik" or name not in adapters:
         return greedy_policy(net, env), {"actor": actor}
-    config = AdapterConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in head["adapter"].items()})
+    try:
+        config = AdapterConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in head["adapter"].items()})
+    except (KeyError, TypeError, AttributeError) as e:
+        raise checkpoint.CheckpointError(f"{folder}/policy.json: no adapter config this code reads ({e})") from None
     learned = make_adapter(HandKinematics(env.hand), config)
     want = jax.eval_shape(lambda: init_adapter(learned, jax.random.PRNGKey(0)))
     if checkpoint.param_shapes(adapters[name]) != checkpoint.param_shapes(want):
