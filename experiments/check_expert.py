@@ -29,7 +29,7 @@ import numpy as np
 from xhand_mjx import hands
 from xhand_mjx.env.core import EnvConfig, GraspEnv
 from xhand_mjx.env.evaluate import evaluate
-from xhand_mjx.env.expert import CLAW_EXPERT, ExpertConfig, expert_policy
+from xhand_mjx.env.expert import ALLEGRO_EXPERT, CLAW_EXPERT, ExpertConfig, expert_policy
 from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin
 
 REPO = Path(__file__).resolve().parents[1]
@@ -43,9 +43,11 @@ def overridden(config, text: str):
 
 
 def expert_config(text: str) -> ExpertConfig:
-    """ExpertConfig from "key=value,..." overrides; a leading "claw" starts from CLAW_EXPERT."""
+    """ExpertConfig from "key=value,..." overrides; a leading "claw" starts from CLAW_EXPERT,
+    "allegro" from ALLEGRO_EXPERT."""
     head, _, rest = text.partition(",")
-    return overridden(CLAW_EXPERT, rest) if head == "claw" else overridden(ExpertConfig(), text)
+    starts = {"claw": CLAW_EXPERT, "allegro": ALLEGRO_EXPERT}
+    return overridden(starts[head], rest) if head in starts else overridden(ExpertConfig(), text)
 
 
 def main() -> int:

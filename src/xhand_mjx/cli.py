@@ -299,12 +299,14 @@ def _objects(objects: str) -> list:
 
 
 def _env_config(points: int):
-    """The env config of training and evaluation: the defaults with N IBS points."""
+    """The env config of training and evaluation: the defaults with N IBS points and the lift
+    physics the scripted experts were measured with (env.scene.LIFT_PHYSICS: impratio 10)."""
     import dataclasses
 
     from xhand_mjx.env.core import EnvConfig
+    from xhand_mjx.env.scene import LIFT_PHYSICS
 
-    cfg = EnvConfig()
+    cfg = EnvConfig(physics=LIFT_PHYSICS)
     return dataclasses.replace(cfg, ibs=dataclasses.replace(cfg.ibs, n_points=points,
                                                             max_cells=max(points, cfg.ibs.max_cells)))
 

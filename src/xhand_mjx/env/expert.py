@@ -24,7 +24,8 @@ and reads only its observation:
 The expert is memoryless: each step's action follows from that step's observation.
 ExpertConfig() is this plain definition; its other knobs (off by default) add a claw pre-shape,
 centring, a wrist roll and an overhead approach, and CLAW_EXPERT combines them (the variant
-measured in experiments/results/expert_overhead_cpu.md).
+measured in experiments/results/expert_overhead_cpu.md); ALLEGRO_EXPERT is Allegro's setting
+of the same knobs, and `expert_for(hand)` picks the one measured for a hand.
 """
 
 from __future__ import annotations
@@ -117,6 +118,20 @@ class ExpertConfig:
 # ends its approach with it (same file). ExpertConfig() stays the plain definition above.
 CLAW_EXPERT = ExpertConfig(preshape_depth=0.035, standoff=0.015, tip_depth=0.02, centre_fraction=0.3,
                            align_gain=0.5, near_to_thumb=0.01, shape_wait=0.25, overhead=0.015)
+
+# Allegro's long, thick fingers: the claw whose descent waits only for the tips, hooked deeper
+# (5 cm), stopping 3 cm off the object, fingers counted for the stop only within 8 mm of it.
+# It lifted box_7x7x3 from 19 and cylinder_r2.5_h6 from 15 of the 24 grid poses (CPU, N = 128,
+# experiments/results/expert_allegro_preshape_cpu.md). It costs Shadow 4 of 16 box poses (its
+# descent comes before the thumb opposes), so each hand keeps its own: `expert_for`.
+ALLEGRO_EXPERT = dataclasses.replace(CLAW_EXPERT, wait_thumb=False, stop_gap=0.008, standoff=0.03,
+                                     preshape_depth=0.05)
+EXPERTS = {"allegro": ALLEGRO_EXPERT}
+
+
+def expert_for(hand_name: str) -> ExpertConfig:
+    """The scripted expert measured for this hand (EXPERTS), else CLAW_EXPERT."""
+    return EXPERTS.get(hand_name, CLAW_EXPERT)
 
 
 def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: RewardConfig = RewardConfig()):

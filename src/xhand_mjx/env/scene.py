@@ -64,7 +64,11 @@ class PhysicsConfig:
       the overshoot when the lift test squeezes (env.lift); the policy's targets stay within
       the joint range (env.core clips them there).
     impratio: frictional-to-normal constraint impedance ratio (MuJoCo's option); above 1 a
-      held object creeps less under its weight in the soft contacts.
+      held object creeps less under its weight in the soft contacts. 1 (MuJoCo's default) here;
+      `xhand train` / `xhand evaluate` use 10 (LIFT_PHYSICS), the setting every scripted-expert
+      measurement ran with (experiments/results/expert_*_cpu.md). At 10 the float32 batched
+      object rollout of tests/test_env_scene.py strays 1.5e-5 m from the object's own model
+      (within 1e-5 at 1): stiffer friction rows amplify round-off.
     object_condim: contact dimensionality of the object's contacts (with the hand and the
       floor): 3 (MuJoCo's default) sliding friction only; 4 adds torsional friction, which a
       pinch needs to stop the object turning about the line between two fingertips (SPEC.md
@@ -92,6 +96,11 @@ class PhysicsConfig:
     @property
     def timestep(self) -> float:
         return DECISION_DT / self.substeps
+
+
+# The physics of training and evaluation from the CLI: the setting the scripted experts were
+# measured with (env.expert; a held object creeps less in the lift test).
+LIFT_PHYSICS = PhysicsConfig(impratio=10.0)
 
 
 @dataclasses.dataclass(frozen=True)

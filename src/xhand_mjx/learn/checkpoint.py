@@ -136,7 +136,7 @@ def load_policy(folder: Path):
         raise CheckpointError(f"{head_path} is not policy format {POLICY_FORMAT}, which this code reads")
     try:
         net = NetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in head["net"].items()})
-        head["points"], head["env_steps"], head["learned_adapters"]  # noqa: B018  (what readers use)
+        head["points"], head["env_steps"], head["learned_adapters"]  # (what readers use)
     except (KeyError, TypeError, AttributeError) as e:
         raise CheckpointError(f"{head_path} lacks what this code reads ({e!r})") from None
     try:

@@ -36,7 +36,7 @@ import optax
 
 from xhand_mjx.env import poses
 from xhand_mjx.env.core import ACTION_DIM, EnvState, GraspEnv, Obs
-from xhand_mjx.env.expert import CLAW_EXPERT, ExpertConfig, scripted_expert
+from xhand_mjx.env.expert import ExpertConfig, expert_for, scripted_expert
 from xhand_mjx.env.lift import DONE
 from xhand_mjx.learn import replay
 from xhand_mjx.learn.adapter import (
@@ -69,7 +69,7 @@ class TrainConfig:
     adapters: tuple[str, ...] = ()  # hands that use the learned adapter (the others: IK)
     adapter_pretrain: int = 2000  # updates of each learned adapter on random targets before step 0
     reset_capacity: int = 32  # envs per hand reset in a step at most (the others wait a step)
-    expert: ExpertConfig = CLAW_EXPERT  # the warm-up's scripted expert
+    expert: ExpertConfig | None = None  # the warm-up's scripted expert; None: each hand's (expert_for)
     net: NetConfig = NetConfig()
     sac: SacConfig = SacConfig()
     adapter: AdapterConfig = AdapterConfig()
@@ -196,7 +196,8 @@ class Trainer:
         env = self.envs[name]
         tokens = tokens_from_obs(run.obs)
         # only the acting one runs (a cond, not both and a select)
-        action = jax.lax.cond(expert, lambda: scripted_expert(run.obs, self.config.expert, env.config.rewards),
+        shown = self.config.expert or expert_for(env.hand.name)
+        action = jax.lax.cond(expert, lambda: scripted_expert(run.obs, shown, env.config.rewards),
                               lambda: self.sac.policy_sample(actor_params, tokens, key)[0])
         dj, displacements = None, None
         if name in self.adapters:
