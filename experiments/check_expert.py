@@ -58,7 +58,7 @@ def main() -> int:
     ap.add_argument("--points", type=int, default=None, help="IBS points (default the env's)")
     ap.add_argument("--expert", action="append", default=None,
                     help="ExpertConfig overrides, e.g. standoff=0.015,stop_fingers=1 ('claw,...': from "
-                         "CLAW_EXPERT); repeat for variants")
+                         "CLAW_EXPERT, 'allegro,...' from ALLEGRO_EXPERT); repeat for variants")
     ap.add_argument("--lift", default="", help="LiftConfig overrides, e.g. close_seconds=1.0")
     ap.add_argument("--physics", default="", help="PhysicsConfig overrides, e.g. impratio=10")
     ap.add_argument("--once", action="store_true", help="skip the second (determinism) run")

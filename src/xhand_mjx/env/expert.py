@@ -122,8 +122,9 @@ CLAW_EXPERT = ExpertConfig(preshape_depth=0.035, standoff=0.015, tip_depth=0.02,
 # Allegro's long, thick fingers: the claw whose descent waits only for the tips, hooked deeper
 # (5 cm), stopping 3 cm off the object, fingers counted for the stop only within 8 mm of it.
 # It lifted box_7x7x3 from 19 and cylinder_r2.5_h6 from 15 of the 24 grid poses (CPU, N = 128,
-# experiments/results/expert_allegro_preshape_cpu.md). It costs Shadow 4 of 16 box poses (its
-# descent comes before the thumb opposes), so each hand keeps its own: `expert_for`.
+# experiments/results/expert_allegro_preshape_cpu.md). An earlier Allegro variant (the first
+# three of these knobs) cost Shadow 4 of 16 box poses (its descent came before the thumb
+# opposed); this one is not measured on Shadow. So each hand keeps its own: `expert_for`.
 ALLEGRO_EXPERT = dataclasses.replace(CLAW_EXPERT, wait_thumb=False, stop_gap=0.008, standoff=0.03,
                                      preshape_depth=0.05)
 EXPERTS = {"allegro": ALLEGRO_EXPERT}
