@@ -63,7 +63,7 @@ def plot_curve(log: Path, out: Path, warmup: int | None = None) -> Path:
         values = np.array([r.get(name, np.nan) for r in rows], float)
         trained = np.array([r.get("updates", 0) for r in rows]) > 0
         if np.any(trained & np.isfinite(values)):
-            bottom.plot(steps[trained], values[trained], label=name)
+            bottom.plot(steps[trained], values[trained], marker=".", label=name)
     bottom.set_yscale("symlog", linthresh=1e-2)
     bottom.set_xlabel("env steps (per hand)")
     bottom.legend()
