@@ -34,6 +34,9 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+from bench_env import (
+    timed,  # (compile + first run s, s per call, output); experiments/ is on the path
+)
 from mujoco import mjx
 
 from xhand_mjx import hands
@@ -50,6 +53,7 @@ from xhand_mjx.learn.networks import (
     Policy,
     Tokens,
     action_mask,
+    actor_head,
     tokens_from_obs,
 )
 from xhand_mjx.learn.sac import Batch, Sac, SacConfig
@@ -57,18 +61,6 @@ from xhand_mjx.learn.train import TrainConfig, Trainer
 from xhand_mjx.objects.prepare import prepare_builtin
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def timed(fn, *args, repeats: int):
-    """(compile + first run s, seconds per call after it, output)."""
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(fn(*args))
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    for _ in range(repeats):
-        out = fn(*args)
-    jax.block_until_ready(out)
-    return first, (time.perf_counter() - t0) / repeats, out
 
 
 def xla_flops(fn, *args) -> float:
@@ -95,11 +87,7 @@ def bench_updates(batch: int, n_points: int, per_call: int, repeats: int) -> dic
     net = NetConfig()
     policy, critic = Policy(net), CriticEnsemble(net)
 
-    def actor_fn(params, tokens):
-        mean, log_std = policy.apply(params, tokens)
-        return mean, log_std, action_mask(tokens.present)
-
-    sac = Sac(actor_fn, critic.apply, SacConfig())
+    sac = Sac(actor_head(policy), critic.apply, SacConfig())
     k = jax.random.split(jax.random.PRNGKey(0), 6)
     obs, next_obs = synthetic_tokens(k[0], batch, n_points), synthetic_tokens(k[1], batch, n_points)
     action = jax.random.uniform(k[2], (batch, ACTION_DIM), minval=-1, maxval=1) * action_mask(obs.present)

@@ -37,21 +37,23 @@ def trainer(objects, tmp_path_factory):  # noqa: F811
     for name, coupled in (("a", "middle_j2"), ("b", "index_j2")):
         folder = tmp_path_factory.mktemp(f"hand_{name}")
         envs[name] = GraspEnv(hands.load_external(*write_urdf_hand(folder, coupled=coupled)), objects, cfg)
-    trainer = Trainer(envs, CONFIG)
-    traces = []
+    return CountingTrainer(envs, CONFIG)
 
-    def counted(state, expert, learn_policy):
-        traces.append(1)
-        return trainer.step(state, expert, learn_policy)
 
-    # the tests step through this jit of Trainer.step (as Trainer.jit_step is) to count its traces
-    step = jax.jit(counted)
-    trainer.counted_step = lambda state, expert, learn_policy=True: step(state, jnp.asarray(expert),
-                                                                          jnp.asarray(learn_policy))
-    trainer.traces = traces
-    trainer.compiles = step._cache_size  # (private jax API) programs compiled for this jit
-    trainer.jit_step = trainer.counted_step  # fit() too: one compile for the module
-    return trainer
+class CountingTrainer(Trainer):
+    """A Trainer that counts the traces of its step; the tests (and fit) go through its own
+    jit_step, so one compile serves the module."""
+
+    def __init__(self, *args):
+        self.traces = []
+        super().__init__(*args)
+
+    def step(self, state, expert=False, learn_policy=True):
+        self.traces.append(1)
+        return super().step(state, expert, learn_policy)
+
+    def compiles(self) -> int:
+        return self.compiled_step._cache_size()  # (private jax API) programs compiled for the jit
 
 
 def leaves_equal(a, b) -> bool:
@@ -63,7 +65,7 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(traine
     state = trainer.init(jax.random.PRNGKey(0))
     start = state
     for _ in range(3):
-        state, _ = trainer.counted_step(state, True)
+        state, _ = trainer.jit_step(state, True)
     # warm-up: 2 hands x 4 envs x 3 steps of reaching rows; policy and critic unchanged, the
     # learned adapter (hand b) learns from the start
     assert int(state.expert.size) == 24 and int(state.agent.size) == 0
@@ -71,7 +73,7 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(traine
     assert not leaves_equal(state.hands[1].adapter, start.hands[1].adapter)
     warm = state
     for _ in range(2):
-        state, metrics = trainer.counted_step(state, False)
+        state, metrics = trainer.jit_step(state, False)
     assert int(state.agent.size) == 16 and int(state.expert.size) == 24
     assert int(state.sac.updates) == 2 * CONFIG.updates
     assert not leaves_equal(state.sac.actor, start.sac.actor)
@@ -84,7 +86,7 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(traine
     assert int(state.env_steps) == 5
     # transfer: the policy acts, frozen with its critic; the learned adapter trains on
     trained = state
-    state, _ = trainer.counted_step(state, False, False)
+    state, _ = trainer.jit_step(state, False, False)
     assert leaves_equal(state.sac, trained.sac)
     assert not leaves_equal(state.hands[1].adapter, trained.hands[1].adapter)
     assert int(state.agent.size) == 16  # and it stores nothing
@@ -116,8 +118,8 @@ def test_a_stop_waits_for_its_lift_test_and_is_stored_with_the_terminal_reward()
 
 def test_a_checkpoint_continues_bit_identically(trainer, tmp_path):
     state = trainer.init(jax.random.PRNGKey(1))
-    state, _ = trainer.counted_step(state, True)
-    state, _ = trainer.counted_step(state, False)
+    state, _ = trainer.jit_step(state, True)
+    state, _ = trainer.jit_step(state, False)
     run = {"hands": ["a", "b"], "config": repr(CONFIG)}
     checkpoint.write_run(tmp_path, run)
     checkpoint.save(tmp_path, state, int(state.env_steps))
@@ -127,8 +129,8 @@ def test_a_checkpoint_continues_bit_identically(trainer, tmp_path):
     restored = checkpoint.restore(path, trainer.init(jax.random.PRNGKey(5)))
     assert leaves_equal(restored, state)
     traces = len(trainer.traces)
-    a, _ = trainer.counted_step(state, False)
-    b, _ = trainer.counted_step(restored, False)
+    a, _ = trainer.jit_step(state, False)
+    b, _ = trainer.jit_step(restored, False)
     assert leaves_equal(a, b)
     assert len(trainer.traces) == traces and trainer.compiles() == 1  # a restored state: no recompile
     with pytest.raises(checkpoint.CheckpointError, match="another run"):
@@ -170,11 +172,12 @@ def test_the_saved_policy_loads_checks_and_evaluates(trainer, tmp_path):
     assert leaves_equal(actor, state.sac.actor) and list(adapters) == ["b"]
     assert leaves_equal(adapters["b"], state.hands[1].adapter)
     env = trainer.envs["b"]
-    policy, params = trained_policy(tmp_path, "b", env)  # auto: hand b has a learned adapter
+    saved = checkpoint.load_policy(tmp_path)
+    policy, params = trained_policy(saved, "b", env)  # auto: hand b has a learned adapter
     assert set(params) == {"actor", "adapter"}
-    assert set(trained_policy(tmp_path, "b", env, "ik")[1]) == {"actor"}  # zero-shot form
+    assert set(trained_policy(saved, "b", env, "ik")[1]) == {"actor"}  # zero-shot form
     with pytest.raises(checkpoint.CheckpointError, match="no learned adapter for a"):
-        trained_policy(tmp_path, "a", trainer.envs["a"], "learned")
+        trained_policy(saved, "a", trainer.envs["a"], "learned")
     # one greedy episode through the learned adapter: it ends (a stop, the step limit or a fault)
     result = evaluate(env, policy, params, objects=[0], latitude=[1.2], longitude=[0.0])
     assert result.success.shape == (1, 1)

@@ -381,9 +381,10 @@ def evaluate_run(
     if adapter not in ("auto", "learned", "ik"):
         _fail(f"--adapter must be auto, learned or ik, got {adapter!r}")
     try:
-        head = load_policy(run)[3]
+        saved = load_policy(run)
     except CheckpointError as e:
         _fail(str(e))
+    head = saved[3]
     if adapter == "learned" and hand_name not in head["learned_adapters"]:
         _fail(f"{run} has no learned adapter for {hand_name} (it has: {', '.join(head['learned_adapters']) or 'none'})")
     hand = _load(hand_name, None)
@@ -391,7 +392,7 @@ def evaluate_run(
     env_config = _env_config(head["points"])
     env = GraspEnv(hand, prepared, env_config)
     try:
-        policy, params = trained_policy(run, hand_name, env, adapter)
+        policy, params = trained_policy(saved, hand_name, env, adapter)
     except CheckpointError as e:
         _fail(str(e))
     typer.echo(f"{len(prepared)} objects x 24 poses, {hand_name} ({'learned' if 'adapter' in params else 'IK'} "

@@ -116,11 +116,13 @@ def save_policy(folder: Path, net, actor, adapters: dict, meta: dict) -> Path:
 
 
 def load_policy(folder: Path):
-    """(NetConfig, actor parameters, {hand: adapter parameters}, policy.json) of a run folder;
+    """(NetConfig, actor parameters, {hand: adapter parameters}, policy.json with its adapter
+    config as an AdapterConfig and the folder) of a run folder;
     CheckpointError when it holds none, another format, or parameters that do not fit the
     network its policy.json describes."""
     from flax import serialization
 
+    from xhand_mjx.learn.adapter import AdapterConfig
     from xhand_mjx.learn.networks import NetConfig, Policy, Tokens
 
     folder = Path(folder)
@@ -134,11 +136,15 @@ def load_policy(folder: Path):
         raise CheckpointError(f"cannot read {head_path}: {e}") from None
     if not isinstance(head, dict) or head.get("format") != POLICY_FORMAT:
         raise CheckpointError(f"{head_path} is not policy format {POLICY_FORMAT}, which this code reads")
+    missing = {"net", "adapter", "points", "env_steps", "learned_adapters"} - set(head)
     try:
-        net = NetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in head["net"].items()})
-        head["points"], head["env_steps"], head["learned_adapters"]  # (what readers use)
+        if missing:
+            raise KeyError(sorted(missing))
+        net = _config(NetConfig, head["net"])
+        head["adapter"] = _config(AdapterConfig, head["adapter"])
     except (KeyError, TypeError, AttributeError) as e:
         raise CheckpointError(f"{head_path} lacks what this code reads ({e!r})") from None
+    head["folder"] = str(folder)
     try:
         params = serialization.msgpack_restore(body_path.read_bytes())
     except Exception as e:  # noqa: BLE001  (msgpack raises several types on a damaged file)
@@ -150,6 +156,11 @@ def load_policy(folder: Path):
     if not isinstance(params, dict) or param_shapes(params.get("actor", {})) != param_shapes(want):
         raise CheckpointError(f"{body_path} does not hold the policy network that {head_path} describes")
     return net, params["actor"], params.get("adapters", {}), head
+
+
+def _config(cls, fields: dict):
+    """A config dataclass from its JSON form (lists back to tuples)."""
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()})
 
 
 def param_shapes(tree) -> list:

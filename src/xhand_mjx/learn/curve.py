@@ -48,6 +48,8 @@ def plot_curve(log: Path, out: Path, warmup: int | None = None) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from xhand_mjx.objects.figure import save_figure
+
     rows = read_log(log)
     if not rows:
         raise ValueError(f"{log} holds no log lines")
@@ -72,9 +74,4 @@ def plot_curve(log: Path, out: Path, warmup: int | None = None) -> Path:
             ax.axvline(warmup, color="grey", lw=0.8, ls="--")
         top.text(warmup, 1.0, " expert warm-up ends", va="top", fontsize=8, color="grey")
     fig.suptitle(Path(log).parent.name)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

@@ -91,6 +91,16 @@ def action_mask(present: jax.Array) -> jax.Array:
     return jnp.concatenate([always, fingers, jnp.ones_like(always[:, :1])], axis=-1)
 
 
+def actor_head(policy: Policy):
+    """The policy as learn.sac reads an actor: (params, tokens) -> (mean, log_std, mask)."""
+
+    def actor(params, tokens: Tokens):
+        mean, log_std = policy.apply(params, tokens)
+        return mean, log_std, action_mask(tokens.present)
+
+    return actor
+
+
 class MLP(nn.Module):
     sizes: tuple[int, ...]
     final_activation: bool = True

@@ -51,8 +51,7 @@ from xhand_mjx.learn.networks import (
     CriticEnsemble,
     NetConfig,
     Policy,
-    Tokens,
-    action_mask,
+    actor_head,
     tokens_from_obs,
 )
 from xhand_mjx.learn.sac import Batch, Sac, SacConfig, SacState
@@ -99,6 +98,12 @@ class TrainState:
     env_steps: jax.Array  # () int32 decision steps per hand so far
 
 
+def keypoint_displacements(action: jax.Array, env: GraspEnv) -> jax.Array:
+    """(E, 5, 2, 3) m: the keypoint moves an action asks (entries 6-35, pinky .. thumb; middle,
+    tip), what a learned adapter reads."""
+    return action[:, 6:36].reshape(-1, 5, 2, 3) * env.config.actions.keypoint
+
+
 def _empty_rows(example: Batch, n: int) -> Batch:
     return jax.tree.map(lambda x: jnp.zeros((n,) + x.shape, x.dtype), example)
 
@@ -138,18 +143,16 @@ class Trainer:
         self.envs, self.config = envs, config
         self.names = tuple(envs)
         self.policy, self.critic = Policy(config.net), CriticEnsemble(config.net)
-        self.sac = Sac(self.actor_fn, self.critic.apply, config.sac)
+        self.sac = Sac(actor_head(self.policy), self.critic.apply, config.sac)
         self.kinematics = {n: HandKinematics(envs[n].hand) for n in config.adapters}
         self.adapters = {n: make_adapter(k, config.adapter) for n, k in self.kinematics.items()}
         # one program for all: warming up, training and transfer differ by traced flags, not a
         # recompile; both flags always go in as arrays (a default left out would be another trace)
-        step = jax.jit(self.step)
-        self.jit_step = lambda state, expert=False, learn_policy=True: step(state, jnp.asarray(expert),
-                                                                             jnp.asarray(learn_policy))
+        self.compiled_step = jax.jit(self.step)
 
-    def actor_fn(self, params, tokens: Tokens):
-        mean, log_std = self.policy.apply(params, tokens)
-        return mean, log_std, action_mask(tokens.present)
+    def jit_step(self, state: TrainState, expert=False, learn_policy=True):
+        """The jitted `step`."""
+        return self.compiled_step(state, jnp.asarray(expert), jnp.asarray(learn_policy))
 
     # --- state -----------------------------------------------------------------------------
 
@@ -201,7 +204,7 @@ class Trainer:
                               lambda: self.sac.policy_sample(actor_params, tokens, key)[0])
         dj, displacements = None, None
         if name in self.adapters:
-            displacements = action[:, 6:36].reshape(-1, 5, 2, 3) * env.config.actions.keypoint
+            displacements = keypoint_displacements(action, env)
             dj = self.adapters[name].apply(run.adapter, run.obs.joints, run.obs.keypoints, displacements)
         return tokens, action, dj, displacements
 
@@ -385,30 +388,28 @@ def greedy_policy(net: NetConfig, env: GraspEnv, adapter=None):
     tanh of its mean (no exploration). params: {"actor": ...} and, with a learned `adapter`
     (learn.adapter.Adapter), {"adapter": ...}, whose joint changes replace the env's IK adapter.
     Stage 3, zero-shot on a new hand, is this policy with adapter=None on that hand's env."""
-    policy = Policy(net)
-    scale = env.config.actions.keypoint
+    actor = actor_head(Policy(net))
 
     def act(params, obs, key):
         del key  # greedy
-        tokens = tokens_from_obs(obs)
-        mean, _ = policy.apply(params["actor"], tokens)
-        action = jnp.where(action_mask(tokens.present), jnp.tanh(mean), 0.0)
+        mean, _, mask = actor(params["actor"], tokens_from_obs(obs))
+        action = jnp.where(mask, jnp.tanh(mean), 0.0)
         if adapter is None:
             return action
-        displacements = action[:, 6:36].reshape(-1, 5, 2, 3) * scale
-        return action, adapter.apply(params["adapter"], obs.joints, obs.keypoints, displacements)
+        return action, adapter.apply(params["adapter"], obs.joints, obs.keypoints, keypoint_displacements(action, env))
 
     return act
 
 
-def trained_policy(folder, name: str, env: GraspEnv, adapter: str = "auto"):
-    """(policy, params) for env.evaluate.evaluate from a run folder's saved policy
-    (learn.checkpoint.load_policy), acting on hand `name` through `env`. adapter: "learned"
-    (the run's learned adapter of this hand), "ik" (the env's IK adapter: zero-shot on a hand
-    the run never saw), or "auto" (learned when the run has one for this hand, else IK)."""
+def trained_policy(saved, name: str, env: GraspEnv, adapter: str = "auto"):
+    """(policy, params) for env.evaluate.evaluate from a run's saved policy (what
+    learn.checkpoint.load_policy returned), acting on hand `name` through `env`. adapter:
+    "learned" (the run's learned adapter of this hand), "ik" (the env's IK adapter: zero-shot
+    on a hand the run never saw), or "auto" (learned when the run has one, else IK)."""
     from xhand_mjx.learn import checkpoint
 
-    net, actor, adapters, head = checkpoint.load_policy(folder)
+    net, actor, adapters, head = saved
+    folder = head.get("folder", "the run")
     if adapter not in ("auto", "learned", "ik"):
         raise ValueError(f"adapter must be auto, learned or ik, got {adapter!r}")
     if adapter == "learned" and name not in adapters:
@@ -416,11 +417,7 @@ def trained_policy(folder, name: str, env: GraspEnv, adapter: str = "auto"):
                                          f"{', '.join(sorted(adapters)) or 'none'})")
     if adapter == "ik" or name not in adapters:
         return greedy_policy(net, env), {"actor": actor}
-    try:
-        config = AdapterConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in head["adapter"].items()})
-    except (KeyError, TypeError, AttributeError) as e:
-        raise checkpoint.CheckpointError(f"{folder}/policy.json: no adapter config this code reads ({e})") from None
-    learned = make_adapter(HandKinematics(env.hand), config)
+    learned = make_adapter(HandKinematics(env.hand), head["adapter"])
     want = jax.eval_shape(lambda: init_adapter(learned, jax.random.PRNGKey(0)))
     if checkpoint.param_shapes(adapters[name]) != checkpoint.param_shapes(want):
         raise checkpoint.CheckpointError(f"the learned adapter of {name} in {folder} does not fit this hand "

@@ -70,6 +70,13 @@ def object_figure(obj: PreparedObject, path: Path, slice_axis: int = 1) -> Path:
     ax.set_ylabel(f"{names[w]} (cm)")
     ax.set_aspect("equal")
     ax.set_title(f"SDF slice {names[slice_axis]} = 0 (grid {'x'.join(map(str, np.asarray(obj.sdf.values).shape))})")
+    return save_figure(fig, path)
+
+
+def save_figure(fig, path) -> Path:
+    """Writes a matplotlib figure as PNG (its folder made) and closes it."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
