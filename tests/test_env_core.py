@@ -118,6 +118,48 @@ def test_actions_move_the_palm_in_its_own_frame_and_the_adapter_moves_keypoints(
     # +-0.025 rad a step caps a fingertip at ~1.5-2.5 mm a step here: the right way, not 4 mm
     assert np.all(along_x > 0.001)
     assert len(traces) == 1
+    # push straight down, into the floor, for 16 steps (40 cm asked): the wrist target stops at
+    # the floor and leads the blocked palm by a bounded distance; nothing explodes
+    d = d3
+    c = env.config.actions
+    for _ in range(16):
+        down_palm = np.einsum("eij,i->ej", np.asarray(d.xmat[:, env.palm_body]).reshape(-1, 3, 3), [0, 0, -1.0])
+        d = act(env.library, obj, d, jnp.zeros((2, 37)).at[:, 0:3].set(jnp.asarray(down_palm) * 1.7))
+    target, palm = np.asarray(d.mocap_pos[:, 0]), np.asarray(d.xpos[:, env.palm_body])
+    print(f"after pushing down: target z {target[:, 2]}, palm z {palm[:, 2]}, max |qvel| {np.abs(d.qvel).max()}")
+    assert np.all(target[:, 2] >= c.min_palm_z - 1e-6)
+    assert np.all(np.linalg.norm(target - palm, axis=-1) <= c.max_lead + np.sqrt(3) * c.translation)
+    assert np.abs(np.asarray(d.qvel)).max() < env.config.max_speed
+    assert len(traces) == 1
+
+
+def test_the_wrist_target_leads_the_palm_by_a_bounded_distance_and_angle(all_hands, objects):
+    """bounded_target against hand values: a target 5 cm and 0.3 rad ahead comes back to
+    max_lead and max_lead_rotation along the same direction and axis; one within both stays
+    exactly where it was."""
+    from types import SimpleNamespace
+
+    from xhand_mjx.env.core import rotvec_to_mat
+
+    env = GraspEnv(all_hands["allegro"], objects, EnvConfig())
+    c = env.config.actions
+    palm_rot = np.asarray(rotvec_to_mat(jnp.array([0.3, -0.2, 0.5])))
+    xpos = np.zeros((env.palm_body + 1, 3), np.float32)
+    xmat = np.tile(np.eye(3, dtype=np.float32).ravel(), (env.palm_body + 1, 1))
+    xpos[env.palm_body], xmat[env.palm_body] = [0.1, -0.05, 0.2], palm_rot.ravel()
+    data = SimpleNamespace(xpos=jnp.asarray(xpos), xmat=jnp.asarray(xmat))
+    axis = np.array([1.0, 2.0, -2.0]) / 3.0
+    far_pos = xpos[env.palm_body] + 0.05 * axis
+    far_rot = palm_rot @ np.asarray(rotvec_to_mat(jnp.asarray(0.3 * axis)))
+    pos, rot = env.bounded_target(data, jnp.asarray(far_pos), jnp.asarray(far_rot))
+    np.testing.assert_allclose(np.asarray(pos), xpos[env.palm_body] + c.max_lead * axis, atol=1e-6)
+    want = palm_rot @ np.asarray(rotvec_to_mat(jnp.asarray(c.max_lead_rotation * axis)))
+    np.testing.assert_allclose(np.asarray(rot), want, atol=1e-5)
+    near_pos = xpos[env.palm_body] + 0.5 * c.max_lead * axis
+    near_rot = palm_rot @ np.asarray(rotvec_to_mat(jnp.asarray(0.5 * c.max_lead_rotation * axis)))
+    pos, rot = env.bounded_target(data, jnp.asarray(near_pos), jnp.asarray(near_rot))
+    assert np.array_equal(np.asarray(pos), near_pos.astype(np.float32))
+    assert np.array_equal(np.asarray(rot), near_rot.astype(np.float32))
 
 
 @pytest.mark.parametrize("hand_name", ["shadow"])  # coupled distal joints; the others are plainer

@@ -14,7 +14,9 @@ One decision step (SPEC.md §4.4, DESIGN.md §3c.4) is 5/120 s of simulated time
   2. the adapter turns keypoint displacements into joint-target changes (`ik_adapter`: damped
      least squares on MJX Jacobians), clipped to +-joint_step and to the joint ranges;
   3. the wrist target (the mocap body the hand is welded to) moves there in equal parts over
-     the physics substeps while the finger position actuators track their new targets.
+     the physics substeps while the finger position actuators track their new targets. The
+     target starts no farther than `max_lead` from the palm and stays above the floor, so a
+     palm blocked by the floor or the object is not pressed ever harder (`bounded_target`).
 """
 
 from __future__ import annotations
@@ -89,6 +91,13 @@ class ActionConfig:
     keypoint: float = 0.004  # m, keypoint displacement per step
     joint_step: float = 0.025  # rad, joint-target change per step (after the adapter)
     ik_damping: float = 0.01  # m, damped-least-squares lambda of the IK adapter
+    # The wrist target leads the palm by at most this at the start of a step (m, rad). Free motion
+    # lags less than this and is unchanged; a blocked palm no longer winds its target up step
+    # after step (the weld would press with the whole wound-up distance: random wrist actions
+    # drove the palm 5-7 cm under the floor and the hand or object past max_speed).
+    max_lead: float = 0.02
+    max_lead_rotation: float = 0.05
+    min_palm_z: float = 0.0  # m, the wrist target's palm centre stays at or above the floor
 
 
 PREDECESSOR_ACTIONS = ActionConfig(translation=0.0025)  # the predecessor's +-2.5 mm preset
@@ -423,6 +432,22 @@ class GraspEnv:
         dq = jnp.linalg.solve(a.T @ a + lam**2 * jnp.eye(a.shape[1]), a.T @ (want * mask).reshape(-1))
         return jnp.clip(dq, -self.config.actions.joint_step, self.config.actions.joint_step)
 
+    def bounded_target(self, data, target_pos: jax.Array, target_rot: jax.Array):
+        """The wrist target (pos (3,), rot (3, 3), world) moved back toward the palm's actual
+        pose until it leads by at most `max_lead` m and `max_lead_rotation` rad (ActionConfig:
+        no wind-up against a blocked palm; free motion leads by less and keeps its target)."""
+        c = self.config.actions
+        palm_pos, palm_rot = data.xpos[self.palm_body], data.xmat[self.palm_body].reshape(3, 3)
+        lead = target_pos - palm_pos
+        dist = jnp.linalg.norm(lead)
+        pos = jnp.where(dist > c.max_lead, palm_pos + lead * (c.max_lead / jnp.maximum(dist, 1e-9)), target_pos)
+        q = mat_to_quat(palm_rot.T @ target_rot)  # the lead rotation, palm frame, w >= 0
+        sin_half = jnp.linalg.norm(q[1:])
+        angle = 2.0 * jnp.arctan2(sin_half, q[0])
+        axis = q[1:] / jnp.maximum(sin_half, 1e-12)
+        rot = palm_rot @ rotvec_to_mat(axis * jnp.minimum(angle, c.max_lead_rotation))
+        return pos, jnp.where(angle > c.max_lead_rotation, rot, target_rot)  # exact when within
+
     def act(self, library: Library, obj: jax.Array, data, action: jax.Array):
         """One decision step of one env under the policy (module docstring). Returns the new
         mjx.Data and the action's parts."""
@@ -451,8 +476,12 @@ class GraspEnv:
         target = jnp.clip(data.ctrl + joint_change, self.act_lo, self.act_hi)
         ctrl0 = jnp.where(reach, target, data.ctrl)
         p0, r0 = data.mocap_pos[0], quat_to_mat(data.mocap_quat[0])
+        p_lead, r_lead = self.bounded_target(data, p0, r0)
+        p0, r0 = jnp.where(reach, p_lead, p0), jnp.where(reach, r_lead, r0)
         rise = jnp.array([0.0, 0.0, 1.0]) * lift_rise(cfg, phase_steps)
-        p1 = jnp.where(reach, p0 + r0 @ parts["translation"], jnp.where(phase == LIFT, p0 + rise, p0))
+        p_reach = p0 + r0 @ parts["translation"]
+        p_reach = p_reach.at[2].set(jnp.maximum(p_reach[2], self.config.actions.min_palm_z))
+        p1 = jnp.where(reach, p_reach, jnp.where(phase == LIFT, p0 + rise, p0))
         rotation = jnp.where(reach, parts["rotation"], 0.0)
         n, dt = self.config.physics.substeps, self.config.physics.timestep
         velocity = jnp.asarray(table.velocity()) * dt  # target change per substep
