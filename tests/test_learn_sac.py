@@ -68,6 +68,15 @@ def test_multi_head_targets_and_actor_loss_equal_a_hand_computation():
     expect = np.mean(0.5 * logp1[:, 0] - q_min.sum(-1))
     got, _ = sac.actor_loss(actor, critic, state.log_alpha, obs, key)
     np.testing.assert_allclose(float(got), expect, rtol=1e-5)
+    # + bc_weight x mean_b|sum_heads min_e Q| x mean over demo rows of (tanh(mean) - a)^2; here
+    # rows 0 and 2 are the expert's (row 1's action does not count)
+    bc = Sac(linear_actor, linear_critic, SacConfig(gamma=0.9, init_alpha=0.5, bc_weight=0.3))
+    demo = jnp.array([1.0, 0.0, 1.0])
+    err = (np.tanh(0.7 * x) - a) ** 2
+    imitation = (err[0] + err[2]) / 2
+    got, (_, _, got_imitation) = bc.actor_loss(actor, critic, state.log_alpha, obs, key, demo, batch.action)
+    np.testing.assert_allclose(float(got_imitation), imitation, rtol=1e-5)
+    np.testing.assert_allclose(float(got), expect + 0.3 * np.mean(np.abs(q_min.sum(-1))) * imitation, rtol=1e-5)
 
 
 def test_update_moves_the_targets_by_tau_and_counts():

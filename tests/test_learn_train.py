@@ -149,6 +149,9 @@ def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tm
     # the continued run equals one that ran straight through
     straight = fit(trainer, tmp_path / "straight", run, steps=4, warmup=2, seed=3, progress=False)
     assert leaves_equal(more, straight)
+    # a wall-clock budget that has run out stops before the next step, saved where it stopped
+    timed = fit(trainer, tmp_path / "timed", run, steps=4, warmup=2, seed=3, progress=False, seconds=0.0)
+    assert int(timed.env_steps) == 0 and checkpoint.latest(tmp_path / "timed").name == "0"
     # transfer's form: a given policy, frozen; only the learned adapter trains (same program)
     frozen = fit(trainer, tmp_path / "transfer", run, steps=2, warmup=0, seed=4, progress=False,
                  actor=jax.device_get(more.sac.actor), learn_policy=False)

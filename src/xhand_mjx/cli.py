@@ -326,10 +326,15 @@ def train(
     learned_adapters: str = typer.Option("", help="Comma-separated hands that use the learned adapter (else IK)."),
     seed: int = typer.Option(0),
     save_every: int = typer.Option(500, help="Checkpoint every this many env steps."),
+    imitation: float = typer.Option(0.0, help="Weight of the actor's pull toward the expert's actions on expert rows "
+                                    "(learn.sac: TD3+BC-style; 0 = the paper's plain SAC)."),
+    minutes: float = typer.Option(0.0, help="Stop after this much wall-clock time (saved; run again to continue); "
+                                  "0: no limit."),
 ):
     """Joint training of one policy over several hands (SAC, expert warm-up); resumable."""
     from xhand_mjx.env.core import GraspEnv
     from xhand_mjx.learn.checkpoint import CheckpointError
+    from xhand_mjx.learn.sac import SacConfig
     from xhand_mjx.learn.train import TrainConfig, Trainer, fit
 
     if warmup < 0 or steps < 1 or envs < 1 or batch < 1 or updates < 1:
@@ -346,12 +351,14 @@ def train(
     prepared = _objects(objects)
     typer.echo(f"{len(prepared)} objects; building the envs of {', '.join(names)} ...")
     environments = {n: GraspEnv(loaded[n], prepared, env_config) for n in names}
-    config = TrainConfig(envs=envs, batch=batch, updates=updates, buffer=buffer, adapters=adapters)
+    config = TrainConfig(envs=envs, batch=batch, updates=updates, buffer=buffer, adapters=adapters,
+                         sac=SacConfig(bc_weight=imitation))
     run = {"hands": names, "objects": [o.name for o in prepared], "seed": seed, "train": repr(config),
            "env": repr(env_config)}
     typer.echo("compiling the train step (minutes on a CPU) ...")
     try:
-        state = fit(Trainer(environments, config), out, run, steps, warmup, seed, save_every)
+        state = fit(Trainer(environments, config), out, run, steps, warmup, seed, save_every,
+                    seconds=minutes * 60 if minutes > 0 else None)
     except CheckpointError as e:
         _fail(str(e))
     for name, h in zip(names, state.hands, strict=True):
@@ -360,6 +367,8 @@ def train(
 
     curve = plot_curve(out / "log.jsonl", out / "curve.png", warmup=warmup)
     typer.echo(f"{int(state.sac.updates)} updates; checkpoints, log.jsonl and the learning curve {curve} in {out}")
+    if int(state.env_steps) < steps:
+        typer.echo(f"stopped at {int(state.env_steps)} of {steps} env steps (--minutes); the same command continues")
 
 
 @app.command("evaluate")

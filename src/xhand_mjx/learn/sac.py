@@ -9,7 +9,16 @@ The critic has a head per term; with E critics (twin by default) and ã' ~ pi(.|
   L_pi = mean_batch[ alpha log pi(ã|s) - (min_e Q_g^e(s,ã) + sum_i min_e Q_c^{e,i}(s,ã)) ]
   L_alpha = mean_batch[ -log alpha (log pi(ã|s) + H_target) ],  H_target = -entropy_scale x dims
 
-Q' are the Polyak-averaged target critics (tau per update). The networks enter as functions, so
+Q' are the Polyak-averaged target critics (tau per update).
+
+With `bc_weight` > 0 (not the paper's: it had days, we have minutes) the actor loss also pulls
+the policy's mean action toward the scripted expert's on the batch's expert rows, scaled by the
+critic's own magnitude as in TD3+BC (Fujimoto & Gu 2021), so the weight means the same whatever
+the reward scale:
+
+  L_pi += bc_weight x mean_batch|Q(s,ã)| x sum_expert rows ||tanh(mean(s)) - a||^2 / n_expert
+
+As agent rows outnumber the expert's in the batch mix, the pull fades. The networks enter as functions, so
 the same update serves the cross-hand networks (learn.networks) and the small probe of the tests:
 
   actor(params, obs) -> (mean, log_std, mask)     pre-tanh Gaussian over the action; mask (B, D)
@@ -41,6 +50,7 @@ class SacConfig:
     init_alpha: float = 0.02  # the predecessor's
     entropy_scale: float = 1.0  # target entropy = -entropy_scale x the action entries that exist
     max_grad_norm: float = 10.0
+    bc_weight: float = 0.0  # the expert-imitation term of the actor loss (module docstring); 0: off
 
 
 @flax.struct.dataclass
@@ -104,15 +114,24 @@ class Sac:
         reach = jnp.mean(jnp.sum((q[..., 1:] - batch.reward_c) ** 2, axis=-1), axis=-1)
         return jnp.sum(grasp + reach), {"q_g": jnp.mean(q[..., 0]), "critic_loss": jnp.sum(grasp + reach)}
 
-    def actor_loss(self, actor_params, critic_params, log_alpha, obs, key):
-        action, logp, mask = self.policy_sample(actor_params, obs, key)
-        q = jnp.min(self.critic(critic_params, obs, action), axis=0)  # (B, 1 + C), min per head
+    def actor_loss(self, actor_params, critic_params, log_alpha, obs, key, demo=None, demo_action=None):
+        mean, log_std, mask = self.actor(actor_params, obs)
+        action, logp = sample_action(mean, log_std, mask, key)
+        q = jnp.sum(jnp.min(self.critic(critic_params, obs, action), axis=0), axis=-1)  # min per head, summed
         alpha = jnp.exp(log_alpha)
-        loss = jnp.mean(alpha * logp - jnp.sum(q, axis=-1))
-        return loss, (logp, mask)
+        loss = jnp.mean(alpha * logp - q)
+        imitation = jnp.zeros(())
+        if demo is not None and self.config.bc_weight > 0:
+            err = jnp.sum(jnp.where(mask, jnp.tanh(mean) - demo_action, 0.0) ** 2, axis=-1)  # (B,)
+            imitation = jnp.sum(demo * err) / jnp.maximum(jnp.sum(demo), 1.0)
+            scale = jax.lax.stop_gradient(jnp.mean(jnp.abs(q)))
+            loss = loss + self.config.bc_weight * scale * imitation
+        return loss, (logp, mask, imitation)
 
-    def update(self, state: SacState, batch: Batch, key) -> tuple[SacState, dict]:
-        """One gradient update of critic, actor and temperature, then the target critics."""
+    def update(self, state: SacState, batch: Batch, key, demo=None) -> tuple[SacState, dict]:
+        """One gradient update of critic, actor and temperature, then the target critics.
+        `demo` (B,) float: 1 on the batch's scripted-expert rows (the imitation term's, when
+        bc_weight > 0)."""
         c = self.config
         a_opt, c_opt, al_opt = self.optimizers()
         k_target, k_actor = jax.random.split(key)
@@ -120,8 +139,8 @@ class Sac:
         (_, info), grads = jax.value_and_grad(self.critic_loss, has_aux=True)(state.critic, batch, y_g)
         upd, critic_opt = c_opt.update(grads, state.critic_opt, state.critic)
         critic = optax.apply_updates(state.critic, upd)
-        (a_loss, (logp, mask)), grads = jax.value_and_grad(self.actor_loss, has_aux=True)(
-            state.actor, critic, state.log_alpha, batch.obs, k_actor)
+        (a_loss, (logp, mask, imitation)), grads = jax.value_and_grad(self.actor_loss, has_aux=True)(
+            state.actor, critic, state.log_alpha, batch.obs, k_actor, demo, batch.action)
         upd, actor_opt = a_opt.update(grads, state.actor_opt, state.actor)
         actor = optax.apply_updates(state.actor, upd)
         target_entropy = -c.entropy_scale * jnp.sum(mask, axis=-1)
@@ -130,6 +149,7 @@ class Sac:
         upd, alpha_opt = al_opt.update(a_grad, state.alpha_opt, state.log_alpha)
         log_alpha = optax.apply_updates(state.log_alpha, upd)
         target = jax.tree.map(lambda t, p: (1.0 - c.tau) * t + c.tau * p, state.target, critic)
-        info = info | {"actor_loss": a_loss, "alpha": jnp.exp(log_alpha), "entropy": -jnp.mean(logp)}
+        info = info | {"actor_loss": a_loss, "alpha": jnp.exp(log_alpha), "entropy": -jnp.mean(logp),
+                       "imitation": imitation}
         return SacState(actor=actor, critic=critic, target=target, log_alpha=log_alpha, actor_opt=actor_opt,
                         critic_opt=critic_opt, alpha_opt=alpha_opt, updates=state.updates + 1), info

@@ -275,7 +275,7 @@ class Trainer:
             from_expert = jax.random.uniform(k_mix, (c.batch,)) < share
             a_rows, e_rows = replay.sample(agent, k_a, c.batch), replay.sample(expert, k_e, c.batch)
             batch = _where_rows(from_expert, e_rows, a_rows)
-            return self.sac.update(sac_state, batch, k_u)
+            return self.sac.update(sac_state, batch, k_u, demo=from_expert.astype(jnp.float32))
 
         sac_state, metrics = jax.lax.scan(one, sac_state, jax.random.split(key, c.updates))
         return sac_state, jax.tree.map(jnp.mean, metrics) | {"expert_share": share}
@@ -297,14 +297,18 @@ class Trainer:
 
 
 def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int = 0, save_every: int = 500,
-        log_every: int = 10, progress: bool = True, actor=None, learn_policy: bool = True):
+        log_every: int = 10, progress: bool = True, actor=None, learn_policy: bool = True,
+        seconds: float | None = None):
     """Runs `trainer` to `steps` env steps (the first `warmup` with the scripted expert), in the
     run folder `folder`: continues from its newest checkpoint when there is one (of this same
     `run`, learn.checkpoint.check_run), saves every `save_every` steps and at the end, and
     appends a JSON line of metrics every `log_every` steps to log.jsonl. `actor`: policy
     parameters to start from instead of fresh ones; with `learn_policy` False they stay frozen
-    and only the learned adapters train (transfer). Returns the state."""
+    and only the learned adapters train (transfer). `seconds`: a wall-clock budget (compile
+    included); when it runs out the run stops early, saved, and continues on the next call.
+    Returns the state."""
     import json
+    import time
     from pathlib import Path
 
     from rich.progress import Progress
@@ -326,9 +330,13 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     else:
         checkpoint.write_run(folder, run)
     done = int(state.env_steps)
+    start, end = time.monotonic(), steps
     with (folder / "log.jsonl").open("a") as log, Progress(disable=not progress, transient=False) as bar:
         task = bar.add_task("training" if done >= warmup else "expert warm-up", total=steps, completed=done)
         for k in range(done, steps):
+            if seconds is not None and time.monotonic() - start > seconds:
+                end = k  # out of time: saved below, continued next time
+                break
             state, metrics = trainer.jit_step(state, k < warmup, learn_policy)
             bar.update(task, advance=1, description="training" if k + 1 >= warmup else "expert warm-up")
             if (k + 1) % log_every == 0 or k + 1 == steps:
@@ -342,8 +350,8 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
                 log.flush()
             if (k + 1) % save_every == 0 and k + 1 < steps:
                 save(trainer, folder, state, k + 1)
-    if steps > done or last is None:
-        save(trainer, folder, state, max(steps, done))
+    if end > done or last is None:
+        save(trainer, folder, state, max(end, done))
     return state
 
 
