@@ -99,6 +99,10 @@ def test_evaluate_refuses_bad_input_before_any_slow_work(tmp_path):
     assert r.returncode == 2 and "lacks what this code reads" in r.stderr and "Traceback" not in r.stderr, r.stderr
     r = xhand("evaluate", "--run", run, "--hand", "shadow", "--adapter", "fancy", check=False)
     assert r.returncode == 2 and "--adapter must be" in r.stderr, r.stderr
+    r = xhand("evaluate", "--hand", "shadow", check=False)
+    assert r.returncode == 2 and "give --run" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    r = xhand("transfer", "--run", tmp_path / "none", "--hand", "rutgers", "--out", tmp_path / "t", check=False)
+    assert r.returncode == 2 and "holds no trained policy" in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
 def test_objects_list():

@@ -371,48 +371,107 @@ def train(
         typer.echo(f"stopped at {int(state.env_steps)} of {steps} env steps (--minutes); the same command continues")
 
 
+@app.command("transfer")
+def transfer(
+    run: Path = typer.Option(..., "--run", "-r", help="Run folder of xhand train whose policy is transferred."),
+    hand_name: str = typer.Option(..., "--hand", help="The new hand: only its learned adapter trains."),
+    out: Path = typer.Option(..., "--out", "-o", help="Folder of the transfer run (continued when it has one)."),
+    objects: str = typer.Option("train", help="Built-in split (train, test, all) or comma-separated object names."),
+    steps: int = typer.Option(300, help="Env steps under the frozen policy."),
+    envs: int = typer.Option(256, help="Envs of the new hand."),
+    updates: int = typer.Option(1, help="Adapter updates per env step."),
+    seed: int = typer.Option(0),
+    minutes: float = typer.Option(0.0, help="Stop after this much wall-clock time (saved); 0: no limit."),
+):
+    """Transfer a trained policy to a new hand: the policy stays frozen, the hand's learned adapter
+    trains on the keypoint moves it asks (SPEC.md §4.3). Evaluate with xhand evaluate --run OUT."""
+    from xhand_mjx.env.core import GraspEnv
+    from xhand_mjx.learn.checkpoint import CheckpointError, load_policy
+    from xhand_mjx.learn.train import TrainConfig, train_transfer
+
+    if steps < 1 or envs < 1 or updates < 1:
+        _fail("--steps, --envs and --updates must be >= 1")
+    try:
+        net, actor, _, head = load_policy(run)
+    except CheckpointError as e:
+        _fail(str(e))
+    hand = _load(hand_name, None)
+    objects_known(objects)
+    prepared = _objects(objects)
+    env = GraspEnv(hand, prepared, _env_config(head["points"]))
+    config = TrainConfig(envs=envs, updates=updates, net=net, adapter=head["adapter"])
+    typer.echo(f"transferring the policy of {run} ({head['env_steps']} env steps) to {hand_name}; compiling ...")
+    try:
+        _, state = train_transfer(actor, hand_name, env, config, out, steps, seed,
+                                  seconds=minutes * 60 if minutes > 0 else None)
+    except CheckpointError as e:
+        _fail(str(e))
+    h = state.hands[0]
+    typer.echo(f"{hand_name}: {int(h.episodes)} episodes, {int(h.successes)} lifted, {int(h.unstable)} unstable; "
+               f"policy and adapter in {out} (xhand evaluate --run {out} --hand {hand_name})")
+
+
 @app.command("evaluate")
 def evaluate_run(
-    run: Path = typer.Option(..., "--run", "-r", help="Run folder of xhand train (its policy.json / policy.msgpack)."),
+    run: Optional[Path] = typer.Option(None, "--run", "-r", help="Run folder of xhand train (its policy.json / "
+                                       "policy.msgpack); the table is written there."),
     hand_name: str = typer.Option(..., "--hand", help="Hand to evaluate (one the run trained, or a new one)."),
     objects: str = typer.Option("test", help="Built-in split (train, test, all) or comma-separated object names."),
     adapter: str = typer.Option("auto", help="learned, ik (zero-shot), or auto (learned if the run has one)."),
+    expert: bool = typer.Option(False, "--expert", help="Evaluate the hand's scripted expert instead of a run's "
+                                "policy (the baseline; same envs and physics as a policy's evaluation)."),
+    points: int = typer.Option(1024, help="IBS points with --expert (a run's policy uses its own)."),
+    out: Path = typer.Option(Path("runs/expert"), "--out", "-o", help="Folder of the table with --expert and no --run."),
     seed: int = typer.Option(0),
 ):
-    """The trained policy over the 8 x 3 grid of start poses: lift success per object (greedy)."""
+    """A policy over the 8 x 3 grid of start poses: lift success per object (greedy)."""
     import jax
 
     from xhand_mjx.env.core import GraspEnv
     from xhand_mjx.env.evaluate import evaluate
+    from xhand_mjx.env.expert import expert_for, expert_policy
     from xhand_mjx.learn.checkpoint import CheckpointError, load_policy
     from xhand_mjx.learn.train import trained_policy
 
     if adapter not in ("auto", "learned", "ik"):
         _fail(f"--adapter must be auto, learned or ik, got {adapter!r}")
-    try:
-        saved = load_policy(run)
-    except CheckpointError as e:
-        _fail(str(e))
-    head = saved[3]
-    if adapter == "learned" and hand_name not in head["learned_adapters"]:
-        _fail(f"{run} has no learned adapter for {hand_name} (it has: {', '.join(head['learned_adapters']) or 'none'})")
+    if run is None and not expert:
+        _fail("give --run (a training run's folder) or --expert (the scripted expert)")
+    if expert:
+        saved, folder = None, run or out
+    else:
+        folder = run
+        try:
+            saved = load_policy(run)
+        except CheckpointError as e:
+            _fail(str(e))
+        head = saved[3]
+        if adapter == "learned" and hand_name not in head["learned_adapters"]:
+            _fail(f"{run} has no learned adapter for {hand_name} (it has: "
+                  f"{', '.join(head['learned_adapters']) or 'none'})")
+        points = head["points"]
     hand = _load(hand_name, None)
     prepared = _objects(objects)
-    env_config = _env_config(head["points"])
-    env = GraspEnv(hand, prepared, env_config)
-    try:
-        policy, params = trained_policy(saved, hand_name, env, adapter)
-    except CheckpointError as e:
-        _fail(str(e))
-    typer.echo(f"{len(prepared)} objects x 24 poses, {hand_name} ({'learned' if 'adapter' in params else 'IK'} "
-               f"adapter), policy of {run} at {head['env_steps']} env steps; compiling ...")
+    env = GraspEnv(hand, prepared, _env_config(points))
+    if expert:
+        policy, params, label = expert_policy(expert_for(hand_name)), None, "expert"
+        title = f"{hand_name}, scripted expert (env.expert.expert_for), N = {points}"
+    else:
+        try:
+            policy, params = trained_policy(saved, hand_name, env, adapter)
+        except CheckpointError as e:
+            _fail(str(e))
+        label = "learned" if "adapter" in params else "ik"
+        title = f"{hand_name}, {run.name} at {head['env_steps']} env steps ({label} adapter)"
+    typer.echo(f"{len(prepared)} objects x 24 poses: {title}; compiling ...")
     result = evaluate(env, policy, params, key=jax.random.PRNGKey(seed), progress=True)
-    table = result.table(f"{hand_name}, {run.name} at {head['env_steps']} env steps")
+    table = result.table(title)
     typer.echo(table)
     tag = objects if objects in ("train", "test", "all") else "objects"
-    out = run / f"eval_{hand_name}_{'learned' if 'adapter' in params else 'ik'}_{tag}.md"
-    out.write_text(table + "\n")
-    typer.echo(f"written to {out}")
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"eval_{hand_name}_{label}_{tag}.md"
+    path.write_text(table + "\n")
+    typer.echo(f"written to {path}")
 
 
 def main() -> None:
