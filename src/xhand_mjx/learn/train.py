@@ -341,6 +341,7 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
             bar.update(task, advance=1, description="training" if k + 1 >= warmup else "expert warm-up")
             if (k + 1) % log_every == 0 or k + 1 == steps:
                 line = {"env_steps": k + 1, "updates": int(state.sac.updates),
+                        "call_seconds": round(time.monotonic() - start, 2),  # this call's, compile included
                         "agent_rows": int(state.agent.size), "expert_rows": int(state.expert.size)}
                 line |= {m: float(v) for m, v in metrics.items()}
                 for name, hand in zip(trainer.names, state.hands, strict=True):
