@@ -2,42 +2,50 @@
 # One lent-GPU call for issue 6, in three phases:
 #   1. (LEARNING_ARGS set) experiments/bench_learning.py alone on the card, so its timings are clean;
 #   2. a joint training run (`xhand train $TRAIN_ARGS --minutes $MINUTES`) while the scripted
-#      experts of EXPERT_HANDS are scored on the test objects beside it (`xhand evaluate --expert`:
-#      mostly CPU compile; their env programs land in the JAX cache for phase 3);
+#      experts of EXPERT_HANDS are scored on the test objects beside it (`xhand evaluate --expert`,
+#      at N = $POINTS: pass the run's --points; mostly CPU compile, and their IK-adapter env
+#      programs land in the JAX cache for phase 3);
 #   3. the trained policy scored on the test objects for EVAL_HANDS, one process per hand.
 # Every table goes through `xhand evaluate`: the same envs, physics and 8 x 3 grid.
 #   LEARNING_ARGS="--batches 256,1024 --buffer 0 --train-hands=" TRAIN_ARGS="--hands shadow,allegro ..." \
-#     MINUTES=3 EXPERT_HANDS="shadow allegro" EVAL_HANDS="shadow allegro" bash experiments/gpu_train.sh
-# The training state (with its replay) stays on the host. Back under $OUT: results.tgz (the
-# tables, the run's log.jsonl and policy.*) and jaxcache.tgz.
+#     MINUTES=3 POINTS=1024 EXPERT_HANDS="shadow allegro" EVAL_HANDS="shadow allegro" bash experiments/gpu_train.sh
+# Keep LEARNING_S + MINUTES x 60 + 90 (env build and the final save) + EVAL_S under the call's limit
+# with a minute to spare. The training state (with its replay) stays on the host. Back under
+# $OUT, packed after every phase: results.tgz (tables, the run's log.jsonl, policy.*, curve.png,
+# the phase logs) and jaxcache.tgz (when under 16 MiB).
 # Only for the team's lent-GPU calls: carry .whl and gpu_carry/cache (see gpu_setup.sh).
+set -o pipefail
 source experiments/gpu_setup.sh
 export PYTHONUNBUFFERED=1
 RUN=/tmp/run
 RES=/tmp/results
+rm -rf $RUN $RES  # a warm machine keeps /tmp: start clean
 mkdir -p $RES
-logs=$(mktemp -d)
 t0=$SECONDS
 quiet() { grep -v -i -E "warp|━"; }
+pack() { cp $RUN/log.jsonl $RUN/policy.msgpack $RUN/policy.json $RUN/curve.png $RUN/eval_*.md $RES/ 2>/dev/null
+         tar czf $OUT/results.tgz -C /tmp results; echo "$1: $((SECONDS - t0)) s"; }
 if [ -n "${LEARNING_ARGS:-}" ]; then
   timeout ${LEARNING_S:-150} python3 experiments/bench_learning.py $LEARNING_ARGS --out $RES/bench_learning.md 2>&1 \
-    | grep -E '^\{|Error' | tail -8
-  echo "phase 1 (learning benchmark): $((SECONDS - t0)) s"
+    | tee $RES/bench_learning.log | grep -E '^\{|Error' | tail -8 || echo "learning benchmark rc $?"
+  pack "phase 1 (learning benchmark)"
 fi
+pids=()
 for h in ${EXPERT_HANDS:-}; do
   timeout ${EXPERT_S:-400} python3 -m xhand_mjx.cli evaluate --expert --hand $h --objects test \
-    --points ${POINTS:-1024} --out $RES > $logs/expert_$h.log 2>&1 &
+    --points ${POINTS:-1024} --out $RES > $RES/expert_$h.log 2>&1 &
+  pids+=($!)
 done
-timeout ${TRAIN_S:-450} python3 -m xhand_mjx.cli train --out $RUN $TRAIN_ARGS --minutes ${MINUTES:-5} 2>&1 | quiet | tail -25
-echo "phase 2 (training): $((SECONDS - t0)) s"
-cp $RUN/log.jsonl $RUN/policy.msgpack $RUN/policy.json $RES/ 2>/dev/null
+timeout $(awk "BEGIN {print int(${MINUTES:-3} * 60 + 90)}") python3 -m xhand_mjx.cli train --out $RUN $TRAIN_ARGS --minutes ${MINUTES:-3} 2>&1 \
+  | quiet | tee $RES/train.log | tail -25 || echo "training rc $?"
+pack "phase 2 (training)"
 for h in ${EVAL_HANDS:-}; do
-  timeout ${EVAL_S:-200} python3 -m xhand_mjx.cli evaluate --run $RUN --hand $h --objects test > $logs/policy_$h.log 2>&1 &
+  timeout ${EVAL_S:-120} python3 -m xhand_mjx.cli evaluate --run $RUN --hand $h --objects test > $RES/policy_$h.log 2>&1 &
+  pids+=($!)
 done
-wait
-cp $RUN/eval_*.md $RES/ 2>/dev/null
-for f in $logs/*.log; do [ -e "$f" ] && { echo "== $f"; quiet < $f | tail -42; }; done
-echo "phase 3 (evaluations): $((SECONDS - t0)) s"
-tar czf $OUT/results.tgz -C /tmp results
-tar czf $OUT/jaxcache.tgz -C /tmp jaxcache 2>/dev/null
-ls -la $OUT $RES
+for p in "${pids[@]}"; do wait $p || echo "a background job ended with rc $?"; done
+for f in $RES/expert_*.log $RES/policy_*.log; do [ -e "$f" ] && { echo "== $f"; quiet < $f | tail -42; }; done
+pack "phase 3 (evaluations)"
+tar czf /tmp/jaxcache.tgz -C /tmp jaxcache 2>/dev/null
+[ $(stat -c %s /tmp/jaxcache.tgz) -lt 16000000 ] && cp /tmp/jaxcache.tgz $OUT/ || echo "jaxcache over 16 MB: not returned"
+ls -la $OUT

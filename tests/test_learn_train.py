@@ -172,6 +172,9 @@ def test_the_saved_policy_loads_checks_and_evaluates(trainer, tmp_path):
     save(trainer, tmp_path, state, 7)
     net, actor, adapters, head = checkpoint.load_policy(tmp_path)
     assert net == CONFIG.net and head["env_steps"] == 7 and head["points"] == 64
+    from xhand_mjx.env.scene import PhysicsConfig
+
+    assert PhysicsConfig(**head["physics"]) == trainer.envs["a"].config.physics  # what it trained under
     assert leaves_equal(actor, state.sac.actor) and list(adapters) == ["b"]
     assert leaves_equal(adapters["b"], state.hands[1].adapter)
     env = trainer.envs["b"]

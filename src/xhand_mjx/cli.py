@@ -298,15 +298,19 @@ def _objects(objects: str) -> list:
     return prepare_builtin(split=split, names=picked, progress=True)
 
 
-def _env_config(points: int):
+def _env_config(points: int, physics: Optional[dict] = None):
     """The env config of training and evaluation: the defaults with N IBS points and the lift
-    physics the scripted experts were measured with (env.scene.LIFT_PHYSICS: impratio 10)."""
+    physics the scripted experts were measured with (env.scene.LIFT_PHYSICS: impratio 10), or
+    the `physics` a run's policy.json says it trained under."""
     import dataclasses
 
     from xhand_mjx.env.core import EnvConfig
-    from xhand_mjx.env.scene import LIFT_PHYSICS
+    from xhand_mjx.env.scene import LIFT_PHYSICS, PhysicsConfig
 
-    cfg = EnvConfig(physics=LIFT_PHYSICS)
+    try:
+        cfg = EnvConfig(physics=LIFT_PHYSICS if physics is None else PhysicsConfig(**physics))
+    except (TypeError, ValueError) as e:
+        _fail(f"the run's physics settings are not this code's PhysicsConfig: {e}")
     return dataclasses.replace(cfg, ibs=dataclasses.replace(cfg.ibs, n_points=points,
                                                             max_cells=max(points, cfg.ibs.max_cells)))
 
@@ -337,8 +341,8 @@ def train(
     from xhand_mjx.learn.sac import SacConfig
     from xhand_mjx.learn.train import TrainConfig, Trainer, fit
 
-    if warmup < 0 or steps < 1 or envs < 1 or batch < 1 or updates < 1:
-        _fail("--steps, --envs, --batch and --updates must be >= 1, --warmup >= 0")
+    if warmup < 0 or steps < 1 or envs < 1 or batch < 1 or updates < 1 or imitation < 0 or minutes < 0:
+        _fail("--steps, --envs, --batch and --updates must be >= 1, --warmup, --imitation and --minutes >= 0")
     names = [n for n in hand_names.split(",") if n]
     if not names or len(set(names)) != len(names):
         _fail(f"--hands needs distinct hand names, got {hand_names!r}")
@@ -389,20 +393,22 @@ def transfer(
     from xhand_mjx.learn.checkpoint import CheckpointError, load_policy
     from xhand_mjx.learn.train import TrainConfig, train_transfer
 
-    if steps < 1 or envs < 1 or updates < 1:
-        _fail("--steps, --envs and --updates must be >= 1")
+    if steps < 1 or envs < 1 or updates < 1 or minutes < 0:
+        _fail("--steps, --envs and --updates must be >= 1, --minutes >= 0")
     try:
         net, actor, _, head = load_policy(run)
     except CheckpointError as e:
         _fail(str(e))
     hand = _load(hand_name, None)
     objects_known(objects)
+    env_config = _env_config(head["points"], head.get("physics"))
     prepared = _objects(objects)
-    env = GraspEnv(hand, prepared, _env_config(head["points"]))
+    env = GraspEnv(hand, prepared, env_config)
     config = TrainConfig(envs=envs, updates=updates, net=net, adapter=head["adapter"])
     typer.echo(f"transferring the policy of {run} ({head['env_steps']} env steps) to {hand_name}; compiling ...")
     try:
         _, state = train_transfer(actor, hand_name, env, config, out, steps, seed,
+                                  source={"run": str(run.resolve()), "env_steps": head["env_steps"]},
                                   seconds=minutes * 60 if minutes > 0 else None)
     except CheckpointError as e:
         _fail(str(e))
@@ -419,8 +425,8 @@ def evaluate_run(
     objects: str = typer.Option("test", help="Built-in split (train, test, all) or comma-separated object names."),
     adapter: str = typer.Option("auto", help="learned, ik (zero-shot), or auto (learned if the run has one)."),
     expert: bool = typer.Option(False, "--expert", help="Evaluate the hand's scripted expert instead of a run's "
-                                "policy (the baseline; same envs and physics as a policy's evaluation)."),
-    points: int = typer.Option(1024, help="IBS points with --expert (a run's policy uses its own)."),
+                                "policy (the baseline; with --run, at that run's N and physics, table there)."),
+    points: int = typer.Option(1024, help="IBS points with --expert and no --run (a run's policy uses its own)."),
     out: Path = typer.Option(Path("runs/expert"), "--out", "-o", help="Folder of the table with --expert and no --run."),
     seed: int = typer.Option(0),
 ):
@@ -437,8 +443,9 @@ def evaluate_run(
         _fail(f"--adapter must be auto, learned or ik, got {adapter!r}")
     if run is None and not expert:
         _fail("give --run (a training run's folder) or --expert (the scripted expert)")
-    if expert:
-        saved, folder = None, run or out
+    physics = None  # the CLI's LIFT_PHYSICS, or what the run trained under
+    if expert and run is None:
+        saved, folder = None, out
     else:
         folder = run
         try:
@@ -446,13 +453,14 @@ def evaluate_run(
         except CheckpointError as e:
             _fail(str(e))
         head = saved[3]
-        if adapter == "learned" and hand_name not in head["learned_adapters"]:
+        if not expert and adapter == "learned" and hand_name not in head["learned_adapters"]:
             _fail(f"{run} has no learned adapter for {hand_name} (it has: "
                   f"{', '.join(head['learned_adapters']) or 'none'})")
-        points = head["points"]
+        points, physics = head["points"], head.get("physics")
     hand = _load(hand_name, None)
+    env_config = _env_config(points, physics)  # a bad physics record fails here, before the slow work
     prepared = _objects(objects)
-    env = GraspEnv(hand, prepared, _env_config(points))
+    env = GraspEnv(hand, prepared, env_config)
     if expert:
         policy, params, label = expert_policy(expert_for(hand_name)), None, "expert"
         title = f"{hand_name}, scripted expert (env.expert.expert_for), N = {points}"

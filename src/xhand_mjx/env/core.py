@@ -92,10 +92,11 @@ class ActionConfig:
     joint_step: float = 0.025  # rad, joint-target change per step (after the adapter)
     ik_damping: float = 0.01  # m, damped-least-squares lambda of the IK adapter
     # The wrist target leads the palm by at most this at the start of a step (m, rad). Free motion
-    # lags less than this and is unchanged; a blocked palm no longer winds its target up step
-    # after step (the weld would press with the whole wound-up distance: random wrist actions
-    # drove the palm 5-7 cm under the floor and the hand or object past max_speed).
-    max_lead: float = 0.02
+    # leads by less (about 21 mm at the full 2.5 cm on all three axes, the weld's lag) and is
+    # unchanged; a blocked palm no longer winds its target up step after step (the weld would
+    # press with the whole wound-up distance: random wrist actions drove the palm 5-7 cm under
+    # the floor and the hand or object past max_speed).
+    max_lead: float = 0.03
     max_lead_rotation: float = 0.05
     min_palm_z: float = 0.0  # m, the wrist target's palm centre stays at or above the floor
 

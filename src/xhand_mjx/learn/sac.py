@@ -18,7 +18,8 @@ the reward scale:
 
   L_pi += bc_weight x mean_batch|Q(s,ã)| x sum_expert rows ||tanh(mean(s)) - a||^2 / n_expert
 
-As agent rows outnumber the expert's in the batch mix, the pull fades. The networks enter as functions, so
+It is a mean over the batch's expert rows, so it does not fade as agent rows grow in the mix
+(only a batch without expert rows drops it); lower bc_weight to lean on the critic more. The networks enter as functions, so
 the same update serves the cross-hand networks (learn.networks) and the small probe of the tests:
 
   actor(params, obs) -> (mean, log_std, mask)     pre-tanh Gaussian over the action; mask (B, D)

@@ -305,7 +305,8 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     appends a JSON line of metrics every `log_every` steps to log.jsonl. `actor`: policy
     parameters to start from instead of fresh ones; with `learn_policy` False they stay frozen
     and only the learned adapters train (transfer). `seconds`: a wall-clock budget (compile
-    included); when it runs out the run stops early, saved, and continues on the next call.
+    and init included, the final save not); when it runs out the run stops early, saved, and
+    continues on the next call.
     Returns the state."""
     import json
     import time
@@ -316,6 +317,7 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     from xhand_mjx.learn import checkpoint
 
     folder = Path(folder)
+    start = time.monotonic()  # the budget's clock: init and restore count too
     state = trainer.init(jax.random.PRNGKey(seed))
     if actor is not None:
         if checkpoint.param_shapes(actor) != checkpoint.param_shapes(state.sac.actor):
@@ -330,11 +332,11 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     else:
         checkpoint.write_run(folder, run)
     done = int(state.env_steps)
-    start, end = time.monotonic(), steps
+    end = steps
     with (folder / "log.jsonl").open("a") as log, Progress(disable=not progress, transient=False) as bar:
         task = bar.add_task("training" if done >= warmup else "expert warm-up", total=steps, completed=done)
         for k in range(done, steps):
-            if seconds is not None and time.monotonic() - start > seconds:
+            if seconds is not None and time.monotonic() - start >= seconds:
                 end = k  # out of time: saved below, continued next time
                 break
             state, metrics = trainer.jit_step(state, k < warmup, learn_policy)
@@ -362,13 +364,21 @@ def save(trainer: Trainer, folder, state: TrainState, steps: int) -> None:
 
     checkpoint.save(folder, state, steps)
     adapters = {n: h.adapter for n, h in zip(trainer.names, state.hands, strict=True) if n in trainer.adapters}
-    points = next(iter(trainer.envs.values())).config.ibs.n_points
+    env_config = next(iter(trainer.envs.values())).config
     checkpoint.save_policy(folder, trainer.config.net, state.sac.actor, adapters,
-                           {"env_steps": int(steps), "hands": list(trainer.names), "points": points,
+                           {"env_steps": int(steps), "hands": list(trainer.names), "points": env_config.ibs.n_points,
+                            "physics": dataclasses.asdict(env_config.physics),  # what the policy trained under
                             "adapter": dataclasses.asdict(trainer.config.adapter)})
 
 
 # --- the training stages (issue 6) -----------------------------------------------------------
+
+
+def _run_identity(stage: str, envs: dict[str, GraspEnv], config: TrainConfig, seed: int) -> dict:
+    """What makes two calls the same run (learn.checkpoint.check_run refuses another)."""
+    env = next(iter(envs.values()))
+    return {"stage": stage, "hands": list(envs), "objects": list(env.names), "seed": seed, "config": repr(config),
+            "env": repr(env.config)}
 
 
 def train_joint(envs: dict[str, GraspEnv], config: TrainConfig, folder, steps: int, warmup: int, seed: int = 0,
@@ -376,18 +386,20 @@ def train_joint(envs: dict[str, GraspEnv], config: TrainConfig, folder, steps: i
     """Stage 1: one policy and critic trained over several hands' env batches (scripted-expert
     warm-up, then SAC). Continues `folder` when it holds a checkpoint of the same run."""
     trainer = Trainer(envs, config)
-    run = {"stage": "joint", "hands": list(envs), "config": repr(config)}
+    run = _run_identity("joint", envs, config, seed)
     return trainer, fit(trainer, folder, run, steps, warmup, seed, **fit_args)
 
 
 def train_transfer(actor, name: str, env: GraspEnv, config: TrainConfig, folder, steps: int, seed: int = 0,
-                   **fit_args) -> tuple[Trainer, TrainState]:
+                   source: dict | None = None, **fit_args) -> tuple[Trainer, TrainState]:
     """Stage 2: a new hand under a trained policy `actor`, which stays frozen: only the hand's
-    learned adapter trains, on the keypoint moves that the policy asks of it (SPEC.md §4.3)."""
+    learned adapter trains, on the keypoint moves that the policy asks of it (SPEC.md §4.3).
+    `source`: what identifies the policy (its run folder, env steps), part of the run's identity,
+    so a transfer folder is not continued from another policy."""
     # the replay is never read here: the smallest rings that take a step's rows
     config = dataclasses.replace(config, adapters=(name,), buffer=config.envs, expert_buffer=config.envs)
     trainer = Trainer({name: env}, config)
-    run = {"stage": "transfer", "hands": [name], "config": repr(config)}
+    run = _run_identity("transfer", {name: env}, config, seed) | {"source": source or {}}
     return trainer, fit(trainer, folder, run, steps, warmup=0, seed=seed, actor=actor, learn_policy=False,
                         **fit_args)
 
