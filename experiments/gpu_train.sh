@@ -36,9 +36,11 @@ for h in ${EXPERT_HANDS:-}; do
     --points ${POINTS:-1024} --out $RES > $RES/expert_$h.log 2>&1 &
   pids+=($!)
 done
-timeout $(awk "BEGIN {print int(${MINUTES:-3} * 60 + 90)}") python3 -m xhand_mjx.cli train --out $RUN $TRAIN_ARGS --minutes ${MINUTES:-3} 2>&1 \
-  | quiet | tee $RES/train.log | tail -25 || echo "training rc $?"
-pack "phase 2 (training)"
+if [ -n "${TRAIN_ARGS:-}" ]; then  # unset: the experts' baselines only
+  timeout $(awk "BEGIN {print int(${MINUTES:-3} * 60 + 90)}") python3 -m xhand_mjx.cli train --out $RUN $TRAIN_ARGS \
+    --minutes ${MINUTES:-3} 2>&1 | quiet | tee $RES/train.log | tail -25 || echo "training rc $?"
+  pack "phase 2 (training)"
+fi
 for h in ${EVAL_HANDS:-}; do
   timeout ${EVAL_S:-120} python3 -m xhand_mjx.cli evaluate --run $RUN --hand $h --objects test > $RES/policy_$h.log 2>&1 &
   pids+=($!)

@@ -160,6 +160,13 @@ def test_the_wrist_target_leads_the_palm_by_a_bounded_distance_and_angle(all_han
     pos, rot = env.bounded_target(data, jnp.asarray(near_pos), jnp.asarray(near_rot))
     assert np.array_equal(np.asarray(pos), near_pos.astype(np.float32))
     assert np.array_equal(np.asarray(rot), near_rot.astype(np.float32))
+    # each bound on its own: a far position with a near rotation, and the other way round
+    pos, rot = env.bounded_target(data, jnp.asarray(far_pos), jnp.asarray(near_rot))
+    np.testing.assert_allclose(np.asarray(pos), xpos[env.palm_body] + c.max_lead * axis, atol=1e-6)
+    assert np.array_equal(np.asarray(rot), near_rot.astype(np.float32))
+    pos, rot = env.bounded_target(data, jnp.asarray(near_pos), jnp.asarray(far_rot))
+    assert np.array_equal(np.asarray(pos), near_pos.astype(np.float32))
+    np.testing.assert_allclose(np.asarray(rot), want, atol=1e-5)
 
 
 @pytest.mark.parametrize("hand_name", ["shadow"])  # coupled distal joints; the others are plainer
