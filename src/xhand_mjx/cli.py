@@ -339,7 +339,7 @@ def train(
     from xhand_mjx.env.core import GraspEnv
     from xhand_mjx.learn.checkpoint import CheckpointError
     from xhand_mjx.learn.sac import SacConfig
-    from xhand_mjx.learn.train import TrainConfig, Trainer, fit
+    from xhand_mjx.learn.train import TrainConfig, train_joint
 
     if warmup < 0 or steps < 1 or envs < 1 or batch < 1 or updates < 1 or imitation < 0 or minutes < 0:
         _fail("--steps, --envs, --batch and --updates must be >= 1, --warmup, --imitation and --minutes >= 0")
@@ -357,20 +357,21 @@ def train(
     environments = {n: GraspEnv(loaded[n], prepared, env_config) for n in names}
     config = TrainConfig(envs=envs, batch=batch, updates=updates, buffer=buffer, adapters=adapters,
                          sac=SacConfig(bc_weight=imitation))
-    run = {"hands": names, "objects": [o.name for o in prepared], "seed": seed, "train": repr(config),
-           "env": repr(env_config)}
     typer.echo("compiling the train step (minutes on a CPU) ...")
     try:
-        state = fit(Trainer(environments, config), out, run, steps, warmup, seed, save_every,
-                    seconds=minutes * 60 if minutes > 0 else None)
+        _, state = train_joint(environments, config, out, steps, warmup, seed, save_every=save_every,
+                               seconds=minutes * 60 if minutes > 0 else None)
     except CheckpointError as e:
         _fail(str(e))
     for name, h in zip(names, state.hands, strict=True):
         typer.echo(f"{name}: {int(h.episodes)} episodes, {int(h.successes)} lifted, {int(h.unstable)} unstable")
     from xhand_mjx.learn.curve import plot_curve
 
-    curve = plot_curve(out / "log.jsonl", out / "curve.png", warmup=warmup)
-    typer.echo(f"{int(state.sac.updates)} updates; checkpoints, log.jsonl and the learning curve {curve} in {out}")
+    try:
+        curve = f"the learning curve {plot_curve(out / 'log.jsonl', out / 'curve.png', warmup=warmup)}"
+    except ValueError as e:  # stopped (--minutes) before the first log line
+        curve = f"no learning curve yet ({e})"
+    typer.echo(f"{int(state.sac.updates)} updates; checkpoints, log.jsonl and {curve} in {out}")
     if int(state.env_steps) < steps:
         typer.echo(f"stopped at {int(state.env_steps)} of {steps} env steps (--minutes); the same command continues")
 
