@@ -79,6 +79,52 @@ def test_multi_head_targets_and_actor_loss_equal_a_hand_computation():
     np.testing.assert_allclose(float(got), expect + 0.3 * np.mean(np.abs(q_min.sum(-1))) * imitation, rtol=1e-5)
 
 
+def test_imitation_skips_absent_entries_and_its_scale_carries_no_gradient():
+    """Entry 2 is absent (mask False): what the expert did there cannot count. The |Q| scale is a
+    constant to the gradient: d(loss)/dw equals the plain loss's plus bc_weight x scale x the
+    imitation error's own gradient (finite differences of each)."""
+
+    def actor(params, obs):  # two entries, the second absent in every row
+        mean = jnp.concatenate([obs * params["w"], obs * 0.0 + 5.0], axis=-1)
+        return mean, jnp.full_like(mean, -0.3), jnp.array([[True, False]] * obs.shape[0])
+
+    def critic(params, obs, action):
+        return params["k"][:, None, :] * jnp.concatenate([obs + action[:, :1], action[:, :1] ** 2], axis=-1)[None]
+
+    cfg = SacConfig(init_alpha=0.5, bc_weight=0.3)
+    bc, plain = Sac(actor, critic, cfg), Sac(actor, critic, SacConfig(init_alpha=0.5))
+    critic_params = {"k": jnp.array([[1.0, -0.2], [0.8, -0.1]])}
+    obs, key = jnp.array([[0.2], [-0.5], [0.9]]), jax.random.PRNGKey(4)
+    demo = jnp.array([1.0, 1.0, 0.0])
+    expert_a = jnp.array([[0.3, -0.9], [-0.6, 0.9], [0.1, 0.0]])
+    log_alpha = jnp.log(0.5)
+
+    def losses(w):
+        p = {"w": w}
+        total, (_, _, imitation) = bc.actor_loss(p, critic_params, log_alpha, obs, key, demo, expert_a)
+        base, _ = plain.actor_loss(p, critic_params, log_alpha, obs, key)
+        return total, base, imitation
+
+    w = jnp.array(0.7)
+    _, _, imitation = losses(w)
+    x = np.asarray(obs)[:, 0]
+    want = np.mean((np.tanh(0.7 * x[:2]) - np.asarray(expert_a)[:2, 0]) ** 2)  # entry 2 left out
+    np.testing.assert_allclose(float(imitation), want, rtol=1e-5)
+    # the scale's value at w, held fixed: mean |sum of heads' min Q| of the sampled actions
+    eps = np.asarray(jax.random.normal(key, (3, 2)))[:, 0]
+    a1 = np.tanh(0.7 * x + np.exp(-0.3) * eps)
+    k = np.asarray(critic_params["k"])
+    q = np.minimum(k[0, 0] * (x + a1), k[1, 0] * (x + a1)) + np.minimum(k[0, 1] * a1**2, k[1, 1] * a1**2)
+    # (the min over the twins per head, then summed over heads)
+    scale = np.mean(np.abs(q))
+    total, base, _ = losses(w)
+    np.testing.assert_allclose(float(total - base), 0.3 * scale * want, rtol=1e-4)  # the scale is |Q|'s
+    h = 1e-2  # float32: a larger step keeps round-off below the curvature error
+    fd = lambda i: (float(losses(w + h)[i]) - float(losses(w - h)[i])) / (2 * h)  # noqa: E731
+    grad = float(jax.grad(lambda w: losses(w)[0])(w))
+    np.testing.assert_allclose(grad, fd(1) + 0.3 * scale * fd(2), rtol=2e-3)
+
+
 def test_update_moves_the_targets_by_tau_and_counts():
     sac = Sac(linear_actor, linear_critic, SacConfig(tau=0.1))
     state = sac.init({"w": jnp.array(0.1), "b": jnp.array(-1.0)}, {"k": jnp.ones((2, 3))})
