@@ -298,6 +298,21 @@ def _objects(objects: str) -> list:
     return prepare_builtin(split=split, names=picked, progress=True)
 
 
+def _load_policy(run: Path):
+    """learn.checkpoint.load_policy of a run folder, a bad or missing one a clear error."""
+    from xhand_mjx.learn.checkpoint import CheckpointError, load_policy
+
+    try:
+        return load_policy(run)
+    except CheckpointError as e:
+        _fail(str(e))
+
+
+def _seconds(minutes: float):
+    """fit's wall-clock budget of a --minutes option (0: none)."""
+    return minutes * 60 if minutes > 0 else None
+
+
 def _env_config(points: int, physics: Optional[dict] = None):
     """The env config of training and evaluation: the defaults with N IBS points and the lift
     physics the scripted experts were measured with (env.scene.LIFT_PHYSICS: impratio 10), or
@@ -360,7 +375,7 @@ def train(
     typer.echo("compiling the train step (minutes on a CPU) ...")
     try:
         _, state = train_joint(environments, config, out, steps, warmup, seed, save_every=save_every,
-                               seconds=minutes * 60 if minutes > 0 else None)
+                               seconds=_seconds(minutes))
     except CheckpointError as e:
         _fail(str(e))
     for name, h in zip(names, state.hands, strict=True):
@@ -391,15 +406,12 @@ def transfer(
     """Transfer a trained policy to a new hand: the policy stays frozen, the hand's learned adapter
     trains on the keypoint moves it asks (SPEC.md §4.3). Evaluate with xhand evaluate --run OUT."""
     from xhand_mjx.env.core import GraspEnv
-    from xhand_mjx.learn.checkpoint import CheckpointError, load_policy
+    from xhand_mjx.learn.checkpoint import CheckpointError
     from xhand_mjx.learn.train import TrainConfig, train_transfer
 
     if steps < 1 or envs < 1 or updates < 1 or minutes < 0:
         _fail("--steps, --envs and --updates must be >= 1, --minutes >= 0")
-    try:
-        net, actor, _, head = load_policy(run)
-    except CheckpointError as e:
-        _fail(str(e))
+    net, actor, _, head = _load_policy(run)
     hand = _load(hand_name, None)
     objects_known(objects)
     env_config = _env_config(head["points"], head.get("physics"))
@@ -410,7 +422,7 @@ def transfer(
     try:
         _, state = train_transfer(actor, hand_name, env, config, out, steps, seed,
                                   source={"run": str(run.resolve()), "env_steps": head["env_steps"]},
-                                  seconds=minutes * 60 if minutes > 0 else None)
+                                  seconds=_seconds(minutes))
     except CheckpointError as e:
         _fail(str(e))
     h = state.hands[0]
@@ -437,7 +449,7 @@ def evaluate_run(
     from xhand_mjx.env.core import GraspEnv
     from xhand_mjx.env.evaluate import evaluate
     from xhand_mjx.env.expert import expert_for, expert_policy
-    from xhand_mjx.learn.checkpoint import CheckpointError, load_policy
+    from xhand_mjx.learn.checkpoint import CheckpointError
     from xhand_mjx.learn.train import trained_policy
 
     if adapter not in ("auto", "learned", "ik"):
@@ -448,11 +460,7 @@ def evaluate_run(
     if expert and run is None:
         saved, folder = None, out
     else:
-        folder = run
-        try:
-            saved = load_policy(run)
-        except CheckpointError as e:
-            _fail(str(e))
+        folder, saved = run, _load_policy(run)
         head = saved[3]
         if not expert and adapter == "learned" and hand_name not in head["learned_adapters"]:
             _fail(f"{run} has no learned adapter for {hand_name} (it has: "
