@@ -13,6 +13,9 @@
 # with a minute to spare. The training state (with its replay) stays on the host. Back under
 # $OUT, packed after every phase: results.tgz (tables, the run's log.jsonl, policy.*, curve.png,
 # the phase logs) and jaxcache.tgz (when under 16 MiB).
+# A run over several calls: put --portable in TRAIN_ARGS; its folder (run.json, log.jsonl, the newest
+# portable checkpoint: about 7 MB at the default network) comes back as run.tgz; carry it as
+# gpu_carry/run.tgz on the next call and the run continues there (a refill warm-up first).
 # Only for the team's lent-GPU calls: carry .whl and gpu_carry/cache (see gpu_setup.sh).
 set -o pipefail
 source experiments/gpu_setup.sh
@@ -21,6 +24,7 @@ WORK=$(mktemp -d)  # fresh per call, also on a warm machine
 RUN=$WORK/run
 RES=$WORK/results
 mkdir -p $RES
+[ -f gpu_carry/run.tgz ] && tar xzf gpu_carry/run.tgz -C $WORK && echo "continuing $(tail -1 $RUN/log.jsonl | cut -c1-60)"
 t0=$SECONDS
 quiet() { grep -v -i -E "warp|━"; }
 pack() { cp $RUN/log.jsonl $RUN/policy.msgpack $RUN/policy.json $RUN/curve.png $RUN/eval_*.md $RES/ 2>/dev/null
@@ -40,6 +44,11 @@ if [ -n "${TRAIN_ARGS:-}" ]; then  # unset: the experts' baselines only
   timeout $(awk "BEGIN {print int(${MINUTES:-3} * 60 + 90)}") python3 -m xhand_mjx.cli train --out $RUN $TRAIN_ARGS \
     --minutes ${MINUTES:-3} 2>&1 | quiet | tee $RES/train.log | tail -25 || echo "training rc $?"
   pack "phase 2 (training)"
+  last=$(ls $RUN/checkpoints 2>/dev/null | sort -n | tail -1)
+  if grep -q '"portable": true' $RUN/checkpoints/$last/xhand_contents.json 2>/dev/null; then
+    tar czf $WORK/run.tgz -C $WORK run/run.json run/log.jsonl run/checkpoints/$last
+    [ "$(stat -c %s $WORK/run.tgz)" -lt 16000000 ] && cp $WORK/run.tgz $OUT/ || echo "run.tgz over 16 MB: not returned"
+  fi
 fi
 for h in ${EVAL_HANDS:-}; do
   timeout ${EVAL_S:-120} python3 -m xhand_mjx.cli evaluate --run $RUN --hand $h --objects test > $RES/policy_$h.log 2>&1 &

@@ -152,6 +152,23 @@ def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tm
     # a wall-clock budget that has run out stops before the next step, saved where it stopped
     timed = fit(trainer, tmp_path / "timed", run, steps=4, warmup=2, seed=3, progress=False, seconds=0.0)
     assert int(timed.env_steps) == 0 and checkpoint.latest(tmp_path / "timed").name == "0"
+    # portable checkpoints: the networks and counters only; continuing restarts envs and rings,
+    # and the expert refills its ring for `warmup` steps before training goes on
+    port = fit(trainer, tmp_path / "portable", run, steps=3, warmup=2, seed=3, progress=False, portable=True)
+    path = checkpoint.latest(tmp_path / "portable")
+    assert checkpoint.is_portable(path) and not checkpoint.is_portable(checkpoint.latest(tmp_path))
+    again = fit(trainer, tmp_path / "portable", run, steps=5, warmup=2, seed=3, progress=False, portable=True)
+    assert int(again.env_steps) == 5 and int(again.sac.updates) == int(port.sac.updates)  # 3, 4: the expert's
+    for part in ("actor", "critic", "log_alpha", "alpha_opt"):
+        assert leaves_equal(getattr(again.sac, part), getattr(port.sac, part))
+    assert leaves_equal(again.sac.target, port.sac.critic)  # the target restarts as the critic
+    assert not leaves_equal(again.hands[1].adapter, port.hands[1].adapter)  # it learns in the refill
+    assert int(again.agent.size) == 0 and int(again.expert.size) > 0  # fresh rings, refilled by the expert
+    assert not leaves_equal(again.hands[0].env.data.qpos, port.hands[0].env.data.qpos)  # the envs restarted
+    assert int(again.hands[0].episodes) >= int(port.hands[0].episodes)
+    # every continuation refills (5, 6: the expert's), then trains (7)
+    on = fit(trainer, tmp_path / "portable", run, steps=8, warmup=2, seed=3, progress=False, portable=True)
+    assert int(on.sac.updates) == int(port.sac.updates) + CONFIG.updates and int(on.agent.size) > 0
     # transfer's form: a given policy, frozen; only the learned adapter trains (same program)
     frozen = fit(trainer, tmp_path / "transfer", run, steps=2, warmup=0, seed=4, progress=False,
                  actor=jax.device_get(more.sac.actor), learn_policy=False)

@@ -349,6 +349,9 @@ def train(
                                     "(learn.sac: TD3+BC-style; 0 = the paper's plain SAC)."),
     minutes: float = typer.Option(0.0, help="Stop after this much wall-clock time (saved; run again to continue); "
                                   "0: no limit."),
+    portable: bool = typer.Option(False, help="Checkpoints of the networks and counters only (a few MB, to move a "
+                                  "run between machines; continuing restarts the envs and the replay, then "
+                                  "--warmup expert steps refill it)."),
 ):
     """Joint training of one policy over several hands (SAC, expert warm-up); resumable."""
     from xhand_mjx.env.core import GraspEnv
@@ -375,7 +378,7 @@ def train(
     typer.echo("compiling the train step (minutes on a CPU) ...")
     try:
         _, state = train_joint(environments, config, out, steps, warmup, seed, save_every=save_every,
-                               seconds=_seconds(minutes))
+                               seconds=_seconds(minutes), portable=portable)
     except CheckpointError as e:
         _fail(str(e))
     for name, h in zip(names, state.hands, strict=True):

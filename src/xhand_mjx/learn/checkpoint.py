@@ -63,15 +63,26 @@ def _leaves(state) -> dict:
     return {str(i): x for i, x in enumerate(jax.tree.leaves(state)) if np.size(x) > 0}
 
 
-def save(folder: Path, state, steps: int, keep: int = 2) -> Path:
-    """Writes the state as checkpoints/<steps>/ and keeps the newest `keep` checkpoints."""
+def save(folder: Path, state, steps: int, keep: int = 2, portable: bool = False) -> Path:
+    """Writes the state as checkpoints/<steps>/ and keeps the newest `keep` checkpoints.
+    `portable`: the state is a part of the training state (learn.train.portable_part); marked so."""
     path = (Path(folder) / "checkpoints" / str(int(steps))).absolute()
     leaves = _leaves(jax.device_get(state))
     with ocp.StandardCheckpointer() as ckpt:
         ckpt.save(path, {"leaves": leaves, "count": np.int64(len(jax.tree.leaves(state)))}, force=True)
+    (path / CONTENTS).write_text(json.dumps({"portable": portable}) + "\n")
     for old in _steps_dirs(folder)[:-keep]:
         _remove(old)
     return path
+
+
+CONTENTS = "xhand_contents.json"  # beside orbax's files: which part of the state a checkpoint holds
+
+
+def is_portable(path: Path) -> bool:
+    """Whether the checkpoint at `path` holds the portable part of a state only."""
+    marker = Path(path) / CONTENTS
+    return marker.is_file() and bool(json.loads(marker.read_text()).get("portable"))
 
 
 def restore(path: Path, like):

@@ -298,7 +298,7 @@ class Trainer:
 
 def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int = 0, save_every: int = 500,
         log_every: int = 10, progress: bool = True, actor=None, learn_policy: bool = True,
-        seconds: float | None = None):
+        seconds: float | None = None, portable: bool = False):
     """Runs `trainer` to `steps` env steps (the first `warmup` with the scripted expert), in the
     run folder `folder`: continues from its newest checkpoint when there is one (of this same
     `run`, learn.checkpoint.check_run), saves every `save_every` steps and at the end, and
@@ -306,7 +306,10 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     parameters to start from instead of fresh ones; with `learn_policy` False they stay frozen
     and only the learned adapters train (transfer). `seconds`: a wall-clock budget (compile
     and init included, the final save not); when it runs out the run stops early, saved, and
-    continues on the next call.
+    continues on the next call. `portable`: checkpoints of `portable_part(state)` only (a few MB
+    at any size, so that a run moves between machines); continuing from one restarts the envs
+    and the replay, and the first `warmup` steps after it are the expert's again, refilling its
+    ring (they count as env steps).
     Returns the state."""
     import json
     import time
@@ -318,29 +321,36 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
 
     folder = Path(folder)
     start = time.monotonic()  # the budget's clock: init and restore count too
-    state = trainer.init(jax.random.PRNGKey(seed))
+    last = checkpoint.latest(folder)
+    if last is not None:
+        checkpoint.check_run(folder, run)
+    refill = last is not None and checkpoint.is_portable(last)
+    # after a portable checkpoint the envs restart, from poses of their own (not step 0's again)
+    key = jax.random.PRNGKey(seed)
+    state = trainer.init(jax.random.fold_in(key, int(last.name)) if refill else key)
     if actor is not None:
         if checkpoint.param_shapes(actor) != checkpoint.param_shapes(state.sac.actor):
             raise checkpoint.CheckpointError("the given policy parameters are not of this trainer's network "
                                              f"({trainer.config.net})")
         # committed like the rest (loaded parameters are host arrays: another compile otherwise)
         state = jax.device_put(state.replace(sac=state.sac.replace(actor=actor)), jax.devices()[0])
-    last = checkpoint.latest(folder)
-    if last is not None:
-        checkpoint.check_run(folder, run)
-        state = checkpoint.restore(last, state)
-    else:
+    if last is None:
         checkpoint.write_run(folder, run)
+    elif refill:
+        state = completed(checkpoint.restore(last, portable_part(state)), state)
+    else:
+        state = checkpoint.restore(last, state)
     done = int(state.env_steps)
+    expert_until = done + warmup if refill else warmup
     end = steps
     with (folder / "log.jsonl").open("a") as log, Progress(disable=not progress, transient=False) as bar:
-        task = bar.add_task("training" if done >= warmup else "expert warm-up", total=steps, completed=done)
+        task = bar.add_task("training" if done >= expert_until else "expert warm-up", total=steps, completed=done)
         for k in range(done, steps):
             if seconds is not None and time.monotonic() - start >= seconds:
                 end = k  # out of time: saved below, continued next time
                 break
-            state, metrics = trainer.jit_step(state, k < warmup, learn_policy)
-            bar.update(task, advance=1, description="training" if k + 1 >= warmup else "expert warm-up")
+            state, metrics = trainer.jit_step(state, k < expert_until, learn_policy)
+            bar.update(task, advance=1, description="training" if k + 1 >= expert_until else "expert warm-up")
             if (k + 1) % log_every == 0 or k + 1 == steps:
                 line = {"env_steps": k + 1, "updates": int(state.sac.updates),
                         "call_seconds": round(time.monotonic() - start, 2),  # this call's, compile included
@@ -352,17 +362,38 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
                 log.write(json.dumps(line) + "\n")
                 log.flush()
             if (k + 1) % save_every == 0 and k + 1 < steps:
-                save(trainer, folder, state, k + 1)
+                save(trainer, folder, state, k + 1, portable)
     if end > done or last is None:
-        save(trainer, folder, state, max(end, done))
+        save(trainer, folder, state, max(end, done), portable)
     return state
 
 
-def save(trainer: Trainer, folder, state: TrainState, steps: int) -> None:
-    """A checkpoint of the training state, and the policy alone beside it (learn.checkpoint)."""
+def portable_part(state: TrainState) -> TrainState:
+    """What a portable checkpoint keeps of a training state: the policy, the critic, the
+    temperature and its optimizer, every hand's adapter and counters, the key and the step
+    count. The rest is None (an empty pytree: orbax never sees it): the replay rings, the env
+    states and pending stops, which grow with the envs, N and the buffer (GBs at the defaults),
+    and the target critic and Adam's moments of the policy and critic (another 18 MB at the
+    default network; this keeps about 7)."""
+    sac = state.sac.replace(target=None, actor_opt=None, critic_opt=None)
+    hands = tuple(h.replace(env=None, obs=None, pending=None) for h in state.hands)
+    return state.replace(sac=sac, agent=None, expert=None, hands=hands)
+
+
+def completed(part: TrainState, fresh: TrainState) -> TrainState:
+    """A portable state `part` completed from a freshly initialised one: fresh envs, empty
+    rings and Adam moments; the target critic restarts as the critic."""
+    state = jax.tree.map(lambda p, f: f if p is None else p, part, fresh, is_leaf=lambda x: x is None)
+    state = state.replace(sac=state.sac.replace(target=state.sac.critic))
+    return jax.device_put(state, jax.devices()[0])  # committed like a step's outputs: no recompile
+
+
+def save(trainer: Trainer, folder, state: TrainState, steps: int, portable_only: bool = False) -> None:
+    """A checkpoint of the training state (`portable_only`: of `portable_part(state)`), and the
+    policy alone beside it (learn.checkpoint)."""
     from xhand_mjx.learn import checkpoint
 
-    checkpoint.save(folder, state, steps)
+    checkpoint.save(folder, portable_part(state) if portable_only else state, steps, portable=portable_only)
     adapters = {n: h.adapter for n, h in zip(trainer.names, state.hands, strict=True) if n in trainer.adapters}
     env_config = next(iter(trainer.envs.values())).config
     checkpoint.save_policy(folder, trainer.config.net, state.sac.actor, adapters,
