@@ -5,7 +5,9 @@
 #      experts of EXPERT_HANDS are scored on the test objects beside it (`xhand evaluate --expert`,
 #      at N = $POINTS: pass the run's --points; mostly CPU compile, and their IK-adapter env
 #      programs land in the JAX cache for phase 3);
-#   3. the trained policy scored on the test objects for EVAL_HANDS, one process per hand.
+#   3. the trained policy scored on the test objects for EVAL_HANDS, one process per hand (a hand
+#      the run did not train, e.g. rutgers, zero-shot with its IK adapter); beside them, with
+#      TRANSFER_HAND, `xhand transfer $TRANSFER_ARGS` to that hand and its learned adapter's table.
 # Every table goes through `xhand evaluate`: the same envs, physics and 8 x 3 grid.
 #   LEARNING_ARGS="--batches 256,1024 --buffer 0 --train-hands=" TRAIN_ARGS="--hands shadow,allegro ..." \
 #     MINUTES=3 POINTS=1024 EXPERT_HANDS="shadow allegro" EVAL_HANDS="shadow allegro" bash experiments/gpu_train.sh
@@ -13,8 +15,8 @@
 # with a minute to spare. The training state (with its replay) stays on the host. Back under
 # $OUT, packed after every phase: results.tgz (tables, the run's log.jsonl, policy.*, curve.png,
 # the phase logs) and jaxcache.tgz (when under 16 MiB).
-# A run over several calls: put --portable in TRAIN_ARGS; its folder (run.json, log.jsonl, the newest
-# portable checkpoint: about 7 MB at the default network) comes back as run.tgz; carry it as
+# A run over several calls: put --portable in TRAIN_ARGS; its folder (run.json, log.jsonl, policy.*, the newest
+# portable checkpoint: about 9 MB at the default network) comes back as run.tgz; carry it as
 # gpu_carry/run.tgz on the next call and the run continues there (a refill warm-up first).
 # Only for the team's lent-GPU calls: carry .whl and gpu_carry/cache (see gpu_setup.sh).
 set -o pipefail
@@ -46,16 +48,23 @@ if [ -n "${TRAIN_ARGS:-}" ]; then  # unset: the experts' baselines only
   pack "phase 2 (training)"
   last=$(ls $RUN/checkpoints 2>/dev/null | sort -n | tail -1)
   if grep -q '"portable": true' $RUN/checkpoints/$last/xhand_contents.json 2>/dev/null; then
-    tar czf $WORK/run.tgz -C $WORK run/run.json run/log.jsonl run/checkpoints/$last
+    tar czf $WORK/run.tgz -C $WORK run/run.json run/log.jsonl run/policy.json run/policy.msgpack run/checkpoints/$last
     [ "$(stat -c %s $WORK/run.tgz)" -lt 16000000 ] && cp $WORK/run.tgz $OUT/ || echo "run.tgz over 16 MB: not returned"
   fi
+fi
+if [ -n "${TRANSFER_HAND:-}" ]; then  # stage 2 beside phase 3: the run's policy frozen, the new hand's adapter trains
+  ( timeout ${TRANSFER_S:-300} python3 -m xhand_mjx.cli transfer --run $RUN --hand $TRANSFER_HAND --out $WORK/transfer \
+      ${TRANSFER_ARGS:-} 2>&1 | quiet | tail -6
+    timeout ${EVAL_S:-120} python3 -m xhand_mjx.cli evaluate --run $WORK/transfer --hand $TRANSFER_HAND --objects test 2>&1 \
+      | quiet | tail -42; cp $WORK/transfer/eval_*.md $RES/ ) > $RES/transfer_$TRANSFER_HAND.log 2>&1 &
+  pids+=($!)
 fi
 for h in ${EVAL_HANDS:-}; do
   timeout ${EVAL_S:-120} python3 -m xhand_mjx.cli evaluate --run $RUN --hand $h --objects test > $RES/policy_$h.log 2>&1 &
   pids+=($!)
 done
 for p in "${pids[@]}"; do wait $p || echo "a background job ended with rc $?"; done
-for f in $RES/expert_*.log $RES/policy_*.log; do [ -e "$f" ] && { echo "== $f"; quiet < $f | tail -42; }; done
+for f in $RES/expert_*.log $RES/policy_*.log $RES/transfer_*.log; do [ -e "$f" ] && { echo "== $f"; quiet < $f | tail -42; }; done
 pack "phase 3 (evaluations)"
 # the persistent compilation cache (gpu_setup.sh's JAX_COMPILATION_CACHE_DIR), if it fits what comes back
 tar czf $WORK/jaxcache.tgz -C "$(dirname $JAX_COMPILATION_CACHE_DIR)" "$(basename $JAX_COMPILATION_CACHE_DIR)" 2>/dev/null
