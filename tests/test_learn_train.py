@@ -152,6 +152,8 @@ def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tm
     # a wall-clock budget that has run out stops before the next step, saved where it stopped
     timed = fit(trainer, tmp_path / "timed", run, steps=4, warmup=2, seed=3, progress=False, seconds=0.0)
     assert int(timed.env_steps) == 0 and checkpoint.latest(tmp_path / "timed").name == "0"
+    resumed = fit(trainer, tmp_path / "timed", run, steps=4, warmup=2, seed=3, progress=False)
+    assert leaves_equal(resumed, straight)  # and the same command then continues it exactly
     # portable checkpoints: the networks and counters only; continuing restarts envs and rings,
     # and the expert refills its ring for `warmup` steps before training goes on
     port = fit(trainer, tmp_path / "portable", run, steps=3, warmup=2, seed=3, progress=False, portable=True)
