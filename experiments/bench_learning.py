@@ -41,9 +41,8 @@ from mujoco import mjx
 
 from xhand_mjx import hands
 from xhand_mjx.env import poses
-from xhand_mjx.env.core import ACTION_DIM, EnvConfig, GraspEnv
+from xhand_mjx.env.core import ACTION_DIM, GraspEnv, train_env_config
 from xhand_mjx.env.scene import env_model
-from xhand_mjx.geometry.ibs import IbsConfig
 from xhand_mjx.learn import replay
 from xhand_mjx.learn.networks import (
     N_COMPONENTS,
@@ -242,7 +241,7 @@ def main() -> int:
         print(json.dumps(upd[-1]), flush=True)
         write_table(out, device, matmul, upd, rep, train)
     objects = prepare_builtin(names=tuple(args.objects.split(",")), progress=False)
-    cfg = EnvConfig(ibs=IbsConfig(n_points=args.points, max_cells=max(args.points, 2048)))
+    cfg = train_env_config(args.points)  # xhand train's env
     if args.buffer > 0:
         env = GraspEnv(hands.load(args.replay_hand), objects, cfg)
         for b in batches:

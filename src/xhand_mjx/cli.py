@@ -317,17 +317,13 @@ def _env_config(points: int, physics: Optional[dict] = None):
     """The env config of training and evaluation: the defaults with N IBS points and the lift
     physics the scripted experts were measured with (env.scene.LIFT_PHYSICS: impratio 10), or
     the `physics` a run's policy.json says it trained under."""
-    import dataclasses
-
-    from xhand_mjx.env.core import EnvConfig
-    from xhand_mjx.env.scene import LIFT_PHYSICS, PhysicsConfig
+    from xhand_mjx.env.core import train_env_config
+    from xhand_mjx.env.scene import PhysicsConfig
 
     try:
-        cfg = EnvConfig(physics=LIFT_PHYSICS if physics is None else PhysicsConfig(**physics))
+        return train_env_config(points, None if physics is None else PhysicsConfig(**physics))
     except (TypeError, ValueError) as e:
         _fail(f"the run's physics settings are not this code's PhysicsConfig: {e}")
-    return dataclasses.replace(cfg, ibs=dataclasses.replace(cfg.ibs, n_points=points,
-                                                            max_cells=max(points, cfg.ibs.max_cells)))
 
 
 @app.command("train")

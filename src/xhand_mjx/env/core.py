@@ -55,6 +55,7 @@ from xhand_mjx.env.rewards import (
     time_limit,
 )
 from xhand_mjx.env.scene import (
+    LIFT_PHYSICS,
     ObjectBody,
     PhysicsConfig,
     Scene,
@@ -120,6 +121,15 @@ class EnvConfig:
     settle_seconds: float = 0.6  # the object drops onto the floor before any episode
     max_speed: float = 50.0  # m/s or rad/s: a joint or body faster than this has exploded
     max_drift: float = 1.5  # m: an object this far from its start has left the scene
+
+
+def train_env_config(points: int = 1024, physics: PhysicsConfig | None = None) -> EnvConfig:
+    """The env config of `xhand train` and `xhand evaluate`: the defaults with N = `points` IBS
+    points (the cell capacity at least N), under the lift physics the scripted experts were
+    measured with (env.scene.LIFT_PHYSICS: impratio 10) or the given `physics`."""
+    cfg = EnvConfig(physics=LIFT_PHYSICS if physics is None else physics)
+    return dataclasses.replace(cfg, ibs=dataclasses.replace(cfg.ibs, n_points=points,
+                                                            max_cells=max(points, cfg.ibs.max_cells)))
 
 
 @flax.struct.dataclass
