@@ -1,7 +1,7 @@
 """Probe: can the default networks learn to act like the scripted expert from its replay rows?
 
-    python experiments/imitation_probe.py --hand shadow --envs 8 --warmup 150 --points 128 \
-        --updates 2000 --out experiments/results/imitation_probe_cpu.md
+    python experiments/imitation_probe.py --hand shadow --envs 8 --warmup 300 --points 128 \
+        --updates 3000 [--plain-stop] --out experiments/results/imitation_probe_balanced_cpu.md
 
 The joint run leans on the imitation term (`xhand train --imitation`) to start near the expert
 in minutes instead of days. This checks that part alone, at sizes a CPU can take:
@@ -22,6 +22,7 @@ Not a success rate: the greedy policy is not stepped here (the grid evaluation d
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import sys
 import time
@@ -34,7 +35,6 @@ import numpy as np
 from xhand_mjx import hands
 from xhand_mjx.env.core import GraspEnv, train_env_config
 from xhand_mjx.learn.networks import WRIST
-from xhand_mjx.learn.sac import SacConfig
 from xhand_mjx.learn.train import TrainConfig, Trainer
 from xhand_mjx.objects.prepare import prepare_builtin
 
@@ -70,6 +70,7 @@ def main(argv=None) -> int:
     ap.add_argument("--every", type=int, default=250, help="updates between held-out measurements")
     ap.add_argument("--imitation", type=float, default=0.2)
     ap.add_argument("--held-out", type=float, default=0.2)
+    ap.add_argument("--plain-stop", action="store_true", help="the stop's error not class-balanced (bc_balanced off)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("experiments/results/imitation_probe_cpu.md"))
     args = ap.parse_args(argv)
@@ -78,8 +79,9 @@ def main(argv=None) -> int:
     objects = prepare_builtin(names=args.objects.split(","))
     env = GraspEnv(hands.load(args.hand), objects, train_env_config(args.points))  # xhand train's env
     capacity = args.envs * args.warmup
-    config = TrainConfig(envs=args.envs, batch=args.batch, buffer=args.envs, expert_buffer=capacity,
-                         sac=SacConfig(bc_weight=args.imitation))
+    config = TrainConfig(envs=args.envs, batch=args.batch, buffer=args.envs, expert_buffer=capacity)
+    config = dataclasses.replace(config, sac=dataclasses.replace(
+        config.sac, bc_weight=args.imitation, bc_balanced=None if args.plain_stop else config.sac.bc_balanced))
     trainer = Trainer({args.hand: env}, config)
     state = trainer.init(jax.random.PRNGKey(args.seed))
     for _ in range(args.warmup):
@@ -126,7 +128,8 @@ def main(argv=None) -> int:
         f"{command}`"),
         (f"- {n} expert rows from {args.warmup} warm-up steps of {args.envs} envs ({int(h.episodes)} episodes, "
         f"{int(h.successes)} lifted) over {args.objects}; N = {args.points}; the last {len(test.action)} rows "
-        f"held out; batch {args.batch}, imitation weight {args.imitation}, default networks"),
+        f"held out; batch {args.batch}, imitation weight {args.imitation}, stop error "
+        f"{'plain' if args.plain_stop else 'class-balanced (bc_balanced)'}, default networks"),
         f"- {args.updates} updates in {train_s:.0f} s ({args.updates / train_s:.1f} updates/s, compile included)",
         "",
         ("Mean squared error per existing action entry (actions in [-1, 1]); 'mean action': the training rows' "

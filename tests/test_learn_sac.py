@@ -77,6 +77,14 @@ def test_multi_head_targets_and_actor_loss_equal_a_hand_computation():
     got, (_, _, got_imitation) = bc.actor_loss(actor, critic, state.log_alpha, obs, key, demo, batch.action)
     np.testing.assert_allclose(float(got_imitation), imitation, rtol=1e-5)
     np.testing.assert_allclose(float(got), expect + 0.3 * np.mean(np.abs(q_min.sum(-1))) * imitation, rtol=1e-5)
+    # bc_balanced: the rows where the expert's entry is > 0 (rows 0 and 2) weigh as much in all as
+    # the others (row 1): each class makes half the term ...
+    bal = Sac(linear_actor, linear_critic, SacConfig(gamma=0.9, init_alpha=0.5, bc_weight=0.3, bc_balanced=0))
+    _, (_, _, got_bal) = bal.actor_loss(actor, critic, state.log_alpha, obs, key, jnp.ones(3), batch.action)
+    np.testing.assert_allclose(float(got_bal), 0.5 * (err[0] + err[2]) / 2 + 0.5 * err[1], rtol=1e-5)
+    # ... and a class absent from the batch's expert rows leaves the other at half weight
+    _, (_, _, got_one) = bal.actor_loss(actor, critic, state.log_alpha, obs, key, demo, batch.action)
+    np.testing.assert_allclose(float(got_one), 0.5 * imitation, rtol=1e-5)
 
 
 def test_imitation_skips_absent_entries_and_its_scale_carries_no_gradient():
@@ -120,7 +128,7 @@ def test_imitation_skips_absent_entries_and_its_scale_carries_no_gradient():
     total, base, _ = losses(w)
     np.testing.assert_allclose(float(total - base), 0.3 * scale * want, rtol=1e-4)  # the scale is |Q|'s
     h = 1e-2  # float32: a larger step keeps round-off below the curvature error
-    fd = lambda i: (float(losses(w + h)[i]) - float(losses(w - h)[i])) / (2 * h)  # noqa: E731
+    fd = lambda i: (float(losses(w + h)[i]) - float(losses(w - h)[i])) / (2 * h)
     grad = float(jax.grad(lambda w: losses(w)[0])(w))
     np.testing.assert_allclose(grad, fd(1) + 0.3 * scale * fd(2), rtol=2e-3)
 

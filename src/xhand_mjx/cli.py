@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from typing import Optional
@@ -352,7 +353,6 @@ def train(
     """Joint training of one policy over several hands (SAC, expert warm-up); resumable."""
     from xhand_mjx.env.core import GraspEnv
     from xhand_mjx.learn.checkpoint import CheckpointError
-    from xhand_mjx.learn.sac import SacConfig
     from xhand_mjx.learn.train import TrainConfig, train_joint
 
     if warmup < 0 or steps < 1 or envs < 1 or batch < 1 or updates < 1 or imitation < 0 or minutes < 0:
@@ -369,8 +369,8 @@ def train(
     prepared = _objects(objects)
     typer.echo(f"{len(prepared)} objects; building the envs of {', '.join(names)} ...")
     environments = {n: GraspEnv(loaded[n], prepared, env_config) for n in names}
-    config = TrainConfig(envs=envs, batch=batch, updates=updates, buffer=buffer, adapters=adapters,
-                         sac=SacConfig(bc_weight=imitation))
+    config = TrainConfig(envs=envs, batch=batch, updates=updates, buffer=buffer, adapters=adapters)
+    config = dataclasses.replace(config, sac=dataclasses.replace(config.sac, bc_weight=imitation))
     typer.echo("compiling the train step (minutes on a CPU) ...")
     try:
         _, state = train_joint(environments, config, out, steps, warmup, seed, save_every=save_every,

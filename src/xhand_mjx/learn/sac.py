@@ -19,7 +19,12 @@ the reward scale:
   L_pi += bc_weight x mean_batch|Q(s,ã)| x sum_expert rows ||tanh(mean(s)) - a||^2 / n_expert
 
 It is a mean over the batch's expert rows, so it does not fade as agent rows grow in the mix
-(only a batch without expert rows drops it); lower bc_weight to lean on the critic more. The networks enter as functions, so
+(only a batch without expert rows drops it); lower bc_weight to lean on the critic more.
+With `bc_balanced` = i, entry i's error is class-balanced: the expert rows where a_i > 0 weigh
+n_expert / (2 n_positive) and the others n_expert / (2 n_negative) (a class absent from the batch
+leaves the other at 1/2). For the stop value: the expert stops in about one reaching row of 100
+(a_s = +1, else -1), and plain squared error is then best served by never stopping
+(experiments/results/imitation_probe_cpu.md). The networks enter as functions, so
 the same update serves the cross-hand networks (learn.networks) and the small probe of the tests:
 
   actor(params, obs) -> (mean, log_std, mask)     pre-tanh Gaussian over the action; mask (B, D)
@@ -52,6 +57,7 @@ class SacConfig:
     entropy_scale: float = 1.0  # target entropy = -entropy_scale x the action entries that exist
     max_grad_norm: float = 10.0
     bc_weight: float = 0.0  # the expert-imitation term of the actor loss (module docstring); 0: off
+    bc_balanced: int | None = None  # an action entry (the stop) whose imitation error is class-balanced
 
 
 @flax.struct.dataclass
@@ -123,8 +129,17 @@ class Sac:
         loss = jnp.mean(alpha * logp - q)
         imitation = jnp.zeros(())
         if demo is not None and self.config.bc_weight > 0:
-            err = jnp.sum(jnp.where(mask, jnp.tanh(mean) - demo_action, 0.0) ** 2, axis=-1)  # (B,)
-            imitation = jnp.sum(demo * err) / jnp.maximum(jnp.sum(demo), 1.0)
+            sq = jnp.where(mask, jnp.tanh(mean) - demo_action, 0.0) ** 2  # (B, D)
+            n_demo = jnp.maximum(jnp.sum(demo), 1.0)
+            err = jnp.sum(sq, axis=-1)  # (B,)
+            if self.config.bc_balanced is not None:  # the entry's rows > 0 weigh as much as the others
+                i = self.config.bc_balanced
+                positive = demo_action[:, i] > 0
+                n_pos = jnp.sum(demo * positive)
+                weight = jnp.where(positive, n_demo / (2 * jnp.maximum(n_pos, 1.0)),
+                                   n_demo / (2 * jnp.maximum(n_demo - n_pos, 1.0)))
+                err = err + (weight - 1.0) * sq[:, i]
+            imitation = jnp.sum(demo * err) / n_demo
             scale = jax.lax.stop_gradient(jnp.mean(jnp.abs(q)))
             loss = loss + self.config.bc_weight * scale * imitation
         return loss, (logp, mask, imitation)

@@ -57,6 +57,9 @@ from xhand_mjx.learn.networks import (
 from xhand_mjx.learn.sac import Batch, Sac, SacConfig, SacState
 
 
+STOP = ACTION_DIM - 1  # the action's stop value a_s
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     envs: int = 256  # env batch per hand
@@ -70,7 +73,7 @@ class TrainConfig:
     reset_capacity: int = 32  # envs per hand reset in a step at most (the others wait a step)
     expert: ExpertConfig | None = None  # the warm-up's scripted expert; None: each hand's (expert_for)
     net: NetConfig = NetConfig()
-    sac: SacConfig = SacConfig()
+    sac: SacConfig = SacConfig(bc_balanced=STOP)  # (bc_weight 0: no imitation, the paper's SAC)
     adapter: AdapterConfig = AdapterConfig()
 
 
