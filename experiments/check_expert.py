@@ -29,7 +29,13 @@ import numpy as np
 from xhand_mjx import hands
 from xhand_mjx.env.core import EnvConfig, GraspEnv
 from xhand_mjx.env.evaluate import evaluate
-from xhand_mjx.env.expert import ALLEGRO_EXPERT, CLAW_EXPERT, ExpertConfig, expert_policy
+from xhand_mjx.env.expert import (
+    ALLEGRO_EXPERT,
+    CLAW_EXPERT,
+    ExpertConfig,
+    expert_for,
+    expert_policy,
+)
 from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin
 
 REPO = Path(__file__).resolve().parents[1]
@@ -42,9 +48,12 @@ def overridden(config, text: str):
     return dataclasses.replace(config, **{k: read(getattr(config, k), v) for k, v in pairs})
 
 
-def expert_config(text: str) -> ExpertConfig:
+def expert_config(text: str, hand_name: str) -> ExpertConfig:
     """ExpertConfig from "key=value,..." overrides; a leading "claw" starts from CLAW_EXPERT,
-    "allegro" from ALLEGRO_EXPERT."""
+    "allegro" from ALLEGRO_EXPERT; none at all: the hand's own (expert_for, what training and
+    `xhand evaluate --expert` use)."""
+    if not text:
+        return expert_for(hand_name)
     head, _, rest = text.partition(",")
     starts = {"claw": CLAW_EXPERT, "allegro": ALLEGRO_EXPERT}
     return overridden(starts[head], rest) if head in starts else overridden(ExpertConfig(), text)
@@ -58,7 +67,8 @@ def main() -> int:
     ap.add_argument("--points", type=int, default=None, help="IBS points (default the env's)")
     ap.add_argument("--expert", action="append", default=None,
                     help="ExpertConfig overrides, e.g. standoff=0.015,stop_fingers=1 ('claw,...': from "
-                         "CLAW_EXPERT, 'allegro,...' from ALLEGRO_EXPERT); repeat for variants")
+                         "CLAW_EXPERT, 'allegro,...' from ALLEGRO_EXPERT; none: the hand's expert_for); "
+                         "repeat for variants")
     ap.add_argument("--lift", default="", help="LiftConfig overrides, e.g. close_seconds=1.0")
     ap.add_argument("--physics", default="", help="PhysicsConfig overrides, e.g. impratio=10")
     ap.add_argument("--once", action="store_true", help="skip the second (determinism) run")
@@ -92,7 +102,7 @@ def main() -> int:
         env = GraspEnv(hands.load(hand_name), objects, config)
         build_s = time.perf_counter() - t0
         for variant in variants:
-            policy = expert_policy(expert_config(variant))
+            policy = expert_policy(expert_config(variant, hand_name))
             t0 = time.perf_counter()
             result = evaluate(env, policy, None, jax.random.PRNGKey(0), latitude=latitude, longitude=longitude)
             first_s = time.perf_counter() - t0
@@ -101,7 +111,7 @@ def main() -> int:
                                                       latitude=latitude, longitude=longitude)
             run_s = time.perf_counter() - t0
             same = "not checked (--once)" if args.once else bool((again.success == result.success).all())
-            label = variant or "default"
+            label = variant or "expert_for"
             first = len(sections)
             sections += [result.table(f"## {hand_name}, expert {label}"), "",
                          f"- {result.success.size} episodes, {result.decision_steps} decision steps; env build "
