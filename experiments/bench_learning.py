@@ -26,6 +26,7 @@ Writes a markdown table to --out (default experiments/results/bench_learning_<de
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
 import sys
@@ -82,8 +83,17 @@ def synthetic_tokens(key, batch: int, n_points: int) -> Tokens:
                   up=jax.random.normal(k4, (batch, 3)))
 
 
-def bench_updates(batch: int, n_points: int, per_call: int, repeats: int) -> dict:
+def net_variant(text: str) -> NetConfig:
+    """NetConfig of "default" or "field=value+field=value" (each value read as the field's type)."""
     net = NetConfig()
+    if text == "default":
+        return net
+    pairs = [kv.split("=", 1) for kv in text.split("+")]
+    return dataclasses.replace(net, **{k: type(getattr(net, k))(v) for k, v in pairs})
+
+
+def bench_updates(batch: int, n_points: int, per_call: int, repeats: int, variant: str = "default") -> dict:
+    net = net_variant(variant)
     policy, critic = Policy(net), CriticEnsemble(net)
 
     sac = Sac(actor_head(policy), critic.apply, SacConfig())
@@ -105,7 +115,7 @@ def bench_updates(batch: int, n_points: int, per_call: int, repeats: int) -> dic
     one_update = jax.jit(sac.update)
     flops = xla_flops(one_update, state, rows, jax.random.PRNGKey(1))
     first, per, _ = timed(updates, state, rows, jax.random.PRNGKey(2), repeats=repeats)
-    return {"batch": batch, "N": n_points, "params": params, "updates_per_s": per_call / per,
+    return {"variant": variant, "batch": batch, "N": n_points, "params": params, "updates_per_s": per_call / per,
             "update_ms": per / per_call * 1e3, "gflop_per_update": flops / 1e9,
             "tflops": flops * per_call / per / 1e12, "compile_s": first}
 
@@ -190,10 +200,10 @@ def write_table(out: Path, device: str, matmul: float, upd: list, rep: list, tra
              f"`python experiments/bench_learning.py {' '.join(sys.argv[1:])}`"),
              f"- the device's float32 matmul at default precision: {matmul:.2f} TFLOP/s (measured here)", "",
              "## SAC updates (default networks)", "",
-             ("| batch | N | parameters | updates/s | ms/update | GFLOP/update (XLA) | TFLOP/s | share of matmul "
-             "| compile s |"), "|---|---|---|---|---|---|---|---|---|"]
+             ("| variant | batch | N | parameters | updates/s | ms/update | GFLOP/update (XLA) | TFLOP/s | share of "
+             "matmul | compile s |"), "|---|---|---|---|---|---|---|---|---|---|"]
     for r in upd:
-        lines.append(f"| {r['batch']} | {r['N']} | {r['params']:,} | {r['updates_per_s']:,.1f} | {r['update_ms']:.2f} "
+        lines.append(f"| {r['variant']} | {r['batch']} | {r['N']} | {r['params']:,} | {r['updates_per_s']:,.1f} | {r['update_ms']:.2f} "
                      f"| {r['gflop_per_update']:.1f} | {r['tflops']:.2f} | {r['tflops'] / matmul:.0%} "
                      f"| {r['compile_s']:.0f} |")
     if rep:
@@ -218,6 +228,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--batches", default="256,1024")
     ap.add_argument("--points", type=int, default=1024)
+    ap.add_argument("--variants", default="default",
+                    help="comma-separated NetConfig variants for the update timing: 'default' or "
+                         "'field=value+field=value', e.g. default,pool_grad=one_pass,point_dtype=bfloat16")
     ap.add_argument("--per-call", type=int, default=10, help="updates per jitted call (a lax.scan)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--matmul", type=int, default=8192, help="side of the square matmul that rates the device")
@@ -236,10 +249,11 @@ def main() -> int:
     print(json.dumps({"matmul_tflops": matmul}), flush=True)
     upd, rep, train = [], [], []
     batches = [int(b) for b in args.batches.split(",")]
-    for b in batches:
-        upd.append(bench_updates(b, args.points, args.per_call, args.repeats))
-        print(json.dumps(upd[-1]), flush=True)
-        write_table(out, device, matmul, upd, rep, train)
+    for variant in args.variants.split(","):
+        for b in batches:
+            upd.append(bench_updates(b, args.points, args.per_call, args.repeats, variant))
+            print(json.dumps(upd[-1]), flush=True)
+            write_table(out, device, matmul, upd, rep, train)
     objects = prepare_builtin(names=tuple(args.objects.split(",")), progress=False)
     cfg = train_env_config(args.points)  # xhand train's env
     if args.buffer > 0:

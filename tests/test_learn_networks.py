@@ -1,5 +1,8 @@
 """The policy and critic networks: shapes, masking of absent fingers and points, the
-tanh-Gaussian log-probability (against a finite-difference change of variables)."""
+tanh-Gaussian log-probability (against a finite-difference change of variables), the one-pass
+pooling and the speed knobs."""
+
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -15,6 +18,8 @@ from xhand_mjx.learn.networks import (
     Tokens,
     action_mask,
     sample_action,
+    slot_max,
+    slot_max_reference,
 )
 
 SMALL = NetConfig(point_mlp=(16, 32), keypoint_mlp=(16,), width=32, layers=2, heads=2, ffn=32, decoder=(32,))
@@ -109,3 +114,46 @@ def test_tanh_gaussian_log_prob_matches_the_change_of_variables():
     expect = -0.5 * ((u - 0.3) / std) ** 2 - np.log(std) - 0.5 * np.log(2 * np.pi) - np.log(dadu)
     np.testing.assert_allclose(float(logp[0]), expect, rtol=1e-4, atol=1e-4)
     assert float(action[0, 1]) == 0.0
+
+
+def test_one_pass_pooling_equals_the_per_slot_maxima_and_their_gradient():
+    """slot_max against slot_max_reference (jnp.max per slot and its autodiff gradient), behind a
+    ReLU as in the PointNet (ties at 0 get no gradient through it either way); an empty slot
+    pools to 0; and one gradient entry against a finite difference."""
+    key = jax.random.PRNGKey(3)
+    z = jax.random.normal(key, (3, 50, 8))
+    slot = jax.random.randint(jax.random.PRNGKey(4), (3, 50), -1, N_COMPONENTS)
+    slot = slot.at[0].set(jnp.where(slot[0] == 2, 3, slot[0]))  # row 0: slot 2 empty
+    w = jax.random.normal(jax.random.PRNGKey(5), (3, N_COMPONENTS, 8))
+    fast = lambda z: jnp.sum(w * slot_max(jax.nn.relu(z), slot, N_COMPONENTS))
+    ref = lambda z: jnp.sum(w * slot_max_reference(jax.nn.relu(z), slot, N_COMPONENTS))
+    pooled = slot_max(jax.nn.relu(z), slot, N_COMPONENTS)
+    np.testing.assert_array_equal(np.asarray(pooled), np.asarray(slot_max_reference(jax.nn.relu(z), slot, 6)))
+    assert np.all(np.asarray(pooled[0, 2]) == 0.0)
+    grad = np.asarray(jax.grad(fast)(z))
+    np.testing.assert_array_equal(grad, np.asarray(jax.grad(ref)(z)))
+    b, n, p = np.unravel_index(np.argmax(np.abs(grad)), grad.shape)  # a point that is its slot's max
+    h = 1e-3
+    dz = jnp.zeros_like(z).at[b, n, p].set(h)
+    np.testing.assert_allclose((float(fast(z + dz)) - float(fast(z - dz))) / (2 * h), grad[b, n, p], rtol=1e-2)
+
+
+def test_the_speed_knobs_keep_the_outputs():
+    """pool_grad one_pass (the default) against autodiff: the same outputs and parameter
+    gradients; point_dtype bfloat16: the same parameters, outputs within bfloat16's rounding."""
+    key = jax.random.PRNGKey(6)
+    inp = random_tokens(key)
+    params = Policy(SMALL).init(key, inp)
+    loss = lambda cfg: lambda p: jnp.sum(Policy(cfg).apply(p, inp)[0] ** 2)
+    assert SMALL.pool_grad == "one_pass"  # the default
+    autodiff = dataclasses.replace(SMALL, pool_grad="autodiff")
+    np.testing.assert_array_equal(np.asarray(Policy(autodiff).apply(params, inp)[0]),
+                                  np.asarray(Policy(SMALL).apply(params, inp)[0]))
+    for a, b in zip(jax.tree.leaves(jax.grad(loss(autodiff))(params)), jax.tree.leaves(jax.grad(loss(SMALL))(params)),
+                    strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-7)
+    half = dataclasses.replace(SMALL, point_dtype="bfloat16")
+    assert jax.tree.map(jnp.shape, Policy(half).init(key, inp)) == jax.tree.map(jnp.shape, params)
+    mean16, mean32 = Policy(half).apply(params, inp)[0], Policy(SMALL).apply(params, inp)[0]
+    assert mean16.dtype == jnp.float32
+    np.testing.assert_allclose(np.asarray(mean16), np.asarray(mean32), atol=0.05)

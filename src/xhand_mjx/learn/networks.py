@@ -31,6 +31,7 @@ Sizes are config knobs (NetConfig); the default is the issue's: PointNet 64-128-
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import flax.linen as nn
 import jax
@@ -56,6 +57,9 @@ class NetConfig:
     ffn: int = 256  # transformer feed-forward width
     decoder: tuple[int, ...] = (256, 256)  # decoder hidden layers (policy and critic heads)
     ensemble: int = 2  # critics (twin)
+    # speed knobs (outputs unchanged up to rounding; experiments/bench_learning.py --variants):
+    point_dtype: str = "float32"  # the per-point MLP's compute dtype ("bfloat16": half its memory traffic)
+    pool_grad: str = "one_pass"  # the pooling's gradient: "one_pass" (slot_max) or jnp.max's ("autodiff", a pass per slot)
 
 
 @jax.tree_util.register_dataclass
@@ -104,14 +108,47 @@ def actor_head(policy: Policy):
 class MLP(nn.Module):
     sizes: tuple[int, ...]
     final_activation: bool = True
+    dtype: str | None = None  # compute dtype (the parameters stay float32); None: the input's
 
     @nn.compact
     def __call__(self, x):
         for i, size in enumerate(self.sizes):
-            x = nn.Dense(size, kernel_init=nn.initializers.xavier_uniform())(x)
+            x = nn.Dense(size, kernel_init=nn.initializers.xavier_uniform(), dtype=self.dtype)(x)
             if i < len(self.sizes) - 1 or self.final_activation:
                 x = nn.relu(x)
         return x
+
+
+def slot_max_reference(x: jax.Array, slot: jax.Array, n_slots: int) -> jax.Array:
+    """(B, n_slots, P): the max of x (B, N, P) >= 0 over the points of each slot (slot (B, N),
+    -1: no slot), 0 for a slot without points. One slot at a time: the select fuses into the
+    reduction, no (B, N, n_slots, P) array; its autodiff gradient is one (B, N, P) pass per slot."""
+    return jnp.stack([jnp.max(jnp.where((slot == i)[..., None], x, 0.0), axis=1) for i in range(n_slots)], axis=1)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def slot_max(x: jax.Array, slot: jax.Array, n_slots: int) -> jax.Array:
+    """`slot_max_reference`, whose gradient is one pass over the points: each point reads its own
+    slot's max and output gradient, and takes the gradient where it is that max. (A tie of
+    points at a positive max gives each the whole gradient where jnp.max splits it; ties at 0,
+    a ReLU's zeros, get none through the ReLU either way.)"""
+    return slot_max_reference(x, slot, n_slots)
+
+
+def _slot_max_fwd(x, slot, n_slots):
+    pooled = slot_max_reference(x, slot, n_slots)
+    return pooled, (x, slot, pooled)
+
+
+def _slot_max_bwd(n_slots, res, g):
+    x, slot, pooled = res
+    at_slot = jax.vmap(lambda per_slot, s: per_slot[s])  # (n_slots, P)[(N,)] -> (N, P), per batch row
+    index = jnp.clip(slot, 0, n_slots - 1)
+    is_max = (slot >= 0)[..., None] & (x == at_slot(pooled, index))
+    return jnp.where(is_max, at_slot(g, index), 0.0).astype(x.dtype), None
+
+
+slot_max.defvjp(_slot_max_fwd, _slot_max_bwd)
 
 
 class TokenEncoder(nn.Module):
@@ -123,11 +160,9 @@ class TokenEncoder(nn.Module):
     @nn.compact
     def __call__(self, inp: Tokens, extra: jax.Array | None = None) -> jax.Array:
         c = self.config
-        per_point = MLP(c.point_mlp)(inp.points)  # (B, N, P)
-        # masked max over each component's points; ReLU features are >= 0, so an empty one gives
-        # 0 (one component at a time: the select fuses into the reduction, no (B, N, 6, P) array)
-        pooled = jnp.stack([jnp.max(jnp.where((inp.point_slot == i)[..., None], per_point, 0.0), axis=1)
-                            for i in range(N_COMPONENTS)], axis=1)  # (B, 6, P)
+        per_point = MLP(c.point_mlp, dtype=c.point_dtype)(inp.points)  # (B, N, P), ReLU: >= 0
+        pool = {"autodiff": slot_max_reference, "one_pass": slot_max}[c.pool_grad]
+        pooled = pool(per_point, inp.point_slot, N_COMPONENTS).astype(jnp.float32)  # (B, 6, P)
         b = inp.keypoints.shape[0]
         up = jnp.broadcast_to(inp.up[:, None, :], (b, N_COMPONENTS, 3))
         kp_in = [inp.keypoints.reshape(b, N_COMPONENTS, 6), up]
