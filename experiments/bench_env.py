@@ -23,7 +23,6 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from xhand_mjx import hands
 from xhand_mjx.env import poses

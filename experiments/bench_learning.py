@@ -230,7 +230,7 @@ def main() -> int:
     ap.add_argument("--points", type=int, default=1024)
     ap.add_argument("--variants", default="default",
                     help="comma-separated NetConfig variants for the update timing: 'default' or "
-                         "'field=value+field=value', e.g. default,pool_grad=one_pass,point_dtype=bfloat16")
+                         "'field=value+field=value', e.g. default,pool_grad=autodiff,point_dtype=bfloat16")
     ap.add_argument("--per-call", type=int, default=10, help="updates per jitted call (a lax.scan)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--matmul", type=int, default=8192, help="side of the square matmul that rates the device")

@@ -67,7 +67,8 @@ def main() -> int:
     ap.add_argument("--points", type=int, default=None, help="IBS points (default the env's)")
     ap.add_argument("--expert", action="append", default=None,
                     help="ExpertConfig overrides, e.g. standoff=0.015,stop_fingers=1 ('claw,...': from "
-                         "CLAW_EXPERT, 'allegro,...' from ALLEGRO_EXPERT; none: the hand's expert_for); "
+                         "CLAW_EXPERT, 'allegro,...' from ALLEGRO_EXPERT, else from ExpertConfig(); none at all: "
+                         "the hand's expert_for); "
                          "repeat for variants")
     ap.add_argument("--lift", default="", help="LiftConfig overrides, e.g. close_seconds=1.0")
     ap.add_argument("--physics", default="", help="PhysicsConfig overrides, e.g. impratio=10")

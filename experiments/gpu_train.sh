@@ -11,7 +11,8 @@
 # Every table goes through `xhand evaluate`: the same envs, physics and 8 x 3 grid.
 #   LEARNING_ARGS="--batches 256,1024 --buffer 0 --train-hands=" TRAIN_ARGS="--hands shadow,allegro ..." \
 #     MINUTES=3 POINTS=1024 EXPERT_HANDS="shadow allegro" EVAL_HANDS="shadow allegro" bash experiments/gpu_train.sh
-# Keep LEARNING_S + MINUTES x 60 + 90 (env build and the final save) + EVAL_S under the call's limit
+# Keep LEARNING_S + MINUTES x 60 + 90 (env build and the final save) + EVAL_S (with TRANSFER_HAND:
+# TRANSFER_S + EVAL_S) under the call's limit
 # with a minute to spare. The training state (with its replay) stays on the host. Back under
 # $OUT, packed after every phase: results.tgz (tables, the run's log.jsonl, policy.*, curve.png,
 # the phase logs) and jaxcache.tgz (when under 16 MiB).
@@ -46,10 +47,13 @@ if [ -n "${TRAIN_ARGS:-}" ]; then  # unset: the experts' baselines only
   timeout $(awk "BEGIN {print int(${MINUTES:-3} * 60 + 90)}") python3 -m xhand_mjx.cli train --out $RUN $TRAIN_ARGS \
     --minutes ${MINUTES:-3} 2>&1 | quiet | tee $RES/train.log | tail -25 || echo "training rc $?"
   pack "phase 2 (training)"
-  last=$(ls $RUN/checkpoints 2>/dev/null | sort -n | tail -1)
-  if grep -q '"portable": true' $RUN/checkpoints/$last/xhand_contents.json 2>/dev/null; then
-    tar czf $WORK/run.tgz -C $WORK run/run.json run/log.jsonl run/policy.json run/policy.msgpack run/checkpoints/$last
+  last=$(ls $RUN/checkpoints 2>/dev/null | grep -E '^[0-9]+$' | sort -n | tail -1)  # not orbax's temporary folders
+  if grep -q '"portable": true' $RUN/checkpoints/$last.json 2>/dev/null; then
+    tar czf $WORK/run.tgz -C $WORK run/run.json run/log.jsonl run/policy.json run/policy.msgpack \
+      run/checkpoints/$last run/checkpoints/$last.json
     [ "$(stat -c %s $WORK/run.tgz)" -lt 16000000 ] && cp $WORK/run.tgz $OUT/ || echo "run.tgz over 16 MB: not returned"
+  else
+    echo "no portable checkpoint (TRAIN_ARGS without --portable?): the run stays on this machine"
   fi
 fi
 if [ -n "${TRANSFER_HAND:-}" ]; then  # stage 2 beside phase 3: the run's policy frozen, the new hand's adapter trains

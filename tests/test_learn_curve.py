@@ -25,13 +25,17 @@ def test_window_rates_come_from_the_episodes_that_ended_in_each_window(tmp_path)
     write_log(log, rows[:2] + [row(20, 10, 4, 1, 5, 5, loss=3.0), rows[2]])
     read = read_log(log)
     assert [r["env_steps"] for r in read] == [10, 20, 30] and read[1]["critic_loss"] == 3.0
-    steps, rate = window_success(read, "a")
+    steps, rate, expert = window_success(read, "a")
     # hand a: 1 of 4 by step 10, none ended by 20 (window left out), 6 of 8 by 30
     np.testing.assert_array_equal(steps, [10, 30])
     np.testing.assert_allclose(rate, [0.25, 0.75])
-    steps, rate = window_success(read, "b")
+    assert not expert.any()  # lines without the flag (older logs): the policy's
+    steps, rate, _ = window_success(read, "b")
     np.testing.assert_array_equal(steps, [20, 30])
     np.testing.assert_allclose(rate, [1.0, 0.0])
+    # windows the scripted expert played (warm-up, refill) are marked as such
+    write_log(log, [rows[0] | {"expert": True}, rows[1], rows[2] | {"expert": True}])
+    np.testing.assert_array_equal(window_success(read_log(log), "a")[2], [True, True])
     png = plot_curve(log, tmp_path / "curve.png", warmup=10)
     with Image.open(png) as im:
         assert im.size[0] > 400 and len(np.unique(np.asarray(im.convert("L")))) > 10  # drawn, not blank

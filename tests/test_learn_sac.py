@@ -229,3 +229,25 @@ def test_sac_reaches_95_percent_of_the_optimal_return_on_a_1d_reach_for_3_seeds(
     best = optimal_return(np.linspace(-1, 1, 21)).mean()
     ratios = [float(train_probe(jax.random.PRNGKey(seed), 3000, 128).mean()) / best for seed in range(3)]
     assert min(ratios) >= 0.95, ratios
+
+
+def test_the_balanced_entry_alone_is_reweighted():
+    """bc_balanced = 1 of two entries: entry 1's error weighs n / (2 n_class) per row, entry 0's
+    stays as it is (a hand computation over three expert rows, two of them with a_1 > 0)."""
+
+    def actor(params, obs):
+        mean = jnp.concatenate([obs * params["w"], obs * params["v"]], axis=-1)
+        return mean, jnp.full_like(mean, -0.3), jnp.ones(mean.shape, bool)
+
+    def critic(params, obs, action):
+        return params["k"][:, None, :] * jnp.concatenate([obs + action[:, :1], action[:, 1:] ** 2], axis=-1)[None]
+
+    obs, key = jnp.array([[0.2], [-0.5], [0.9]]), jax.random.PRNGKey(7)
+    expert_a = jnp.array([[0.3, 1.0], [-0.6, -1.0], [0.1, 1.0]])
+    params, critic_params = {"w": jnp.array(0.7), "v": jnp.array(-0.4)}, {"k": jnp.array([[1.0, -0.2], [0.8, -0.1]])}
+    sac = Sac(actor, critic, SacConfig(init_alpha=0.5, bc_weight=0.3, bc_balanced=1))
+    _, (_, _, got) = sac.actor_loss(params, critic_params, jnp.log(0.5), obs, key, jnp.ones(3), expert_a)
+    x, a = np.asarray(obs)[:, 0], np.asarray(expert_a)
+    e0, e1 = (np.tanh(0.7 * x) - a[:, 0]) ** 2, (np.tanh(-0.4 * x) - a[:, 1]) ** 2
+    weight = np.array([3 / 4, 3 / 2, 3 / 4])  # rows 0, 2: a_1 > 0 (n 2 of 3); row 1: the other class
+    np.testing.assert_allclose(float(got), np.mean(e0 + weight * e1), rtol=1e-5)

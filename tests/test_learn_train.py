@@ -20,7 +20,16 @@ from xhand_mjx.geometry.ibs import IbsConfig
 from xhand_mjx.learn import checkpoint
 from xhand_mjx.learn.networks import NetConfig
 from xhand_mjx.learn.sac import Batch
-from xhand_mjx.learn.train import TrainConfig, Trainer, fit, save, trained_policy, transition_rows
+from xhand_mjx.learn.train import (
+    TrainConfig,
+    Trainer,
+    completed,
+    fit,
+    portable_part,
+    save,
+    trained_policy,
+    transition_rows,
+)
 
 # one worker runs this module (make test: --dist loadgroup), so the train step compiles once
 pytestmark = pytest.mark.xdist_group("train_step")
@@ -159,15 +168,19 @@ def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tm
     port = fit(trainer, tmp_path / "portable", run, steps=3, warmup=2, seed=3, progress=False, portable=True)
     path = checkpoint.latest(tmp_path / "portable")
     assert checkpoint.is_portable(path) and not checkpoint.is_portable(checkpoint.latest(tmp_path))
+    # everything the portable part keeps (networks, temperature, adapters, counters, key, steps)
+    # comes back; the rest is the fresh state's, the target restarting as the critic
+    fresh = trainer.init(jax.random.PRNGKey(9))
+    restored = completed(checkpoint.restore(path, portable_part(fresh)), fresh)
+    assert leaves_equal(portable_part(restored), portable_part(port))
+    assert leaves_equal(restored.sac.target, port.sac.critic) and leaves_equal(restored.hands[0].env, fresh.hands[0].env)
+    assert int(restored.agent.size) == 0 and int(restored.expert.size) == 0
     again = fit(trainer, tmp_path / "portable", run, steps=5, warmup=2, seed=3, progress=False, portable=True)
     assert int(again.env_steps) == 5 and int(again.sac.updates) == int(port.sac.updates)  # 3, 4: the expert's
     for part in ("actor", "critic", "log_alpha", "alpha_opt"):
         assert leaves_equal(getattr(again.sac, part), getattr(port.sac, part))
     assert leaves_equal(again.sac.target, port.sac.critic)  # the target restarts as the critic
-    assert not leaves_equal(again.hands[1].adapter, port.hands[1].adapter)  # it learns in the refill
     assert int(again.agent.size) == 0 and int(again.expert.size) > 0  # fresh rings, refilled by the expert
-    assert not leaves_equal(again.hands[0].env.data.qpos, port.hands[0].env.data.qpos)  # the envs restarted
-    assert int(again.hands[0].episodes) >= int(port.hands[0].episodes)
     # every continuation refills (5, 6: the expert's), then trains (7)
     on = fit(trainer, tmp_path / "portable", run, steps=8, warmup=2, seed=3, progress=False, portable=True)
     assert int(on.sac.updates) == int(port.sac.updates) + CONFIG.updates and int(on.agent.size) > 0

@@ -324,7 +324,7 @@ def _env_config(points: int, physics: Optional[dict] = None):
     try:
         return train_env_config(points, None if physics is None else PhysicsConfig(**physics))
     except (TypeError, ValueError) as e:
-        _fail(f"the run's physics settings are not this code's PhysicsConfig: {e}")
+        _fail(f"the env settings (the run's physics or --points) do not make an env config: {e}")
 
 
 @app.command("train")

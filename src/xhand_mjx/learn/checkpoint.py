@@ -1,7 +1,8 @@
 """Save and restore a training state with orbax, so that one run continues across processes.
 
-A run folder holds `checkpoints/<env steps>/` (the TrainState pytree, orbax's standard format)
-and `run.json` (what the run is: format version, hands, objects, configs as text). A restore
+A run folder holds `checkpoints/<env steps>/` (the TrainState pytree, or with learn.train.fit's
+`portable` only its portable part, in orbax's standard format; `checkpoints/<env steps>.json`
+says which) and `run.json` (what the run is: format version, hands, objects, configs as text). A restore
 checks run.json against the run asking for it, so a checkpoint of another run or another
 version of this code fails with a message instead of a shape error deep in orbax.
 """
@@ -68,20 +69,27 @@ def save(folder: Path, state, steps: int, keep: int = 2, portable: bool = False)
     `portable`: the state is a part of the training state (learn.train.portable_part); marked so."""
     path = (Path(folder) / "checkpoints" / str(int(steps))).absolute()
     leaves = _leaves(jax.device_get(state))
+    # what it holds, written first: a save cut short leaves no checkpoints/<steps>/ (orbax
+    # renames its temporary folder last), so a folder never lacks its marker
+    _contents(path).parent.mkdir(parents=True, exist_ok=True)
+    _contents(path).write_text(json.dumps({"portable": portable}) + "\n")
     with ocp.StandardCheckpointer() as ckpt:
         ckpt.save(path, {"leaves": leaves, "count": np.int64(len(jax.tree.leaves(state)))}, force=True)
-    (path / CONTENTS).write_text(json.dumps({"portable": portable}) + "\n")
     for old in _steps_dirs(folder)[:-keep]:
         _remove(old)
+        _contents(old).unlink(missing_ok=True)
     return path
 
 
-CONTENTS = "xhand_contents.json"  # beside orbax's files: which part of the state a checkpoint holds
+def _contents(path: Path) -> Path:
+    """checkpoints/<steps>.json beside checkpoints/<steps>/: which part of the state it holds."""
+    return Path(path).with_name(f"{Path(path).name}.json")
 
 
 def is_portable(path: Path) -> bool:
-    """Whether the checkpoint at `path` holds the portable part of a state only."""
-    marker = Path(path) / CONTENTS
+    """Whether the checkpoint at `path` holds the portable part of a state only (a checkpoint
+    without the marker, as written before portable ones existed, holds the whole state)."""
+    marker = _contents(path)
     return marker.is_file() and bool(json.loads(marker.read_text()).get("portable"))
 
 

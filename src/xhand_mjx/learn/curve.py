@@ -27,14 +27,16 @@ def read_log(path: Path) -> list[dict]:
     return [by_step[k] for k in sorted(by_step)]
 
 
-def window_success(rows: list[dict], hand: str) -> tuple[np.ndarray, np.ndarray]:
-    """(env steps at each window's end, success rate of the episodes that ended in the window)."""
+def window_success(rows: list[dict], hand: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(env steps at each window's end, success rate of the episodes that ended in the window,
+    whether the scripted expert acted in it: the warm-up, or a refill after a portable restart)."""
     steps = np.array([r["env_steps"] for r in rows])
     episodes = np.array([r[f"{hand}/episodes"] for r in rows], float)
     lifted = np.array([r[f"{hand}/successes"] for r in rows], float)
+    expert = np.array([bool(r.get("expert", False)) for r in rows])
     d_ep, d_lift = np.diff(episodes, prepend=0.0), np.diff(lifted, prepend=0.0)
     keep = d_ep > 0
-    return steps[keep], d_lift[keep] / d_ep[keep]
+    return steps[keep], d_lift[keep] / d_ep[keep], expert[keep]
 
 
 def hands_in(rows: list[dict]) -> list[str]:
@@ -55,15 +57,19 @@ def plot_curve(log: Path, out: Path, warmup: int | None = None) -> Path:
         raise ValueError(f"{log} holds no log lines")
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for hand in hands_in(rows):
-        steps, rate = window_success(rows, hand)
-        top.plot(steps, rate, marker=".", label=hand)
+        steps, rate, expert = window_success(rows, hand)
+        line, = top.plot(steps[~expert], rate[~expert], marker=".", label=hand)
+        if np.any(expert):  # the expert's own episodes: not the policy's success
+            top.plot(steps[expert], rate[expert], ls="none", marker="x", color=line.get_color(), alpha=0.5,
+                     label=f"{hand} (scripted expert)")
     top.set_ylabel("lift success (episodes ended in the window)")
     top.set_ylim(-0.02, 1.02)
     top.legend()
     steps = np.array([r["env_steps"] for r in rows])
     for name in ("critic_loss", "actor_loss", "alpha"):
         values = np.array([r.get(name, np.nan) for r in rows], float)
-        trained = np.array([r.get("updates", 0) for r in rows]) > 0
+        # lines of the expert's steps carry zeros for the metrics of the updates they skipped
+        trained = np.array([r.get("updates", 0) > 0 and not r.get("expert", False) for r in rows])
         if np.any(trained & np.isfinite(values)):
             bottom.plot(steps[trained], values[trained], marker=".", label=name)
     bottom.set_yscale("symlog", linthresh=1e-2)

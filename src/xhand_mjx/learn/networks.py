@@ -131,7 +131,9 @@ def slot_max(x: jax.Array, slot: jax.Array, n_slots: int) -> jax.Array:
     """`slot_max_reference`, whose gradient is one pass over the points: each point reads its own
     slot's max and output gradient, and takes the gradient where it is that max. (A tie of
     points at a positive max gives each the whole gradient where jnp.max splits it; ties at 0,
-    a ReLU's zeros, get none through the ReLU either way.)"""
+    a ReLU's zeros, get none through the ReLU either way. In float32 positive ties are rare;
+    with point_dtype bfloat16 (8 bits of mantissa) they are not, and those gradients count
+    once per tied point.)"""
     return slot_max_reference(x, slot, n_slots)
 
 

@@ -48,6 +48,7 @@ from xhand_mjx.learn.adapter import (
     train_adapter,
 )
 from xhand_mjx.learn.networks import (
+    STOP,
     CriticEnsemble,
     NetConfig,
     Policy,
@@ -55,9 +56,6 @@ from xhand_mjx.learn.networks import (
     tokens_from_obs,
 )
 from xhand_mjx.learn.sac import Batch, Sac, SacConfig, SacState
-
-
-STOP = ACTION_DIM - 1  # the action's stop value a_s
 
 
 @dataclasses.dataclass(frozen=True)
@@ -312,7 +310,8 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     continues on the next call. `portable`: checkpoints of `portable_part(state)` only (a few MB
     at any size, so that a run moves between machines); continuing from one restarts the envs
     and the replay, and the first `warmup` steps after it are the expert's again, refilling its
-    ring (they count as env steps).
+    ring (they count as env steps; a full checkpoint saved during such a refill continues
+    without the rest of it).
     Returns the state."""
     import json
     import time
@@ -355,7 +354,7 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
             state, metrics = trainer.jit_step(state, k < expert_until, learn_policy)
             bar.update(task, advance=1, description="training" if k + 1 >= expert_until else "expert warm-up")
             if (k + 1) % log_every == 0 or k + 1 == steps:
-                line = {"env_steps": k + 1, "updates": int(state.sac.updates),
+                line = {"env_steps": k + 1, "updates": int(state.sac.updates), "expert": k < expert_until,
                         "call_seconds": round(time.monotonic() - start, 2),  # this call's, compile included
                         "agent_rows": int(state.agent.size), "expert_rows": int(state.expert.size)}
                 line |= {m: float(v) for m, v in metrics.items()}
