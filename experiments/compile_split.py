@@ -14,7 +14,8 @@ compiles (`jax.jit(f).lower(...).compile()`, no run) each part on its own:
 - `learn.train.Trainer.step` for all hands at once (what `xhand train` compiles),
 
 and prints the seconds of each (run it without a persistent compilation cache, or with an
-empty one: a cached program compiles in no time).
+empty one: a cached program compiles in no time). The parts are compiled in this order in one
+process, and a later one reuses what JAX traced for the earlier ones, so the rows do not add up.
 """
 
 from __future__ import annotations
