@@ -26,7 +26,6 @@ Writes a markdown table to --out (default experiments/results/bench_learning_<de
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import datetime
 import json
 import sys
@@ -38,6 +37,7 @@ import jax.numpy as jnp
 from bench_env import (
     timed,  # (compile + first run s, s per call, output); experiments/ is on the path
 )
+from check_expert import overridden  # "key=value,..." overrides of a config dataclass
 from mujoco import mjx
 
 from xhand_mjx import hands
@@ -84,12 +84,8 @@ def synthetic_tokens(key, batch: int, n_points: int) -> Tokens:
 
 
 def net_variant(text: str) -> NetConfig:
-    """NetConfig of "default" or "field=value+field=value" (each value read as the field's type)."""
-    net = NetConfig()
-    if text == "default":
-        return net
-    pairs = [kv.split("=", 1) for kv in text.split("+")]
-    return dataclasses.replace(net, **{k: type(getattr(net, k))(v) for k, v in pairs})
+    """NetConfig of "default" or "field=value+field=value" (check_expert.overridden reads them)."""
+    return NetConfig() if text == "default" else overridden(NetConfig(), text.replace("+", ","))
 
 
 def bench_updates(batch: int, n_points: int, per_call: int, repeats: int, variant: str = "default") -> dict:
