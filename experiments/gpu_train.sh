@@ -31,7 +31,12 @@ mkdir -p $RES
 t0=$SECONDS
 quiet() { grep -v -i -E "warp|━"; }
 pack() { cp $RUN/log.jsonl $RUN/policy.msgpack $RUN/policy.json $RUN/curve.png $RUN/eval_*.md $RES/ 2>/dev/null
-         tar czf $OUT/results.tgz -C $WORK results; echo "$1: $((SECONDS - t0)) s"; }
+         tar czf $OUT/results.tgz -C $WORK results; pack_cache; echo "$1: $((SECONDS - t0)) s"; }
+# the persistent compilation cache (gpu_setup.sh's JAX_COMPILATION_CACHE_DIR), if it fits what comes back;
+# packed after every phase so that a call cut short still returns what it compiled
+pack_cache() { tar czf $WORK/jaxcache.tgz -C "$(dirname $JAX_COMPILATION_CACHE_DIR)" "$(basename $JAX_COMPILATION_CACHE_DIR)" 2>/dev/null
+  [ "$(stat -c %s $WORK/jaxcache.tgz 2>/dev/null || echo 0)" -lt 16000000 ] && cp $WORK/jaxcache.tgz $OUT/ \
+    || echo "jaxcache over 16 MB (or none): not returned"; }
 if [ -n "${LEARNING_ARGS:-}" ]; then
   timeout ${LEARNING_S:-150} python3 experiments/bench_learning.py $LEARNING_ARGS --out $RES/bench_learning.md 2>&1 \
     | tee $RES/bench_learning.log | grep -E '^\{|Error' | tail -8 || echo "learning benchmark rc $?"
@@ -70,8 +75,4 @@ done
 for p in "${pids[@]}"; do wait $p || echo "a background job ended with rc $?"; done
 for f in $RES/expert_*.log $RES/policy_*.log $RES/transfer_*.log; do [ -e "$f" ] && { echo "== $f"; quiet < $f | tail -42; }; done
 pack "phase 3 (evaluations)"
-# the persistent compilation cache (gpu_setup.sh's JAX_COMPILATION_CACHE_DIR), if it fits what comes back
-tar czf $WORK/jaxcache.tgz -C "$(dirname $JAX_COMPILATION_CACHE_DIR)" "$(basename $JAX_COMPILATION_CACHE_DIR)" 2>/dev/null
-[ "$(stat -c %s $WORK/jaxcache.tgz 2>/dev/null || echo 0)" -lt 16000000 ] && cp $WORK/jaxcache.tgz $OUT/ \
-  || echo "jaxcache over 16 MB (or none): not returned"
 ls -la $OUT

@@ -68,7 +68,11 @@ def test_cache_makes_the_second_run_instant_and_identical(cache):
     (again,) = prepare_builtin(settings=FAST, names=("cube_3",), progress=False)
     assert not first.from_cache and again.from_cache
     np.testing.assert_array_equal(first.hulls.vertices, again.hulls.vertices)
-    np.testing.assert_array_equal(np.asarray(first.sdf.values), np.asarray(again.sdf.values))
+    # every field bit for bit, the derived ones too: an env built from fresh objects and one built
+    # from cached ones must be the same program (else results differ and JAX's cache misses)
+    for field in dataclasses.fields(first.sdf):
+        np.testing.assert_array_equal(np.asarray(getattr(first.sdf, field.name)),
+                                      np.asarray(getattr(again.sdf, field.name)), err_msg=field.name)
     other = dataclasses.replace(FAST, sdf_resolution=20)
     assert cache_key("abc", FAST) != cache_key("abc", other)
     for f in cache.rglob("*.npz"):  # a corrupt entry is rebuilt, not trusted

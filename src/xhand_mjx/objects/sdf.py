@@ -252,7 +252,9 @@ def build_sdf(vertices: np.ndarray, faces: np.ndarray, resolution: int = 64,
         inside[band] = wind + (wind_c - wind_near_c)[band, None] > 0.5
     values = np.where(inside, -dist, dist).reshape(*nb, s, s, s).transpose(0, 3, 1, 4, 2, 5)
     values = values.reshape(nb * s)[: shape[0], : shape[1], : shape[2]]
-    return make_grid(values, origin, spacing)
+    # the grid keeps origin and spacing in float32 (so does the object cache): derive `closest`
+    # from those same rounded numbers, so that a cached grid equals a fresh one bit for bit
+    return make_grid(values, origin.astype(np.float32), np.float32(spacing))
 
 
 def stack_grids(grids: list[SdfGrid]) -> SdfGrid:
