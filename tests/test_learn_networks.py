@@ -20,6 +20,7 @@ from xhand_mjx.learn.networks import (
     sample_action,
     slot_max,
     slot_max_reference,
+    slot_max_segment,
 )
 
 SMALL = NetConfig(point_mlp=(16, 32), keypoint_mlp=(16,), width=32, layers=2, heads=2, ffn=32, decoder=(32,))
@@ -136,11 +137,16 @@ def test_one_pass_pooling_equals_the_per_slot_maxima_and_their_gradient():
     h = 1e-3
     dz = jnp.zeros_like(z).at[b, n, p].set(h)
     np.testing.assert_allclose((float(fast(z + dz)) - float(fast(z - dz))) / (2 * h), grad[b, n, p], rtol=1e-2)
+    # the one-pass forward (a scatter-max into b * 6 + slot segments): the same maxima, 0 for the
+    # empty slot, and the same gradient through slot_max
+    np.testing.assert_array_equal(np.asarray(slot_max_segment(jax.nn.relu(z), slot, N_COMPONENTS)), np.asarray(pooled))
+    segment = lambda z: jnp.sum(w * slot_max(jax.nn.relu(z), slot, N_COMPONENTS, "segment"))
+    np.testing.assert_array_equal(np.asarray(jax.grad(segment)(z)), grad)
 
 
 def test_the_speed_knobs_keep_the_outputs():
     """pool_grad one_pass (the default) against autodiff: the same outputs and parameter
-    gradients; point_dtype bfloat16: the same parameters, outputs within bfloat16's rounding."""
+    gradients; pool_fwd segment: the same outputs; point_dtype bfloat16: the same parameters, outputs within bfloat16's rounding."""
     key = jax.random.PRNGKey(6)
     inp = random_tokens(key)
     params = Policy(SMALL).init(key, inp)
@@ -152,6 +158,9 @@ def test_the_speed_knobs_keep_the_outputs():
     for a, b in zip(jax.tree.leaves(jax.grad(loss(autodiff))(params)), jax.tree.leaves(jax.grad(loss(SMALL))(params)),
                     strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-7)
+    segment = dataclasses.replace(SMALL, pool_fwd="segment")
+    np.testing.assert_array_equal(np.asarray(Policy(segment).apply(params, inp)[0]),
+                                  np.asarray(Policy(SMALL).apply(params, inp)[0]))
     half = dataclasses.replace(SMALL, point_dtype="bfloat16")
     assert jax.tree.map(jnp.shape, Policy(half).init(key, inp)) == jax.tree.map(jnp.shape, params)
     mean16, mean32 = Policy(half).apply(params, inp)[0], Policy(SMALL).apply(params, inp)[0]

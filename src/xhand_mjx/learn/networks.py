@@ -60,6 +60,7 @@ class NetConfig:
     # speed knobs (outputs unchanged up to rounding; experiments/bench_learning.py --variants):
     point_dtype: str = "float32"  # the per-point MLP's compute dtype ("bfloat16": half its memory traffic)
     pool_grad: str = "one_pass"  # the pooling's gradient: "one_pass" (slot_max) or jnp.max's ("autodiff", a pass per slot)
+    pool_fwd: str = "masked"  # the pooling itself: "masked" (a masked max per slot) or "segment" (one scatter-max pass)
 
 
 @jax.tree_util.register_dataclass
@@ -126,23 +127,36 @@ def slot_max_reference(x: jax.Array, slot: jax.Array, n_slots: int) -> jax.Array
     return jnp.stack([jnp.max(jnp.where((slot == i)[..., None], x, 0.0), axis=1) for i in range(n_slots)], axis=1)
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
-def slot_max(x: jax.Array, slot: jax.Array, n_slots: int) -> jax.Array:
-    """`slot_max_reference`, whose gradient is one pass over the points: each point reads its own
-    slot's max and output gradient, and takes the gradient where it is that max. (A tie of
-    points at a positive max gives each the whole gradient where jnp.max splits it; ties at 0,
-    a ReLU's zeros, get none through the ReLU either way. In float32 positive ties are rare;
-    with point_dtype bfloat16 (8 bits of mantissa) they are not, and those gradients count
-    once per tied point.)"""
-    return slot_max_reference(x, slot, n_slots)
+def slot_max_segment(x: jax.Array, slot: jax.Array, n_slots: int) -> jax.Array:
+    """`slot_max_reference` in one pass over the points: a scatter-max of every point into
+    segment b * n_slots + slot (points of no slot into one more segment, dropped). An empty
+    segment's max is -inf, so the clamp at 0 (exact for x >= 0) gives the reference's 0."""
+    b, n, p = x.shape
+    ids = jnp.where(slot >= 0, slot + n_slots * jnp.arange(b)[:, None], b * n_slots)
+    out = jax.ops.segment_max(x.reshape(b * n, p), ids.reshape(-1), num_segments=b * n_slots + 1)
+    return jnp.maximum(out[: b * n_slots].reshape(b, n_slots, p), 0)
 
 
-def _slot_max_fwd(x, slot, n_slots):
-    pooled = slot_max_reference(x, slot, n_slots)
+_POOL_FORWARD = {"masked": slot_max_reference, "segment": slot_max_segment}
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3))
+def slot_max(x: jax.Array, slot: jax.Array, n_slots: int, forward: str = "masked") -> jax.Array:
+    """`slot_max_reference` (computed by `_POOL_FORWARD[forward]`), whose gradient is one pass
+    over the points: each point reads its own slot's max and output gradient, and takes the
+    gradient where it is that max. (A tie of points at a positive max gives each the whole
+    gradient where jnp.max splits it; ties at 0, a ReLU's zeros, get none through the ReLU
+    either way. In float32 positive ties are rare; with point_dtype bfloat16 (8 bits of
+    mantissa) they are not, and those gradients count once per tied point.)"""
+    return _POOL_FORWARD[forward](x, slot, n_slots)
+
+
+def _slot_max_fwd(x, slot, n_slots, forward):
+    pooled = _POOL_FORWARD[forward](x, slot, n_slots)
     return pooled, (x, slot, pooled)
 
 
-def _slot_max_bwd(n_slots, res, g):
+def _slot_max_bwd(n_slots, forward, res, g):
     x, slot, pooled = res
     at_slot = jax.vmap(lambda per_slot, s: per_slot[s])  # (n_slots, P)[(N,)] -> (N, P), per batch row
     index = jnp.clip(slot, 0, n_slots - 1)
@@ -163,8 +177,11 @@ class TokenEncoder(nn.Module):
     def __call__(self, inp: Tokens, extra: jax.Array | None = None) -> jax.Array:
         c = self.config
         per_point = MLP(c.point_mlp, dtype=c.point_dtype)(inp.points)  # (B, N, P), ReLU: >= 0
-        pool = {"autodiff": slot_max_reference, "one_pass": slot_max}[c.pool_grad]
-        pooled = pool(per_point, inp.point_slot, N_COMPONENTS).astype(jnp.float32)  # (B, 6, P)
+        if c.pool_grad == "autodiff":  # the reference: jnp's own gradient of the forward
+            pooled = _POOL_FORWARD[c.pool_fwd](per_point, inp.point_slot, N_COMPONENTS)
+        else:
+            pooled = slot_max(per_point, inp.point_slot, N_COMPONENTS, c.pool_fwd)
+        pooled = pooled.astype(jnp.float32)  # (B, 6, P)
         b = inp.keypoints.shape[0]
         up = jnp.broadcast_to(inp.up[:, None, :], (b, N_COMPONENTS, 3))
         kp_in = [inp.keypoints.reshape(b, N_COMPONENTS, 6), up]
