@@ -19,7 +19,9 @@
 # A run over several calls: put --portable in TRAIN_ARGS; its folder (run.json, log.jsonl, policy.*, the newest
 # portable checkpoint: about 9 MB at the default network) comes back as run.tgz; carry it as
 # gpu_carry/run.tgz on the next call and the run continues there (a refill warm-up first).
-# Only for the team's lent-GPU calls: carry .whl and gpu_carry/cache (see gpu_setup.sh).
+# Only for the team's lent-GPU calls: carry .whl (slimmed by gpu_slim_wheels.py, 14 MB) and gpu_carry/cache
+# (17 MB), plus gpu_carry/run.tgz (about 9 MB) and gpu_carry/jaxcache.tgz (under 16 MB) when an earlier
+# call returned them: all four fit a call's 64 MiB. The cache only helps on the same kind of card.
 set -o pipefail
 source experiments/gpu_setup.sh
 export PYTHONUNBUFFERED=1
