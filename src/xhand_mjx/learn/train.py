@@ -161,7 +161,9 @@ class Trainer:
         lat, lon, radius, roll = poses.random_angles(key, obj.shape)
         return env.jit_init(env.library, jax.random.fold_in(key, 1), obj, lat, lon, radius, roll)
 
-    def init(self, key: jax.Array) -> TrainState:
+    def init(self, key: jax.Array, pretrain_adapters: bool = True) -> TrainState:
+        """A fresh training state. `pretrain_adapters` False skips the learned adapters'
+        pretraining: for a state about to be overwritten by a checkpoint's (fit's restores)."""
         c = self.config
         k_net, k_crit, k_env, k_ad, key = jax.random.split(key, 5)
         runs, example = [], None
@@ -177,7 +179,7 @@ class Trainer:
             ad_params, ad_opt = {}, {}
             if name in self.adapters:
                 ad_params = init_adapter(self.adapters[name], jax.random.fold_in(k_ad, i))
-                if c.adapter_pretrain > 0:  # so that the warm-up's expert moves its fingers as asked
+                if c.adapter_pretrain > 0 and pretrain_adapters:  # so that the warm-up's expert moves its fingers as asked
                     ad_params, _ = train_adapter(ad_params, self.adapters[name], self.kinematics[name],
                                                  jax.random.fold_in(k_ad, 100 + i), c.adapter_pretrain, 256)
                 ad_opt = optax.adam(c.adapter.lr).init(ad_params)
@@ -329,7 +331,8 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     refill = last is not None and checkpoint.is_portable(last)
     # after a portable checkpoint the envs restart, from poses of their own (not step 0's again)
     key = jax.random.PRNGKey(seed)
-    state = trainer.init(jax.random.fold_in(key, int(last.name)) if refill else key)
+    # (a restore brings the adapters' own parameters: no pretraining for them to overwrite)
+    state = trainer.init(jax.random.fold_in(key, int(last.name)) if refill else key, pretrain_adapters=last is None)
     if actor is not None:
         if checkpoint.param_shapes(actor) != checkpoint.param_shapes(state.sac.actor):
             raise checkpoint.CheckpointError("the given policy parameters are not of this trainer's network "
