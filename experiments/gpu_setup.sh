@@ -6,5 +6,6 @@ export PYTHONPATH=/tmp/site:$PWD/src XHAND_CACHE=$PWD/gpu_carry/cache JAX_COMPIL
 export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the card
 # a compilation cache from an earlier call (gpu_train.sh returns it as jaxcache.tgz): entries are keyed by
 # the program, the card and the versions, so one from another card is simply not hit
-[ -f gpu_carry/jaxcache.tgz ] && tar xzf gpu_carry/jaxcache.tgz -C /tmp && echo "jax cache: $(ls /tmp/jaxcache | wc -l) entries"
+[ -f gpu_carry/jaxcache.tgz ] && tar xzf gpu_carry/jaxcache.tgz -C "$(dirname $JAX_COMPILATION_CACHE_DIR)" \
+  && echo "jax cache: $(ls $JAX_COMPILATION_CACHE_DIR | wc -l) entries"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader

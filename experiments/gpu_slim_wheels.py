@@ -1,4 +1,4 @@
-"""Shrink the lent-GPU wheels in .whl (fetched by ../shared/tools/gpu_wheels.sh) so that a call's
+"""Shrink the lent-GPU wheels in .whl (the team's GPU tooling fetches them) so that a call's
 64 MiB carry has room for JAX's compilation cache and a portable run beside the object cache.
 
 Only for the team's lent-GPU calls. Drops the wheels the project never imports (brax and the web/CLI
