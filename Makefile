@@ -30,7 +30,7 @@ demo: $(STAMP) sysdeps
 	$(VENV)/bin/xhand objects show mug --out $(OUT)/mug.png
 
 test: $(STAMP) sysdeps
-	$(PY) -m pytest -n 2 --dist loadgroup --durations=15
+	$(PY) -m pytest -n 2 --dist loadfile --durations=15
 
 clean:
 	rm -rf $(VENV) .cache runs

@@ -45,3 +45,16 @@ def all_hands(urdf_hand_files):
 
 
 HAND_NAMES = list(TABLE1) + ["mjx_shadow", "urdf_hand"]
+
+
+# `make test` runs whole files on its two workers (--dist loadfile), so that a module's compiled
+# fixtures are built once, not once per worker. The files that compile the most go first: in
+# collection order the longest (the train step, ~540 s cold) started last while the other worker
+# idled (cold, 2 cores: 1310 s). A file missing here just runs after these.
+SLOW_FIRST = ("test_learn_train.py", "test_env_core.py", "test_hands_sim.py", "test_env_scene.py",
+              "test_learn_adapter.py", "test_env_step.py", "test_env_lift.py", "test_cli.py")
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: i for i, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(SLOW_FIRST)))  # stable: a file's order stays

@@ -31,7 +31,8 @@ from xhand_mjx.learn.train import (
     transition_rows,
 )
 
-# one worker runs this module (make test: --dist loadgroup), so the train step compiles once
+# one worker runs this module (make test runs whole files; the group keeps it so under --dist loadgroup),
+# so the train step compiles once
 pytestmark = pytest.mark.xdist_group("train_step")
 
 SMALL = NetConfig(point_mlp=(16, 32), keypoint_mlp=(16,), width=32, layers=1, heads=2, ffn=32, decoder=(32,))
