@@ -42,9 +42,17 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def overridden(config, text: str):
-    """`config` with the "key=value,..." overrides of `text`, each value read as the field's type."""
+    """`config` with the "key=value,..." overrides of `text`, each value read as the field's type
+    (a tuple's entries separated by "-": point_mlp=64-128)."""
     pairs = [kv.split("=") for kv in text.split(",") if kv]
-    read = lambda old, v: v.lower() in ("1", "true", "yes") if isinstance(old, bool) else type(old)(v)
+
+    def read(old, v):
+        if isinstance(old, bool):
+            return v.lower() in ("1", "true", "yes")
+        if isinstance(old, tuple):
+            return tuple(type(old[0])(x) if old else x for x in v.split("-") if x)
+        return type(old)(v)
+
     return dataclasses.replace(config, **{k: read(getattr(config, k), v) for k, v in pairs})
 
 
