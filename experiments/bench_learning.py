@@ -250,8 +250,9 @@ def main() -> int:
             upd.append(bench_updates(b, args.points, args.per_call, args.repeats, variant))
             print(json.dumps(upd[-1]), flush=True)
             write_table(out, device, matmul, upd, rep, train)
-    objects = prepare_builtin(names=tuple(args.objects.split(",")), progress=False)
-    cfg = train_env_config(args.points)  # xhand train's env
+    if args.buffer > 0 or args.train_hands:  # the env measurements (the update timings above need no objects)
+        objects = prepare_builtin(names=tuple(args.objects.split(",")), progress=False)
+        cfg = train_env_config(args.points)  # xhand train's env
     if args.buffer > 0:
         env = GraspEnv(hands.load(args.replay_hand), objects, cfg)
         for b in batches:

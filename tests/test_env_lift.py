@@ -323,6 +323,16 @@ def test_evaluate_runs_every_pose_to_its_end(env):
     assert not res.success[~res.stopped].any()
     table = res.table()
     assert "box" in table and "mean" in table
+    # split into runs of E envs (the CPU default's form): a fourth pose makes a second run, padded
+    # to E; the first run is the unsplit one above, outcome for outcome
+    split = evaluate(env, expert_policy(), None, jax.random.PRNGKey(0), objects=["box"], batch=E,
+                     latitude=np.radians([45.0, 89.1, 0.0, 45.0]), longitude=np.radians([0.0, 90.0, 180.0, 270.0]))
+    assert split.success.shape == (1, E + 1)
+    for name in ("success", "q1", "length", "stopped", "truncated", "unstable", "raised"):
+        np.testing.assert_array_equal(getattr(split, name)[:, :E], getattr(res, name), err_msg=name)
+    assert np.all(split.stopped | split.truncated | split.unstable)
+    with pytest.raises(ValueError, match="batch"):
+        evaluate(env, expert_policy(), None, objects=["box"], batch=0)
 
 
 def test_expert_shaping_knobs_aim_the_tips():

@@ -327,6 +327,17 @@ def _env_config(points: int, physics: Optional[dict] = None):
         _fail(f"the env settings (the run's physics or --points) do not make an env config: {e}")
 
 
+def _warn_cpu_envs(envs: int) -> None:
+    """A warning where a CPU run asks for env batches that jax 0.10.2 can hang on (README, Tests)."""
+    import jax
+
+    from xhand_mjx.env.evaluate import CPU_BATCH
+
+    if jax.default_backend() == "cpu" and envs > CPU_BATCH:
+        typer.echo(f"warning: --envs {envs} on a CPU: jax 0.10.2 can hang for good stepping 32 or more envs "
+                   f"at once (README, Tests); {CPU_BATCH} or fewer run safely", err=True)
+
+
 @app.command("train")
 def train(
     out: Path = typer.Option(Path("runs/train"), "--out", "-o", help="Run folder (continued when it has a checkpoint)."),
@@ -357,6 +368,7 @@ def train(
 
     if warmup < 0 or steps < 1 or envs < 1 or batch < 1 or updates < 1 or imitation < 0 or minutes < 0:
         _fail("--steps, --envs, --batch and --updates must be >= 1, --warmup, --imitation and --minutes >= 0")
+    _warn_cpu_envs(envs)
     names = [n for n in hand_names.split(",") if n]
     if not names or len(set(names)) != len(names):
         _fail(f"--hands needs distinct hand names, got {hand_names!r}")
@@ -410,6 +422,7 @@ def transfer(
 
     if steps < 1 or envs < 1 or updates < 1 or minutes < 0:
         _fail("--steps, --envs and --updates must be >= 1, --minutes >= 0")
+    _warn_cpu_envs(envs)
     net, actor, _, head = _load_policy(run)
     hand = _load(hand_name, None)
     objects_known(objects)
@@ -441,18 +454,22 @@ def evaluate_run(
     points: int = typer.Option(1024, help="IBS points with --expert and no --run (a run's policy uses its own)."),
     out: Path = typer.Option(Path("runs/expert"), "--out", "-o", help="Folder of the table with --expert and no --run."),
     seed: int = typer.Option(0),
+    batch: int = typer.Option(0, help="Envs stepped at once (0: all on a GPU, 16 on a CPU, where jax 0.10.2 "
+                              "can hang at 32 or more)."),
 ):
     """A policy over the 8 x 3 grid of start poses: lift success per object (greedy)."""
     import jax
 
     from xhand_mjx.env.core import GraspEnv
-    from xhand_mjx.env.evaluate import evaluate
+    from xhand_mjx.env.evaluate import default_batch, evaluate
     from xhand_mjx.env.expert import expert_for, expert_policy
     from xhand_mjx.learn.checkpoint import CheckpointError
     from xhand_mjx.learn.train import trained_policy
 
     if adapter not in ("auto", "learned", "ik"):
         _fail(f"--adapter must be auto, learned or ik, got {adapter!r}")
+    if batch < 0:
+        _fail(f"--batch must be >= 0, got {batch}")
     if run is None and not expert:
         _fail("give --run (a training run's folder) or --expert (the scripted expert)")
     physics = None  # the CLI's LIFT_PHYSICS, or what the run trained under
@@ -480,7 +497,8 @@ def evaluate_run(
         label = "learned" if "adapter" in params else "ik"
         title = f"{hand_name}, {run.name} at {head['env_steps']} env steps ({label} adapter)"
     typer.echo(f"{len(prepared)} objects x 24 poses: {title}; compiling ...")
-    result = evaluate(env, policy, params, key=jax.random.PRNGKey(seed), progress=True)
+    result = evaluate(env, policy, params, key=jax.random.PRNGKey(seed), progress=True,
+                      batch=batch or default_batch())
     table = result.table(title)
     typer.echo(table)
     tag = objects if objects in ("train", "test", "all") else "objects"

@@ -11,6 +11,10 @@ The policy is a function `policy(params, obs, key) -> actions (E, ACTION_DIM)`, 
 `(actions, joint_changes (E, nu))` when it brings its own adapter (a learned one, learn.adapter)
 in place of the env's IK adapter; `params` is any pytree (None for the scripted expert), an
 argument of the compiled policy, so new parameters do not recompile it.
+
+`batch` splits the B x 24 envs into runs of at most that many (the last one padded, so one
+compile serves all): on a CPU, jax 0.10.2 can hang for good stepping 32 or more envs at once
+(README, Tests), so the CPU default is `CPU_BATCH`; on a GPU all envs run in one batch.
 """
 
 from __future__ import annotations
@@ -25,6 +29,8 @@ import numpy as np
 from xhand_mjx.env import poses
 from xhand_mjx.env.core import GraspEnv
 from xhand_mjx.env.lift import DONE
+
+CPU_BATCH = 16  # envs per run on a CPU (default_batch)
 
 
 @dataclasses.dataclass
@@ -118,12 +124,19 @@ def _run(env: GraspEnv, policy, params, key, obj, latitude, longitude, progress:
             "steps": t + 1, **seen}
 
 
+def default_batch() -> int | None:
+    """Envs per run: `CPU_BATCH` on a CPU, None (all at once) on an accelerator."""
+    return CPU_BATCH if jax.default_backend() == "cpu" else None
+
+
 def evaluate(env: GraspEnv, policy, params=None, key=None, objects=None, latitude=None,
-             longitude=None, progress: bool = False) -> EvalResult:
+             longitude=None, progress: bool = False, batch: int | None = None) -> EvalResult:
     """Run `policy` from every start pose on every object; see the module docstring.
 
     objects: indices (or names) into the env's library (default all); latitude, longitude:
-    (P,) start poses in radians (default the 8 x 3 grid, `poses.grid_angles`)."""
+    (P,) start poses in radians (default the 8 x 3 grid, `poses.grid_angles`); batch: envs per
+    run (None: all B x P at once; the first run uses `key` itself, so a run of at most `batch`
+    envs is the unsplit one)."""
     key = jax.random.PRNGKey(0) if key is None else key
     if objects is None:
         objects = range(len(env.names))
@@ -132,11 +145,23 @@ def evaluate(env: GraspEnv, policy, params=None, key=None, objects=None, latitud
         latitude, longitude = poses.grid_angles()
     latitude, longitude = np.asarray(latitude, np.float32), np.asarray(longitude, np.float32)
     b, p = len(index), len(latitude)
-    obj = jnp.asarray(np.repeat(index, p))
-    out = _run(env, policy, params, key, obj, jnp.asarray(np.tile(latitude, b)),
-               jnp.asarray(np.tile(longitude, b)), progress)
-    out = {k: np.asarray(v) for k, v in out.items()}
+    obj, lat, lon = np.repeat(index, p), np.tile(latitude, b), np.tile(longitude, b)
+    n = b * p
+    if batch is not None and batch < 1:
+        raise ValueError(f"batch must be >= 1 or None, got {batch}")
+    size = n if batch is None else min(batch, n)
+    runs = -(-n // size)
+    fill = np.minimum(np.arange(runs * size), n - 1)  # the last run padded with copies of the last env
+    parts = []
+    for r in range(runs):
+        take = fill[r * size:(r + 1) * size]
+        k = key if r == 0 else jax.random.fold_in(key, r)
+        if progress and runs > 1:
+            print(f"run {r + 1} of {runs} ({size} envs)", flush=True)
+        parts.append({k_: np.asarray(v) for k_, v in _run(env, policy, params, k, jnp.asarray(obj[take]),
+                      jnp.asarray(lat[take]), jnp.asarray(lon[take]), progress).items()})
+    out = {k: np.concatenate([part[k] for part in parts])[:n] for k in parts[0] if k != "steps"}
     shaped = {k: out[k].reshape(b, p) for k in ("success", "q1", "length", "stopped", "truncated",
                                                  "unstable", "raised")}
     return EvalResult(names=tuple(env.names[i] for i in index), latitude=latitude, longitude=longitude,
-                      decision_steps=int(out["steps"]), **shaped)
+                      decision_steps=max(int(part["steps"]) for part in parts), **shaped)
