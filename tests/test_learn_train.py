@@ -93,6 +93,9 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(traine
     # the share of expert rows: n_expert / (n_expert + n_agent) as rows stood before the update
     np.testing.assert_allclose(float(metrics["expert_share"]), 24 / (24 + 16), rtol=1e-6)
     assert all(np.isfinite(float(v)) for v in metrics.values())
+    # the learned adapter's loss terms are logged for its hand only
+    assert float(metrics["b/adapter_point"]) > 0 and float(metrics["b/adapter_self_collision"]) >= 0
+    assert not any(k.startswith("a/") for k in metrics)
     assert int(state.env_steps) == 5
     # transfer: the policy acts, frozen with its critic; the learned adapter trains on
     trained = state

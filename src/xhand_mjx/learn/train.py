@@ -252,8 +252,12 @@ class Trainer:
             runs.append(run)
         # the adapters learn in the warm-up too (their loss needs no policy: no gradient flows
         # between them and the policy), so the expert's finger moves improve as it fills its buffer
-        runs = tuple(self._adapter_updates(name, run, adapter_data) if name in self.adapters else run
-                     for name, run in zip(self.names, runs, strict=True))
+        adapter_metrics = {}
+        for i, name in enumerate(self.names):
+            if name in self.adapters:
+                runs[i], info = self._adapter_updates(name, runs[i], adapter_data)
+                adapter_metrics |= {f"{name}/adapter_{k}": v for k, v in info.items()}
+        runs = tuple(runs)
 
         def learn(sac_state):
             return self._updates(sac_state, agent, expert_buf, k_upd)
@@ -263,6 +267,7 @@ class Trainer:
             return sac_state, jax.tree.map(lambda m: jnp.zeros(m.shape, m.dtype), metrics)
 
         sac_state, metrics = jax.lax.cond(expert | frozen, skip, learn, state.sac)
+        metrics = metrics | adapter_metrics
         new = state.replace(sac=sac_state, agent=agent, expert=expert_buf, hands=tuple(runs), key=key,
                             env_steps=state.env_steps + 1)
         return new, metrics
@@ -290,13 +295,15 @@ class Trainer:
 
         def one(carry, _):
             params, opt_state = carry
-            grads = jax.grad(lambda p: adapter_loss(p, adapter, kin, joints, keypoints, displacements,
-                                                    reaching)[0])(params)
+            grads, info = jax.grad(lambda p: adapter_loss(p, adapter, kin, joints, keypoints, displacements,
+                                                          reaching), has_aux=True)(params)
             upd, opt_state = opt.update(grads, opt_state, params)
-            return (optax.apply_updates(params, upd), opt_state), None
+            return (optax.apply_updates(params, upd), opt_state), info
 
-        (params, opt_state), _ = jax.lax.scan(one, (run.adapter, run.adapter_opt), None, length=self.config.updates)
-        return run.replace(adapter=params, adapter_opt=opt_state)
+        (params, opt_state), info = jax.lax.scan(one, (run.adapter, run.adapter_opt), None,
+                                                 length=self.config.updates)
+        # the loss terms before each update, averaged over the K (learn.adapter.adapter_loss)
+        return run.replace(adapter=params, adapter_opt=opt_state), jax.tree.map(jnp.mean, info)
 
 
 def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int = 0, save_every: int = 500,
