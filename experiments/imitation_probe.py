@@ -31,6 +31,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from bench_learning import net_variant  # experiments/ is on the path
 
 from xhand_mjx import hands
 from xhand_mjx.env.core import GraspEnv, train_env_config
@@ -71,6 +72,8 @@ def main(argv=None) -> int:
     ap.add_argument("--imitation", type=float, default=0.2)
     ap.add_argument("--held-out", type=float, default=0.2)
     ap.add_argument("--plain-stop", action="store_true", help="the stop's error not class-balanced (bc_balanced off)")
+    ap.add_argument("--net", default="default",
+                    help="NetConfig variant: 'default' or 'field=value+field=value', e.g. point_mlp=64-128")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("experiments/results/imitation_probe_cpu.md"))
     args = ap.parse_args(argv)
@@ -79,7 +82,8 @@ def main(argv=None) -> int:
     objects = prepare_builtin(names=args.objects.split(","))
     env = GraspEnv(hands.load(args.hand), objects, train_env_config(args.points))  # xhand train's env
     capacity = args.envs * args.warmup
-    config = TrainConfig(envs=args.envs, batch=args.batch, buffer=args.envs, expert_buffer=capacity)
+    config = TrainConfig(envs=args.envs, batch=args.batch, buffer=args.envs, expert_buffer=capacity,
+                         net=net_variant(args.net))
     config = dataclasses.replace(config, sac=dataclasses.replace(
         config.sac, bc_weight=args.imitation, bc_balanced=None if args.plain_stop else config.sac.bc_balanced))
     trainer = Trainer({args.hand: env}, config)
@@ -129,7 +133,7 @@ def main(argv=None) -> int:
         (f"- {n} expert rows from {args.warmup} warm-up steps of {args.envs} envs ({int(h.episodes)} episodes, "
         f"{int(h.successes)} lifted) over {args.objects}; N = {args.points}; the last {len(test.action)} rows "
         f"held out; batch {args.batch}, imitation weight {args.imitation}, stop error "
-        f"{'plain' if args.plain_stop else 'class-balanced (bc_balanced)'}, default networks"),
+        f"{'plain' if args.plain_stop else 'class-balanced (bc_balanced)'}, networks: {args.net}"),
         f"- {args.updates} updates in {train_s:.0f} s ({args.updates / train_s:.1f} updates/s, compile included)",
         "",
         ("Mean squared error per existing action entry (actions in [-1, 1]); 'mean action': the training rows' "
