@@ -158,8 +158,9 @@ def evaluate(env: GraspEnv, policy, params=None, key=None, objects=None, latitud
         k = key if r == 0 else jax.random.fold_in(key, r)
         if progress and runs > 1:
             print(f"run {r + 1} of {runs} ({size} envs)", flush=True)
-        parts.append({k_: np.asarray(v) for k_, v in _run(env, policy, params, k, jnp.asarray(obj[take]),
-                      jnp.asarray(lat[take]), jnp.asarray(lon[take]), progress).items()})
+        part = _run(env, policy, params, k, jnp.asarray(obj[take]), jnp.asarray(lat[take]),
+                    jnp.asarray(lon[take]), progress)
+        parts.append({name: np.asarray(value) for name, value in part.items()})
     out = {k: np.concatenate([part[k] for part in parts])[:n] for k in parts[0] if k != "steps"}
     shaped = {k: out[k].reshape(b, p) for k in ("success", "q1", "length", "stopped", "truncated",
                                                  "unstable", "raised")}
