@@ -11,6 +11,7 @@ import pytest  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 # JAX_COMPILATION_CACHE_DIR, when set, picks another cache (a fresh folder measures a cold run)
 CACHE = os.environ.get("JAX_COMPILATION_CACHE_DIR", str(REPO / ".cache" / "jax"))
+os.environ["JAX_COMPILATION_CACHE_DIR"] = CACHE  # the `xhand` commands the tests run use it too
 jax.config.update("jax_compilation_cache_dir", CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 

@@ -142,6 +142,7 @@ def test_env_show_draws_hand_object_and_ibs(tmp_path):
     png = tmp_path / "env.png"
     out = xhand("env", "show", "--hand", "allegro", "--object", "box_7x7x3", "--latitude", 45, "--out", png).stdout
     assert "IBS points" in out and "near-object counts" in out
+    assert "compiled jit(<lambda>) in " in out or "jit(<lambda>) from the compilation cache in " in out, out
     image = np.asarray(Image.open(png).convert("RGB")).astype(int)
     assert image.shape == (400, 800, 3)
     orange = (image[..., 0] > 150) & (image[..., 1] > 80) & (image[..., 1] < 170) & (image[..., 2] < 110)

@@ -2,6 +2,7 @@
 
 import ctypes.util as _ctypes_util
 import os as _os
+from pathlib import Path as _Path
 
 # MuJoCo picks its offscreen GL backend when it is imported, and importing it with a backend whose
 # library is missing fails. Without a display, choose one that exists: EGL (GPU or Mesa), else
@@ -13,3 +14,9 @@ if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
             break
 
 __version__ = "0.1.0"
+
+
+def cache_root() -> _Path:
+    """The folder of everything xhand caches (prepared objects, compiled programs): $XHAND_CACHE,
+    else ~/.cache/xhand_mjx. Here, not in a submodule, so that reading it imports nothing heavy."""
+    return _Path(_os.environ.get("XHAND_CACHE", _Path.home() / ".cache" / "xhand_mjx"))

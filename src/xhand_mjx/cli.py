@@ -9,6 +9,8 @@ from typing import Optional
 
 import typer
 
+from xhand_mjx import compile_cache
+
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="Cross-hand grasping with MuJoCo MJX.")
 hands_app = typer.Typer(no_args_is_help=True, help="Built-in and external hands.")
 app.add_typer(hands_app, name="hands")
@@ -265,12 +267,13 @@ def env_show(
     if steps < 0:
         _fail("--steps must be >= 0")
     env = GraspEnv(_load(hand, None), prepare_builtin(names=(obj,), progress=False), EnvConfig())
-    state, obs = jax.jit(lambda lib, key: env.init(lib, key, jnp.array([0]), jnp.radians(latitude),
-                                                   jnp.radians(longitude), joint_noise=False))(
-        env.library, jax.random.PRNGKey(seed))
-    step = jax.jit(env.step)
-    for _ in range(steps):
-        state, obs, _, _ = step(env.library, state, scripted_expert(obs))
+    with compile_cache.reporting():
+        state, obs = jax.jit(lambda lib, key: env.init(lib, key, jnp.array([0]), jnp.radians(latitude),
+                                                       jnp.radians(longitude), joint_noise=False))(
+            env.library, jax.random.PRNGKey(seed))
+        step = jax.jit(env.step)
+        for _ in range(steps):
+            state, obs, _, _ = step(env.library, state, scripted_expert(obs))
     counts = np.asarray(obs.ibs.near_object[0]).tolist()
     typer.echo(f"{env.hand.name} on {obj}: phase {PHASES[int(state.phase[0])]}, step {int(state.steps[0])}, "
                f"{int(obs.ibs.valid[0].sum())} IBS points, near-object counts (palm, pinky..thumb) {counts}"
@@ -385,8 +388,9 @@ def train(
     config = dataclasses.replace(config, sac=dataclasses.replace(config.sac, bc_weight=imitation))
     typer.echo("compiling the train step (minutes on a CPU) ...")
     try:
-        _, state = train_joint(environments, config, out, steps, warmup, seed, save_every=save_every,
-                               seconds=_seconds(minutes), portable=portable)
+        with compile_cache.reporting():
+            _, state = train_joint(environments, config, out, steps, warmup, seed, save_every=save_every,
+                                   seconds=_seconds(minutes), portable=portable)
     except CheckpointError as e:
         _fail(str(e))
     for name, h in zip(names, state.hands, strict=True):
@@ -432,9 +436,10 @@ def transfer(
     config = TrainConfig(envs=envs, updates=updates, net=net, adapter=head["adapter"])
     typer.echo(f"transferring the policy of {run} ({head['env_steps']} env steps) to {hand_name}; compiling ...")
     try:
-        _, state = train_transfer(actor, hand_name, env, config, out, steps, seed,
-                                  source={"run": str(run.resolve()), "env_steps": head["env_steps"]},
-                                  seconds=_seconds(minutes))
+        with compile_cache.reporting():
+            _, state = train_transfer(actor, hand_name, env, config, out, steps, seed,
+                                      source={"run": str(run.resolve()), "env_steps": head["env_steps"]},
+                                      seconds=_seconds(minutes))
     except CheckpointError as e:
         _fail(str(e))
     h = state.hands[0]
@@ -497,8 +502,9 @@ def evaluate_run(
         label = "learned" if "adapter" in params else "ik"
         title = f"{hand_name}, {run.name} at {head['env_steps']} env steps ({label} adapter)"
     typer.echo(f"{len(prepared)} objects x 24 poses: {title}; compiling ...")
-    result = evaluate(env, policy, params, key=jax.random.PRNGKey(seed), progress=True,
-                      batch=batch or default_batch())
+    with compile_cache.reporting():
+        result = evaluate(env, policy, params, key=jax.random.PRNGKey(seed), progress=True,
+                          batch=batch or default_batch())
     table = result.table(title)
     typer.echo(table)
     tag = objects if objects in ("train", "test", "all") else "objects"
@@ -509,6 +515,7 @@ def evaluate_run(
 
 
 def main() -> None:
+    compile_cache.enable()  # before anything compiles, for every command
     app()
 
 

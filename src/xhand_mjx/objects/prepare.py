@@ -13,12 +13,12 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
+from xhand_mjx import cache_root
 from xhand_mjx.objects.decompose import DecomposeSettings, Hulls, decompose, hull_fit
 from xhand_mjx.objects.meshio import LoadedMesh, MeshError, Skipped, load_folder, load_mesh
 from xhand_mjx.objects.sdf import SdfGrid, build_sdf, make_grid, sdf_distance
@@ -68,7 +68,7 @@ class PreparedObject:
 
 
 def cache_dir() -> Path:
-    return Path(os.environ.get("XHAND_CACHE", Path.home() / ".cache" / "xhand_mjx")) / "objects"
+    return cache_root() / "objects"
 
 
 def cache_key(content_hash: str, settings: PrepareSettings) -> str:
