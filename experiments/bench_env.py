@@ -46,10 +46,16 @@ def timed(fn, *args, repeats):
 
 
 def bench(hand_name, objects, batch, n_points, args):
-    physics = PhysicsConfig(max_geom_pairs=args.max_geom_pairs, max_contact_points=args.max_contact_points)
+    physics = PhysicsConfig(max_geom_pairs=args.max_geom_pairs, max_contact_points=args.max_contact_points,
+                            max_hulls=args.max_hulls, max_hull_vertices=args.max_hull_vertices)
     cfg = EnvConfig(physics=physics, ibs=IbsConfig(n_points=n_points, max_cells=max(n_points, args.capacity),
                                                    newton_steps=args.newton_steps))
+    t0 = time.perf_counter()
     env = GraspEnv(hands.load(hand_name), objects, cfg)
+    build_s = time.perf_counter() - t0
+    slots = len(env.bodies[0].hull_valid)
+    tag = {"hand": hand_name, "batch": batch, "N": n_points, "objects": len(objects), "slots": slots,
+           "budget": f"{args.max_hulls}x{args.max_hull_vertices}", "build_s": round(build_s, 1)}
     obj = jnp.arange(batch) % len(objects)
     lat, lon, radius, roll = poses.random_angles(jax.random.PRNGKey(0), (batch,))
     init = jax.jit(lambda lib, key: env.init(lib, key, obj, lat, lon, radius, roll))
@@ -66,20 +72,24 @@ def bench(hand_name, objects, batch, n_points, args):
         state = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=x.weak_type, sharding=device),
                              jax.eval_shape(init, env.library, key)[0])
         action = jax.ShapeDtypeStruct((batch, ACTION_DIM), jnp.float32)
-        compile_s = {}
-        for name, fn, fargs in (("init", init, (env.library, key)), ("step", step, (env.library, state, action)),
+        compile_s, lower_s = {}, {}
+        for name, fn, fargs in (("step", step, (env.library, state, action)), ("init", init, (env.library, key)),
                                 ("act", act, (env.library, state, action)), ("observe", observe, (env.library, state))):
+            if name not in args.programs.split(","):
+                continue
             t0 = time.perf_counter()
-            fn.lower(*fargs).compile()
+            lowered = fn.lower(*fargs)  # tracing (Python) and lowering to StableHLO
+            lower_s[name] = time.perf_counter() - t0
+            lowered.compile()  # XLA (or a persistent-cache load)
             compile_s[name] = time.perf_counter() - t0
-        return {"hand": hand_name, "batch": batch, "N": n_points, "compile_only": True, "compile_s": compile_s}
+        return tag | {"compile_only": True, "compile_s": compile_s, "lower_s": lower_s}
     init_s, _, (state, _) = timed(init, env.library, jax.random.PRNGKey(1), repeats=1)
     action = jax.random.uniform(jax.random.PRNGKey(2), (batch, ACTION_DIM), minval=-1, maxval=1).at[:, -1].set(-1.0)
 
     step_c, step_t, _ = timed(step, env.library, state, action, repeats=args.steps)
     act_c, act_t, _ = timed(act, env.library, state, action, repeats=args.steps)
     obs_c, obs_t, _ = timed(observe, env.library, state, repeats=args.steps)
-    return {"hand": hand_name, "batch": batch, "N": n_points, "steps_per_s": batch / step_t,
+    return tag | {"steps_per_s": batch / step_t,
             "step_ms": step_t * 1e3, "physics_ms": act_t * 1e3, "ibs_ms": obs_t * 1e3,
             "rest_ms": max(0.0, step_t - act_t - obs_t) * 1e3, "substeps": physics.substeps,
             "compile_s": {"init": init_s, "step": step_c, "act": act_c, "observe": obs_c}}
@@ -90,10 +100,11 @@ def write_table(out: Path, device: str, rows: list) -> None:
              f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
              f"`python experiments/bench_env.py {' '.join(sys.argv[1:])}`",
              "- one decision step = 5/120 s simulated; physics = IK adapter + substeps; IBS = the observation", "",
-             "| hand | batch | N | decision steps/s | step ms | physics ms | IBS ms | rest ms | IBS share | "
-             "compile s (step) |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "| hand | objects | hull budget | slots | batch | N | decision steps/s | step ms | physics ms | IBS ms "
+             "| rest ms | IBS share | compile s (step) |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['hand']} | {r['batch']} | {r['N']} | {r['steps_per_s']:,.0f} | {r['step_ms']:.1f} "
+        lines.append(f"| {r['hand']} | {r['objects']} | {r['budget']} | {r['slots']} | {r['batch']} | {r['N']} "
+                     f"| {r['steps_per_s']:,.0f} | {r['step_ms']:.1f} "
                      f"| {r['physics_ms']:.1f} | {r['ibs_ms']:.1f} | {r['rest_ms']:.1f} "
                      f"| {r['ibs_ms'] / r['step_ms']:.0%} | {r['compile_s']['step']:.0f} |")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -105,19 +116,23 @@ def main() -> int:
     ap.add_argument("--hands", default="shadow")
     ap.add_argument("--batches", default="1024,4096,8192")
     ap.add_argument("--points", default="1024,4096")
-    ap.add_argument("--objects", default="box_14x5x3,cylinder_r2.5_h6,mug")
+    ap.add_argument("--objects", default="box_14x5x3,cylinder_r2.5_h6,mug", help="names, or a split: train, test")
+    ap.add_argument("--max-hulls", type=int, default=PhysicsConfig.max_hulls, help="physics hull budget")
+    ap.add_argument("--max-hull-vertices", type=int, default=PhysicsConfig.max_hull_vertices)
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--capacity", type=int, default=2048)
     ap.add_argument("--newton-steps", type=int, default=1)
     ap.add_argument("--max-geom-pairs", type=int, default=4)
     ap.add_argument("--max-contact-points", type=int, default=32)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--programs", default="step,init,act,observe", help="with --compile-only: which to compile")
     ap.add_argument("--compile-only", action="store_true",
                     help="only compile (fills JAX's persistent cache); prints compile times, writes no table")
     args = ap.parse_args()
     dev = jax.devices()[0]
     device = dev.device_kind if dev.platform != "cpu" else "CPU"
-    objects = prepare_builtin(names=tuple(args.objects.split(",")), progress=False)
+    split = args.objects if args.objects in ("train", "test") else None
+    objects = prepare_builtin(split=split, names=() if split else tuple(args.objects.split(",")), progress=False)
     out = args.out or REPO / "experiments" / "results" / f"bench_env_{device.lower().replace(' ', '_')}.md"
     rows = []
     for hand_name in args.hands.split(","):

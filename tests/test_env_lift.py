@@ -256,7 +256,7 @@ def _obs(near, gap_hand_dist, n=1):
     ibs = Ibs(features=f, points=jnp.zeros((n, 4, 3)), valid=jnp.zeros((n, 4), bool).at[:, 0].set(True),
               slot=jnp.zeros((n, 4), jnp.int32), near_object=jnp.asarray(near, jnp.int32).reshape(n, 6),
               penetrating=jnp.zeros((n, 6), jnp.int32), n_cells=jnp.zeros(n, jnp.int32),
-              n_projected=jnp.zeros(n, jnp.int32))
+              n_projected=jnp.zeros(n, jnp.int32), n_blocks=jnp.zeros(n, jnp.int32))
     kp = jnp.zeros((n, 12, 3)).at[:, 2:, 2].set(jnp.tile(jnp.array([0.06, 0.1]), 5))
     return Obs(ibs=ibs, keypoints=kp, keypoint_mask=jnp.ones((n, 12), bool).at[:, 2:4].set(False),
                joints=jnp.zeros((n, 18)), up=jnp.zeros((n, 3)))

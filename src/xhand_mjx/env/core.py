@@ -62,6 +62,7 @@ from xhand_mjx.env.scene import (
     build_scene,
     compile_scene,
     env_model,
+    object_bodies,
 )
 from xhand_mjx.geometry.hand_distance import (
     BOX,
@@ -256,10 +257,9 @@ class GraspEnv:
         if not objects or not all(isinstance(o, PreparedObject) for o in objects):
             raise TypeError("GraspEnv needs a non-empty list of PreparedObject (objects.prepare)")
         self.names = tuple(o.name for o in objects)
-        slots = max(int(o.hulls.valid.sum()) for o in objects)
         meshes = [(o.vertices, o.faces) for o in objects]
         grids = [o.sdf for o in objects]
-        self.bodies = bodies = [ObjectBody.from_prepared(o, slots) for o in objects]
+        self.bodies = bodies = object_bodies(objects, config.physics.hull_budget)
         self.scene: Scene = build_scene(hand, bodies, config.physics)
         m = self.scene.mj_model
         self.prims = make_hand_primitives(_SceneHand(hand, m))

@@ -38,7 +38,9 @@ import trimesh
 from mujoco import mjx
 
 from xhand_mjx.hands.hand import Hand
-from xhand_mjx.objects.prepare import PreparedObject
+from xhand_mjx.objects.decompose import pad_hulls
+from xhand_mjx.objects.physics_hulls import HullBudget, physics_hulls
+from xhand_mjx.objects.prepare import PreparedObject, deepest_grid_point
 from xhand_mjx.objects.rest import rest_rotation
 
 OBJECT_BODY = "object"
@@ -75,6 +77,11 @@ class PhysicsConfig:
       §5.6: the original's hand links have spinning friction); 6 adds rolling friction. More
       rows per contact in the constraint solver.
     cone: "pyramidal" (MuJoCo's default) or "elliptic" friction cones.
+    max_hulls, max_hull_vertices: the physics budget of an object's body (objects.physics_hulls):
+      its prepared hulls merged to at most this many, each of at most this many vertices. The
+      compiled step grows with the hull slots (one collision function per hand geom type and
+      slot), so this bounds the compile whatever the object set; the SDF grid (IBS, rewards,
+      clearance) stays the mesh's own.
     """
 
     substeps: int = 9
@@ -86,8 +93,11 @@ class PhysicsConfig:
     impratio: float = 1.0
     object_condim: int = 3
     cone: str = "pyramidal"
+    max_hulls: int = 8
+    max_hull_vertices: int = 32
 
     def __post_init__(self):
+        HullBudget(self.max_hulls, self.max_hull_vertices)  # checks them
         if self.object_condim not in (1, 3, 4, 6):
             raise ValueError(f"object_condim {self.object_condim}: MuJoCo takes 1, 3, 4 or 6")
         if self.cone not in ("pyramidal", "elliptic"):
@@ -96,6 +106,10 @@ class PhysicsConfig:
     @property
     def timestep(self) -> float:
         return DECISION_DT / self.substeps
+
+    @property
+    def hull_budget(self) -> HullBudget:
+        return HullBudget(self.max_hulls, self.max_hull_vertices)
 
 
 # The physics of training and evaluation from the CLI: the setting the scripted experts were
@@ -120,17 +134,32 @@ class ObjectBody:
     rest: np.ndarray | None = None
 
     @classmethod
-    def from_prepared(cls, obj: PreparedObject, slots: int | None = None) -> ObjectBody:
-        """From a prepared object, keeping `slots` hull slots (default: its own hull count;
-        valid hulls come first, so extra slots are its buried fillers)."""
-        h = obj.hulls
-        n = int(h.valid.sum()) if slots is None else slots
-        if n < int(h.valid.sum()) or n > len(h.valid):
-            raise ValueError(f"object {obj.name!r}: {int(h.valid.sum())} hulls, {len(h.valid)} slots; "
-                             f"asked for {n}")
-        rest = rest_rotation(np.concatenate(h.hulls))  # on the hulls the simulator collides, not the mesh
-        return cls(obj.name, h.vertices[:n], h.counts[:n], h.valid[:n], obj.mass, obj.friction,
+    def from_prepared(cls, obj: PreparedObject, slots: int | None = None,
+                      budget: HullBudget | None = None) -> ObjectBody:
+        """From a prepared object: its hulls, or with `budget` its physics hulls within that
+        budget (objects.physics_hulls), in `slots` hull slots (default: as many as it has; the
+        extra slots hold a tiny tetrahedron buried at the object's deepest point)."""
+        hulls = obj.hulls.hulls if budget is None else physics_hulls(obj.hulls.hulls, budget)
+        return cls.from_hulls(obj, hulls, slots)
+
+    @classmethod
+    def from_hulls(cls, obj: PreparedObject, hulls: list[np.ndarray], slots: int | None = None) -> ObjectBody:
+        """From a prepared object's mass, friction and mesh with `hulls` as its collision hulls."""
+        n = len(hulls) if slots is None else slots
+        if n < len(hulls):
+            raise ValueError(f"object {obj.name!r}: {len(hulls)} hulls do not fit {n} slots")
+        h = pad_hulls(hulls, n, max(len(p) for p in hulls), deepest_grid_point(obj.sdf))
+        rest = rest_rotation(np.concatenate(hulls))  # on the hulls the simulator collides, not the mesh
+        return cls(obj.name, h.vertices, h.counts, h.valid, obj.mass, obj.friction,
                    mesh_inertia(obj.vertices, obj.faces, obj.mass), rest)
+
+
+def object_bodies(objects: list[PreparedObject], budget: HullBudget | None = None) -> list[ObjectBody]:
+    """The physics bodies of an object set (within `budget`, if given), all with the set's
+    largest hull count as their slot count (what build_scene needs)."""
+    hulls = [o.hulls.hulls if budget is None else physics_hulls(o.hulls.hulls, budget) for o in objects]
+    slots = max(len(h) for h in hulls)
+    return [ObjectBody.from_hulls(o, h, slots) for o, h in zip(objects, hulls)]
 
 
 def mesh_inertia(vertices: np.ndarray, faces: np.ndarray, mass: float) -> np.ndarray:

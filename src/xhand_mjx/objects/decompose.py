@@ -105,7 +105,7 @@ def match_volume(reduced: np.ndarray, original: np.ndarray) -> np.ndarray:
     loses ~13% of the volume and leaves the surface up to ~4 mm outside); the scaled one
     straddles the surface instead, halving the worst deviation.
     """
-    v_red, v_orig = _hull_volume(reduced), _hull_volume(original)
+    v_red, v_orig = hull_volume(reduced), hull_volume(original)
     if v_red <= 0 or v_orig <= v_red:
         return reduced
     centre = reduced.mean(axis=0)
@@ -222,8 +222,8 @@ def decompose(
     its SDF grid, which is faster on large meshes).
     """
     parts = coacd_parts(mesh, settings)
-    parts.sort(key=lambda p: -_hull_volume(p))  # CoACD may return more than asked: keep the largest
-    parts = [p for p in parts[: settings.max_hulls] if _hull_volume(p) > 0]
+    parts.sort(key=lambda p: -hull_volume(p))  # CoACD may return more than asked: keep the largest
+    parts = [p for p in parts[: settings.max_hulls] if hull_volume(p) > 0]
     hulls = [_final_hull(p, settings.max_vertices) for p in parts]
     fit = hull_fit(mesh, hulls, samples=50_000, surface_samples=5_000)
     if not fit_ok(fit, **_CHECK_MARGINS):
@@ -539,7 +539,7 @@ def trim_covering(hulls: list[np.ndarray], solid: SolidSamples, max_vertices: in
     return trimmed
 
 
-def _hull_volume(points: np.ndarray) -> float:
+def hull_volume(points: np.ndarray) -> float:
     try:
         return float(ConvexHull(points).volume)
     except QhullError:
@@ -566,8 +566,8 @@ def hull_fit(
 ) -> dict:
     """Monte-Carlo volume of the union of hulls vs the mesh volume, and surface coverage.
 
-    Returns {"volume_ratio": union/mesh, "coverage_2mm": share of the surface samples within 2 mm
-    of the union, by exact distance to the hulls' triangles}.
+    Returns {"volume_ratio": union/mesh, "coverage_2mm" and "coverage_3mm": shares of the surface
+    samples within 2 and 3 mm of the union, by exact distance to the hulls' triangles}.
     """
     rng = np.random.default_rng(seed)
     pts_all = np.concatenate(hulls)
@@ -576,8 +576,9 @@ def hull_fit(
     pts = rng.uniform(lo, hi, (samples, 3))
     union_volume = inside_union(hulls, pts).mean() * np.prod(hi - lo)
     surface = np.asarray(trimesh.sample.sample_surface(mesh, surface_samples, seed=seed)[0])
-    near = union_distance(hulls, surface)
-    return {"volume_ratio": float(union_volume / mesh.volume), "coverage_2mm": float((near <= 2e-3).mean())}
+    near = union_distance(hulls, surface, within=3e-3)
+    return {"volume_ratio": float(union_volume / mesh.volume), "coverage_2mm": float((near <= 2e-3).mean()),
+            "coverage_3mm": float((near <= 3e-3).mean())}
 
 
 def union_distance(hulls: list[np.ndarray], points: np.ndarray, within: float = 2e-3) -> np.ndarray:

@@ -131,7 +131,7 @@ def prepare_mesh(
             path.unlink(missing_ok=True)
     start = time.perf_counter()
     sdf = build_sdf(mesh.vertices, mesh.faces, settings.sdf_resolution, settings.sdf_margin)
-    hulls = decompose(mesh.mesh, settings.decompose, interior_point=_deepest_grid_point(sdf),
+    hulls = decompose(mesh.mesh, settings.decompose, interior_point=deepest_grid_point(sdf),
                       distance=lambda p: sdf_distance(sdf, p))  # fast on big meshes
     fit = hull_fit(mesh.mesh, hulls.hulls)
     obj = PreparedObject(
@@ -152,7 +152,7 @@ def prepare_mesh(
     return obj
 
 
-def _deepest_grid_point(sdf: SdfGrid) -> np.ndarray:
+def deepest_grid_point(sdf: SdfGrid) -> np.ndarray:
     """The grid point deepest inside the object (most negative distance)."""
     values = np.asarray(sdf.values)
     idx = np.unravel_index(int(np.argmin(values)), values.shape)
