@@ -98,10 +98,11 @@ def time_call(fn, *args, repeats: int):
 def bench_ibs(args, hand, sdf, card):
     rows = []
     centre = np.zeros(3)  # the mesh is centred at its centre of mass
-    variants = [(cell, n_points, capacity, steps) for cell in args.cells for n_points in args.points
-                for capacity in args.max_cells for steps in args.newton_steps if capacity >= n_points]
-    for cell, n_points, capacity, steps in variants:
-        cfg = IbsConfig(cell=cell, n_points=n_points, max_cells=capacity, newton_steps=steps)
+    variants = [(cell, n_points, capacity, steps, blocks) for cell in args.cells for n_points in args.points
+                for capacity in args.max_cells for steps in args.newton_steps for blocks in args.blocks
+                if capacity >= n_points]
+    for cell, n_points, capacity, steps, blocks in variants:
+        cfg = IbsConfig(cell=cell, n_points=n_points, max_cells=capacity, newton_steps=steps, blocks=blocks)
         for envs in args.envs:
             prims, poses = random_hand_poses(hand, envs, centre)
             scene = ScenePose(sdf=sdf, obj_pos=jnp.zeros(3), obj_rot=jnp.eye(3), floor_z=jnp.float32(args.floor_z))
@@ -118,7 +119,7 @@ def bench_ibs(args, hand, sdf, card):
                 return jax.lax.map(one, poses, batch_size=chunk)
 
             def grid_compact(prims, scene, poses, cfg=cfg, chunk=chunk):  # + choosing the cells
-                one = lambda p: jnp.sum(_first_cells(cfg, *ibs_cells(cfg, prims, p, scene)))
+                one = lambda p: jnp.sum(_first_cells(cfg, *ibs_cells(cfg, prims, p, scene)[:2]))
                 return jax.lax.map(one, poses, batch_size=chunk)
 
             def grid_part(prims, scene, poses, part, cfg=cfg, chunk=chunk):
@@ -141,7 +142,9 @@ def bench_ibs(args, hand, sdf, card):
             flops, bytes_ = ibs_costs(cfg, len(prims.kind), float(np.mean(out.n_cells)))
             row = {
                 "cell_mm": cell * 1e3, "N": n_points, "envs": envs, "capacity": cfg.max_cells,
-                "newton_steps": cfg.newton_steps, "ibs_per_s": envs / dt,
+                "newton_steps": cfg.newton_steps, "blocks": cfg.blocks, "ibs_per_s": envs / dt,
+                "mean_blocks": float(np.mean(out.n_blocks)),
+                "block_overflow_envs": int(np.sum(np.asarray(out.n_blocks) > cfg.blocks)) if cfg.blocks else 0,
                 "batch_ms": dt * 1e3, "grid_pass_share": dt_grid / dt, "compile_s": compile_s,
                 "compaction_share": (dt_compact - dt_grid) / dt,
                 "grid_hand_share": dt_part["hand"] / dt, "grid_scene_share": dt_part["scene"] / dt,
@@ -157,6 +160,13 @@ def bench_ibs(args, hand, sdf, card):
             print(json.dumps(row), flush=True)
             rows.append(row)
     return rows
+
+
+def _blocks_cell(r: dict) -> str:
+    """The blocks column: 'dense', or the budget with the mean blocks needed and the envs over it."""
+    if not r["blocks"]:
+        return "dense"
+    return f"{r['blocks']} ({r['mean_blocks']:.0f}, {r['block_overflow_envs']})"
 
 
 def bench_q1(args):
@@ -203,13 +213,14 @@ def write_table(path: Path, args, device: str, ibs_rows, q1_rows):
          "project (`_first_cells`); the rest is the projection, the counts and the sampling. Valid: mean valid "
          "points of the N returned."),
         "",
-        ("| cell mm | N | capacity | Newton steps | envs | IBS/s | batch ms | grid pass share | hand / scene share | compaction share | "
+        ("| cell mm | N | capacity | Newton steps | blocks (mean needed, envs over) | envs | IBS/s | batch ms | grid pass share | hand / scene share | compaction share | "
         "cells found (mean / max) | valid of N | GFLOP / IBS | MB / IBS | roofline IBS/s | share of roofline | compile s |"),
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in ibs_rows:
         lines.append(
-            f"| {r['cell_mm']:.0f} | {r['N']} | {r['capacity']} | {r['newton_steps']} | {r['envs']} | {r['ibs_per_s']:,.0f} | {r['batch_ms']:.1f} "
+            f"| {r['cell_mm']:.0f} | {r['N']} | {r['capacity']} | {r['newton_steps']} | {_blocks_cell(r)} "
+            f"| {r['envs']} | {r['ibs_per_s']:,.0f} | {r['batch_ms']:.1f} "
             f"| {r['grid_pass_share']:.0%} | {r['grid_hand_share']:.0%} / {r['grid_scene_share']:.0%} "
             f"| {r['compaction_share']:.0%} "
             f"| {r['mean_cells']:.0f} / {r['max_cells']} | {r['mean_valid']:.0f} | {r['gflop_per_ibs']:.3f} "
@@ -239,6 +250,7 @@ def main() -> None:
     ap.add_argument("--max-cells", default=str(IbsConfig().max_cells),
                     help="IBS cells projected (capacity), comma list; values below N are skipped")
     ap.add_argument("--newton-steps", default=str(IbsConfig().newton_steps), help="comma list")
+    ap.add_argument("--blocks", default="0", help="comma list of IbsConfig.blocks (0: the dense grid pass)")
     ap.add_argument("--chunk", type=int, default=4096, help="envs per lax.map step (bounds memory)")
     ap.add_argument("--budget-s", type=float, default=1.0, help="rough seconds of timing per row")
     ap.add_argument("--floor-z", type=float, default=None)
@@ -253,6 +265,7 @@ def main() -> None:
     args.q1_batches = [int(v) for v in args.q1_batches.split(",")]
     args.max_cells = [int(v) for v in args.max_cells.split(",")]
     args.newton_steps = [int(v) for v in args.newton_steps.split(",")]
+    args.blocks = [int(v) for v in args.blocks.split(",")]
 
     dev = jax.devices()[0]
     device = dev.device_kind if dev.platform != "cpu" else f"CPU ({__import__('os').cpu_count()} cores)"

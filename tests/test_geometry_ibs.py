@@ -1,5 +1,7 @@
 """IBS sampler and distance functions against closed forms and brute force (CPU, small)."""
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
@@ -20,6 +22,7 @@ from xhand_mjx.objects.sdf import build_sdf
 
 CFG = IbsConfig()  # the paper's ball and cells
 _sample = jax.jit(sample_ibs, static_argnums=0)
+_cells = jax.jit(ibs_module.ibs_cells, static_argnums=0)
 
 
 def one_primitive(kind, size, pos, rot=np.eye(3)):
@@ -281,3 +284,29 @@ def test_ibs_vmaps_over_envs_and_traces_once(shadow):
     single = jax.jit(counted)(pose, scene.replace(obj_pos=scene.obj_pos + shift[1]), keys[1])
     np.testing.assert_array_equal(np.asarray(out.near_object[1]), np.asarray(single.near_object))
     np.testing.assert_allclose(np.asarray(out.features[1]), np.asarray(single.features), atol=1e-5)
+
+
+@pytest.mark.parametrize("offset", [0.03, 0.05, 0.09])
+def test_coarse_to_fine_finds_the_dense_cells(shadow, offset):
+    """With enough blocks, the coarse-to-fine grid pass finds exactly the dense pass's IBS cells
+    (so the whole sample is the same, for the same key); with too few, a subset, and the count
+    of qualifying blocks says so. The floor is 2 cm below the ball, so it bounds cells too."""
+    prims, pose, scene = _shadow_scene(shadow, offset)
+    scene = scene.replace(floor_z=scene.obj_pos[2] - 0.06)
+    dense_cfg = IbsConfig(n_points=1024, max_cells=4096)
+    dense_mask, dense_near, _ = _cells(dense_cfg, prims, pose, scene)
+    coarse_cfg = dataclasses.replace(dense_cfg, blocks=2048)
+    mask, near, n_blocks = _cells(coarse_cfg, prims, pose, scene)
+    assert 0 < int(n_blocks) <= 2048 and int(dense_mask.sum()) > 100
+    assert len(ibs_module._blocks(coarse_cfg)[0]) > 2 * int(n_blocks)  # most blocks are skipped
+    np.testing.assert_array_equal(np.asarray(mask), np.asarray(dense_mask))
+    np.testing.assert_array_equal(np.asarray(near), np.asarray(dense_near))
+    key = jax.random.PRNGKey(2)
+    a, b = _sample(dense_cfg, prims, pose, scene, key), _sample(coarse_cfg, prims, pose, scene, key)
+    np.testing.assert_array_equal(np.asarray(a.features), np.asarray(b.features))
+    np.testing.assert_array_equal(np.asarray(a.near_object), np.asarray(b.near_object))
+    few_cfg = dataclasses.replace(dense_cfg, blocks=int(n_blocks) // 4)
+    few, _, counted = _cells(few_cfg, prims, pose, scene)
+    assert int(counted) == int(n_blocks)
+    assert not np.any(np.asarray(few) & ~np.asarray(dense_mask))  # never a cell the dense pass lacks
+    assert 0 < int(few.sum()) < int(dense_mask.sum())

@@ -7,6 +7,13 @@ once, which needs no data-dependent loop and vmaps over envs (DESIGN.md §3.3):
 
 1. f at every cell of a (2n+1)^3 grid of spacing `cell` (n = radius / cell), aligned with the
    palm frame and centred at the palm centre; cells outside the ball of `radius` are ignored.
+   With `blocks` > 0 (coarse to fine) f is first taken at the centres of 2x2x2 blocks of cells;
+   only the `blocks` blocks nearest the surface (smallest |f|) among those that can hold a band
+   cell get their 8 cells evaluated, the other cells count as far from the surface. f is
+   Lipschitz (the hand distance with constant 1, the object's trilinear grid with at most
+   sqrt(3), the floor 1), so a block whose centre has |f| >= band + `lipschitz` x (the block's
+   half-diagonal) holds no band cell: the cells found are the dense pass's, unless more blocks
+   qualify than `blocks` (counted in `Ibs.n_blocks`; the farthest then drop).
 2. IBS cells, as the predecessor emits them: cells on the hand side (f < 0) with |f| < 2 cells,
    next (26-neighbourhood) to a cell on the scene side (f >= 0, |f| < 2 cells). Unlike the flood
    fill, every connected piece of the surface inside the ball is found, not only the seed's.
@@ -64,6 +71,8 @@ class IbsConfig:
     contact_dist: float = 0.005  # m, "near the object" for the counts (SPEC.md §2.5)
     band_cells: float = 2.0  # |f| < band_cells * cell for an IBS cell (the predecessor's rule)
     converged_cells: float = 0.125  # a projected point is valid when |f| < this * cell (1 mm)
+    blocks: int = 0  # coarse to fine (module docstring, step 1): 2x2x2 blocks evaluated; 0: every cell
+    lipschitz: float = 3.0  # bound on |grad f| for the block test (1 + sqrt(3) inside the object's grid)
 
     def __post_init__(self):
         if self.max_cells < self.n_points:
@@ -100,6 +109,8 @@ class Ibs:
       penetrating: (6,) int32 c_i per slot, over all projected cells.
       n_cells: () int32 IBS cells found in the ball (may exceed max_cells).
       n_projected: () int32 of the projected cells, those that converged inside the ball.
+      n_blocks: () int32 blocks that could hold a band cell (coarse to fine; 0 when dense): more
+        than `IbsConfig.blocks` means some were not evaluated.
     """
 
     features: jax.Array
@@ -110,6 +121,7 @@ class Ibs:
     penetrating: jax.Array
     n_cells: jax.Array
     n_projected: jax.Array
+    n_blocks: jax.Array
 
 
 @functools.lru_cache(maxsize=8)
@@ -123,24 +135,64 @@ def _grid(cfg: IbsConfig):
     return (ijk * cfg.cell).astype(np.float32), np.flatnonzero(in_ball).astype(np.int32)
 
 
+@functools.lru_cache(maxsize=8)
+def _blocks(cfg: IbsConfig):
+    """The 2x2x2 blocks of cells that touch the ball: their centres (B, 3) in the palm frame (m)
+    and, per block, the flat cube indices of its 8 cells (B, 8), S^3 (out of range) for a cell
+    outside the cube or the ball (numpy constants)."""
+    n, s = cfg.half_cells, 2 * cfg.half_cells + 1
+    first = np.arange(-n, n + 1, 2)  # each block's lowest cell per axis; the last may stick out
+    lo = np.stack(np.meshgrid(first, first, first, indexing="ij"), axis=-1).reshape(-1, 3)
+    corner = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)])
+    cells = lo[:, None, :] + corner[None]  # (B, 8, 3) cell coordinates
+    inside = np.all(cells <= n, axis=-1) & (np.sum(cells**2, axis=-1) * cfg.cell**2 <= cfg.radius**2 + 1e-12)
+    flat = np.ravel_multi_index(tuple(np.clip(cells + n, 0, s - 1).transpose(2, 0, 1)), (s, s, s))
+    flat = np.where(inside, flat, s**3)
+    keep = inside.any(axis=1)
+    centres = (lo[keep] + 0.5) * cfg.cell
+    return centres.astype(np.float32), flat[keep].astype(np.int32)
+
+
+def _grid_values(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: ScenePose):
+    """f and d_scene at the cells (flat cube indices (M,), S^3 where none) the grid pass reads,
+    and the count of blocks that could hold a band cell (0 when dense)."""
+    offsets, ball = _grid(cfg)
+
+    def at(local):  # palm-frame offsets -> (f, d_scene)
+        world = hand.palm_centre + jnp.asarray(local) @ hand.palm_rot.T
+        d_scene = scene_sdf(scene, world)
+        return hand_sdf(prims, hand.prim_pos, hand.prim_rot, world)[0] - d_scene, d_scene
+
+    if cfg.blocks <= 0:
+        return jnp.asarray(ball), *at(offsets[ball]), jnp.int32(0)
+    centres, flat = _blocks(cfg)
+    f_centre, _ = at(centres)
+    reach = cfg.band_cells * cfg.cell + cfg.lipschitz * cfg.cell * np.sqrt(3) / 2  # band + L x half-diagonal
+    may_hold = jnp.abs(f_centre) < reach
+    k = min(cfg.blocks, len(centres))
+    top, pick = jax.lax.top_k(jnp.where(may_hold, -jnp.abs(f_centre), -jnp.inf), k)
+    s = 2 * cfg.half_cells + 1
+    idx = jnp.where((top > -jnp.inf)[:, None], jnp.asarray(flat)[pick], s**3).reshape(-1)
+    f, d_scene = at(jnp.asarray(offsets)[jnp.minimum(idx, s**3 - 1)])
+    return idx, f, d_scene, jnp.sum(may_hold, dtype=jnp.int32)
+
+
 def ibs_cells(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: ScenePose):
     """The IBS cells of step 2 as (S, S, S) bool masks: all of them, and those near the object
-    side's surface (|d_scene| < contact_dist + band), which are projected first."""
-    offsets, ball = _grid(cfg)
+    side's surface (|d_scene| < contact_dist + band), which are projected first; and the blocks
+    that could hold a band cell (coarse to fine; 0 when dense)."""
     s = 2 * cfg.half_cells + 1
-    world = hand.palm_centre + jnp.asarray(offsets[ball]) @ hand.palm_rot.T  # only the ball's
-    d_hand = hand_sdf(prims, hand.prim_pos, hand.prim_rot, world)[0]
-    d_scene = scene_sdf(scene, world)
-    f_ball = d_hand - d_scene
+    idx, f_cells, d_scene, n_blocks = _grid_values(cfg, prims, hand, scene)
     band = cfg.band_cells * cfg.cell
-    f = jnp.full(s**3, jnp.inf, f_ball.dtype).at[ball].set(f_ball).reshape(s, s, s)
-    near = jnp.zeros(s**3, bool).at[ball].set(jnp.abs(d_scene) < cfg.contact_dist + band).reshape(s, s, s)
+    f = jnp.full(s**3, jnp.inf, f_cells.dtype).at[idx].set(f_cells, mode="drop").reshape(s, s, s)
+    near = jnp.zeros(s**3, bool).at[idx].set(jnp.abs(d_scene) < cfg.contact_dist + band, mode="drop")
+    near = near.reshape(s, s, s)
     in_band = jnp.abs(f) < band  # False outside the ball (f = inf there)
     scene_side = (in_band & (f >= 0)).astype(jnp.float32)
     # a 3x3x3 max filter: True where any of the 26 neighbours (or the cell) is on the scene side
     next_to_scene = jax.lax.reduce_window(scene_side, 0.0, jax.lax.max, (3, 3, 3), (1, 1, 1), "SAME") > 0
     mask = in_band & (f < 0) & next_to_scene
-    return mask, mask & near
+    return mask, mask & near, n_blocks
 
 
 def _first_cells(cfg: IbsConfig, mask: jax.Array, first: jax.Array) -> jax.Array:
@@ -164,7 +216,7 @@ def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: Sce
                key: jax.Array) -> Ibs:
     """The IBS of one hand pose in one scene (module docstring). Jittable with `cfg` static;
     vmap over envs (hand, scene, key batched; prims shared or batched)."""
-    mask, near = ibs_cells(cfg, prims, hand, scene)
+    mask, near, n_blocks = ibs_cells(cfg, prims, hand, scene)
     n_cells = jnp.sum(mask, dtype=jnp.int32)
     idx = _first_cells(cfg, mask, near)
     in_capacity = jnp.arange(cfg.max_cells) < n_cells
@@ -228,4 +280,5 @@ def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: Sce
         penetrating=penetrating,
         n_cells=n_cells,
         n_projected=jnp.sum(valid, dtype=jnp.int32),
+        n_blocks=n_blocks,
     )
