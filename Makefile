@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= runs/demo
 
-.PHONY: demo test sysdeps clean
+.PHONY: demo test test-export sysdeps clean
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -31,6 +31,16 @@ demo: $(STAMP) sysdeps
 
 test: $(STAMP) sysdeps
 	$(PY) -m pytest -n 2 --dist loadfile --durations=15
+
+# The PyTorch export's tests need the [torch] extra (torch, a large install), which `make
+# test` leaves out; without it tests/test_export.py skips.
+TORCH_STAMP := $(VENV)/.torch-stamp
+$(TORCH_STAMP): $(STAMP)
+	$(PY) -m pip install -q -e '.[torch]'
+	touch $(TORCH_STAMP)
+
+test-export: $(TORCH_STAMP)
+	$(PY) -m pytest tests/test_export.py
 
 clean:
 	rm -rf $(VENV) .cache runs

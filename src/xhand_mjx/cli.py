@@ -514,6 +514,29 @@ def evaluate_run(
     typer.echo(f"written to {path}")
 
 
+@app.command("export")
+def export(
+    run: Path = typer.Option(
+        ..., "--run", "-r", help="Run folder of xhand train or transfer (its policy.json / policy.msgpack)."
+    ),
+    out: Path | None = typer.Option(None, "--out", "-o", help="Export folder (default: RUN/export)."),
+):
+    """The trained actor and learned adapters as safetensors plus config.json, for PyTorch
+    (xhand_mjx.torch_policy.load, from the optional torch extra)."""
+    from xhand_mjx.learn.checkpoint import CheckpointError
+
+    try:
+        from xhand_mjx.learn.export import export_run
+    except ImportError as e:  # safetensors comes with the [torch] extra
+        _fail(f"export needs safetensors ({e}): pip install 'xhand_mjx[torch]'")
+    try:
+        written = export_run(run, out or run / "export", load_hand=lambda name: _load(name, None))
+    except CheckpointError as e:
+        _fail(str(e))
+    typer.echo(f"wrote {', '.join(p.name for p in written)} to {written[-1].parent} "
+               "(xhand_mjx.torch_policy.load reads it)")
+
+
 def main() -> None:
     compile_cache.enable()  # before anything compiles, for every command
     app()
