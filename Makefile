@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= runs/demo
 
-.PHONY: demo test test-export sysdeps clean
+.PHONY: demo test sysdeps clean
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -29,18 +29,14 @@ demo: $(STAMP) sysdeps
 	$(VENV)/bin/xhand objects list --split test
 	$(VENV)/bin/xhand objects show mug --out $(OUT)/mug.png
 
-test: $(STAMP) sysdeps
-	$(PY) -m pytest -n 2 --dist loadfile --durations=15
-
-# The PyTorch export's tests need the [torch] extra (torch, a large install), which `make
-# test` leaves out; without it tests/test_export.py skips.
+# The tests also need the [torch] extra (the PyTorch export's parity tests); the demo does not.
 TORCH_STAMP := $(VENV)/.torch-stamp
 $(TORCH_STAMP): $(STAMP)
 	$(PY) -m pip install -q -e '.[torch]'
 	touch $(TORCH_STAMP)
 
-test-export: $(TORCH_STAMP)
-	$(PY) -m pytest tests/test_export.py
+test: $(STAMP) $(TORCH_STAMP) sysdeps
+	$(PY) -m pytest -n 2 --dist loadfile --durations=15
 
 clean:
 	rm -rf $(VENV) .cache runs
