@@ -87,6 +87,44 @@ def test_multi_head_targets_and_actor_loss_equal_a_hand_computation():
     np.testing.assert_allclose(float(got_one), 0.5 * imitation, rtol=1e-5)
 
 
+def test_n_step_rows_discount_by_their_horizon_and_the_reward_scale_multiplies_every_reward():
+    """y_g = k R_g + gamma^m (1 - d) (min_e Q'_g(s', a') - alpha log pi(a'|s')) row by row (m the
+    row's horizon, k the reward scale), and the reaching heads' targets are k R_c."""
+    actor = {"w": jnp.array(0.7), "b": jnp.array(-0.3)}
+    critic = {"k": jnp.array([[1.0, 0.5, -0.2], [0.8, 0.6, -0.1]])}
+    target = {"k": jnp.array([[0.9, 0.4, -0.3], [1.1, 0.2, 0.1]])}
+    next_obs = jnp.array([[0.1], [0.4], [-0.3]])
+    reward_g = np.array([1.0, -3.0, 0.5])
+    batch = Batch(obs=jnp.array([[0.2], [-0.5], [0.9]]), action=jnp.array([[0.3], [-0.6], [0.1]]),
+                  reward_g=jnp.asarray(reward_g), reward_c=jnp.array([[0.2, -1.0], [0.0, 0.5], [1.0, 1.0]]),
+                  done=jnp.array([0.0, 0.0, 1.0]), next_obs=next_obs, horizon=jnp.array([1.0, 3.0, 2.0]))
+    key = jax.random.PRNGKey(4)
+    eps = np.asarray(jax.random.normal(key, (3, 1)))
+    a2, logp2 = tanh_gauss(0.7 * np.asarray(next_obs), -0.3, eps)
+    qg_next = np.minimum(*(np.asarray(target["k"])[e, 0] * (np.asarray(next_obs) + a2)[:, 0] for e in range(2)))
+    soft_value = qg_next - 0.5 * logp2[:, 0]
+    targets = {}
+    for scale in (1.0, 2.0):
+        sac = Sac(linear_actor, linear_critic, SacConfig(gamma=0.9, init_alpha=0.5, reward_scale=scale))
+        state = sac.init(actor, critic).replace(target=target)
+        targets[scale] = np.asarray(sac.critic_targets(state, batch, key))
+        want = scale * reward_g + np.array([0.9, 0.9**3, 0.9**2]) * np.array([1, 1, 0]) * soft_value
+        np.testing.assert_allclose(targets[scale], want, rtol=1e-5)
+        # the reaching heads' targets are the scaled immediate rewards
+        q = np.asarray(linear_critic(critic, batch.obs, batch.action))
+        want_loss = sum(np.mean((q[e, :, 0] - want) ** 2 + np.sum((q[e, :, 1:] - scale * np.asarray(batch.reward_c)) ** 2,
+                                                                   axis=-1)) for e in range(2))
+        got, _ = sac.critic_loss(critic, batch, jnp.asarray(want))
+        np.testing.assert_allclose(float(got), want_loss, rtol=1e-5)
+    # scale 2 doubles the reward part of the target and leaves the bootstrap as it was
+    np.testing.assert_allclose(targets[2.0] - targets[1.0], reward_g, rtol=1e-5)
+    # a row of horizon 1 is a one-step row: the same target as a batch without horizons
+    plain = Sac(linear_actor, linear_critic, SacConfig(gamma=0.9, init_alpha=0.5))
+    state = plain.init(actor, critic).replace(target=target)
+    one = np.asarray(plain.critic_targets(state, batch.replace(horizon=jnp.ones(3)), key))
+    np.testing.assert_allclose(one, np.asarray(plain.critic_targets(state, batch.replace(horizon=None), key)), rtol=1e-6)
+
+
 def test_imitation_skips_absent_entries_and_its_scale_carries_no_gradient():
     """Entry 2 is absent (mask False): what the expert did there cannot count. The |Q| scale is a
     constant to the gradient: d(loss)/dw equals the plain loss's plus bc_weight x scale x the

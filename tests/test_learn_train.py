@@ -79,6 +79,8 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(traine
     # warm-up: 2 hands x 4 envs x 3 steps of reaching rows; policy and critic unchanged, the
     # learned adapter (hand b) learns from the start
     assert int(state.expert.size) == 24 and int(state.agent.size) == 0
+    # n_step 1: the one-step layout (no open rows, rows without a horizon)
+    assert all(h.open_rows is None for h in state.hands) and state.agent.data.horizon is None
     assert leaves_equal(state.sac.actor, start.sac.actor) and leaves_equal(state.sac.critic, start.sac.critic)
     assert not leaves_equal(state.hands[1].adapter, start.hands[1].adapter)
     warm = state
@@ -118,7 +120,8 @@ def test_a_stop_waits_for_its_lift_test_and_is_stored_with_the_terminal_reward()
     flags = {"reaching": jnp.array([True, True, False, True]), "terminate": jnp.array([False, True, False, False]),
              "lift_done": jnp.array([False, False, True, False]), "unstable": jnp.array([False, False, False, True]),
              "truncated": no}
-    out, keep, pend = transition_rows(rows, pending, flags, jnp.array([0.0, 0.0, 200.0, 0.0]))
+    out, keep, pend, still_open = transition_rows(rows, pending, None, flags, jnp.array([0.0, 0.0, 200.0, 0.0]), 0.99)
+    assert still_open is None and out.horizon is None  # one-step rows: no open rows, no horizon
     np.testing.assert_array_equal(np.asarray(keep), [True, False, True, False])
     # env 1's stop is held with its own (s, a, R_c)
     assert float(pend.obs[1, 0]) == 1.0 and float(pend.reward_c[1, 0]) == 0.5
@@ -236,3 +239,29 @@ def test_the_saved_policy_loads_checks_and_evaluates(trainer, tmp_path):
         checkpoint.load_policy(tmp_path)
     with pytest.raises(checkpoint.CheckpointError, match="holds no trained policy"):
         checkpoint.load_policy(tmp_path / "elsewhere")
+
+
+def test_n_step_open_rows_live_in_the_state_save_restore_and_refuse_a_one_step_checkpoint(trainer, tmp_path):
+    """n_step 3: every hand's open rows (2 slots per env) and the replay rows' horizon are part
+    of the train state; they save and restore; a checkpoint of the one-step layout (no open
+    rows, no horizon: what n_step 1 and older code write) does not restore into it but fails
+    with a CheckpointError. (The step itself: learn.train.transition_rows' tests.)"""
+    import dataclasses
+
+    three = Trainer(trainer.envs, dataclasses.replace(CONFIG, n_step=3))
+    state = three.init(jax.random.PRNGKey(0))
+    for hand in state.hands:
+        assert hand.open_rows.rows.action.shape == (CONFIG.envs, 2, hand.pending.action.shape[-1])
+        assert hand.open_rows.rows.next_obs is None and hand.open_rows.count.shape == (CONFIG.envs,)
+    assert state.agent.data.horizon.shape == (CONFIG.buffer,)
+    checkpoint.save(tmp_path / "three", state, 0)
+    restored = checkpoint.restore(checkpoint.latest(tmp_path / "three"), jax.tree.map(jnp.zeros_like, state))
+    assert leaves_equal(restored, state)
+    one_step = state.replace(hands=tuple(h.replace(open_rows=None) for h in state.hands),
+                             agent=state.agent.replace(data=state.agent.data.replace(horizon=None)),
+                             expert=state.expert.replace(data=state.expert.data.replace(horizon=None)))
+    checkpoint.save(tmp_path / "one", one_step, 0)
+    with pytest.raises(checkpoint.CheckpointError):
+        checkpoint.restore(checkpoint.latest(tmp_path / "one"), state)
+    with pytest.raises(ValueError, match="n_step"):
+        Trainer(trainer.envs, dataclasses.replace(CONFIG, n_step=0))

@@ -4,12 +4,18 @@ The reward of a transition is a vector: the grasp reward R_g, bootstrapped, and 
 reaching rewards R_c^i, immediate (they say how good this step's motion of component i was).
 The critic has a head per term; with E critics (twin by default) and ã' ~ pi(.|s'):
 
-  L_Q = sum_e mean_batch[ (Q_g^e(s,a) - y_g)^2 + sum_i (Q_c^{e,i}(s,a) - R_c^i)^2 ]
-  y_g = R_g + gamma (1 - d) [ min_e Q_g'^e(s', ã') - alpha log pi(ã'|s') ]
+  L_Q = sum_e mean_batch[ (Q_g^e(s,a) - y_g)^2 + sum_i (Q_c^{e,i}(s,a) - k R_c^i)^2 ]
+  y_g = k R_g + gamma^m (1 - d) [ min_e Q_g'^e(s', ã') - alpha log pi(ã'|s') ]
   L_pi = mean_batch[ alpha log pi(ã|s) - (min_e Q_g^e(s,ã) + sum_i min_e Q_c^{e,i}(s,ã)) ]
   L_alpha = mean_batch[ -log alpha (log pi(ã|s) + H_target) ],  H_target = -entropy_scale x dims
 
-Q' are the Polyak-averaged target critics (tau per update).
+Q' are the Polyak-averaged target critics (tau per update). k is `reward_scale` (1: the
+rewards as the env gives them): one scalar for R_g and every R_c, so the paper's ratios between
+them stay, and the critic's outputs are k times the unscaled ones (the actor's gradient scales
+with them, so k trades against alpha as in any SAC). m is the row's `horizon`: a row of an
+n-step return (learn.train) holds in R_g the discounted sum of m grasp rewards and in s' the
+state m steps after s; rows without a horizon are one-step (m = 1). R_c stays the row's own
+step's (the reaching heads are not bootstrapped, so n-step returns do not touch them).
 
 With `bc_weight` > 0 (not the paper's: it had days, we have minutes) the actor loss also pulls
 the policy's mean action toward the scripted expert's on the batch's expert rows, scaled by the
@@ -58,6 +64,7 @@ class SacConfig:
     max_grad_norm: float = 10.0
     bc_weight: float = 0.0  # the expert-imitation term of the actor loss (module docstring); 0: off
     bc_balanced: int | None = None  # an action entry (the stop) whose imitation error is class-balanced
+    reward_scale: float = 1.0  # k: multiplies R_g and R_c in the critic's loss (module docstring)
 
 
 @flax.struct.dataclass
@@ -68,6 +75,9 @@ class Batch:
     reward_c: jax.Array  # (B, C)
     done: jax.Array  # (B,) 1.0 where s' is terminal (no bootstrap)
     next_obs: Any
+    # (B,) float: steps from s to s', the rewards summed in reward_g (n-step rows); None: 1.
+    # One-step runs store none, so their replay rows and checkpoints keep their layout.
+    horizon: jax.Array | None = None
 
 
 @flax.struct.dataclass
@@ -110,15 +120,17 @@ class Sac:
 
     def critic_targets(self, state: SacState, batch: Batch, key) -> jax.Array:
         """y_g (B,): the bootstrapped target of the grasp head."""
+        c = self.config
         next_action, next_logp, _ = self.policy_sample(state.actor, batch.next_obs, key)
         q_next = jnp.min(self.critic(state.target, batch.next_obs, next_action)[..., 0], axis=0)
         alpha = jnp.exp(state.log_alpha)
-        return batch.reward_g + self.config.gamma * (1.0 - batch.done) * (q_next - alpha * next_logp)
+        discount = c.gamma if batch.horizon is None else c.gamma ** batch.horizon
+        return c.reward_scale * batch.reward_g + discount * (1.0 - batch.done) * (q_next - alpha * next_logp)
 
     def critic_loss(self, critic_params, batch: Batch, y_g: jax.Array):
         q = self.critic(critic_params, batch.obs, batch.action)  # (E, B, 1 + C)
         grasp = jnp.mean((q[..., 0] - y_g) ** 2, axis=-1)  # (E,)
-        reach = jnp.mean(jnp.sum((q[..., 1:] - batch.reward_c) ** 2, axis=-1), axis=-1)
+        reach = jnp.mean(jnp.sum((q[..., 1:] - self.config.reward_scale * batch.reward_c) ** 2, axis=-1), axis=-1)
         return jnp.sum(grasp + reach), {"q_g": jnp.mean(q[..., 0]), "critic_loss": jnp.sum(grasp + reach)}
 
     def actor_loss(self, actor_params, critic_params, log_alpha, obs, key, demo=None, demo_action=None):

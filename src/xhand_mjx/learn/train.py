@@ -14,7 +14,8 @@ once:
           - a stop: held per env until its lift test ends, then stored with R_g = 180 S +
             1200 Q1 and done = 1 (the delayed terminal transition, DESIGN.md §3.4);
           - a truncation (step limit): stored with done = 0 (the last state is bootstrapped);
-          - an unstable env: nothing; it is reset like every env whose episode ended.
+          - an unstable env: nothing; it is reset like every env whose episode ended;
+          - with `n_step` n > 1, rows of n-step returns instead (`transition_rows`).
     K updates of the shared policy and critic (learn.sac) on batches that mix expert and agent
     rows, with the expert's share n_expert / (n_expert + n_agent) (SPEC.md §6.2) or a fixed
     `expert_fraction`; and K updates of each learned adapter on this step's (j, p, dp) of its
@@ -73,6 +74,18 @@ class TrainConfig:
     net: NetConfig = NetConfig()
     sac: SacConfig = SacConfig(bc_balanced=STOP)  # (bc_weight 0: no imitation, the paper's SAC)
     adapter: AdapterConfig = AdapterConfig()
+    n_step: int = 1  # rows of n-step returns of the grasp reward (transition_rows); 1: one-step rows
+
+
+@flax.struct.dataclass
+class OpenRows:
+    """Per env, the learning rows of the current episode whose n-step sums are still open: at
+    most n - 1, right-aligned (the newest in the last slot). Each holds its own step's (s, a,
+    R_g, R_c); they all share one s', the newest one's, which is the env's current observation
+    (or, while a stop waits for its lift test, the stop's s), so none is stored."""
+
+    rows: Batch  # (E, n - 1, ...); done and next_obs None
+    count: jax.Array  # (E,) int32 rows open, in the last `count` slots
 
 
 @flax.struct.dataclass
@@ -87,6 +100,9 @@ class HandRun:
     episodes: jax.Array  # () int32 finished episodes (lift test ended, truncated or unstable)
     successes: jax.Array  # () int32 of them lifted
     unstable: jax.Array  # () int32 of them reset as unstable
+    # the rows before the newest whose n-step sums are open; None with n_step 1 (none are: the
+    # state then has the one-step layout, and its checkpoints restore as before)
+    open_rows: OpenRows | None = None
 
 
 @flax.struct.dataclass
@@ -113,20 +129,72 @@ def _where_rows(mask: jax.Array, a: Batch, b: Batch) -> Batch:
     return jax.tree.map(lambda x, y: jnp.where(mask.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), a, b)
 
 
-def transition_rows(step_rows: Batch, pending: Batch, flags: dict, grasp_terminal: jax.Array):
-    """This step's learning rows (E,) and which to keep, and the stops still waiting.
+def transition_rows(step_rows: Batch, pending: Batch, open_rows: OpenRows | None, flags: dict,
+                    grasp_terminal: jax.Array, gamma: float):
+    """This step's learning rows and which to keep, the stops still waiting, and the open rows.
 
-    `step_rows` are (s, a, R_g = the step's, R_c, done = 0, s') of every env. A reaching step
-    that did not stop is kept as it is (a truncation too: done stays 0, s' is bootstrapped). A
-    stop is not kept now: its row waits in `pending` until its lift test ends ("lift_done"),
-    when it is kept with R_g = `grasp_terminal` (180 S + 1200 Q1) and done = 1. An unstable env
-    keeps nothing."""
-    terminate, lift_done = flags["terminate"], flags["lift_done"]
+    `step_rows` are (s, a, R_g = the step's, R_c, done = 0, s') of every env (E,). With
+    `open_rows` None (n_step 1): a reaching step that did not stop is kept as it is (a
+    truncation too: done stays 0, s' is bootstrapped). A stop is not kept now: its row waits in
+    `pending` until its lift test ends ("lift_done"), when it is kept with R_g = `grasp_terminal`
+    (180 S + 1200 Q1) and done = 1. An unstable env keeps nothing.
+
+    With n > 1 (`open_rows` of n - 1 slots) a row is the n-step return from its s: R_g = sum_{k<m}
+    gamma^k R_g(t+k), s' the state m steps later, `horizon` m, R_c its own step's. Per env the
+    episode's rows wait in `open_rows` until their sums close:
+      - a reaching step's row joins; the oldest open row, once it holds n rewards, is kept with
+        m = n and done = 0;
+      - a stop is the last row of every sum that reaches it, and its R_g is known only when its
+        lift test ends: the stop waits in `pending` and the open rows (the n - 1 before it at
+        most) wait with it; when the lift test ends, the stop and all of them are kept with
+        their sums up to the stop's R_g = `grasp_terminal` and done = 1 (m counts the stop);
+      - a truncation (step limit) keeps the step's row and all open rows with done = 0 and s'
+        the last real state (each m the steps to it);
+      - an unstable env keeps its open rows as truncated at the last state before the fault
+        (the step's own row and a waiting stop are dropped, as with n 1).
+    Every episode end thus empties the open rows. n 1 is the same rule with no open rows, and
+    gives the rows above exactly (with no `horizon`: one-step rows keep their layout).
+
+    Returns rows (n E,) (slot-major: for n 1, env order), keep (n E,), pending and open_rows."""
+    terminate, lift_done, unstable = flags["terminate"], flags["lift_done"], flags["unstable"]
+    e = step_rows.reward_g.shape[0]
     pending = _where_rows(terminate, step_rows, pending)
-    terminal = pending.replace(reward_g=grasp_terminal, done=jnp.ones_like(pending.done))
-    rows = _where_rows(lift_done, terminal, step_rows)
-    keep = (flags["reaching"] & ~terminate & ~flags["unstable"]) | lift_done
-    return rows, keep, pending
+    if open_rows is None:  # n 1: no rows open before the newest
+        opened = jax.tree.map(lambda x: jnp.zeros((e, 0) + x.shape[1:], x.dtype),
+                              step_rows.replace(done=None, next_obs=None))
+        open_rows = OpenRows(rows=opened, count=jnp.zeros(e, jnp.int32))
+    n = open_rows.rows.reward_g.shape[1] + 1
+    joins = flags["reaching"] & ~unstable  # this step's row enters (a stop's waits in pending)
+    ended = lift_done | (joins & flags["truncated"]) | unstable  # every open sum closes
+    newest = _where_rows(lift_done, pending.replace(reward_g=grasp_terminal), step_rows)
+    newest_valid = (joins & ~terminate) | lift_done
+    # the window: the open rows then the newest, (E, n); valid slots are contiguous, ending at
+    # the newest (or, without it, at the last open row)
+    window = jax.tree.map(lambda o, x: jnp.concatenate([o, x[:, None]], axis=1), open_rows.rows,
+                          newest.replace(done=None, next_obs=None))
+    slot = jnp.arange(n)
+    valid = jnp.concatenate([slot[None, :-1] >= n - 1 - open_rows.count[:, None], newest_valid[:, None]], axis=1)
+    later = (slot[None, :] >= slot[:, None])[None] & valid[:, None, :]  # (E, i, j): reward j is in row i's sum
+    powers = gamma ** jnp.maximum(slot[None, :] - slot[:, None], 0).astype(jnp.float32)  # gamma^(j - i)
+    reward_g = jnp.sum(jnp.where(later, powers[None] * window.reward_g[:, None, :], 0.0), axis=-1)
+    horizon = jnp.sum(later, axis=-1).astype(jnp.float32)
+    # s' of the closed sums: the newest row's, or without it the last state before this step
+    last = _where_rows(flags["reaching"], step_rows.obs, pending.obs)
+    next_obs = _where_rows(newest_valid, newest.next_obs, last)
+    regular = joins & ~terminate & ~flags["truncated"]
+    keep = valid & (ended[:, None] | (regular[:, None] & (slot == 0)[None]))
+    done = jnp.broadcast_to(lift_done[:, None], (e, n)).astype(step_rows.done.dtype)
+    rows = window.replace(reward_g=reward_g, done=done, horizon=None if n == 1 else horizon,
+                          next_obs=jax.tree.map(lambda x: jnp.broadcast_to(x[:, None], (e, n) + x.shape[1:]), next_obs))
+    slot_major = lambda x: jnp.swapaxes(x, 0, 1).reshape((n * e,) + x.shape[2:])
+    rows, keep = jax.tree.map(slot_major, rows), slot_major(keep)
+    # what stays open: after a row joins, the window less its oldest slot; after an episode end,
+    # nothing; otherwise (a stop waiting, a lift test, an env waiting for its reset) as it was
+    shifted = OpenRows(rows=jax.tree.map(lambda x: x[:, 1:], window),
+                       count=jnp.minimum(open_rows.count + 1, n - 1))
+    kept = _where_rows(regular, shifted, open_rows)
+    kept = kept.replace(count=jnp.where(ended, 0, kept.count))
+    return rows, keep, pending, (None if n == 1 else kept)
 
 
 class Trainer:
@@ -141,6 +209,8 @@ class Trainer:
         unknown = set(config.adapters) - set(envs)
         if unknown:
             raise ValueError(f"learned adapters for hands that are not trained: {sorted(unknown)}")
+        if config.n_step < 1:
+            raise ValueError(f"n_step must be at least 1, got {config.n_step}")
         self.envs, self.config = envs, config
         self.names = tuple(envs)
         self.policy, self.critic = Policy(config.net), CriticEnsemble(config.net)
@@ -175,7 +245,8 @@ class Trainer:
             if example is None:
                 row = jax.tree.map(lambda x: x[0], tokens)
                 example = Batch(obs=row, action=jnp.zeros(ACTION_DIM),
-                                reward_g=jnp.zeros(()), reward_c=jnp.zeros(6), done=jnp.zeros(()), next_obs=row)
+                                reward_g=jnp.zeros(()), reward_c=jnp.zeros(6), done=jnp.zeros(()), next_obs=row,
+                                horizon=None if c.n_step == 1 else jnp.zeros(()))
             ad_params, ad_opt = {}, {}
             if name in self.adapters:
                 ad_params = init_adapter(self.adapters[name], jax.random.fold_in(k_ad, i))
@@ -184,8 +255,13 @@ class Trainer:
                                                  jax.random.fold_in(k_ad, 100 + i), c.adapter_pretrain, 256)
                 ad_opt = optax.adam(c.adapter.lr).init(ad_params)
             zero = jnp.zeros((), jnp.int32)
-            runs.append(HandRun(env=env_state, obs=obs, pending=_empty_rows(example, c.envs), adapter=ad_params,
-                                adapter_opt=ad_opt, episodes=zero, successes=zero, unstable=zero))
+            open_rows = None
+            if c.n_step > 1:
+                slots = _empty_rows(example.replace(done=None, next_obs=None, horizon=None), c.n_step - 1)
+                open_rows = OpenRows(rows=_empty_rows(slots, c.envs), count=jnp.zeros(c.envs, jnp.int32))
+            runs.append(HandRun(env=env_state, obs=obs, pending=_empty_rows(example.replace(horizon=None), c.envs),
+                                adapter=ad_params, adapter_opt=ad_opt, episodes=zero, successes=zero, unstable=zero,
+                                open_rows=open_rows))
         tokens = tokens_from_obs(runs[0].obs)
         actor = self.policy.init(k_net, tokens)
         critic = self.critic.init(k_crit, tokens, jnp.zeros((c.envs, ACTION_DIM)))
@@ -212,7 +288,7 @@ class Trainer:
         return tokens, action, dj, displacements
 
     def _hand_step(self, name: str, run: HandRun, state: TrainState, key, expert: jax.Array):
-        """One env step of one hand: (new HandRun, rows (E,) and their mask, adapter data)."""
+        """One env step of one hand: (new HandRun, rows (n_step E,) and their mask, adapter data)."""
         env = self.envs[name]
         k_act, k_reset = jax.random.split(key)
         tokens, action, dj, displacements = self._act_hand(name, run, state.sac.actor, k_act, expert)
@@ -220,7 +296,8 @@ class Trainer:
         next_tokens = tokens_from_obs(obs)
         step_rows = Batch(obs=tokens, action=action, reward_g=rewards["grasp_step"], reward_c=rewards["reach"],
                           done=jnp.zeros_like(rewards["grasp_step"]), next_obs=next_tokens)
-        rows, keep, pending = transition_rows(step_rows, run.pending, flags, rewards["grasp_terminal"])
+        rows, keep, pending, open_rows = transition_rows(step_rows, run.pending, run.open_rows, flags,
+                                                         rewards["grasp_terminal"], self.config.sac.gamma)
         lift_done, truncated = flags["lift_done"], flags["truncated"]
         unstable = flags["unstable"] & (run.env.phase != DONE)  # a waiting env is not counted again
         ended = lift_done | truncated | unstable
@@ -228,7 +305,8 @@ class Trainer:
         # every env whose episode is over (this step or, over the reset capacity, before) restarts
         env_state, obs = env.reset_where(env.library, env_state, obs, env_state.phase == DONE, k_reset,
                                          self.config.reset_capacity)
-        run = run.replace(env=env_state, obs=obs, pending=pending, episodes=run.episodes + jnp.sum(ended),
+        run = run.replace(env=env_state, obs=obs, pending=pending, open_rows=open_rows,
+                          episodes=run.episodes + jnp.sum(ended),
                           successes=run.successes + lifted, unstable=run.unstable + jnp.sum(unstable))
         return run, rows, keep, (displacements, flags["reaching"])
 
@@ -384,11 +462,11 @@ def portable_part(state: TrainState) -> TrainState:
     """What a portable checkpoint keeps of a training state: the policy, the critic, the
     temperature and its optimizer, every hand's adapter and counters, the key and the step
     count. The rest is None (an empty pytree: orbax never sees it): the replay rings, the env
-    states and pending stops, which grow with the envs, N and the buffer (GBs at the defaults),
+    states, pending stops and open n-step rows, which grow with the envs, N and the buffer (GBs at the defaults),
     and the target critic and Adam's moments of the policy and critic (another 18 MB at the
     default network; this keeps about 7)."""
     sac = state.sac.replace(target=None, actor_opt=None, critic_opt=None)
-    hands = tuple(h.replace(env=None, obs=None, pending=None) for h in state.hands)
+    hands = tuple(h.replace(env=None, obs=None, pending=None, open_rows=None) for h in state.hands)
     return state.replace(sac=sac, agent=None, expert=None, hands=hands)
 
 
@@ -440,7 +518,8 @@ def train_transfer(actor, name: str, env: GraspEnv, config: TrainConfig, folder,
     `source`: what identifies the policy (its run folder, env steps), part of the run's identity,
     so a transfer folder is not continued from another policy."""
     # the replay is never read here: the smallest rings that take a step's rows
-    config = dataclasses.replace(config, adapters=(name,), buffer=config.envs, expert_buffer=config.envs)
+    rows = config.envs * config.n_step
+    config = dataclasses.replace(config, adapters=(name,), buffer=rows, expert_buffer=rows)
     trainer = Trainer({name: env}, config)
     run = _run_identity("transfer", {name: env}, config, seed) | {"source": source or {}}
     return trainer, fit(trainer, folder, run, steps, warmup=0, seed=seed, actor=actor, learn_policy=False,
