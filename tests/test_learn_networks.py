@@ -4,6 +4,7 @@ pooling and the speed knobs."""
 
 import dataclasses
 
+import flax.traverse_util
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -166,3 +167,51 @@ def test_the_speed_knobs_keep_the_outputs():
     mean16, mean32 = Policy(half).apply(params, inp)[0], Policy(SMALL).apply(params, inp)[0]
     assert mean16.dtype == jnp.float32
     np.testing.assert_allclose(np.asarray(mean16), np.asarray(mean32), atol=0.05)
+
+
+def test_critic_layer_norm_adds_norms_to_the_critic_decoders_only_and_stays_finite():
+    key = jax.random.PRNGKey(8)
+    inp = random_tokens(key, b=4)
+    action = jnp.tanh(jax.random.normal(key, (4, ACTION_DIM)))
+    normed = dataclasses.replace(SMALL, critic_layer_norm=True)
+    paths = lambda init, *args: {jax.tree_util.keystr(p) for p, _ in
+                                 jax.tree_util.tree_flatten_with_path(jax.eval_shape(init, *args))[0]}
+    plain_paths, normed_paths = (paths(CriticEnsemble(c).init, key, inp, action) for c in (SMALL, normed))
+    added = normed_paths - plain_paths
+    # one LayerNorm (scale and bias) per hidden layer of each of the two decoders (Q_g and Q_c)
+    assert len(added) == 2 * 2 * len(SMALL.decoder) and all("LayerNorm" in p and "MLP" in p for p in added)
+    assert plain_paths <= normed_paths
+    # the policy's parameters are the same tree
+    assert paths(Policy(normed).init, key, inp) == paths(Policy(SMALL).init, key, inp)
+    # finite at any input scale (the norm sees the features, not their size), and not a no-op
+    params = jax.jit(CriticEnsemble(normed).init)(key, inp, action)
+    apply = jax.jit(lambda params, points, cfg: CriticEnsemble(cfg).apply(params, dataclasses.replace(inp, points=points),
+                                                                           action), static_argnums=2)
+    for size in (1.0, 1e3):
+        q = apply(params, inp.points * size, normed)
+        assert q.shape == (SMALL.ensemble, 4, 1 + N_COMPONENTS) and np.all(np.isfinite(np.asarray(q)))
+    # the same weights without the decoders' norms: another function
+    flat = flax.traverse_util.flatten_dict(params)
+    plain = flax.traverse_util.unflatten_dict({k: v for k, v in flat.items() if not (k[2].startswith("MLP")
+                                                                                    and "LayerNorm" in k[3])})
+    assert not np.allclose(np.asarray(apply(params, inp.points, normed)), np.asarray(apply(plain, inp.points, SMALL)))
+
+
+def test_length_scale_divides_the_length_inputs_only():
+    """length_scale L on tokens in metres gives the outputs of scale 1 on tokens whose position,
+    distance channels and keypoints were divided by L (the other channels as they were)."""
+    key = jax.random.PRNGKey(9)
+    inp = random_tokens(key, b=3)
+    action = jnp.tanh(jax.random.normal(key, (3, ACTION_DIM)))
+    scaled = dataclasses.replace(SMALL, length_scale=0.05)
+    by_hand = np.asarray(inp.points).copy()
+    by_hand[..., [0, 1, 2, 9, 10]] /= 0.05
+    divided = dataclasses.replace(inp, points=jnp.asarray(by_hand), keypoints=inp.keypoints / 0.05)
+    params = Policy(SMALL).init(key, inp)
+    for a, b in zip(Policy(scaled).apply(params, inp), Policy(SMALL).apply(params, divided), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    c_params = CriticEnsemble(SMALL).init(key, inp, action)
+    np.testing.assert_allclose(np.asarray(CriticEnsemble(scaled).apply(c_params, inp, action)),
+                               np.asarray(CriticEnsemble(SMALL).apply(c_params, divided, action)), rtol=1e-5, atol=1e-5)
+    # and it is not a no-op
+    assert not np.allclose(np.asarray(Policy(scaled).apply(params, inp)[0]), np.asarray(Policy(SMALL).apply(params, inp)[0]))

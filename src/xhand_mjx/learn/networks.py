@@ -26,6 +26,20 @@ their inputs (padding) cannot change any output. Decoders:
 
 Sizes are config knobs (NetConfig); the default is the issue's: PointNet 64-128-256, tokens of
 128, 2 layers of 4 heads.
+
+Signal scales (NetConfig knobs, off by default):
+
+- `length_scale`: the inputs that are lengths (IBS channels 0-2 position and 9-10 signed
+  distances, and the keypoints, all in metres) are divided by this length before the first
+  layers. In metres they are 0.001-0.2, and the 1-5 mm where contact matters are 1e-3 of an
+  input unit, beside unit vectors and 0/1 flags on the same first layer. A fixed physical scale
+  rather than running statistics: the channels have known units and ranges, the same for every
+  hand and object; a fixed scale has no state to keep in the train state, checkpoint or export
+  with the policy (it travels in the NetConfig of policy.json), and the critic's inputs do not
+  drift as statistics of a growing replay move under it.
+- `critic_layer_norm`: LayerNorm after each hidden layer of the critic's decoders (before the
+  ReLU), as in LayerNorm critics of fast off-policy learners; it bounds the features that the
+  Q heads read whatever the scale of the returns. The policy's decoders are unchanged.
 """
 
 from __future__ import annotations
@@ -41,6 +55,7 @@ from xhand_mjx.env.core import ACTION_DIM, FINGER_SLOTS
 
 N_COMPONENTS = 1 + len(FINGER_SLOTS)  # palm + finger slots
 POINT_CHANNELS = 13  # IBS feature channels 0-12 (13-17 are the slot one-hot)
+LENGTH_CHANNELS = (0, 1, 2, 9, 10)  # of those, the lengths (m): position, signed hand and scene distances
 WRIST = 6  # action entries 0-5: wrist translation (3) and rotation (3)
 KEYPOINT_ACTIONS = 6  # per finger: middle (3) and tip (3) displacement
 STOP = ACTION_DIM - 1  # the last entry: a_s
@@ -61,6 +76,9 @@ class NetConfig:
     point_dtype: str = "float32"  # the per-point MLP's compute dtype ("bfloat16": half its memory traffic)
     pool_grad: str = "one_pass"  # the pooling's gradient: "one_pass" (slot_max) or jnp.max's ("autodiff", a pass per slot)
     pool_fwd: str = "masked"  # the pooling itself: "masked" (a masked max per slot) or "segment" (one scatter-max pass)
+    # signal scales (module docstring):
+    length_scale: float = 1.0  # m: the length inputs are divided by it (1: metres, as the env gives them)
+    critic_layer_norm: bool = False  # LayerNorm in the critic's decoders
 
 
 @jax.tree_util.register_dataclass
@@ -110,14 +128,26 @@ class MLP(nn.Module):
     sizes: tuple[int, ...]
     final_activation: bool = True
     dtype: str | None = None  # compute dtype (the parameters stay float32); None: the input's
+    layer_norm: bool = False  # LayerNorm before each activation
 
     @nn.compact
     def __call__(self, x):
         for i, size in enumerate(self.sizes):
             x = nn.Dense(size, kernel_init=nn.initializers.xavier_uniform(), dtype=self.dtype)(x)
             if i < len(self.sizes) - 1 or self.final_activation:
+                if self.layer_norm:
+                    x = nn.LayerNorm(dtype=self.dtype)(x)
                 x = nn.relu(x)
         return x
+
+
+def scaled_lengths(inp: Tokens, length_scale: float) -> tuple[jax.Array, jax.Array]:
+    """(points, keypoints) with their length channels divided by `length_scale` (m); as they
+    are at 1."""
+    if length_scale == 1.0:
+        return inp.points, inp.keypoints
+    per_channel = jnp.ones(POINT_CHANNELS).at[jnp.asarray(LENGTH_CHANNELS)].set(1.0 / length_scale)
+    return inp.points * per_channel, inp.keypoints / length_scale
 
 
 def slot_max_reference(x: jax.Array, slot: jax.Array, n_slots: int) -> jax.Array:
@@ -176,7 +206,8 @@ class TokenEncoder(nn.Module):
     @nn.compact
     def __call__(self, inp: Tokens, extra: jax.Array | None = None) -> jax.Array:
         c = self.config
-        per_point = MLP(c.point_mlp, dtype=c.point_dtype)(inp.points)  # (B, N, P), ReLU: >= 0
+        points, keypoints = scaled_lengths(inp, c.length_scale)
+        per_point = MLP(c.point_mlp, dtype=c.point_dtype)(points)  # (B, N, P), ReLU: >= 0
         if c.pool_grad == "autodiff":  # the reference: jnp's own gradient of the forward
             pooled = _POOL_FORWARD[c.pool_fwd](per_point, inp.point_slot, N_COMPONENTS)
         else:
@@ -184,7 +215,7 @@ class TokenEncoder(nn.Module):
         pooled = pooled.astype(jnp.float32)  # (B, 6, P)
         b = inp.keypoints.shape[0]
         up = jnp.broadcast_to(inp.up[:, None, :], (b, N_COMPONENTS, 3))
-        kp_in = [inp.keypoints.reshape(b, N_COMPONENTS, 6), up]
+        kp_in = [keypoints.reshape(b, N_COMPONENTS, 6), up]
         if extra is not None:
             kp_in.append(extra)
         kp = MLP(c.keypoint_mlp)(jnp.concatenate(kp_in, axis=-1))
@@ -241,8 +272,9 @@ class Critic(nn.Module):
     def __call__(self, inp: Tokens, action: jax.Array):
         c = self.config
         tokens = TokenEncoder(c)(inp, per_component_action(action * action_mask(inp.present)))
-        q_g = MLP(c.decoder + (1,), final_activation=False)(tokens[:, 0])
-        q_c = MLP(c.decoder + (1,), final_activation=False)(tokens)[..., 0] * inp.present
+        decoder = functools.partial(MLP, c.decoder + (1,), final_activation=False, layer_norm=c.critic_layer_norm)
+        q_g = decoder()(tokens[:, 0])
+        q_c = decoder()(tokens)[..., 0] * inp.present
         return jnp.concatenate([q_g, q_c], axis=-1)
 
 
