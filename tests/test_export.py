@@ -29,7 +29,8 @@ from xhand_mjx.learn.export import export_run
 from xhand_mjx.learn.networks import LOG_STD_MIN, NetConfig, Policy, action_mask, tokens_from_obs
 
 # ffn differs from the width, so that two swapped layers are a shape error, not a silent mismatch
-NET = dataclasses.replace(SMALL, ffn=48)
+# length_scale 5 cm: the length inputs scaled as a trained run may have them
+NET = dataclasses.replace(SMALL, ffn=48, length_scale=0.05)
 ADAPTER = AdapterConfig(hidden=(24,))
 LEARNED = "allegro"  # the hand with a learned adapter in the test run (it lacks a finger)
 TOLERANCE = 1e-5  # float32 max abs difference, JAX vs torch
@@ -55,6 +56,7 @@ def random_obs(key, present: np.ndarray, batch: int = 4, n: int = 96, nu: int = 
         penetrating=jnp.zeros((batch, 6), jnp.int32),
         n_cells=jnp.zeros(batch, jnp.int32),
         n_projected=jnp.zeros(batch, jnp.int32),
+        n_blocks=jnp.zeros(batch, jnp.int32),
     )
     up = jax.random.normal(k[3], (batch, 3))
     return Obs(

@@ -143,9 +143,10 @@ class TorchPolicy(nn.Module):
     """learn.networks.Policy in PyTorch (module docstring): tokens in; mean, log_std and the
     action mask out. Built from config.json's "net" (NetConfig fields) and "action"."""
 
-    def __init__(self, net: dict, action: dict, components: int = 6, point_channels: int = 13):
+    def __init__(self, net: dict, action: dict, components: int = 6, point_channels: int = 13,
+                 length_channels: tuple[int, ...] = (0, 1, 2, 9, 10)):
         super().__init__()
-        self.net, self.components = dict(net), components
+        self.net, self.components, self.length_channels = dict(net), components, list(length_channels)
         self.wrist = action["wrist"][1] - action["wrist"][0]
         self.finger_entries = len(action["finger_entries"])
         self.action_dim = action["dim"]
@@ -213,6 +214,15 @@ class TorchPolicy(nn.Module):
             dim=1,
         )
 
+    def _scaled_lengths(self, points, keypoints):
+        """The length inputs divided by the net's length_scale (m), as networks.scaled_lengths."""
+        scale = float(self.net.get("length_scale", 1.0))
+        if scale == 1.0:
+            return points, keypoints
+        per_channel = torch.ones(points.shape[-1])
+        per_channel[self.length_channels] = 1.0 / scale
+        return points * per_channel, keypoints / scale
+
     def encode(self, points, point_slot, keypoints, present, up) -> torch.Tensor:
         """(B, components, width): the token encoder's output."""
         b = keypoints.shape[0]
@@ -237,6 +247,7 @@ class TorchPolicy(nn.Module):
     def forward(self, points, point_slot, keypoints, present, up):
         """(mean, log_std, mask), each (B, action dim), of the tokens (module docstring)."""
         points, keypoints, up = (t.to(torch.float32) for t in (points, keypoints, up))
+        points, keypoints = self._scaled_lengths(points, keypoints)
         present = present.to(torch.bool)
         tokens = self.encode(points, point_slot.to(torch.int64), keypoints, present, up)
         b, e, w = tokens.shape[0], self.finger_entries, self.wrist
@@ -327,7 +338,8 @@ def load(folder: Path) -> TorchPolicy:
     config = read_config(folder)
     tokens = config["tokens"]
     policy = TorchPolicy(
-        config["net"], config["action"], len(tokens["components"]), tokens["point_channels"]
+        config["net"], config["action"], len(tokens["components"]), tokens["point_channels"],
+        tuple(tokens.get("length_channels", (0, 1, 2, 9, 10))),
     )
     policy.load_flax(_tensors(folder, config["actor"]))
     return policy.eval()

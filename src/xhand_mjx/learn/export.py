@@ -130,7 +130,8 @@ def export_policy(
         "format": EXPORT_FORMAT,
         "net": dataclasses.asdict(net),
         "actor": ACTOR_FILE,
-        "tokens": {"components": list(SLOTS), "point_channels": networks.POINT_CHANNELS},
+        "tokens": {"components": list(SLOTS), "point_channels": networks.POINT_CHANNELS,
+                   "length_channels": list(networks.LENGTH_CHANNELS)},
         "action": action_layout(),
         "learned_adapters": learned,
     }
