@@ -38,11 +38,16 @@ def rest_facets(points: np.ndarray) -> list[tuple[np.ndarray, float, float]]:
     hull = ConvexHull(np.asarray(points, float))
     if np.any(hull.equations[:, 3] >= 0):
         raise ValueError("the centre of mass (the frame's origin) is not inside the object's convex hull")
-    out, seen = [], []
+    out = []
+    seen_normal, seen_offset = np.zeros((len(hull.equations), 3)), np.zeros(len(hull.equations))
+    n_seen = 0
     for normal, offset in zip(hull.equations[:, :3], hull.equations[:, 3]):
-        if any(np.allclose(normal, n, atol=1e-3) and abs(offset - o) < PLANE_TOL for n, o in seen):
+        n, o = seen_normal[:n_seen], seen_offset[:n_seen]
+        same = np.all(np.abs(normal - n) <= 1e-3 + 1e-5 * np.abs(n), axis=1) & (np.abs(offset - o) < PLANE_TOL)
+        if same.any():  # (np.allclose(normal, n, atol=1e-3) for each plane seen, at once)
             continue  # a facet split into several triangles: one plane
-        seen.append((normal, offset))
+        seen_normal[n_seen], seen_offset[n_seen] = normal, offset
+        n_seen += 1
         on_plane = hull.points[np.abs(hull.points @ normal + offset) < PLANE_TOL]
         # 2-D coordinates in the plane, origin at the centre of mass's projection (-offset n)
         u = _perpendicular(normal)
