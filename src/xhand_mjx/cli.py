@@ -25,6 +25,40 @@ def _fail(message: str) -> None:
     raise typer.Exit(code=2)
 
 
+def _at_least(minimum: int, **options: int) -> None:
+    """Fails on the first option below `minimum`, naming it (keyword `save_every` is the option
+    `--save-every`): a bad number is refused before the slow work it would crash."""
+    for name, value in options.items():
+        if value < minimum:
+            _fail(f"--{name.replace('_', '-')} must be >= {minimum}, got {value}")
+
+
+def _out_folder(option: str, folder: Path) -> Path:
+    """Creates an output folder now, before the work whose results go there; a regular file in
+    the way (at the folder or above it) or a folder that cannot be written is a clear error."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:  # FileExistsError, NotADirectoryError, PermissionError
+        _fail(f"{option} {folder}: cannot create this folder ({e.strerror or e})")
+    return folder
+
+
+def _out_image(option: str, path: Path, suffixes: tuple[str, ...]) -> Path:
+    """Checks an image path before the work that draws it: a known extension and a parent folder
+    that exists or can be made (it is made now)."""
+    if path.suffix.lower() not in suffixes:
+        _fail(f"{option} {path}: unknown image extension {path.suffix or '(none)'!r}; use one of {', '.join(suffixes)}")
+    if path.is_dir():
+        _fail(f"{option} {path}: is a folder, give a file name")
+    _out_folder(f"{option}'s folder", path.parent)
+    return path
+
+
+# Extensions of the images the commands write: PIL's (hands and envs) and matplotlib's (objects).
+PIL_IMAGES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+FIGURE_IMAGES = (".png", ".jpg", ".jpeg", ".pdf", ".svg", ".tif", ".tiff", ".webp")
+
+
 def _load(name: str, mapping: Optional[Path]):
     """A built-in hand by name, a saved hand (.xml + .json), or an external MJCF/URDF + mapping."""
     from xhand_mjx import hands
@@ -111,6 +145,8 @@ def hands_render(
     from xhand_mjx import hands
     from xhand_mjx.hands.render import render_hand, render_row, save_png
 
+    _at_least(1, size=size)
+    _out_image("--out", out, PIL_IMAGES)
     try:
         if name == "all":
             image = render_row([_load(n, None) for n in hands.builtin_names()], size)
@@ -130,6 +166,8 @@ def hands_build(
     """Regenerate hands_mjcf/<hand>.xml and <hand>.json from the built-in specs."""
     from xhand_mjx import hands
 
+    if out is not None:
+        _out_folder("--out", out)
     try:
         written = hands.build_all(out) if out is not None else hands.build_all()
     except hands.HandError as e:
@@ -139,9 +177,17 @@ def hands_build(
 
 
 def _prepare_settings(max_hulls: int, max_vertices: int, sdf_resolution: int, units: str):
+    """The object preparation settings of the options, each checked (a bad one would cache a
+    broken grid or skip every file with an internal message)."""
     from xhand_mjx.objects.decompose import DecomposeSettings
+    from xhand_mjx.objects.meshio import UNIT_SCALE
     from xhand_mjx.objects.prepare import PrepareSettings
 
+    _at_least(1, max_hulls=max_hulls)
+    _at_least(4, max_vertices=max_vertices)  # a hull of fewer has no volume
+    _at_least(2, sdf_resolution=sdf_resolution)  # the grid's spacing divides by resolution - 1
+    if units != "auto" and units not in UNIT_SCALE:
+        _fail(f"--units must be auto, {', '.join(UNIT_SCALE)}, got {units!r}")
     return PrepareSettings(
         decompose=DecomposeSettings(max_hulls=max_hulls, max_vertices=max_vertices),
         sdf_resolution=sdf_resolution,
@@ -169,7 +215,7 @@ def objects_generate(out: Path = typer.Option(None, "--out", "-o", help="Folder 
     from xhand_mjx.objects.prepare import BUILTIN_DIR
     from xhand_mjx.objects.procedural import generate
 
-    entries = generate(out or BUILTIN_DIR)
+    entries = generate(_out_folder("--out", out) if out is not None else BUILTIN_DIR)
     typer.echo(f"wrote {len(entries)} objects to {out or BUILTIN_DIR}")
 
 
@@ -227,6 +273,7 @@ def objects_show(
     from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin, prepare_mesh
 
     settings = _prepare_settings(max_hulls, max_vertices, sdf_resolution, "auto")
+    _out_image("--out", out, FIGURE_IMAGES)
     try:
         if Path(name).is_file():
             obj = prepare_mesh(load_mesh(Path(name)), settings)
@@ -264,8 +311,8 @@ def env_show(
 
     if obj not in [e["name"] for e in builtin_manifest()]:
         _fail(f"unknown object {obj!r} (see `xhand objects list`)")
-    if steps < 0:
-        _fail("--steps must be >= 0")
+    _at_least(0, steps=steps)
+    _out_image("--out", out, PIL_IMAGES)
     env = GraspEnv(_load(hand, None), prepare_builtin(names=(obj,), progress=False), EnvConfig())
     with compile_cache.reporting():
         state, obs = jax.jit(lambda lib, key: env.init(lib, key, jnp.array([0]), jnp.radians(latitude),
@@ -369,8 +416,11 @@ def train(
     from xhand_mjx.learn.checkpoint import CheckpointError
     from xhand_mjx.learn.train import TrainConfig, train_joint
 
-    if warmup < 0 or steps < 1 or envs < 1 or batch < 1 or updates < 1 or imitation < 0 or minutes < 0:
-        _fail("--steps, --envs, --batch and --updates must be >= 1, --warmup, --imitation and --minutes >= 0")
+    _at_least(1, steps=steps, envs=envs, batch=batch, updates=updates, buffer=buffer, points=points,
+              save_every=save_every)
+    _at_least(0, warmup=warmup, imitation=imitation, minutes=minutes)
+    if buffer < envs:
+        _fail(f"--buffer must be >= --envs: one env step writes a row per env, got {buffer} < {envs}")
     _warn_cpu_envs(envs)
     names = [n for n in hand_names.split(",") if n]
     if not names or len(set(names)) != len(names):
@@ -381,6 +431,7 @@ def train(
     if set(adapters) - set(names):
         _fail(f"--learned-adapters names hands not in --hands: {sorted(set(adapters) - set(names))}")
     env_config = _env_config(points)
+    _out_folder("--out", out)
     prepared = _objects(objects)
     typer.echo(f"{len(prepared)} objects; building the envs of {', '.join(names)} ...")
     environments = {n: GraspEnv(loaded[n], prepared, env_config) for n in names}
@@ -424,13 +475,14 @@ def transfer(
     from xhand_mjx.learn.checkpoint import CheckpointError
     from xhand_mjx.learn.train import TrainConfig, train_transfer
 
-    if steps < 1 or envs < 1 or updates < 1 or minutes < 0:
-        _fail("--steps, --envs and --updates must be >= 1, --minutes >= 0")
+    _at_least(1, steps=steps, envs=envs, updates=updates)
+    _at_least(0, minutes=minutes)
     _warn_cpu_envs(envs)
     net, actor, _, head = _load_policy(run)
     hand = _load(hand_name, None)
     objects_known(objects)
     env_config = _env_config(head["points"], head.get("physics"))
+    _out_folder("--out", out)
     prepared = _objects(objects)
     env = GraspEnv(hand, prepared, env_config)
     config = TrainConfig(envs=envs, updates=updates, net=net, adapter=head["adapter"])
@@ -473,8 +525,8 @@ def evaluate_run(
 
     if adapter not in ("auto", "learned", "ik"):
         _fail(f"--adapter must be auto, learned or ik, got {adapter!r}")
-    if batch < 0:
-        _fail(f"--batch must be >= 0, got {batch}")
+    _at_least(0, batch=batch)
+    _at_least(1, points=points)
     if run is None and not expert:
         _fail("give --run (a training run's folder) or --expert (the scripted expert)")
     physics = None  # the CLI's LIFT_PHYSICS, or what the run trained under
@@ -489,6 +541,7 @@ def evaluate_run(
         points, physics = head["points"], head.get("physics")
     hand = _load(hand_name, None)
     env_config = _env_config(points, physics)  # a bad physics record fails here, before the slow work
+    _out_folder("--run" if run is not None else "--out", folder)  # the table goes there
     prepared = _objects(objects)
     env = GraspEnv(hand, prepared, env_config)
     if expert:
@@ -506,11 +559,10 @@ def evaluate_run(
         result = evaluate(env, policy, params, key=jax.random.PRNGKey(seed), progress=True,
                           batch=batch or default_batch())
     table = result.table(title)
-    typer.echo(table)
     tag = objects if objects in ("train", "test", "all") else "objects"
-    folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"eval_{hand_name}_{label}_{tag}.md"
-    path.write_text(table + "\n")
+    path.write_text(table + "\n")  # written first: the result of minutes of work is never lost
+    typer.echo(table)
     typer.echo(f"written to {path}")
 
 
@@ -530,7 +582,7 @@ def export(
     except ImportError as e:  # safetensors comes with the [torch] extra
         _fail(f"export needs safetensors ({e}): pip install 'xhand_mjx[torch]'")
     try:
-        written = export_run(run, out or run / "export", load_hand=lambda name: _load(name, None))
+        written = export_run(run, _out_folder("--out", out or run / "export"), load_hand=lambda name: _load(name, None))
     except CheckpointError as e:
         _fail(str(e))
     typer.echo(f"wrote {', '.join(p.name for p in written)} to {written[-1].parent} "

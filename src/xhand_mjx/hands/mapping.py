@@ -100,6 +100,8 @@ class HandMapping:
     def palm_frame_matrix(self) -> np.ndarray:
         """3x3 rotation whose columns are the canonical axes (x normal, y thumb, z) in palm_body frame."""
         x = np.asarray(self.palm_normal, float)
+        if np.linalg.norm(x) < 1e-9:
+            raise HandError(f"hand {self.name!r}: palm_normal {list(self.palm_normal)} has no direction (zero length)")
         x = x / np.linalg.norm(x)
         y = np.asarray(self.thumb_dir, float)
         y = y - x * (x @ y)
@@ -123,6 +125,8 @@ class HandMapping:
         for f in self.fingers:
             if not f.joints:
                 raise HandError(f"hand {self.name!r}: finger {f.type!r} has no joints")
+            if f.palmar_axis is not None and np.linalg.norm(f.palmar_axis) < 1e-9:
+                raise HandError(f"hand {self.name!r}: finger {f.type!r}: palmar_axis has no direction (zero length)")
         finger_joints = {j for f in self.fingers for j in f.joints}
         followers = set()
         for c in self.couplings:
@@ -143,14 +147,33 @@ class HandMapping:
         self.palm_frame_matrix()
 
 
+def _number(value, where: str) -> float:
+    """A finite number of the TOML (an int or a float, not a string of digits or a bool)."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
+        raise HandError(f"{where}: expected a number, got {value!r}")
+    return float(value)
+
+
 def _vec3(value, where: str) -> tuple[float, float, float]:
-    try:
-        v = tuple(float(x) for x in value)
-    except (TypeError, ValueError):
-        raise HandError(f"{where}: expected 3 numbers, got {value!r}") from None
-    if len(v) != 3:
+    if not isinstance(value, list | tuple) or len(value) != 3:
         raise HandError(f"{where}: expected 3 numbers, got {value!r}")
-    return v  # type: ignore[return-value]
+    try:
+        return tuple(_number(x, where) for x in value)  # type: ignore[return-value]
+    except HandError:
+        raise HandError(f"{where}: expected 3 numbers, got {value!r}") from None
+
+
+def _table(value, where: str) -> dict:
+    if not isinstance(value, dict):
+        raise HandError(f"{where}: expected a table, got {value!r}")
+    return value
+
+
+def _names(value, where: str) -> tuple[str, ...]:
+    """A list of names (a bare string would read as its letters)."""
+    if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
+        raise HandError(f"{where}: expected a list of names, got {value!r}")
+    return tuple(value)
 
 
 def _point(value, where: str) -> PointRef:
@@ -168,20 +191,23 @@ def mapping_from_dict(d: dict, where: str) -> HandMapping:
     for key in ("name", "palm_body", "palm", "fingers"):
         if key not in d:
             raise HandError(f"{where}: missing required key {key!r}")
-    palm = d["palm"]
+    palm = _table(d["palm"], f"{where}: palm")
     for key in ("centre", "normal", "thumb"):
         if key not in palm:
             raise HandError(f"{where}: [palm] needs {key!r}")
     fingers = []
+    if not isinstance(d["fingers"], list):
+        raise HandError(f"{where}: fingers: expected a list of [[fingers]] tables, got {d['fingers']!r}")
     for i, f in enumerate(d["fingers"]):
         fw = f"{where}: fingers[{i}]"
+        _table(f, fw)
         for key in ("type", "joints", "middle", "tip"):
             if key not in f:
                 raise HandError(f"{fw} needs {key!r}")
         fingers.append(
             FingerMap(
                 type=str(f["type"]),
-                joints=tuple(str(j) for j in f["joints"]),
+                joints=_names(f["joints"], f"{fw}.joints"),
                 middle=_point(f["middle"], f"{fw}.middle"),
                 tip=_point(f["tip"], f"{fw}.tip"),
                 palmar_axis=_vec3(f["palmar_axis"], f"{fw}.palmar_axis") if "palmar_axis" in f else None,
@@ -189,13 +215,13 @@ def mapping_from_dict(d: dict, where: str) -> HandMapping:
         )
     couplings = []
     for i, c in enumerate(d.get("couplings", [])):
-        if "joint" not in c or "leader" not in c:
-            raise HandError(f"{where}: couplings[{i}] needs 'joint' and 'leader'")
-        couplings.append(
-            Coupling(str(c["joint"]), str(c["leader"]), float(c.get("ratio", 1.0)), float(c.get("offset", 0.0)))
-        )
+        cw = f"{where}: couplings[{i}]"
+        if "joint" not in _table(c, cw) or "leader" not in c:
+            raise HandError(f"{cw} needs 'joint' and 'leader'")
+        couplings.append(Coupling(str(c["joint"]), str(c["leader"]), _number(c.get("ratio", 1.0), f"{cw}.ratio"),
+                                  _number(c.get("offset", 0.0), f"{cw}.offset")))
     drive_fields = {f.name for f in dataclasses.fields(Drive)}
-    drive_d = d.get("drive", {})
+    drive_d = _table(d.get("drive", {}), f"{where}: drive")
     if set(drive_d) - drive_fields:
         raise HandError(f"{where}: [drive] unknown keys {sorted(set(drive_d) - drive_fields)}")
     mapping = HandMapping(
@@ -208,7 +234,7 @@ def mapping_from_dict(d: dict, where: str) -> HandMapping:
         palm_root=_vec3(palm["root"], f"{where}: palm.root") if "root" in palm else None,
         fingers=tuple(fingers),
         couplings=tuple(couplings),
-        drive=Drive(**{k: float(v) for k, v in drive_d.items()}),
+        drive=Drive(**{k: _number(v, f"{where}: drive.{k}") for k, v in drive_d.items()}),
     )
     mapping.validate()
     return mapping

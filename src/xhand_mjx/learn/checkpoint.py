@@ -9,6 +9,7 @@ version of this code fails with a message instead of a shape error deep in orbax
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -121,8 +122,6 @@ def save_policy(folder: Path, net, actor, adapters: dict, meta: dict) -> Path:
     """Writes `policy.msgpack` (the actor's parameters and each learned adapter's, by hand) and
     `policy.json` (formats, the network config, `meta`) to the run folder; small, and readable
     without the training state (no replay, no envs)."""
-    import dataclasses
-
     from flax import serialization
 
     folder = Path(folder)
@@ -137,10 +136,11 @@ def save_policy(folder: Path, net, actor, adapters: dict, meta: dict) -> Path:
 def load_policy(folder: Path):
     """(NetConfig, actor parameters, {hand: adapter parameters}, policy.json with its adapter
     config as an AdapterConfig and the folder) of a run folder;
-    CheckpointError when it holds none, another format, or parameters that do not fit the
-    network its policy.json describes."""
+    CheckpointError when it holds none, another format, a field of the wrong type or range, or
+    parameters that do not fit the network its policy.json describes."""
     from flax import serialization
 
+    from xhand_mjx.env.scene import PhysicsConfig
     from xhand_mjx.learn.adapter import AdapterConfig
     from xhand_mjx.learn.networks import NetConfig, Policy, Tokens
 
@@ -163,6 +163,7 @@ def load_policy(folder: Path):
         head["adapter"] = _config(AdapterConfig, head["adapter"])
     except (KeyError, TypeError, AttributeError) as e:
         raise CheckpointError(f"{head_path} lacks what this code reads ({e!r})") from None
+    _check_fields(head, head_path, PhysicsConfig)
     head["folder"] = str(folder)
     try:
         params = serialization.msgpack_restore(body_path.read_bytes())
@@ -171,15 +172,56 @@ def load_policy(folder: Path):
     dummy = Tokens(points=np.zeros((1, 4, 13), np.float32), point_slot=np.zeros((1, 4), np.int32),
                    keypoints=np.zeros((1, 6, 2, 3), np.float32), present=np.ones((1, 6), bool),
                    up=np.zeros((1, 3), np.float32))
-    want = jax.eval_shape(Policy(net).init, jax.random.PRNGKey(0), dummy)
+    try:
+        want = jax.eval_shape(Policy(net).init, jax.random.PRNGKey(0), dummy)
+    except Exception as e:  # noqa: BLE001  (flax and jax raise many types on impossible sizes)
+        raise CheckpointError(f"{head_path}: net {head['net']} makes no network ({type(e).__name__}: {e})") from None
     if not isinstance(params, dict) or param_shapes(params.get("actor", {})) != param_shapes(want):
         raise CheckpointError(f"{body_path} does not hold the policy network that {head_path} describes")
     return net, params["actor"], params.get("adapters", {}), head
 
 
 def _config(cls, fields: dict):
-    """A config dataclass from its JSON form (lists back to tuples)."""
+    """A config dataclass from its JSON form (lists back to tuples); a field whose JSON type
+    differs from its default's (a string for a width, a float for a layer count) is a TypeError
+    naming it, so that a hand-edited policy.json fails here and not inside the network."""
+    if not isinstance(fields, dict):
+        raise TypeError(f"{cls.__name__}: expected a mapping, got {fields!r}")
+    defaults = {f.name: f.default for f in dataclasses.fields(cls)}
+    for k, v in fields.items():
+        if k in defaults and not _same_kind(v, defaults[k]):
+            raise TypeError(f"{cls.__name__}.{k} = {v!r} has the wrong type (like {defaults[k]!r} expected)")
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()})
+
+
+def _same_kind(value, default) -> bool:
+    """Whether a JSON value fits a config field of this default (an int is a float; a list of
+    the default tuple's element type is a tuple)."""
+    if isinstance(default, bool) or isinstance(value, bool):
+        return isinstance(value, bool) and isinstance(default, bool)
+    if isinstance(default, float):
+        return isinstance(value, int | float)
+    if isinstance(default, tuple):
+        element = default[0] if default else None
+        return isinstance(value, list | tuple) and all(_same_kind(x, element) for x in value)
+    return default is None or isinstance(value, type(default))
+
+
+def _check_fields(head: dict, path: Path, physics_config) -> None:
+    """policy.json's own fields: N points >= 1, env steps >= 0, the learned adapters' hand
+    names, the physics record (absent or None: the CLI's default physics) field by field."""
+    points, steps, adapters = head["points"], head["env_steps"], head["learned_adapters"]
+    if isinstance(points, bool) or not isinstance(points, int) or points < 1:
+        raise CheckpointError(f"{path}: points must be a whole number >= 1, got {points!r}")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        raise CheckpointError(f"{path}: env_steps must be a whole number >= 0, got {steps!r}")
+    if not isinstance(adapters, list) or not all(isinstance(a, str) for a in adapters):
+        raise CheckpointError(f"{path}: learned_adapters must be a list of hand names, got {adapters!r}")
+    if head.get("physics") is not None:
+        try:
+            _config(physics_config, head["physics"])
+        except TypeError as e:
+            raise CheckpointError(f"{path}: physics: {e}") from None
 
 
 def param_shapes(tree) -> list:
