@@ -74,3 +74,53 @@ def test_keep_overrides_the_volume_filter(tmp_path):
         load_mesh(big)
     loaded, skipped = load_folder(tmp_path, keep=("crate",))
     assert [m.name for m in loaded] == ["crate"] and not skipped
+
+
+def box_with_a_zero_area_face(size=0.04) -> trimesh.Trimesh:
+    """A closed box whose edge A-B carries a vertex M on one side only: the faces A-M-C and
+    M-B-C replace A-B-C, and the zero-area face A-B-M closes the sliver, so the mesh is
+    watertight and dropping that face opens it."""
+    box = trimesh.creation.box(extents=(size, size, size))
+    vertices, faces = np.asarray(box.vertices), [list(f) for f in box.faces]
+    a, b, c = faces[0]
+    m = len(vertices)
+    vertices = np.vstack([vertices, 0.5 * (vertices[a] + vertices[b])])
+    faces[0:1] = [[a, m, c], [m, b, c], [b, a, m]]
+    return trimesh.Trimesh(vertices, faces, process=False)
+
+
+def test_repair_keeps_a_watertight_mesh_that_a_step_would_open(tmp_path):
+    sliver = box_with_a_zero_area_face()
+    assert sliver.is_watertight
+    loaded = load_mesh(write(sliver, tmp_path / "sliver.obj"))
+    assert loaded.mesh.is_watertight and loaded.volume == pytest.approx(0.04**3, rel=1e-6)
+    assert any("not dropped bad faces" in r for r in loaded.repairs), loaded.repairs
+    # two closed boxes touching along an edge: merging their vertices would make it non-manifold
+    one = trimesh.creation.box(extents=(0.04, 0.04, 0.04))
+    two = one.copy().apply_translation((0.04, 0.04, 0.0))
+    pair = trimesh.Trimesh(np.vstack([one.vertices, two.vertices]), np.vstack([one.faces, two.faces + 8]),
+                           process=False)
+    assert pair.is_watertight
+    loaded = load_mesh(write(pair, tmp_path / "pair.obj"))
+    assert loaded.mesh.is_watertight and loaded.volume == pytest.approx(2 * 0.04**3, rel=1e-6)
+    assert any("not merged vertices" in r for r in loaded.repairs), loaded.repairs
+
+
+def test_refusals_name_the_real_defect(tmp_path):
+    nan = tmp_path / "nan.obj"
+    nan.write_text("v 0 0 0\nv 0.05 0 0\nv 0 0.05 0\nv nan 0 0.05\nf 1 2 3\nf 1 2 4\nf 2 3 4\nf 1 3 4\n")
+    with pytest.raises(MeshError, match="1 of 4 vertices have NaN or infinite coordinates"):
+        load_mesh(nan)
+    bead = write(trimesh.creation.icosphere(subdivisions=2, radius=0.0005), tmp_path / "bead.stl")  # 1 mm
+    with pytest.raises(MeshError, match="too small for a hand") as info:
+        load_mesh(bead)
+    assert "flat" not in str(info.value)
+    plate = write(trimesh.creation.box(extents=(0.08, 0.06, 0.0005)), tmp_path / "plate.stl")
+    with pytest.raises(MeshError, match="flat"):
+        load_mesh(plate)
+    crate = write(trimesh.creation.box(extents=(0.2, 0.15, 0.1)), tmp_path / "crate.stl")
+    with pytest.raises(MeshError, match="--keep crate keeps it anyway"):
+        load_mesh(crate)
+    beam = write(trimesh.creation.box(extents=(0.8, 0.02, 0.02)), tmp_path / "beam.stl")
+    with pytest.raises(MeshError, match="--keep beam keeps it anyway"):
+        load_mesh(beam)

@@ -6,12 +6,16 @@ Rules (each one stated once, here):
   merged into one mesh.
 * Units: metres, unless the largest extent exceeds 10 units, then millimetres (DESIGN.md §3c.7).
   `units="m" | "cm" | "mm"` overrides the rule.
-* Repair: merge duplicate vertices, drop degenerate and duplicate faces, fix winding and normals,
-  fill small holes. A mesh that is still not watertight is refused (an SDF needs an inside).
-* Refused as degenerate: fewer than 4 faces, a volume under 0.1 cm^3, or a smallest extent under
-  1 mm (flat).
-* Size: the paper's filter skips objects over 1.5 dm^3 (`keep` names objects to keep anyway), and
-  a largest extent over 0.5 m is no object for a hand.
+* Repair: merge duplicate vertices, drop degenerate and duplicate faces, fill small holes, fix
+  winding and normals. Repair never makes a valid mesh invalid: a step that opens a watertight
+  mesh (dropping a zero-area face leaves a hole, merging two closed parts that touch along an
+  edge makes it non-manifold) is not applied. A mesh that is still not watertight is refused
+  (an SDF needs an inside).
+* Refused: NaN or infinite vertex coordinates; fewer than 4 faces; flat (a smallest extent
+  under 1 mm and under a tenth of the largest); too small (a volume under 0.1 cm^3, or every
+  extent small).
+* Size: the paper's filter skips objects over 1.5 dm^3, and a largest extent over 0.5 m is no
+  object for a hand (`keep` names objects to keep anyway; the CLI's `--keep`).
 * The mesh is re-centred so that its centre of mass (uniform density) is the origin; its
   orientation is kept.
 """
@@ -30,6 +34,7 @@ MAX_VOLUME = 1.5e-3  # m^3, the paper's filter (SPEC.md §7)
 MAX_EXTENT = 0.5  # m
 MIN_VOLUME = 1e-7  # m^3 (0.1 cm^3)
 MIN_THICKNESS = 1e-3  # m
+FLAT_RATIO = 0.1  # a thin object is flat when its smallest extent is under this x its largest
 MM_RULE_EXTENT = 10.0  # units: a larger largest extent means the file is in millimetres
 UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 
@@ -91,24 +96,43 @@ def _read(path: Path) -> trimesh.Trimesh:
     return loaded
 
 
-def repair(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, tuple[str, ...]]:
-    """Merges vertices, drops bad faces, fixes winding, fills small holes. Returns what it did."""
-    done = []
-    n_v, n_f = len(mesh.vertices), len(mesh.faces)
-    mesh = mesh.copy()
+def _merge_vertices(mesh: trimesh.Trimesh) -> None:
     mesh.merge_vertices()
+
+
+def _drop_bad_faces(mesh: trimesh.Trimesh) -> None:
     mesh.update_faces(mesh.nondegenerate_faces())
     mesh.update_faces(mesh.unique_faces())
     mesh.remove_unreferenced_vertices()
-    if len(mesh.vertices) != n_v or len(mesh.faces) != n_f:
-        done.append(f"merged/dropped: {n_v}->{len(mesh.vertices)} vertices, {n_f}->{len(mesh.faces)} faces")
-    if not mesh.is_watertight:
-        if trimesh.repair.fill_holes(mesh):
-            done.append("filled holes")
+
+
+def repair(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, tuple[str, ...]]:
+    """Merges vertices, drops degenerate and duplicate faces, fills small holes, fixes winding.
+    Returns the mesh and what it did. Each of the first two steps runs on a copy and is kept
+    unless it turns a watertight mesh into an open one (the step would damage a valid file)."""
+    done = []
+    mesh = mesh.copy()
+    for step, label in ((_merge_vertices, "merged vertices"), (_drop_bad_faces, "dropped bad faces")):
+        trial = mesh.copy()
+        step(trial)
+        if mesh.is_watertight and not trial.is_watertight:
+            done.append(f"not {label}: that would open the closed mesh")
+            continue
+        if len(trial.vertices) != len(mesh.vertices) or len(trial.faces) != len(mesh.faces):
+            done.append(f"{label}: {len(mesh.vertices)}->{len(trial.vertices)} vertices, "
+                        f"{len(mesh.faces)}->{len(trial.faces)} faces")
+        mesh = trial
+    if not mesh.is_watertight and trimesh.repair.fill_holes(mesh):
+        done.append("filled holes")
     if not mesh.is_winding_consistent or mesh.volume < 0:
         trimesh.repair.fix_normals(mesh)
         done.append("fixed winding")
     return mesh, tuple(done)
+
+
+def object_name(path: Path) -> str:
+    """An object's name: its file's stem, or its folder's name for a generic stem (YCB's mesh.obj)."""
+    return path.stem if path.stem not in ("mesh", "model", "textured") else path.parent.name
 
 
 def load_mesh(path: Path, units: str = "auto", keep_large: bool = False) -> LoadedMesh:
@@ -117,6 +141,9 @@ def load_mesh(path: Path, units: str = "auto", keep_large: bool = False) -> Load
     if not path.is_file():
         raise MeshError("file not found")
     raw = _read(path)
+    bad = int((~np.isfinite(np.asarray(raw.vertices))).any(axis=1).sum())
+    if bad:
+        raise MeshError(f"{bad} of {len(raw.vertices)} vertices have NaN or infinite coordinates")
     scale = unit_scale(float(raw.extents.max()), units)
     with np.errstate(invalid="ignore", divide="ignore"):  # zero-volume meshes are refused below
         mesh, repairs = repair(raw)
@@ -126,19 +153,22 @@ def load_mesh(path: Path, units: str = "auto", keep_large: bool = False) -> Load
         raise MeshError("not watertight, and repair could not close it")
     mesh.apply_scale(scale)
     extents = mesh.extents
+    name = object_name(path)
+    sizes = f"extents {np.round(extents * 1000, 2).tolist()} mm, volume {abs(mesh.volume) * 1e6:.3f} cm^3"
+    if extents.min() < MIN_THICKNESS and extents.min() < FLAT_RATIO * extents.max():
+        raise MeshError(f"degenerate (flat): {sizes}")
     if extents.min() < MIN_THICKNESS or abs(mesh.volume) < MIN_VOLUME:
-        raise MeshError(
-            f"degenerate (flat): extents {np.round(extents * 1000, 2).tolist()} mm, "
-            f"volume {abs(mesh.volume) * 1e6:.3f} cm^3"
-        )
+        raise MeshError(f"too small for a hand: {sizes} (scale {scale} applied; --units if the file is not in metres)")
+    keep_hint = f"; --keep {name} keeps it anyway"
     if extents.max() > MAX_EXTENT and not keep_large:
-        raise MeshError(f"too large for a hand: largest extent {extents.max():.2f} m (scale {scale} applied)")
+        raise MeshError(f"too large for a hand: largest extent {extents.max():.2f} m (scale {scale} applied; "
+                        f"--units if the file is not in metres){keep_hint}")
     if mesh.volume > MAX_VOLUME and not keep_large:
-        raise MeshError(f"volume {mesh.volume * 1e3:.2f} dm^3 > 1.5 dm^3 (the paper's filter)")
+        raise MeshError(f"volume {mesh.volume * 1e3:.2f} dm^3 > 1.5 dm^3 (the paper's filter){keep_hint}")
     offset = np.asarray(mesh.center_mass, float)
     vertices = np.asarray(mesh.vertices, float) - offset
     return LoadedMesh(
-        name=path.stem if path.stem not in ("mesh", "model", "textured") else path.parent.name,
+        name=name,
         path=path,
         vertices=vertices,
         faces=np.asarray(mesh.faces, np.int64),
@@ -175,7 +205,7 @@ def load_folder(
         raise MeshError(f"not a folder: {folder}")
     loaded, skipped = [], []
     for path in find_mesh_files(folder):
-        name = path.stem if path.stem not in ("mesh", "model", "textured") else path.parent.name
+        name = object_name(path)
         try:
             loaded.append(load_mesh(path, units, keep_large=name in keep))
         except MeshError as e:
