@@ -350,13 +350,21 @@ def _objects(objects: str) -> list:
 
 
 def _load_policy(run: Path):
-    """learn.checkpoint.load_policy of a run folder, a bad or missing one a clear error."""
+    """learn.checkpoint.load_policy of a run folder, a bad or missing one a clear error; its
+    warnings (an old policy.json without a weights checksum) one `warning:` line each."""
+    import warnings
+
     from xhand_mjx.learn.checkpoint import CheckpointError, load_policy
 
     try:
-        return load_policy(run)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            loaded = load_policy(run)
     except CheckpointError as e:
         _fail(str(e))
+    for w in caught:
+        typer.echo(f"warning: {w.message}", err=True)
+    return loaded
 
 
 def _seconds(minutes: float):

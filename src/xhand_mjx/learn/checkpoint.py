@@ -10,7 +10,9 @@ version of this code fails with a message instead of a shape error deep in orbax
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
+import warnings
 from pathlib import Path
 
 import jax
@@ -116,19 +118,25 @@ def restore(path: Path, like):
 # --- the trained policy alone: what evaluation and export read ----------------------------------
 
 POLICY_FORMAT = 1  # bump when the policy networks' parameters change layout
+# Largest |parameter| a loaded policy may hold: trained weights stay far below it, while random
+# bytes in policy.msgpack decode to values up to 1e38.
+MAX_PARAMETER = 1e6
 
 
 def save_policy(folder: Path, net, actor, adapters: dict, meta: dict) -> Path:
     """Writes `policy.msgpack` (the actor's parameters and each learned adapter's, by hand) and
-    `policy.json` (formats, the network config, `meta`) to the run folder; small, and readable
-    without the training state (no replay, no envs)."""
+    `policy.json` (formats, the network config, the sha256 of policy.msgpack, `meta`) to the run
+    folder; small, and readable without the training state (no replay, no envs). The checksum
+    lets load_policy refuse weights damaged after the save."""
     from flax import serialization
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     params = jax.device_get({"actor": actor, "adapters": adapters})
-    (folder / "policy.msgpack").write_bytes(serialization.msgpack_serialize(serialization.to_state_dict(params)))
-    head = {"format": POLICY_FORMAT, "net": dataclasses.asdict(net), "learned_adapters": sorted(adapters)} | meta
+    body = serialization.msgpack_serialize(serialization.to_state_dict(params))
+    (folder / "policy.msgpack").write_bytes(body)
+    head = {"format": POLICY_FORMAT, "net": dataclasses.asdict(net), "learned_adapters": sorted(adapters),
+            "weights_sha256": hashlib.sha256(body).hexdigest()} | meta
     (folder / "policy.json").write_text(json.dumps(head, indent=1, sort_keys=True) + "\n")
     return folder / "policy.msgpack"
 
@@ -136,8 +144,10 @@ def save_policy(folder: Path, net, actor, adapters: dict, meta: dict) -> Path:
 def load_policy(folder: Path):
     """(NetConfig, actor parameters, {hand: adapter parameters}, policy.json with its adapter
     config as an AdapterConfig and the folder) of a run folder;
-    CheckpointError when it holds none, another format, a field of the wrong type or range, or
-    parameters that do not fit the network its policy.json describes."""
+    CheckpointError when it holds none, another format, a field of the wrong type or range,
+    weights that do not match policy.json's checksum, parameters that are not finite or absurdly
+    large, or parameters that do not fit the network its policy.json describes. A policy.json
+    written before checksums loads with a warning."""
     from flax import serialization
 
     from xhand_mjx.env.scene import PhysicsConfig
@@ -165,8 +175,9 @@ def load_policy(folder: Path):
         raise CheckpointError(f"{head_path} lacks what this code reads ({e!r})") from None
     _check_fields(head, head_path, PhysicsConfig)
     head["folder"] = str(folder)
+    body = body_path.read_bytes()
     try:
-        params = serialization.msgpack_restore(body_path.read_bytes())
+        params = serialization.msgpack_restore(body)
     except Exception as e:  # noqa: BLE001  (msgpack raises several types on a damaged file)
         raise CheckpointError(f"cannot read {body_path}: {e}") from None
     dummy = Tokens(points=np.zeros((1, 4, 13), np.float32), point_slot=np.zeros((1, 4), np.int32),
@@ -178,6 +189,14 @@ def load_policy(folder: Path):
         raise CheckpointError(f"{head_path}: net {head['net']} makes no network ({type(e).__name__}: {e})") from None
     if not isinstance(params, dict) or param_shapes(params.get("actor", {})) != param_shapes(want):
         raise CheckpointError(f"{body_path} does not hold the policy network that {head_path} describes")
+    # after decoding, so that a file of another kind is "cannot read", not "damaged"
+    if "weights_sha256" not in head:
+        warnings.warn(f"{head_path} has no weights checksum (written before checksums): {body_path} "
+                      "is loaded unchecked", stacklevel=2)
+    elif hashlib.sha256(body).hexdigest() != head["weights_sha256"]:
+        raise CheckpointError(f"{body_path} is damaged: its sha256 differs from the weights_sha256 that "
+                              f"{head_path} recorded when it was saved")
+    _check_finite(params, body_path)
     return net, params["actor"], params.get("adapters", {}), head
 
 
@@ -222,6 +241,20 @@ def _check_fields(head: dict, path: Path, physics_config) -> None:
             _config(physics_config, head["physics"])
         except TypeError as e:
             raise CheckpointError(f"{path}: physics: {e}") from None
+
+
+def _check_finite(params, path: Path) -> None:
+    """Refuses parameters that are not finite or larger than MAX_PARAMETER in magnitude (a
+    damaged file that still decodes), naming the file and the first bad parameter."""
+    for key, x in jax.tree_util.tree_flatten_with_path(params)[0]:
+        x = np.asarray(x)
+        if not np.issubdtype(x.dtype, np.floating):
+            continue
+        if not np.isfinite(x).all():
+            raise CheckpointError(f"{path} is damaged: parameter {jax.tree_util.keystr(key)} holds NaN or inf")
+        if x.size and np.abs(x).max() > MAX_PARAMETER:
+            raise CheckpointError(f"{path} is damaged: parameter {jax.tree_util.keystr(key)} holds "
+                                  f"|{np.abs(x).max():.3g}| > {MAX_PARAMETER:g}")
 
 
 def param_shapes(tree) -> list:
