@@ -126,7 +126,7 @@ def test_objects_prepare_folder_and_show(tmp_path):
     small = ["--max-hulls", "4", "--max-vertices", "16", "--sdf-resolution", "20"]
     run = lambda *a: subprocess.run([str(exe), *map(str, a)], capture_output=True, text=True, env=env, timeout=300)  # noqa: E731
     r = run("objects", "prepare", folder, *small)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 1, r.stderr  # partial: one file skipped
     assert "prepared 1, skipped 1" in r.stdout and "empty.obj: empty file" in r.stdout
     again = run("objects", "prepare", folder, *small)
     assert "cached" in again.stdout  # the second run comes from the cache

@@ -159,3 +159,31 @@ def test_the_installed_command_refuses_bad_input_in_seconds(tmp_path):
     r = xhand("train", "--out", out, "--save-every", 0, check=False)
     assert r.returncode == 2 and "--save-every must be >= 1" in r.stderr and "Traceback" not in r.stderr
     assert not out.exists()
+
+
+def test_objects_prepare_of_only_bad_files_exits_2_after_listing_them(tmp_path):
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "broken.obj").write_bytes(b"")
+    (bad / "notes.stl").write_text("not a mesh")
+    result = CliRunner().invoke(cli.app, ["objects", "prepare", str(bad)])
+    assert result.exit_code == 2, result.output
+    assert "skipped" in result.stdout and "broken.obj: empty file" in result.stdout
+    assert result.stderr.startswith("error: nothing prepared") and "reasons above" in result.stderr
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    line = refused("objects", "prepare", empty)
+    assert "nothing prepared" in line and "holds no usable mesh file (none of .obj" in line
+
+
+def test_an_unexpected_exception_exits_3_with_its_traceback(monkeypatch, capsys):
+    def bug():
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(cli, "app", bug)
+    monkeypatch.setattr(cli.compile_cache, "enable", lambda: None)
+    with pytest.raises(SystemExit) as info:
+        cli.main()
+    assert info.value.code == cli.EXIT_INTERNAL == 3
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "RuntimeError: a bug" in err and "internal error" in err

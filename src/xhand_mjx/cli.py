@@ -1,4 +1,9 @@
-"""The `xhand` command line. Thin: it parses, calls library functions and prints."""
+"""The `xhand` command line. Thin: it parses, calls library functions and prints.
+
+Exit codes (README, Errors): 0 done; 1 partial (some of the work done: objects skipped, or
+interrupted); 2 bad input (an option, file or field refused, one `error:` line naming it, or
+nothing could be done with the input); 3 internal error (an unexpected exception: a bug).
+"""
 
 from __future__ import annotations
 
@@ -20,9 +25,12 @@ env_app = typer.Typer(no_args_is_help=True, help="The grasping environment.")
 app.add_typer(env_app, name="env")
 
 
+EXIT_DONE, EXIT_PARTIAL, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
+
+
 def _fail(message: str) -> None:
     typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
-    raise typer.Exit(code=2)
+    raise typer.Exit(code=EXIT_BAD_INPUT)
 
 
 def _at_least(minimum: int, **options: int) -> None:
@@ -237,7 +245,7 @@ def objects_prepare(
     sdf_resolution: int = RES_OPT,
 ):
     """Decompose into hulls and build SDF grids (cached: a second run is instant)."""
-    from xhand_mjx.objects.meshio import MeshError
+    from xhand_mjx.objects.meshio import MESH_SUFFIXES, MeshError
     from xhand_mjx.objects.prepare import prepare_builtin, prepare_folder
 
     settings = _prepare_settings(max_hulls, max_vertices, sdf_resolution, units)
@@ -257,6 +265,11 @@ def objects_prepare(
     typer.echo(f"prepared {len(objs)}, skipped {len(skipped)}")
     for s in skipped:
         typer.echo(f"  skipped {s.path}: {s.reason}")
+    if not objs:
+        _fail(f"nothing prepared: {folder} holds no usable mesh file"
+              + (" (the reasons above)" if skipped else f" (none of {', '.join(MESH_SUFFIXES)})"))
+    if skipped:
+        raise typer.Exit(code=EXIT_PARTIAL)
 
 
 @objects_app.command("show")
@@ -598,8 +611,19 @@ def export(
 
 
 def main() -> None:
+    """The `xhand` entry point: an unexpected exception prints its traceback and exits with
+    EXIT_INTERNAL, so that a script can tell a bug from bad input (2) or partial work (1)."""
+    import sys
+    import traceback
+
     compile_cache.enable()  # before anything compiles, for every command
-    app()
+    try:
+        app()
+    except Exception:  # noqa: BLE001  (typer re-raises what is not its own or click's)
+        traceback.print_exc()
+        typer.secho("internal error: the traceback above is a bug of xhand_mjx, please report it",
+                    fg=typer.colors.RED, err=True)
+        sys.exit(EXIT_INTERNAL)
 
 
 if __name__ == "__main__":
