@@ -57,6 +57,8 @@ def a_file(tmp_path):
     (("--save-every", 0), "--save-every must be >= 1"),
     (("--envs", 0), "--envs must be >= 1"),
     (("--warmup", -1), "--warmup must be >= 0"),
+    (("--n-step", 0), "--n-step must be >= 1"),
+    (("--length-scale", 0), "--length-scale must be > 0"),
 ])
 def test_train_refuses_bad_numbers_naming_the_option(tmp_path, no_slow_work, args, named):
     out = tmp_path / "run"

@@ -431,6 +431,10 @@ def train(
     portable: bool = typer.Option(False, help="Checkpoints of the networks and counters only (a few MB, to move a "
                                   "run between machines; continuing restarts the envs and the replay, then "
                                   "--warmup expert steps refill it)."),
+    n_step: int = typer.Option(1, help="n-step returns of the grasp reward (1: one-step, the paper's)."),
+    reward_scale: float = typer.Option(1.0, help="Scale of every reward inside the learner (their ratios kept)."),
+    length_scale: float = typer.Option(1.0, help="m: the network's length inputs are divided by it (1: metres)."),
+    critic_layer_norm: bool = typer.Option(False, help="LayerNorm in the critic's decoders."),
 ):
     """Joint training of one policy over several hands (SAC, expert warm-up); resumable."""
     from xhand_mjx.env.core import GraspEnv
@@ -438,8 +442,10 @@ def train(
     from xhand_mjx.learn.train import TrainConfig, train_joint
 
     _at_least(1, steps=steps, envs=envs, batch=batch, updates=updates, buffer=buffer, points=points,
-              save_every=save_every)
+              save_every=save_every, n_step=n_step)
     _at_least(0, warmup=warmup, imitation=imitation, minutes=minutes)
+    if reward_scale <= 0 or length_scale <= 0:
+        _fail(f"--reward-scale and --length-scale must be > 0, got {reward_scale} and {length_scale}")
     if buffer < envs:
         _fail(f"--buffer must be >= --envs: one env step writes a row per env, got {buffer} < {envs}")
     _warn_cpu_envs(envs)
@@ -456,8 +462,10 @@ def train(
     prepared = _objects(objects)
     typer.echo(f"{len(prepared)} objects; building the envs of {', '.join(names)} ...")
     environments = {n: GraspEnv(loaded[n], prepared, env_config) for n in names}
-    config = TrainConfig(envs=envs, batch=batch, updates=updates, buffer=buffer, adapters=adapters)
-    config = dataclasses.replace(config, sac=dataclasses.replace(config.sac, bc_weight=imitation))
+    config = TrainConfig(envs=envs, batch=batch, updates=updates, buffer=buffer, adapters=adapters, n_step=n_step)
+    config = dataclasses.replace(
+        config, sac=dataclasses.replace(config.sac, bc_weight=imitation, reward_scale=reward_scale),
+        net=dataclasses.replace(config.net, length_scale=length_scale, critic_layer_norm=critic_layer_norm))
     typer.echo("compiling the train step (minutes on a CPU) ...")
     try:
         with compile_cache.reporting():
