@@ -40,6 +40,24 @@ Signal scales (NetConfig knobs, off by default):
 - `critic_layer_norm`: LayerNorm after each hidden layer of the critic's decoders (before the
   ReLU), as in LayerNorm critics of fast off-policy learners; it bounds the features that the
   Q heads read whatever the scale of the returns. The policy's decoders are unchanged.
+
+Point encoder sharing (`point_sharing`, a speed knob; "own" by default). The per-point MLP runs
+over every IBS point of the batch, (B, N, P) activations, and dominates an update's cost; it
+reads only the observation (the critic's action joins the keypoint MLP), so its pooled output
+can be computed once per observation batch and read by several networks:
+
+- "own": the policy and each critic of the ensemble run their own PointNet (the original
+  layout; every checkpoint of it loads as before).
+- "critic": the ensemble has one PointNet (`PointEncoder`, parameters under "points" beside
+  the vmapped critics) whose pooled features every critic member reads; the critic loss of all
+  heads trains it. The policy keeps its own.
+- "all": as "critic", and the policy reads the critic's pooled features too, through a
+  stop-gradient in the update (learn.sac): the critic's loss trains the encoder, the actor's
+  loss only the policy's own layers. The policy's parameter tree keeps its own copy of the
+  PointNet (the "own" layout), overwritten by the critic's after every update (`sac_networks`'
+  tie), so that acting, checkpoints and exports read the policy's tree alone as before.
+
+The target critics' encoder is the target parameters' own (Polyak-averaged with the rest).
 """
 
 from __future__ import annotations
@@ -79,6 +97,15 @@ class NetConfig:
     # signal scales (module docstring):
     length_scale: float = 1.0  # m: the length inputs are divided by it (1: metres, as the env gives them)
     critic_layer_norm: bool = False  # LayerNorm in the critic's decoders
+    # which networks share one point encoder (module docstring): "own", "critic" or "all"
+    point_sharing: str = "own"
+
+    def __post_init__(self):
+        if self.point_sharing not in POINT_SHARING:
+            raise ValueError(f"point_sharing {self.point_sharing!r} is none of {POINT_SHARING}")
+
+
+POINT_SHARING = ("own", "critic", "all")
 
 
 @jax.tree_util.register_dataclass
@@ -115,13 +142,44 @@ def action_mask(present: jax.Array) -> jax.Array:
 
 
 def actor_head(policy: Policy):
-    """The policy as learn.sac reads an actor: (params, tokens) -> (mean, log_std, mask)."""
+    """The policy as learn.sac reads an actor: (params, tokens, features=None) -> (mean,
+    log_std, mask). `features`, the critic's pooled point features of these tokens, replace the
+    policy's own PointNet where the policy shares the critic's (point_sharing "all"); otherwise
+    they are ignored."""
+    reads_features = policy.config.point_sharing == "all"
 
-    def actor(params, tokens: Tokens):
-        mean, log_std = policy.apply(params, tokens)
+    def actor(params, tokens: Tokens, features: jax.Array | None = None):
+        mean, log_std = policy.apply(params, tokens, features if reads_features else None)
         return mean, log_std, action_mask(tokens.present)
 
     return actor
+
+
+def sac_networks(policy: Policy, critic: CriticEnsemble) -> dict:
+    """The keyword arguments of learn.sac.Sac for these networks: `actor` and `critic`, and
+    where the critic's point encoder is shared (point_sharing "critic" or "all") `encode`
+    (critic params, tokens) -> pooled point features and `tie` (actor params, critic params)
+    -> actor params whose PointNet copy is the critic's ("all"; the identity for "critic")."""
+    c = critic.config
+    if policy.config.point_sharing != c.point_sharing:
+        raise ValueError(f"the policy's point_sharing {policy.config.point_sharing!r} is not the critic's "
+                         f"{c.point_sharing!r}")
+    heads = {"actor": actor_head(policy), "critic": critic.apply}
+    if c.point_sharing == "own":
+        return heads
+    encoder = PointEncoder(c)
+
+    def encode(critic_params, tokens: Tokens) -> jax.Array:
+        return encoder.apply({"params": critic_params["params"][SHARED_POINTS]}, tokens)
+
+    def tie(actor_params, critic_params):
+        if c.point_sharing != "all":
+            return actor_params
+        shared = critic_params["params"][SHARED_POINTS][POINT_MLP]
+        own = actor_params["params"][TOKEN_ENCODER]
+        return {**actor_params, "params": {**actor_params["params"], TOKEN_ENCODER: {**own, POINT_MLP: shared}}}
+
+    return heads | {"encode": encode, "tie": tie}
 
 
 class MLP(nn.Module):
@@ -197,22 +255,50 @@ def _slot_max_bwd(n_slots, forward, res, g):
 slot_max.defvjp(_slot_max_fwd, _slot_max_bwd)
 
 
-class TokenEncoder(nn.Module):
-    """Tokens (B, 6, width) from the input, plus per-token extras (B, 6, k) joined to the
-    keypoint MLP's input (the critic's per-component action); the transformer over them."""
+def pooled_points(point_mlp: MLP, inp: Tokens, c: NetConfig) -> jax.Array:
+    """(B, 6, P) float32: `point_mlp` over every IBS point (the length channels scaled), its
+    output max-pooled over each component's points (0 where a component has none)."""
+    points, _ = scaled_lengths(inp, c.length_scale)
+    per_point = point_mlp(points)  # (B, N, P), ReLU: >= 0
+    if c.pool_grad == "autodiff":  # the reference: jnp's own gradient of the forward
+        pooled = _POOL_FORWARD[c.pool_fwd](per_point, inp.point_slot, N_COMPONENTS)
+    else:
+        pooled = slot_max(per_point, inp.point_slot, N_COMPONENTS, c.pool_fwd)
+    return pooled.astype(jnp.float32)
+
+
+# parameter names: the critic's shared encoder, and the PointNet inside it and inside a TokenEncoder
+SHARED_POINTS, POINT_MLP, TOKEN_ENCODER = "points", "MLP_0", "TokenEncoder_0"
+
+
+class PointEncoder(nn.Module):
+    """The PointNet of a TokenEncoder on its own: (B, 6, P) pooled point features, its
+    parameters laid out as the TokenEncoder's (under POINT_MLP), so that one can be copied into
+    the other."""
 
     config: NetConfig
 
     @nn.compact
-    def __call__(self, inp: Tokens, extra: jax.Array | None = None) -> jax.Array:
+    def __call__(self, inp: Tokens) -> jax.Array:
+        return pooled_points(MLP(self.config.point_mlp, dtype=self.config.point_dtype, name=POINT_MLP), inp,
+                             self.config)
+
+
+class TokenEncoder(nn.Module):
+    """Tokens (B, 6, width) from the input, plus per-token extras (B, 6, k) joined to the
+    keypoint MLP's input (the critic's per-component action); the transformer over them.
+    `pooled` (B, 6, P): point features computed elsewhere (a shared PointEncoder's), in place of
+    this encoder's own PointNet, which then neither runs nor has parameters."""
+
+    config: NetConfig
+
+    @nn.compact
+    def __call__(self, inp: Tokens, extra: jax.Array | None = None, pooled: jax.Array | None = None) -> jax.Array:
         c = self.config
-        points, keypoints = scaled_lengths(inp, c.length_scale)
-        per_point = MLP(c.point_mlp, dtype=c.point_dtype)(points)  # (B, N, P), ReLU: >= 0
-        if c.pool_grad == "autodiff":  # the reference: jnp's own gradient of the forward
-            pooled = _POOL_FORWARD[c.pool_fwd](per_point, inp.point_slot, N_COMPONENTS)
-        else:
-            pooled = slot_max(per_point, inp.point_slot, N_COMPONENTS, c.pool_fwd)
-        pooled = pooled.astype(jnp.float32)  # (B, 6, P)
+        _, keypoints = scaled_lengths(inp, c.length_scale)
+        point_mlp = MLP(c.point_mlp, dtype=c.point_dtype)  # named POINT_MLP whether it runs or not
+        if pooled is None:
+            pooled = pooled_points(point_mlp, inp, c)
         b = inp.keypoints.shape[0]
         up = jnp.broadcast_to(inp.up[:, None, :], (b, N_COMPONENTS, 3))
         kp_in = [keypoints.reshape(b, N_COMPONENTS, 6), up]
@@ -239,9 +325,11 @@ class Policy(nn.Module):
     config: NetConfig = NetConfig()
 
     @nn.compact
-    def __call__(self, inp: Tokens):
+    def __call__(self, inp: Tokens, pooled: jax.Array | None = None):
+        """`pooled`: the critic's point features of `inp` in place of the own PointNet's
+        (point_sharing "all", in the update); None: the own PointNet's (acting, export)."""
         c = self.config
-        tokens = TokenEncoder(c)(inp)
+        tokens = TokenEncoder(c)(inp, pooled=pooled)
         fingers = MLP(c.decoder + (2 * KEYPOINT_ACTIONS,), final_activation=False)(tokens[:, 1:])  # (B, 5, 12)
         wrist = MLP(c.decoder + (2 * (WRIST + 1),), final_activation=False)(tokens[:, 0])  # (B, 14)
         b = tokens.shape[0]
@@ -264,14 +352,15 @@ def per_component_action(action: jax.Array) -> jax.Array:
 
 
 class Critic(nn.Module):
-    """One critic: (B, 1 + 6) = (Q_g, Q_c^0 .. Q_c^5); Q_c^i of an absent component is 0."""
+    """One critic: (B, 1 + 6) = (Q_g, Q_c^0 .. Q_c^5); Q_c^i of an absent component is 0.
+    `pooled`: the ensemble's shared point features (TokenEncoder)."""
 
     config: NetConfig = NetConfig()
 
     @nn.compact
-    def __call__(self, inp: Tokens, action: jax.Array):
+    def __call__(self, inp: Tokens, action: jax.Array, pooled: jax.Array | None = None):
         c = self.config
-        tokens = TokenEncoder(c)(inp, per_component_action(action * action_mask(inp.present)))
+        tokens = TokenEncoder(c)(inp, per_component_action(action * action_mask(inp.present)), pooled)
         decoder = functools.partial(MLP, c.decoder + (1,), final_activation=False, layer_norm=c.critic_layer_norm)
         q_g = decoder()(tokens[:, 0])
         q_c = decoder()(tokens)[..., 0] * inp.present
@@ -279,15 +368,23 @@ class Critic(nn.Module):
 
 
 class CriticEnsemble(nn.Module):
-    """`config.ensemble` critics with their own weights: (ensemble, B, 7)."""
+    """`config.ensemble` critics with their own weights: (ensemble, B, 7). With a shared point
+    encoder (point_sharing "critic" or "all") one PointEncoder, under SHARED_POINTS, feeds every
+    critic; `pooled` given (its output, computed once for several calls: learn.sac) skips it."""
 
     config: NetConfig = NetConfig()
 
     @nn.compact
-    def __call__(self, inp: Tokens, action: jax.Array):
+    def __call__(self, inp: Tokens, action: jax.Array, pooled: jax.Array | None = None):
+        c = self.config
+        if c.point_sharing == "own":
+            if pooled is not None:
+                raise ValueError("pooled point features given to critics that each have their own PointNet")
+        elif pooled is None:
+            pooled = PointEncoder(c, name=SHARED_POINTS)(inp)
         ensemble = nn.vmap(Critic, variable_axes={"params": 0}, split_rngs={"params": True},
-                           in_axes=None, out_axes=0, axis_size=self.config.ensemble)
-        return ensemble(self.config)(inp, action)
+                           in_axes=None, out_axes=0, axis_size=c.ensemble)
+        return ensemble(c)(inp, action, pooled)
 
 
 def sample_action(mean: jax.Array, log_std: jax.Array, mask: jax.Array, key: jax.Array):

@@ -36,6 +36,23 @@ the same update serves the cross-hand networks (learn.networks) and the small pr
   actor(params, obs) -> (mean, log_std, mask)     pre-tanh Gaussian over the action; mask (B, D)
                                                  says which entries exist (absent fingers' not)
   critic(params, obs, action) -> (E, B, 1 + C)    Q_g then Q_c^1..C
+
+Where the networks share the critic's point encoder (learn.networks, point_sharing; the
+functions from networks.sac_networks), two more enter, and actor and critic take the features:
+
+  encode(critic params, obs) -> features           the shared encoder's output for obs
+  actor(params, obs, features), critic(params, obs, action, features)
+  tie(actor params, critic params) -> actor params  the actor's copy of the encoder set to the critic's
+
+Each observation batch is then encoded once per update: s by the critic's encoder before its
+step, with gradient (the critic loss trains it), s' by the target critic's encoder. The critic
+loss reads the features of s; the actor loss reads them too (for the actor, where it shares
+them, and for the updated critic's Q(s, ã)) through a stop-gradient, so that the actor loss
+trains none of the encoder. The target's features of s' serve both the target critic and the
+actor's next action ã': where the actor shares the encoder, ã' is then drawn from the policy
+with the target encoder's features in place of the critic's (a Polyak average of them), which
+saves the second pass over s'. After the step `tie` copies the critic's encoder into the
+actor's parameters, so that the actor acting alone computes what the update's actor computed.
 """
 
 from __future__ import annotations
@@ -99,6 +116,8 @@ class Sac:
     actor: Callable
     critic: Callable
     config: SacConfig = SacConfig()
+    encode: Callable | None = None  # the shared point encoder (module docstring); None: none shared
+    tie: Callable | None = None  # copies the critic's encoder into the actor's parameters
 
     def optimizers(self):
         c = self.config
@@ -109,34 +128,51 @@ class Sac:
     def init(self, actor_params, critic_params) -> SacState:
         a_opt, c_opt, al_opt = self.optimizers()
         log_alpha = jnp.log(jnp.asarray(self.config.init_alpha, jnp.float32))
+        if self.tie is not None:  # the actor acts with the critic's encoder from the start
+            actor_params = self.tie(actor_params, critic_params)
         return SacState(actor=actor_params, critic=critic_params, target=critic_params, log_alpha=log_alpha,
                         actor_opt=a_opt.init(actor_params), critic_opt=c_opt.init(critic_params),
                         alpha_opt=al_opt.init(log_alpha), updates=jnp.zeros((), jnp.int32))
 
-    def policy_sample(self, actor_params, obs, key):
-        mean, log_std, mask = self.actor(actor_params, obs)
+    def _actor(self, params, obs, features):
+        return self.actor(params, obs) if features is None else self.actor(params, obs, features)
+
+    def _critic(self, params, obs, action, features):
+        return self.critic(params, obs, action) if features is None else self.critic(params, obs, action, features)
+
+    def policy_sample(self, actor_params, obs, key, features=None):
+        mean, log_std, mask = self._actor(actor_params, obs, features)
         action, logp = sample_action(mean, log_std, mask, key)
         return action, logp, mask
 
-    def critic_targets(self, state: SacState, batch: Batch, key) -> jax.Array:
-        """y_g (B,): the bootstrapped target of the grasp head."""
+    def critic_targets(self, state: SacState, batch: Batch, key, next_features=None) -> jax.Array:
+        """y_g (B,): the bootstrapped target of the grasp head. `next_features`: the target
+        encoder's features of s' (a shared encoder), read by the actor and the target critic."""
         c = self.config
-        next_action, next_logp, _ = self.policy_sample(state.actor, batch.next_obs, key)
-        q_next = jnp.min(self.critic(state.target, batch.next_obs, next_action)[..., 0], axis=0)
+        next_action, next_logp, _ = self.policy_sample(state.actor, batch.next_obs, key, next_features)
+        q_next = jnp.min(self._critic(state.target, batch.next_obs, next_action, next_features)[..., 0], axis=0)
         alpha = jnp.exp(state.log_alpha)
         discount = c.gamma if batch.horizon is None else c.gamma ** batch.horizon
         return c.reward_scale * batch.reward_g + discount * (1.0 - batch.done) * (q_next - alpha * next_logp)
 
     def critic_loss(self, critic_params, batch: Batch, y_g: jax.Array):
-        q = self.critic(critic_params, batch.obs, batch.action)  # (E, B, 1 + C)
+        """L_Q and, beside the metrics, the shared encoder's features of s (None if none), for
+        the actor loss to reuse."""
+        features = None if self.encode is None else self.encode(critic_params, batch.obs)
+        q = self._critic(critic_params, batch.obs, batch.action, features)  # (E, B, 1 + C)
         grasp = jnp.mean((q[..., 0] - y_g) ** 2, axis=-1)  # (E,)
         reach = jnp.mean(jnp.sum((q[..., 1:] - self.config.reward_scale * batch.reward_c) ** 2, axis=-1), axis=-1)
-        return jnp.sum(grasp + reach), {"q_g": jnp.mean(q[..., 0]), "critic_loss": jnp.sum(grasp + reach)}
+        return jnp.sum(grasp + reach), ({"q_g": jnp.mean(q[..., 0]), "critic_loss": jnp.sum(grasp + reach)}, features)
 
-    def actor_loss(self, actor_params, critic_params, log_alpha, obs, key, demo=None, demo_action=None):
-        mean, log_std, mask = self.actor(actor_params, obs)
+    def actor_loss(self, actor_params, critic_params, log_alpha, obs, key, demo=None, demo_action=None,
+                   features=None):
+        """L_pi. `features`: the shared encoder's features of obs, read by actor and critic
+        behind a stop-gradient (the actor loss trains no encoder parameter)."""
+        if features is not None:
+            features = jax.lax.stop_gradient(features)
+        mean, log_std, mask = self._actor(actor_params, obs, features)
         action, logp = sample_action(mean, log_std, mask, key)
-        q = jnp.sum(jnp.min(self.critic(critic_params, obs, action), axis=0), axis=-1)  # min per head, summed
+        q = jnp.sum(jnp.min(self._critic(critic_params, obs, action, features), axis=0), axis=-1)  # min per head, summed
         alpha = jnp.exp(log_alpha)
         loss = jnp.mean(alpha * logp - q)
         imitation = jnp.zeros(())
@@ -163,14 +199,17 @@ class Sac:
         c = self.config
         a_opt, c_opt, al_opt = self.optimizers()
         k_target, k_actor = jax.random.split(key)
-        y_g = jax.lax.stop_gradient(self.critic_targets(state, batch, k_target))
-        (_, info), grads = jax.value_and_grad(self.critic_loss, has_aux=True)(state.critic, batch, y_g)
+        next_features = None if self.encode is None else self.encode(state.target, batch.next_obs)
+        y_g = jax.lax.stop_gradient(self.critic_targets(state, batch, k_target, next_features))
+        (_, (info, features)), grads = jax.value_and_grad(self.critic_loss, has_aux=True)(state.critic, batch, y_g)
         upd, critic_opt = c_opt.update(grads, state.critic_opt, state.critic)
         critic = optax.apply_updates(state.critic, upd)
         (a_loss, (logp, mask, imitation)), grads = jax.value_and_grad(self.actor_loss, has_aux=True)(
-            state.actor, critic, state.log_alpha, batch.obs, k_actor, demo, batch.action)
+            state.actor, critic, state.log_alpha, batch.obs, k_actor, demo, batch.action, features)
         upd, actor_opt = a_opt.update(grads, state.actor_opt, state.actor)
         actor = optax.apply_updates(state.actor, upd)
+        if self.tie is not None:
+            actor = self.tie(actor, critic)
         target_entropy = -c.entropy_scale * jnp.sum(mask, axis=-1)
         slack = jax.lax.stop_gradient(logp + target_entropy)
         a_grad = jax.grad(lambda la: -jnp.mean(la * slack))(state.log_alpha)
