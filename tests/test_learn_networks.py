@@ -1,6 +1,6 @@
 """The policy and critic networks: shapes, masking of absent fingers and points, the
 tanh-Gaussian log-probability (against a finite-difference change of variables), the one-pass
-pooling and the speed knobs."""
+pooling, the speed knobs and the shared point encoder's equivalence to per-network ones."""
 
 import dataclasses
 
@@ -15,9 +15,12 @@ from xhand_mjx.learn.networks import (
     POINT_CHANNELS,
     CriticEnsemble,
     NetConfig,
+    PointEncoder,
     Policy,
     Tokens,
     action_mask,
+    actor_head,
+    sac_networks,
     sample_action,
     slot_max,
     slot_max_reference,
@@ -215,3 +218,57 @@ def test_length_scale_divides_the_length_inputs_only():
                                np.asarray(CriticEnsemble(SMALL).apply(c_params, divided, action)), rtol=1e-5, atol=1e-5)
     # and it is not a no-op
     assert not np.allclose(np.asarray(Policy(scaled).apply(params, inp)[0]), np.asarray(Policy(SMALL).apply(params, inp)[0]))
+
+
+def test_a_shared_point_encoder_gives_the_outputs_of_tied_own_encoders():
+    """point_sharing "critic" / "all" against "own" with the encoders tied: critics whose own
+    PointNets all hold the shared encoder's weights give the shared ensemble's Q; the policy
+    reading the critic's features gives what it gives alone with the critic's PointNet copied
+    in (the tie). The layouts: the shared ensemble is the own one with the members' PointNets
+    moved to one "points" tree; the policy's tree is the same in every mode."""
+    key = jax.random.PRNGKey(9)
+    inp = random_tokens(key, b=3)
+    action = jnp.tanh(jax.random.normal(key, (3, ACTION_DIM)))
+    shared = dataclasses.replace(SMALL, point_sharing="all")
+    own_params = CriticEnsemble(SMALL).init(key, inp, action)["params"]
+    shared_params = CriticEnsemble(shared).init(jax.random.PRNGKey(10), inp, action)
+    members = dict(own_params["VmapCritic_0"])
+    own_encoders = members["TokenEncoder_0"].pop("MLP_0")
+    assert flax.traverse_util.flatten_dict(jax.tree.map(jnp.shape, shared_params["params"])) == \
+        flax.traverse_util.flatten_dict(jax.tree.map(jnp.shape, {"points": {"MLP_0": jax.tree.map(
+            lambda x: x[0], own_encoders)}, "VmapCritic_0": members}))
+    # the own ensemble with each member's PointNet set to the shared one
+    tied = jax.tree.map(lambda s, o: jnp.broadcast_to(s, o.shape), shared_params["params"]["points"]["MLP_0"],
+                        own_encoders)
+    own_tied = {"params": {"VmapCritic_0": {**shared_params["params"]["VmapCritic_0"],
+                                            "TokenEncoder_0": {**shared_params["params"]["VmapCritic_0"]["TokenEncoder_0"],
+                                                               "MLP_0": tied}}}}
+    q_shared = CriticEnsemble(shared).apply(shared_params, inp, action)
+    np.testing.assert_allclose(np.asarray(q_shared), np.asarray(CriticEnsemble(SMALL).apply(own_tied, inp, action)),
+                               rtol=1e-5, atol=1e-6)
+    nets = sac_networks(Policy(shared), CriticEnsemble(shared))
+    features = nets["encode"](shared_params, inp)
+    assert features.shape == (3, N_COMPONENTS, SMALL.point_mlp[-1])
+    np.testing.assert_array_equal(np.asarray(CriticEnsemble(shared).apply(shared_params, inp, action, features)),
+                                  np.asarray(q_shared))
+    # the policy: its own tree in every mode; with the critic's PointNet tied in, reading the
+    # critic's features equals running its own PointNet
+    actor_params = Policy(shared).init(key, inp)
+    assert jax.tree.map(jnp.shape, actor_params) == jax.tree.map(jnp.shape, Policy(SMALL).init(key, inp))
+    actor = nets["actor"]
+    alone = actor(actor_params, inp)
+    assert not np.allclose(np.asarray(actor(actor_params, inp, features)[0]), np.asarray(alone[0]))  # read
+    tied_actor = nets["tie"](actor_params, shared_params)
+    with_features, by_itself = actor(tied_actor, inp, features), actor(tied_actor, inp)
+    for a, b in zip(with_features, by_itself, strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(actor_head(Policy(SMALL))(tied_actor, inp)[0]), np.asarray(by_itself[0]))
+    # "critic": the policy keeps its own PointNet and ignores the features
+    critic_only = sac_networks(Policy(dataclasses.replace(SMALL, point_sharing="critic")),
+                               CriticEnsemble(dataclasses.replace(SMALL, point_sharing="critic")))
+    np.testing.assert_array_equal(np.asarray(critic_only["actor"](actor_params, inp, features)[0]),
+                                  np.asarray(alone[0]))
+    assert critic_only["tie"](actor_params, shared_params) is actor_params
+    assert set(sac_networks(Policy(SMALL), CriticEnsemble(SMALL))) == {"actor", "critic"}  # "own": today's path
+    assert jax.tree.map(jnp.shape, PointEncoder(SMALL).init(key, inp)["params"]["MLP_0"]) == \
+        jax.tree.map(lambda x: x.shape[1:], own_encoders)

@@ -1,6 +1,8 @@
 """SAC with a vector reward: the losses against a hand computation on a fixed batch, the replay
-ring, and a probe task whose optimal return is known (a 1-D reach), learned for 3 of 3 seeds."""
+ring, a probe task whose optimal return is known (a 1-D reach), learned for 3 of 3 seeds, and
+the shared point encoder's gradients (finite differences) and update."""
 
+import dataclasses
 import functools
 
 import flax.linen as nn
@@ -8,9 +10,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_learn_networks import SMALL, random_tokens
 
+from xhand_mjx.env.core import ACTION_DIM
 from xhand_mjx.learn import replay
-from xhand_mjx.learn.networks import MLP
+from xhand_mjx.learn.networks import (
+    MLP,
+    N_COMPONENTS,
+    CriticEnsemble,
+    Policy,
+    action_mask,
+    sac_networks,
+)
 from xhand_mjx.learn.sac import Batch, Sac, SacConfig
 
 # --- hand computation of the targets and losses ---------------------------------------------
@@ -289,3 +300,116 @@ def test_the_balanced_entry_alone_is_reweighted():
     e0, e1 = (np.tanh(0.7 * x) - a[:, 0]) ** 2, (np.tanh(-0.4 * x) - a[:, 1]) ** 2
     weight = np.array([3 / 4, 3 / 2, 3 / 4])  # rows 0, 2: a_1 > 0 (n 2 of 3); row 1: the other class
     np.testing.assert_allclose(float(got), np.mean(e0 + weight * e1), rtol=1e-5)
+
+
+# --- the shared point encoder (networks.point_sharing) -----------------------------------------
+
+
+def shared_encoder_sac(sharing: str):
+    """A tiny-net Sac whose critics share one point encoder, its initial state and a batch."""
+    net = dataclasses.replace(SMALL, point_sharing=sharing)
+    policy, critic = Policy(net), CriticEnsemble(net)
+    sac = Sac(config=SacConfig(init_alpha=0.5), **sac_networks(policy, critic))
+    k = jax.random.split(jax.random.PRNGKey(20), 6)
+    obs, next_obs = random_tokens(k[0], b=4, n=32), random_tokens(k[1], b=4, n=32)
+    action = jnp.tanh(jax.random.normal(k[2], (4, ACTION_DIM))) * action_mask(obs.present)
+    batch = Batch(obs=obs, action=action, reward_g=jax.random.normal(k[3], (4,)),
+                  reward_c=jax.random.normal(k[4], (4, N_COMPONENTS)), done=jnp.zeros(4), next_obs=next_obs)
+    state = sac.init(policy.init(k[5], obs), critic.init(jax.random.fold_in(k[5], 1), obs, action))
+    return sac, policy, state, batch
+
+
+def direction_on(tree, key, part: str):
+    """A random unit direction in parameter space, nonzero only on the leaves whose path names
+    `part`."""
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(tree)
+    keys = jax.random.split(key, len(leaves))
+    d = [jax.random.normal(kk, x.shape) if part in jax.tree_util.keystr(path) else jnp.zeros_like(x)
+         for kk, (path, x) in zip(keys, leaves, strict=True)]
+    norm = jnp.sqrt(sum(jnp.sum(x**2) for x in d))
+    return jax.tree.unflatten(treedef, [x / norm for x in d])
+
+
+def directional(f, tree, d, h=1e-2):
+    """(the autodiff derivative of f at tree along d, its central finite difference)."""
+    grad = jax.grad(f)(tree)
+    along = sum(float(jnp.sum(g * x)) for g, x in zip(jax.tree.leaves(grad), jax.tree.leaves(d), strict=True))
+    step = lambda sign: jax.tree.map(lambda p, x: p + sign * h * x, tree, d)
+    return along, (float(f(step(1.0))) - float(f(step(-1.0)))) / (2 * h)
+
+
+ENCODER, ACTOR_POINTNET = "'points'", "['TokenEncoder_0']['MLP_0']"  # the critic's shared one, the actor's copy
+
+
+def test_the_critic_loss_trains_the_shared_encoder_and_the_actor_loss_none_of_it():
+    """point_sharing "all", finite differences: the critic loss's gradient on the shared encoder
+    is its derivative (it reaches it, through every head); the actor loss as the update builds it
+    (the critic's features of s behind a stop-gradient) depends on the encoder, yet its gradient
+    there is exactly 0, and on the actor's own PointNet copy (which it does not read: the loss
+    is flat along it) too; on the actor's other layers it is the derivative."""
+    sac, _, state, batch = shared_encoder_sac("all")
+    y_g = jax.random.normal(jax.random.PRNGKey(21), (4,))
+    critic_loss = jax.jit(lambda p: sac.critic_loss(p, batch, y_g)[0])
+    grad, fd = directional(critic_loss, state.critic, direction_on(state.critic, jax.random.PRNGKey(22), ENCODER))
+    assert abs(fd) > 1e-3
+    np.testing.assert_allclose(grad, fd, rtol=2e-2)
+
+    key = jax.random.PRNGKey(23)
+
+    def actor_loss(actor_params, critic_params):
+        features = sac.encode(critic_params, batch.obs)
+        return sac.actor_loss(actor_params, critic_params, state.log_alpha, batch.obs, key, features=features)[0]
+
+    of_critic = jax.jit(lambda c: actor_loss(state.actor, c))
+    d_encoder = direction_on(state.critic, jax.random.PRNGKey(24), ENCODER)
+    grad, fd = directional(of_critic, state.critic, d_encoder)
+    assert abs(fd) > 1e-3 and grad == 0.0  # read, not trained
+    assert all(np.all(np.asarray(g) == 0.0) for path, g in jax.tree_util.tree_leaves_with_path(
+        jax.grad(of_critic)(state.critic)) if ENCODER in jax.tree_util.keystr(path))
+    of_actor = jax.jit(lambda a: actor_loss(a, state.critic))
+    actor_grad = jax.grad(of_actor)(state.actor)
+    for path, g in jax.tree_util.tree_leaves_with_path(actor_grad):
+        assert np.all(np.asarray(g) == 0.0) == (ACTOR_POINTNET in jax.tree_util.keystr(path)), path
+    d_copy = direction_on(state.actor, jax.random.PRNGKey(25), ACTOR_POINTNET)
+    step = lambda sign: jax.tree.map(lambda p, x: p + sign * x, state.actor, d_copy)
+    assert float(of_actor(step(1.0))) == float(of_actor(step(-1.0)))  # flat along the copy
+    d_rest = direction_on(jax.tree.map(jnp.zeros_like, d_copy), jax.random.PRNGKey(26), "")  # then off the copy
+    d_rest = jax.tree.map(lambda x, c: jnp.where(c == 0, x, 0.0), d_rest, d_copy)
+    grad, fd = directional(of_actor, state.actor, d_rest)
+    assert abs(fd) > 1e-3
+    np.testing.assert_allclose(grad, fd, rtol=2e-2)
+
+
+@pytest.mark.parametrize("sharing", ["critic", "all"])
+def test_updates_with_a_shared_encoder_are_finite_and_keep_the_actor_tied(sharing):
+    """Two updates: finite metrics; the shared encoder trained and its target moved by tau.
+    "all": the actor's PointNet copy is the critic's after each update, so the actor acting
+    alone computes what the update's actor computed from the critic's features. "critic": the
+    actor's own PointNet is trained by the actor loss."""
+    sac, policy, state, batch = shared_encoder_sac(sharing)
+    update = jax.jit(sac.update)
+    first = state
+    for i in range(2):
+        old_target, state_before = state.target, state
+        state, info = update(state, batch, jax.random.PRNGKey(30 + i))
+        assert all(np.isfinite(float(v)) for v in info.values())
+        for t, t0, p in zip(jax.tree.leaves(state.target["params"]["points"]),
+                            jax.tree.leaves(old_target["params"]["points"]),
+                            jax.tree.leaves(state.critic["params"]["points"]), strict=True):
+            np.testing.assert_allclose(np.asarray(t), 0.995 * np.asarray(t0) + 0.005 * np.asarray(p), rtol=1e-5,
+                                       atol=1e-7)
+        assert not all(np.array_equal(a, b) for a, b in zip(
+            jax.tree.leaves(state.critic["params"]["points"]), jax.tree.leaves(state_before.critic["params"]["points"]),
+            strict=True))
+    copy = state.actor["params"]["TokenEncoder_0"]["MLP_0"]
+    alone = policy.apply(state.actor, batch.obs)
+    if sharing == "all":
+        for a, b in zip(jax.tree.leaves(copy), jax.tree.leaves(state.critic["params"]["points"]["MLP_0"]),
+                        strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        read = policy.apply(state.actor, batch.obs, sac.encode(state.critic, batch.obs))
+        np.testing.assert_allclose(np.asarray(alone[0]), np.asarray(read[0]), rtol=1e-5, atol=1e-6)
+    else:
+        first_copy = first.actor["params"]["TokenEncoder_0"]["MLP_0"]
+        assert not all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(copy), jax.tree.leaves(first_copy),
+                                                             strict=True))
