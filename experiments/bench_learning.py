@@ -7,9 +7,11 @@ TFLOP/s, replay of observations against compact states, and training-time env st
 
 Four measurements, each in its own jitted program, compile time reported apart:
 
-1. updates/s: `learn.sac.Sac.update` of the default NetConfig (PointNet 64-128-256, 2 layers of
+1. updates/s: `learn.sac.Sac.update` (networks.sac_networks) of the default NetConfig (PointNet 64-128-256, 2 layers of
    width 128, 4 heads, twin critics) on a fixed batch of B rows with N IBS points, K updates per
    call under a lax.scan (the train step's form). Half the rows have 5 fingers, half 4 (Allegro).
+   Beside it the per-point MLP's forward and backward passes over the B x N points in one
+   update (`point_passes`), which point_sharing=critic / all reduce.
 2. TFLOP/s: the floating-point operations of one update as XLA counts them in the compiled
    program (`cost_analysis`), times updates/s; and that against the card's own rate on a square
    float32 matmul at default precision (the precision the networks run in), measured here.
@@ -28,6 +30,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -53,10 +56,10 @@ from xhand_mjx.learn.networks import (
     Policy,
     Tokens,
     action_mask,
-    actor_head,
+    sac_networks,
     tokens_from_obs,
 )
-from xhand_mjx.learn.sac import Batch, Sac, SacConfig
+from xhand_mjx.learn.sac import Batch, Sac, SacConfig, SacState
 from xhand_mjx.learn.train import TrainConfig, Trainer
 from xhand_mjx.objects.prepare import prepare_builtin
 
@@ -69,6 +72,35 @@ def xla_flops(fn, *args) -> float:
     if isinstance(cost, list | tuple):  # older jax: one dict per program
         cost = cost[0] if cost else None
     return float(cost.get("flops", float("nan"))) if cost else float("nan")
+
+
+def point_passes(fn, args, batch: int, n_points: int, net: NetConfig) -> tuple[int, int]:
+    """(forward, backward) passes of a per-point MLP over the B x N points in the jaxpr of
+    fn(*args): matmuls whose output is (..., B, N, last width), and matmuls of the last layer's
+    weight gradient (its kernel, either way round) that read a (..., B, N, .) array; a vmapped
+    ensemble's matmul counts once per member. Counted before XLA's optimisation, which could
+    merge identical passes (the networks here have none)."""
+    last, kernel = net.point_mlp[-1], sorted(net.point_mlp[-2:])
+    forward = backward = 0
+
+    def walk(jaxpr):
+        nonlocal forward, backward
+        for eqn in jaxpr.eqns:
+            if eqn.primitive.name == "dot_general":
+                shape = tuple(eqn.outvars[0].aval.shape)
+                if shape[-3:] == (batch, n_points, last):
+                    forward += math.prod(shape[:-3])
+                elif sorted(shape[-2:]) == kernel and any(tuple(v.aval.shape[-3:-1]) == (batch, n_points)
+                                                         for v in eqn.invars):
+                    backward += math.prod(shape[:-2])
+            for value in eqn.params.values():
+                for sub in value if isinstance(value, list | tuple) else (value,):
+                    inner = getattr(sub, "jaxpr", sub)  # a ClosedJaxpr's Jaxpr, or a Jaxpr
+                    if hasattr(inner, "eqns"):
+                        walk(inner)
+
+    walk(jax.make_jaxpr(fn)(*args).jaxpr)
+    return forward, backward
 
 
 def synthetic_tokens(key, batch: int, n_points: int) -> Tokens:
@@ -88,17 +120,22 @@ def net_variant(text: str) -> NetConfig:
     return NetConfig() if text == "default" else overridden(NetConfig(), text.replace("+", ","))
 
 
-def bench_updates(batch: int, n_points: int, per_call: int, repeats: int, variant: str = "default") -> dict:
-    net = net_variant(variant)
+def update_setup(net: NetConfig, batch: int, n_points: int) -> tuple[Sac, SacState, Batch]:
+    """The Sac of these networks (networks.sac_networks: point_sharing applies), its initial
+    state and a synthetic batch of B rows with N points."""
     policy, critic = Policy(net), CriticEnsemble(net)
-
-    sac = Sac(actor_head(policy), critic.apply, SacConfig())
+    sac = Sac(config=SacConfig(), **sac_networks(policy, critic))
     k = jax.random.split(jax.random.PRNGKey(0), 6)
     obs, next_obs = synthetic_tokens(k[0], batch, n_points), synthetic_tokens(k[1], batch, n_points)
     action = jax.random.uniform(k[2], (batch, ACTION_DIM), minval=-1, maxval=1) * action_mask(obs.present)
     rows = Batch(obs=obs, action=action, reward_g=jax.random.normal(k[3], (batch,)),
                  reward_c=jax.random.normal(k[4], (batch, N_COMPONENTS)), done=jnp.zeros(batch), next_obs=next_obs)
-    state = sac.init(policy.init(k[5], obs), critic.init(k[5], obs, action))
+    return sac, sac.init(policy.init(k[5], obs), critic.init(k[5], obs, action)), rows
+
+
+def bench_updates(batch: int, n_points: int, per_call: int, repeats: int, variant: str = "default") -> dict:
+    net = net_variant(variant)
+    sac, state, rows = update_setup(net, batch, n_points)
     params = sum(x.size for x in jax.tree.leaves((state.actor, state.critic)))
 
     @jax.jit
@@ -110,10 +147,11 @@ def bench_updates(batch: int, n_points: int, per_call: int, repeats: int, varian
 
     one_update = jax.jit(sac.update)
     flops = xla_flops(one_update, state, rows, jax.random.PRNGKey(1))
+    passes = point_passes(sac.update, (state, rows, jax.random.PRNGKey(1)), batch, n_points, net)
     first, per, _ = timed(updates, state, rows, jax.random.PRNGKey(2), repeats=repeats)
     return {"variant": variant, "batch": batch, "N": n_points, "params": params, "updates_per_s": per_call / per,
             "update_ms": per / per_call * 1e3, "gflop_per_update": flops / 1e9,
-            "tflops": flops * per_call / per / 1e12, "compile_s": first}
+            "tflops": flops * per_call / per / 1e12, "compile_s": first, "point_passes": passes}
 
 
 def bench_matmul(n: int, repeats: int) -> float:
@@ -196,12 +234,13 @@ def write_table(out: Path, device: str, matmul: float, upd: list, rep: list, tra
              f"`python experiments/bench_learning.py {' '.join(sys.argv[1:])}`"),
              f"- the device's float32 matmul at default precision: {matmul:.2f} TFLOP/s (measured here)", "",
              "## SAC updates (default networks)", "",
-             ("| variant | batch | N | parameters | updates/s | ms/update | GFLOP/update (XLA) | TFLOP/s | share of "
-             "matmul | compile s |"), "|---|---|---|---|---|---|---|---|---|---|"]
+             ("| variant | batch | N | parameters | point passes fwd/bwd | updates/s | ms/update | GFLOP/update (XLA) "
+              "| TFLOP/s | share of matmul | compile s |"), "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in upd:
-        lines.append(f"| {r['variant']} | {r['batch']} | {r['N']} | {r['params']:,} | {r['updates_per_s']:,.1f} | {r['update_ms']:.2f} "
-                     f"| {r['gflop_per_update']:.1f} | {r['tflops']:.2f} | {r['tflops'] / matmul:.0%} "
-                     f"| {r['compile_s']:.0f} |")
+        fwd, bwd = r["point_passes"]
+        lines.append(f"| {r['variant']} | {r['batch']} | {r['N']} | {r['params']:,} | {fwd}/{bwd} "
+                     f"| {r['updates_per_s']:,.1f} | {r['update_ms']:.2f} | {r['gflop_per_update']:.1f} "
+                     f"| {r['tflops']:.2f} | {r['tflops'] / matmul:.0%} | {r['compile_s']:.0f} |")
     if rep:
         lines += ["", "## Replay: stored observations vs compact states (IBS recomputed)", "",
                   ("| hand | batch | N | ring rows | obs row kB | compact row kB | draw obs ms | draw compact + IBS "
