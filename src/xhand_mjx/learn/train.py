@@ -54,6 +54,7 @@ from xhand_mjx.learn.networks import (
     NetConfig,
     Policy,
     actor_head,
+    sac_networks,
     tokens_from_obs,
 )
 from xhand_mjx.learn.sac import Batch, Sac, SacConfig, SacState
@@ -214,7 +215,7 @@ class Trainer:
         self.envs, self.config = envs, config
         self.names = tuple(envs)
         self.policy, self.critic = Policy(config.net), CriticEnsemble(config.net)
-        self.sac = Sac(actor_head(self.policy), self.critic.apply, config.sac)
+        self.sac = Sac(config=config.sac, **sac_networks(self.policy, self.critic))  # net.point_sharing's plumbing
         self.kinematics = {n: HandKinematics(envs[n].hand) for n in config.adapters}
         self.adapters = {n: make_adapter(k, config.adapter) for n, k in self.kinematics.items()}
         # one program for all: warming up, training and transfer differ by traced flags, not a
