@@ -77,7 +77,8 @@ def xla_flops(fn, *args) -> float:
 def point_passes(fn, args, batch: int, n_points: int, net: NetConfig) -> tuple[int, int]:
     """(forward, backward) passes of a per-point MLP over the B x N points in the jaxpr of
     fn(*args): matmuls whose output is (..., B, N, last width), and matmuls of the last layer's
-    weight gradient (its kernel, either way round) that read a (..., B, N, .) array; a vmapped
+    weight gradient (its kernel, either way round, over no point axes) that read a (..., B, N, .)
+    array; a vmapped
     ensemble's matmul counts once per member. Counted before XLA's optimisation, which could
     merge identical passes (the networks here have none)."""
     last, kernel = net.point_mlp[-1], sorted(net.point_mlp[-2:])
@@ -90,8 +91,8 @@ def point_passes(fn, args, batch: int, n_points: int, net: NetConfig) -> tuple[i
                 shape = tuple(eqn.outvars[0].aval.shape)
                 if shape[-3:] == (batch, n_points, last):
                     forward += math.prod(shape[:-3])
-                elif sorted(shape[-2:]) == kernel and any(tuple(v.aval.shape[-3:-1]) == (batch, n_points)
-                                                         for v in eqn.invars):
+                elif (sorted(shape[-2:]) == kernel and shape[-3:-1] != (batch, n_points)
+                      and any(tuple(v.aval.shape[-3:-1]) == (batch, n_points) for v in eqn.invars)):
                     backward += math.prod(shape[:-2])
             for value in eqn.params.values():
                 for sub in value if isinstance(value, list | tuple) else (value,):
