@@ -55,6 +55,14 @@ def test_grid_angles_are_the_predecessors():
     np.testing.assert_allclose(np.degrees(np.unique(lon)), np.arange(-180, 180, 45))
 
 
+def test_validation_poses_are_one_grid_pose_per_latitude():
+    lat, lon = poses.validation_angles()
+    grid = set(zip(*poses.grid_angles(), strict=True))
+    assert lat.shape == lon.shape == (3,) and set(zip(lat, lon, strict=True)) <= grid  # exact grid entries
+    np.testing.assert_allclose(np.degrees(lat), [0.0, 45.0, 89.1])
+    np.testing.assert_allclose(np.degrees(lon), [-180.0, -45.0, 90.0])
+
+
 @pytest.mark.parametrize("hand_name", list(TABLE1))
 def test_grid_poses_face_the_object_thumb_up(all_hands, objects, hand_name):
     env = GraspEnv(all_hands[hand_name], objects, EnvConfig())

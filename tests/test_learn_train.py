@@ -206,6 +206,60 @@ def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tm
         fit(trainer, tmp_path, run | {"hands": ["b"]}, steps=5, warmup=2, progress=False)
 
 
+def test_validation_is_logged_apart_compiles_once_and_leaves_training_as_it_was(trainer, objects, tmp_path):  # noqa: F811
+    """validate_every 2 over 4 steps: a validation line after the training line of steps 2 and 4
+    (greedy success per hand and overall on every object x 3 poses, its seconds), the training
+    lines and the final state exactly those of the same run without validation, each hand's
+    greedy policy and env step compiled at most once for both, and the scores those of
+    env.evaluate on the validation poses."""
+    from xhand_mjx.env import evaluate as evaluation
+    from xhand_mjx.env import poses
+    from xhand_mjx.learn.curve import read_log, read_validation
+
+    run = {"hands": ["a", "b"], "config": repr(CONFIG)}
+    plain = fit(trainer, tmp_path / "plain", run, steps=4, warmup=2, seed=3, log_every=1, progress=False)
+    policies = evaluation._jit_policy.cache_info().misses
+    env_steps = {name: env.jit_step._cache_size() for name, env in trainer.envs.items()}
+    checked = fit(trainer, tmp_path / "checked", run, steps=4, warmup=2, seed=3, log_every=1, progress=False,
+                  validate_every=2)
+    assert leaves_equal(checked, plain)  # the key, the envs, the rings, the networks: untouched
+    untimed = lambda rows: [{k: v for k, v in r.items() if k not in ("call_seconds", "validation_seconds")}
+                            for r in rows]
+    trained = read_log(tmp_path / "checked" / "log.jsonl")
+    assert untimed(trained) == untimed(read_log(tmp_path / "plain" / "log.jsonl"))
+    kinds = ["validation" if "validation/success" in json.loads(line) else "train"
+             for line in (tmp_path / "checked" / "log.jsonl").read_text().splitlines()]
+    assert kinds == ["train", "train", "validation", "train", "train", "validation"]
+    checks = read_validation(tmp_path / "checked" / "log.jsonl")
+    assert [c["env_steps"] for c in checks] == [2, 4]
+    for check in checks:
+        assert set(check) == {"env_steps", "validation/success", "validation/a/success", "validation/b/success",
+                              "validation/episodes", "validation/seconds", "call_seconds"}
+        assert check["validation/episodes"] == 2 * len(objects) * 3
+        assert 0.0 <= check["validation/a/success"] <= 1.0 and 0.0 <= check["validation/b/success"] <= 1.0
+        np.testing.assert_allclose(check["validation/success"],
+                                   (check["validation/a/success"] + check["validation/b/success"]) / 2)
+    # validation time is counted apart: the training lines after a validation hold it, within
+    # their call_seconds
+    first = checks[0]["validation/seconds"]
+    assert [t["validation_seconds"] for t in trained] == [0.0, 0.0, first, first]
+    assert all(t["validation_seconds"] <= t["call_seconds"] for t in trained)
+    # compiled at the first validation, reused at the second: one greedy policy per hand (the
+    # trainer's), at most one new env step program per hand (the validation's batch)
+    assert evaluation._jit_policy.cache_info().misses - policies <= len(trainer.names)
+    assert all(evaluation._jit_policy(trainer.greedy[name])._cache_size() == 1 for name in trainer.names)
+    assert all(env.jit_step._cache_size() - env_steps[name] <= 1 for name, env in trainer.envs.items())
+    assert trainer.compiles() == 1
+    # the scores are env.evaluate's for the policy of that step on the validation poses
+    latitude, longitude = poses.validation_angles()
+    result = evaluate(trainer.envs["a"], trainer.greedy["a"], {"actor": checked.sac.actor}, jax.random.PRNGKey(3),
+                      latitude=latitude, longitude=longitude, batch=evaluation.default_batch())
+    assert result.success.shape == (len(objects), 3)
+    assert checks[1]["validation/a/success"] == float(result.success.mean())
+    with pytest.raises(ValueError, match="validate_every"):
+        fit(trainer, tmp_path / "bad", run, steps=1, warmup=0, progress=False, validate_every=-1)
+
+
 def test_the_saved_policy_loads_checks_and_evaluates(trainer, tmp_path):
     state = trainer.init(jax.random.PRNGKey(2))
     save(trainer, tmp_path, state, 7)

@@ -28,10 +28,25 @@ GRID_A0 = (0.0, 0.5, 0.99)  # the predecessor's latitude parameters
 GRID_A2 = tuple(k / 8 for k in range(8))  # ... and longitude parameters
 
 
+# the validation grid (learn.train.fit's `validate_every`): 3 of the 24 grid poses, one per
+# latitude, their longitudes 135 degrees apart (-180, -45 and 90 degrees), so that the three look
+# at the object from the side, from half way up and from above, each from another direction.
+# (latitude index into GRID_A0, longitude index into GRID_A2)
+VALIDATION_POSES = ((0, 0), (1, 3), (2, 6))
+
+
 def grid_angles() -> tuple[np.ndarray, np.ndarray]:
     """(latitude (24,), longitude (24,)) radians of the 8 x 3 evaluation grid, latitude-major."""
     a0, a2 = np.meshgrid(np.array(GRID_A0), np.array(GRID_A2), indexing="ij")
     return (a0 * np.pi / 2).ravel(), (np.pi * (2 * a2 - 1)).ravel()
+
+
+def validation_angles() -> tuple[np.ndarray, np.ndarray]:
+    """(latitude (3,), longitude (3,)) radians of the validation poses (`VALIDATION_POSES`):
+    entries of `grid_angles`, so that a validation success is the grid's on fewer poses."""
+    latitude, longitude = grid_angles()
+    index = [i0 * len(GRID_A2) + i2 for i0, i2 in VALIDATION_POSES]  # latitude-major, as the grid
+    return latitude[index], longitude[index]
 
 
 def palm_pose(centre: jax.Array, latitude: jax.Array, longitude: jax.Array, radius=RADIUS, roll=0.0):

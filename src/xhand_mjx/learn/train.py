@@ -22,6 +22,9 @@ once:
     reaching envs (in the warm-up too; each learned adapter is first pretrained on random
     targets, `adapter_pretrain`).
 
+`fit` runs the steps in a run folder (checkpoints, log.jsonl) and, every `validate_every` env
+steps, `validate`: the greedy policy's success on a fixed validation grid, apart from training.
+
 Replay rows hold observations as network input (Tokens, float32): with N = 1024 IBS points a row
 is about 115 kB (s and s'), so 100k rows are 11.5 GB, which fits an 80 GB card.
 """
@@ -33,6 +36,7 @@ import dataclasses
 import flax.struct
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 from xhand_mjx.env import poses
@@ -217,6 +221,9 @@ class Trainer:
         self.sac = Sac(actor_head(self.policy), self.critic.apply, config.sac)
         self.kinematics = {n: HandKinematics(envs[n].hand) for n in config.adapters}
         self.adapters = {n: make_adapter(k, config.adapter) for n, k in self.kinematics.items()}
+        # each hand's greedy policy in env.evaluate's form, made once: evaluate compiles a policy
+        # per function, so every validation of this trainer reuses the first one's program
+        self.greedy = {n: greedy_policy(config.net, envs[n], self.adapters.get(n)) for n in self.names}
         # one program for all: warming up, training and transfer differ by traced flags, not a
         # recompile; both flags always go in as arrays (a default left out would be another trace)
         self.compiled_step = jax.jit(self.step)
@@ -384,9 +391,35 @@ class Trainer:
         return run.replace(adapter=params, adapter_opt=opt_state), jax.tree.map(jnp.mean, info)
 
 
+def validate(trainer: Trainer, state: TrainState, key: jax.Array, batch: int | None = None) -> dict:
+    """Greedy success of the current policy on the validation grid: every train object (each
+    hand's env library) from the 3 poses of `poses.validation_angles`, through
+    env.evaluate.evaluate, the code path of `xhand evaluate` (`batch`: its envs per run; None:
+    env.evaluate.default_batch). Each hand acts through its own adapter, the learned one where it
+    has one. The evaluation has envs of its own and its own `key`; of `state` it reads only the
+    policy's and the learned adapters' parameters, so training goes on as if it had not run.
+    Returns "validation/success" over all hands' episodes, "validation/<hand>/success" per hand
+    when there are several, and "validation/episodes"."""
+    from xhand_mjx.env.evaluate import default_batch, evaluate
+
+    latitude, longitude = poses.validation_angles()
+    batch = default_batch() if batch is None else batch
+    outcomes = {}
+    for name, hand in zip(trainer.names, state.hands, strict=True):
+        params = {"actor": state.sac.actor} | ({"adapter": hand.adapter} if name in trainer.adapters else {})
+        result = evaluate(trainer.envs[name], trainer.greedy[name], params, key, latitude=latitude,
+                          longitude=longitude, batch=batch)
+        outcomes[name] = result.success.ravel()
+    every = np.concatenate(list(outcomes.values()))
+    scores = {"validation/success": float(every.mean()), "validation/episodes": int(every.size)}
+    if len(outcomes) > 1:
+        scores |= {f"validation/{name}/success": float(s.mean()) for name, s in outcomes.items()}
+    return scores
+
+
 def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int = 0, save_every: int = 500,
         log_every: int = 10, progress: bool = True, actor=None, learn_policy: bool = True,
-        seconds: float | None = None, portable: bool = False):
+        seconds: float | None = None, portable: bool = False, validate_every: int = 0):
     """Runs `trainer` to `steps` env steps (the first `warmup` with the scripted expert), in the
     run folder `folder`: continues from its newest checkpoint when there is one (of this same
     `run`, learn.checkpoint.check_run), saves every `save_every` steps and at the end, and
@@ -399,6 +432,14 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     and the replay, and the first `warmup` steps after it are the expert's again, refilling its
     ring (they count as env steps; a full checkpoint saved during such a refill continues
     without the rest of it).
+    `validate_every` > 0: every that many env steps (counted from step 0, warm-up included), the
+    greedy success on the validation grid (`validate`, with a key of `seed`: the same episodes'
+    starts each time) goes into log.jsonl as a line of its own: env_steps, its scores,
+    "validation/seconds" (this validation's, the first one's compile included) and
+    call_seconds. The training lines then also hold "validation_seconds", the part of their
+    call_seconds spent validating, so that call_seconds - validation_seconds is training time.
+    Validation time counts toward `seconds`, and is not part of the run's identity: a run
+    continues with it on or off. 0 (the default): no validation.
     Returns the state."""
     import json
     import time
@@ -408,6 +449,8 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
 
     from xhand_mjx.learn import checkpoint
 
+    if validate_every < 0:
+        raise ValueError(f"validate_every must be >= 0 (0: no validation), got {validate_every}")
     folder = Path(folder)
     start = time.monotonic()  # the budget's clock: init and restore count too
     last = checkpoint.latest(folder)
@@ -433,6 +476,7 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     done = int(state.env_steps)
     expert_until = done + warmup if refill else warmup
     end = steps
+    validation_key, validating = jax.random.PRNGKey(seed), 0.0  # seconds of this call spent validating
     with (folder / "log.jsonl").open("a") as log, Progress(disable=not progress, transient=False) as bar:
         task = bar.add_task("training" if done >= expert_until else "expert warm-up", total=steps, completed=done)
         for k in range(done, steps):
@@ -445,10 +489,22 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
                 line = {"env_steps": k + 1, "updates": int(state.sac.updates), "expert": k < expert_until,
                         "call_seconds": round(time.monotonic() - start, 2),  # this call's, compile included
                         "agent_rows": int(state.agent.size), "expert_rows": int(state.expert.size)}
+                if validate_every:
+                    line["validation_seconds"] = round(validating, 2)  # within call_seconds
                 line |= {m: float(v) for m, v in metrics.items()}
                 for name, hand in zip(trainer.names, state.hands, strict=True):
                     line |= {f"{name}/episodes": int(hand.episodes), f"{name}/successes": int(hand.successes),
                              f"{name}/unstable": int(hand.unstable)}
+                log.write(json.dumps(line) + "\n")
+                log.flush()
+            if validate_every and (k + 1) % validate_every == 0:
+                bar.update(task, description="validating")
+                began = time.monotonic()
+                scores = validate(trainer, state, validation_key)
+                took = time.monotonic() - began
+                validating += took
+                line = {"env_steps": k + 1, **scores, "validation/seconds": round(took, 2),
+                        "call_seconds": round(time.monotonic() - start, 2)}
                 log.write(json.dumps(line) + "\n")
                 log.flush()
             if (k + 1) % save_every == 0 and k + 1 < steps:
