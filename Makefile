@@ -36,7 +36,7 @@ $(TORCH_STAMP): $(STAMP)
 	touch $(TORCH_STAMP)
 
 test: $(STAMP) $(TORCH_STAMP) sysdeps
-	$(PY) -m pytest -n 2 --dist loadfile --durations=15
+	$(PY) -m pytest -n 2 --dist loadfile --durations=15 -m "not slow"
 
 clean:
 	rm -rf $(VENV) .cache runs

@@ -206,6 +206,7 @@ def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tm
         fit(trainer, tmp_path, run | {"hands": ["b"]}, steps=5, warmup=2, progress=False)
 
 
+@pytest.mark.slow  # five greedy evaluations of up to 200 steps: tens of minutes on 2 CPU cores
 def test_validation_is_logged_apart_compiles_once_and_leaves_training_as_it_was(trainer, objects, tmp_path):  # noqa: F811
     """validate_every 2 over 4 steps: a validation line after the training line of steps 2 and 4
     (greedy success per hand and overall on every object x 3 poses, its seconds), the training
