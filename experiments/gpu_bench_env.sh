@@ -18,7 +18,7 @@ t0=$SECONDS
 for cfg in "$@"; do
   IFS='|' read -r name args envs <<< "$cfg"
   # a cold cache per configuration, so that one does not load what another compiled
-  env $envs JAX_COMPILATION_CACHE_DIR=/tmp/jaxcache_$name timeout ${COMPILE_S:-300} \
+  env $envs JAX_COMPILATION_CACHE_DIR=$logs/cache_$name timeout ${COMPILE_S:-300} \
     python3 experiments/bench_env.py --compile-only $args > $logs/$name.log 2>&1 &
 done
 wait
@@ -27,7 +27,7 @@ for cfg in "$@"; do
   IFS='|' read -r name args envs <<< "$cfg"
   echo "$name: $(grep -h '^{' $logs/$name.log | tail -1)"
   grep -h -B2 -i -E "error|Traceback" $logs/$name.log | tail -6
-  cp -rn /tmp/jaxcache_$name/. $shared/ 2>/dev/null
+  cp -rn $logs/cache_$name/. $shared/ 2>/dev/null
 done
 for cfg in "$@"; do
   IFS='|' read -r name args envs <<< "$cfg"
