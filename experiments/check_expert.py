@@ -26,7 +26,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from xhand_mjx import hands
+from xhand_mjx import hands, overrides
 from xhand_mjx.env.core import EnvConfig, GraspEnv
 from xhand_mjx.env.evaluate import evaluate
 from xhand_mjx.env.expert import (
@@ -42,18 +42,12 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def overridden(config, text: str):
-    """`config` with the "key=value,..." overrides of `text`, each value read as the field's type
-    (a tuple's entries separated by "-": point_mlp=64-128)."""
-    pairs = [kv.split("=") for kv in text.split(",") if kv]
-
-    def read(old, v):
-        if isinstance(old, bool):
-            return v.lower() in ("1", "true", "yes")
-        if isinstance(old, tuple):
-            return tuple(type(old[0])(x) if old else x for x in v.split("-") if x)
-        return type(old)(v)
-
-    return dataclasses.replace(config, **{k: read(getattr(config, k), v) for k, v in pairs})
+    """`config` with the "key=value,..." overrides of `text` (xhand_mjx.overrides reads each value
+    as the field's type; here a tuple's entries are separated by "-": point_mlp=64-128)."""
+    for key, _, value in (kv.partition("=") for kv in text.split(",") if kv):
+        tuple_field = isinstance(getattr(config, key, None), tuple)
+        config = overrides.apply({"c": config}, f"c.{key}={value.replace('-', ',') if tuple_field else value}")["c"]
+    return config
 
 
 def expert_config(text: str, hand_name: str) -> ExpertConfig:

@@ -398,6 +398,33 @@ def _env_config(points: int, physics: Optional[dict] = None):
         _fail(f"the env settings (the run's physics or --points) do not make an env config: {e}")
 
 
+SET_OPT = typer.Option([], "--set", help="A setting by its path, e.g. train.sac.tau=0.01, train.net.point_mlp=64,128 "
+                       "or env.physics.iterations=4 (repeatable; applied after the other options). Of env, only "
+                       "env.physics.* (recorded in policy.json, so evaluate and transfer follow it).")
+
+
+def _overridden(sets: list[str], train_default=None, **roots):
+    """The configs `roots` (train=TrainConfig, env=EnvConfig) with the `--set` overrides applied
+    (xhand_mjx.overrides), in the order given back; a bad one fails naming it. Of the env only
+    the physics may change: it is what policy.json records, so that evaluate and transfer run
+    the physics the policy trained under. Prints the settings that differ from the defaults
+    (`train_default`: the TrainConfig the CLI's defaults make)."""
+    from xhand_mjx import overrides
+
+    try:
+        out = overrides.apply_all(roots, sets)
+    except overrides.OverrideError as e:
+        _fail(f"--set {e}")
+    if "env" in roots and dataclasses.replace(out["env"], physics=roots["env"].physics) != roots["env"]:
+        _fail("--set env.*: only env.physics.* can be set (policy.json records the physics, nothing else of the env)")
+    changed = [f"env.{c}" for c in overrides.changed(out["env"], roots["env"])] if "env" in roots else []
+    if train_default is not None:
+        changed = [f"train.{c}" for c in overrides.changed(out["train"], train_default)] + changed
+    if changed:
+        typer.echo("settings that differ from the defaults: " + " ".join(changed))
+    return tuple(out.values())
+
+
 def _warn_cpu_envs(envs: int) -> None:
     """A warning where a CPU run asks for env batches that jax 0.10.2 can hang on (README, Tests)."""
     import jax
@@ -435,6 +462,10 @@ def train(
     reward_scale: float = typer.Option(1.0, help="Scale of every reward inside the learner (their ratios kept)."),
     length_scale: float = typer.Option(1.0, help="m: the network's length inputs are divided by it (1: metres)."),
     critic_layer_norm: bool = typer.Option(False, help="LayerNorm in the critic's decoders."),
+    validate_every: int = typer.Option(0, help="Every this many env steps, the greedy policy's success on the "
+                                       "validation grid (train objects x 3 poses) into log.jsonl and the curve; "
+                                       "0: none."),
+    sets: list[str] = SET_OPT,
 ):
     """Joint training of one policy over several hands (SAC, expert warm-up); resumable."""
     from xhand_mjx.env.core import GraspEnv
@@ -443,7 +474,7 @@ def train(
 
     _at_least(1, steps=steps, envs=envs, batch=batch, updates=updates, buffer=buffer, points=points,
               save_every=save_every, n_step=n_step)
-    _at_least(0, warmup=warmup, imitation=imitation, minutes=minutes)
+    _at_least(0, warmup=warmup, imitation=imitation, minutes=minutes, validate_every=validate_every)
     if reward_scale <= 0 or length_scale <= 0:
         _fail(f"--reward-scale and --length-scale must be > 0, got {reward_scale} and {length_scale}")
     if buffer < envs:
@@ -457,20 +488,23 @@ def train(
     adapters = tuple(a for a in learned_adapters.split(",") if a)
     if set(adapters) - set(names):
         _fail(f"--learned-adapters names hands not in --hands: {sorted(set(adapters) - set(names))}")
-    env_config = _env_config(points)
-    _out_folder("--out", out)
-    prepared = _objects(objects)
-    typer.echo(f"{len(prepared)} objects; building the envs of {', '.join(names)} ...")
-    environments = {n: GraspEnv(loaded[n], prepared, env_config) for n in names}
     config = TrainConfig(envs=envs, batch=batch, updates=updates, buffer=buffer, adapters=adapters, n_step=n_step)
     config = dataclasses.replace(
         config, sac=dataclasses.replace(config.sac, bc_weight=imitation, reward_scale=reward_scale),
         net=dataclasses.replace(config.net, length_scale=length_scale, critic_layer_norm=critic_layer_norm))
+    config, env_config = _overridden(sets, TrainConfig(), train=config, env=_env_config(points))
+    if config.buffer < config.envs:
+        _fail(f"train.buffer must be >= train.envs: one env step writes a row per env, got "
+              f"{config.buffer} < {config.envs}")
+    _out_folder("--out", out)
+    prepared = _objects(objects)
+    typer.echo(f"{len(prepared)} objects; building the envs of {', '.join(names)} ...")
+    environments = {n: GraspEnv(loaded[n], prepared, env_config) for n in names}
     typer.echo("compiling the train step (minutes on a CPU) ...")
     try:
         with compile_cache.reporting():
             _, state = train_joint(environments, config, out, steps, warmup, seed, save_every=save_every,
-                                   seconds=_seconds(minutes), portable=portable)
+                                   seconds=_seconds(minutes), portable=portable, validate_every=validate_every)
     except CheckpointError as e:
         _fail(str(e))
     for name, h in zip(names, state.hands, strict=True):
@@ -542,6 +576,7 @@ def evaluate_run(
     seed: int = typer.Option(0),
     batch: int = typer.Option(0, help="Envs stepped at once (0: all on a GPU, 16 on a CPU, where jax 0.10.2 "
                               "can hang at 32 or more)."),
+    sets: list[str] = SET_OPT,
 ):
     """A policy over the 8 x 3 grid of start poses: lift success per object (greedy)."""
     import jax
@@ -570,6 +605,7 @@ def evaluate_run(
         points, physics = head["points"], head.get("physics")
     hand = _load(hand_name, None)
     env_config = _env_config(points, physics)  # a bad physics record fails here, before the slow work
+    (env_config,) = _overridden(sets, env=env_config)  # --set env.physics.*: e.g. the experts under other physics
     _out_folder("--run" if run is not None else "--out", folder)  # the table goes there
     prepared = _objects(objects)
     env = GraspEnv(hand, prepared, env_config)
