@@ -320,3 +320,29 @@ def test_n_step_open_rows_live_in_the_state_save_restore_and_refuse_a_one_step_c
         checkpoint.restore(checkpoint.latest(tmp_path / "one"), state)
     with pytest.raises(ValueError, match="n_step"):
         Trainer(trainer.envs, dataclasses.replace(CONFIG, n_step=0))
+
+
+def test_guided_starts_give_the_first_k_steps_of_each_episode_to_the_expert(trainer):
+    """TrainConfig.guide_steps: per env, the expert's action while the episode has taken fewer
+    than k steps, the policy's sample after; k anneals linearly to 0 over guide_anneal env steps."""
+    import dataclasses
+
+    from xhand_mjx.env.expert import expert_for, scripted_expert
+
+    guided = Trainer(trainer.envs, dataclasses.replace(CONFIG, guide_steps=3, guide_anneal=100))
+    assert [int(guided.guide_steps(jnp.asarray(s))) for s in (0, 1, 34, 50, 67, 99, 100, 500)] == [3, 3, 2, 2, 1, 1, 0, 0]
+    assert int(Trainer(trainer.envs, dataclasses.replace(CONFIG, guide_steps=3)).guide_steps(jnp.asarray(10**6))) == 3
+    state = trainer.init(jax.random.PRNGKey(4))
+    name, run = trainer.names[0], state.hands[0]
+    run = run.replace(env=run.env.replace(steps=jnp.array([0, 2, 3, 7], jnp.int32)))
+    key = jax.random.PRNGKey(5)
+    _, action, _, _ = guided._act_hand(name, run, state.sac.actor, key, jnp.asarray(False), jnp.asarray(3))
+    env = trainer.envs[name]
+    scripted = scripted_expert(run.obs, expert_for(env.hand.name), env.config.rewards)
+    from xhand_mjx.learn.networks import tokens_from_obs
+    sampled = trainer.sac.policy_sample(state.sac.actor, tokens_from_obs(run.obs), key)[0]
+    np.testing.assert_array_equal(action[:2], scripted[:2])  # steps 0 and 2 < k = 3: the expert's
+    np.testing.assert_array_equal(action[2:], sampled[2:])  # steps 3 and 7: the policy's own sample
+    assert not np.allclose(scripted[2:], sampled[2:])  # (the two differ, so the check can fail)
+    _, warm, _, _ = guided._act_hand(name, run, state.sac.actor, key, jnp.asarray(True), jnp.asarray(0))
+    np.testing.assert_array_equal(warm, scripted)  # the warm-up: every env the expert's

@@ -80,6 +80,12 @@ class TrainConfig:
     sac: SacConfig = SacConfig(bc_balanced=STOP)  # (bc_weight 0: no imitation, the paper's SAC)
     adapter: AdapterConfig = AdapterConfig()
     n_step: int = 1  # rows of n-step returns of the grasp reward (transition_rows); 1: one-step rows
+    # guided starts (jump-start RL, Uchendu et al. 2023): after the warm-up the scripted expert
+    # still drives the first k decision steps of every episode, the policy the rest; k falls
+    # linearly from guide_steps at env step 0 to 0 at guide_anneal (0: k stays guide_steps).
+    # The rows go to the agent ring like the policy's. 0: off (the policy acts from the start).
+    guide_steps: int = 0
+    guide_anneal: int = 0
 
 
 @flax.struct.dataclass
@@ -282,13 +288,26 @@ class Trainer:
 
     # --- one step ----------------------------------------------------------------------------
 
-    def _act_hand(self, name: str, run: HandRun, actor_params, key, expert: jax.Array):
+    def guide_steps(self, env_steps: jax.Array) -> jax.Array:
+        """k (int32): the first k decision steps of an episode are the expert's (TrainConfig.guide_steps)."""
+        c = self.config
+        if c.guide_anneal <= 0:
+            return jnp.asarray(c.guide_steps, jnp.int32)
+        left = jnp.clip(1.0 - env_steps.astype(jnp.float32) / c.guide_anneal, 0.0, 1.0)
+        return jnp.ceil(c.guide_steps * left).astype(jnp.int32)
+
+    def _act_hand(self, name: str, run: HandRun, actor_params, key, expert: jax.Array, guide: jax.Array):
         env = self.envs[name]
         tokens = tokens_from_obs(run.obs)
-        # only the acting one runs (a cond, not both and a select)
         shown = self.config.expert or expert_for(env.hand.name)
-        action = jax.lax.cond(expert, lambda: scripted_expert(run.obs, shown, env.config.rewards),
-                              lambda: self.sac.policy_sample(actor_params, tokens, key)[0])
+        if self.config.guide_steps > 0:  # per env: both act, the expert's action where it still guides
+            scripted = scripted_expert(run.obs, shown, env.config.rewards)
+            sampled = self.sac.policy_sample(actor_params, tokens, key)[0]
+            guided = expert | (run.env.steps < guide)
+            action = jnp.where(guided[:, None], scripted, sampled)
+        else:  # only the acting one runs (a cond, not both and a select)
+            action = jax.lax.cond(expert, lambda: scripted_expert(run.obs, shown, env.config.rewards),
+                                  lambda: self.sac.policy_sample(actor_params, tokens, key)[0])
         dj, displacements = None, None
         if name in self.adapters:
             displacements = keypoint_displacements(action, env)
@@ -299,7 +318,8 @@ class Trainer:
         """One env step of one hand: (new HandRun, rows (n_step E,) and their mask, adapter data)."""
         env = self.envs[name]
         k_act, k_reset = jax.random.split(key)
-        tokens, action, dj, displacements = self._act_hand(name, run, state.sac.actor, k_act, expert)
+        tokens, action, dj, displacements = self._act_hand(name, run, state.sac.actor, k_act, expert,
+                                                           self.guide_steps(state.env_steps))
         env_state, obs, rewards, flags = env.step(env.library, run.env, action, dj)
         next_tokens = tokens_from_obs(obs)
         step_rows = Batch(obs=tokens, action=action, reward_g=rewards["grasp_step"], reward_c=rewards["reach"],
@@ -354,6 +374,8 @@ class Trainer:
 
         sac_state, metrics = jax.lax.cond(expert | frozen, skip, learn, state.sac)
         metrics = metrics | adapter_metrics
+        if self.config.guide_steps > 0:
+            metrics = metrics | {"guide_steps": self.guide_steps(state.env_steps)}
         new = state.replace(sac=sac_state, agent=agent, expert=expert_buf, hands=tuple(runs), key=key,
                             env_steps=state.env_steps + 1)
         return new, metrics
