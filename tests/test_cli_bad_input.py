@@ -189,3 +189,15 @@ def test_an_unexpected_exception_exits_3_with_its_traceback(monkeypatch, capsys)
     assert info.value.code == cli.EXIT_INTERNAL == 3
     err = capsys.readouterr().err
     assert "Traceback" in err and "RuntimeError: a bug" in err and "internal error" in err
+
+
+def test_no_failed_to_import_warp_lines():
+    """mujoco-mjx prints "Failed to import warp" at import where warp-lang is absent; the package
+    imports it quietly (xhand_mjx.mjx_import), so no command prints those lines."""
+    import subprocess
+    import sys
+
+    code = "import xhand_mjx.env.core, xhand_mjx.learn.train, xhand_mjx.env.scene; print('imported')"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "imported" in r.stdout, r.stderr
+    assert "Failed to import" not in r.stdout + r.stderr

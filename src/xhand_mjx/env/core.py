@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import trimesh
-from mujoco import mjx
+from xhand_mjx.mjx_import import mjx
 
 from xhand_mjx.env import poses
 from xhand_mjx.env.lift import (

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import trimesh
-from mujoco import mjx
+from xhand_mjx.mjx_import import mjx
 
 from xhand_mjx.hands.hand import Hand
 from xhand_mjx.objects.decompose import pad_hulls

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from mujoco import mjx
+from xhand_mjx.mjx_import import mjx
 
 from xhand_mjx.env.core import FINGER_SLOTS, ActionConfig, coupling_maps, keypoint_sites
 from xhand_mjx.geometry.hand_distance import CAPSULE, make_hand_primitives

@@ -1,0 +1,25 @@
+"""`mjx`: mujoco.mjx, imported without its "Failed to import warp" lines.
+
+mujoco-mjx prints two such lines on stdout at import whenever the optional warp-lang package
+is absent, although this project runs MJX's JAX implementation, which needs no Warp. Every
+`xhand` command printed them; where warp is absent the import runs with stdout captured, and
+anything else it printed is passed on. With warp installed nothing is captured."""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import io
+import sys
+
+if importlib.util.find_spec("warp") is None:
+    _printed = io.StringIO()
+    with contextlib.redirect_stdout(_printed):
+        from mujoco import mjx
+    for _line in _printed.getvalue().splitlines():
+        if not _line.startswith(("Failed to import warp:", "Failed to import mujoco_warp:")):
+            print(_line, file=sys.stdout)
+else:
+    from mujoco import mjx
+
+__all__ = ["mjx"]
