@@ -470,7 +470,7 @@ def train(
     """Joint training of one policy over several hands (SAC, expert warm-up); resumable."""
     from xhand_mjx.env.core import GraspEnv
     from xhand_mjx.learn.checkpoint import CheckpointError
-    from xhand_mjx.learn.train import TrainConfig, train_joint
+    from xhand_mjx.learn.train import TrainConfig, check_resume, run_identity, train_joint
 
     _at_least(1, steps=steps, envs=envs, batch=batch, updates=updates, buffer=buffer, points=points,
               save_every=save_every, n_step=n_step)
@@ -498,6 +498,10 @@ def train(
               f"{config.buffer} < {config.envs}")
     _out_folder("--out", out)
     prepared = _objects(objects)
+    try:  # a run folder of another run, or a damaged checkpoint, is refused before the env build
+        check_resume(out, run_identity("joint", names, [o.name for o in prepared], env_config, config, seed))
+    except CheckpointError as e:
+        _fail(str(e))
     typer.echo(f"{len(prepared)} objects; building the envs of {', '.join(names)} ...")
     environments = {n: GraspEnv(loaded[n], prepared, env_config) for n in names}
     typer.echo("compiling the train step (minutes on a CPU) ...")

@@ -78,6 +78,10 @@ def save(folder: Path, state, steps: int, keep: int = 2, portable: bool = False)
     _contents(path).write_text(json.dumps({"portable": portable}) + "\n")
     with ocp.StandardCheckpointer() as ckpt:
         ckpt.save(path, {"leaves": leaves, "count": np.int64(len(jax.tree.leaves(state)))}, force=True)
+    # then the size of every file it wrote, so that a damaged copy (a truncated file, one
+    # missing) is refused by `verify` before orbax reads it (orbax's own failure there ends in
+    # tracebacks from its worker threads)
+    _contents(path).write_text(json.dumps({"portable": portable, "files": _file_sizes(path)}) + "\n")
     for old in _steps_dirs(folder)[:-keep]:
         _remove(old)
         _contents(old).unlink(missing_ok=True)
@@ -87,6 +91,28 @@ def save(folder: Path, state, steps: int, keep: int = 2, portable: bool = False)
 def _contents(path: Path) -> Path:
     """checkpoints/<steps>.json beside checkpoints/<steps>/: which part of the state it holds."""
     return Path(path).with_name(f"{Path(path).name}.json")
+
+
+def _file_sizes(path: Path) -> dict:
+    """{file path relative to the checkpoint folder: bytes} of every file under it."""
+    return {str(f.relative_to(path)): f.stat().st_size for f in sorted(Path(path).rglob("*")) if f.is_file()}
+
+
+def verify(path: Path) -> None:
+    """Raises CheckpointError if a file the checkpoint at `path` was saved with is missing or
+    has another size now (a checkpoint written before sizes were recorded is not checked)."""
+    marker = _contents(path)
+    saved = json.loads(marker.read_text()).get("files") if marker.is_file() else None
+    if not saved:
+        return
+    have = _file_sizes(path)
+    for name, size in saved.items():
+        if have.get(name) != size:
+            now = "is missing" if name not in have else f"is {have[name]} bytes, {size} when saved"
+            older = [p.name for p in _steps_dirs(Path(path).parent.parent) if p.name != Path(path).name]
+            hint = (f"; delete {path} and {marker.name} beside it to continue from checkpoint {older[-1]}" if older
+                    else "; delete it (and run.json) to start the run afresh")
+            raise CheckpointError(f"checkpoint {path} is damaged: its file {name} {now}{hint}")
 
 
 def is_portable(path: Path) -> bool:
@@ -99,6 +125,7 @@ def is_portable(path: Path) -> bool:
 def restore(path: Path, like):
     """The state saved at `path`, with the structure, shapes and dtypes of `like` (a freshly
     initialised state of the same run)."""
+    verify(path)
     flat, treedef = jax.tree.flatten(like)
     wanted = {"leaves": {k: jax.ShapeDtypeStruct(np.shape(x), x.dtype) for k, x in _leaves(like).items()},
               "count": jax.ShapeDtypeStruct((), np.int64)}

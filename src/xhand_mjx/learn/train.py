@@ -574,11 +574,29 @@ def save(trainer: Trainer, folder, state: TrainState, steps: int, portable_only:
 # --- the training stages (issue 6) -----------------------------------------------------------
 
 
+def run_identity(stage: str, hands, objects, env_config, config: TrainConfig, seed: int) -> dict:
+    """What makes two calls the same run (learn.checkpoint.check_run refuses another): the
+    stage, hand and object names, seed and configs; known before any env is built."""
+    return {"stage": stage, "hands": list(hands), "objects": list(objects), "seed": seed, "config": repr(config),
+            "env": repr(env_config)}
+
+
 def _run_identity(stage: str, envs: dict[str, GraspEnv], config: TrainConfig, seed: int) -> dict:
-    """What makes two calls the same run (learn.checkpoint.check_run refuses another)."""
     env = next(iter(envs.values()))
-    return {"stage": stage, "hands": list(envs), "objects": list(env.names), "seed": seed, "config": repr(config),
-            "env": repr(env.config)}
+    return run_identity(stage, envs, env.names, env.config, config, seed)
+
+
+def check_resume(folder, run: dict) -> None:
+    """What `fit` checks of a run folder before it continues it, without building anything: if
+    the folder holds a checkpoint, its run.json must describe `run` (run_identity) and the
+    newest checkpoint's files must be intact (learn.checkpoint.verify); else CheckpointError.
+    A folder without a checkpoint passes (a new run starts there)."""
+    from xhand_mjx.learn import checkpoint
+
+    last = checkpoint.latest(folder)
+    if last is not None:
+        checkpoint.check_run(folder, run)
+        checkpoint.verify(last)
 
 
 def train_joint(envs: dict[str, GraspEnv], config: TrainConfig, folder, steps: int, warmup: int, seed: int = 0,
