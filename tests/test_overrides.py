@@ -102,7 +102,8 @@ def test_train_hands_its_set_and_validate_every_to_the_run(tmp_path, monkeypatch
         raise Stop
 
     monkeypatch.setattr(core, "GraspEnv", env)
-    monkeypatch.setattr(cli, "_objects", lambda objects: [objects])  # no object preparation
+    named = type("Prepared", (), {"name": "cube_5"})
+    monkeypatch.setattr(cli, "_objects", lambda objects: [named()])  # no object preparation
     monkeypatch.setattr(train, "train_joint", joint)
     result = CliRunner().invoke(cli.app, ["train", "--out", str(tmp_path / "run"), "--hands", "shadow",
                                           "--objects", "cube_5", "--imitation", "0.3", "--validate-every", "50",
