@@ -124,3 +124,29 @@ def test_refusals_name_the_real_defect(tmp_path):
     beam = write(trimesh.creation.box(extents=(0.8, 0.02, 0.02)), tmp_path / "beam.stl")
     with pytest.raises(MeshError, match="--keep beam keeps it anyway"):
         load_mesh(beam)
+
+
+def test_dataset_layouts_give_one_object_per_folder_and_ignore_collision_parts(tmp_path):
+    """Layouts as public datasets ship them: YCB (mesh.obj + collision_vhacd_raw.stl), GRAB/
+    ContactDB (bunny/bunny.stl + contact0..N.stl), LIBERO (mesh.obj + name_col.obj + XML), a
+    folder of several objects, and loose files at the top with a collision part beside them."""
+    from xhand_mjx.objects.meshio import find_mesh_files
+
+    box = trimesh.creation.box(extents=(0.04, 0.03, 0.02))
+    layout = ["ycb_can/mesh.obj", "ycb_can/collision_vhacd_raw.stl", "ycb_can/textured.obj",
+              "bunny/bunny.stl", *[f"bunny/contact{i}.stl" for i in range(6)],
+              "pudding/mesh.obj", "pudding/pudding_col.obj",
+              "boxes/small.stl", "boxes/large.stl", "boxes/part1.stl",
+              "loose.stl", "loose_collision.stl", "hull_3.stl"]
+    for rel in layout:
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        write(box, tmp_path / rel)
+    (tmp_path / "pudding" / "pudding.xml").write_text("<mujoco/>")
+    found = sorted(str(p.relative_to(tmp_path)) for p in find_mesh_files(tmp_path))
+    assert found == ["boxes/large.stl", "boxes/small.stl", "bunny/bunny.stl", "loose.stl", "pudding/mesh.obj",
+                     "ycb_can/mesh.obj"]
+    loaded, skipped = load_folder(tmp_path)
+    assert sorted(m.name for m in loaded) == ["bunny", "large", "loose", "pudding", "small", "ycb_can"] and not skipped
+    # --glob replaces the rule: exactly what it matches
+    assert [p.name for p in find_mesh_files(tmp_path, "*/contact[0-1].stl")] == ["contact0.stl", "contact1.stl"]
+    assert [m.name for m in load_folder(tmp_path, glob="ycb_can/*.stl")[0]] == ["collision_vhacd_raw"]

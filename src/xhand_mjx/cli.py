@@ -243,9 +243,12 @@ def objects_prepare(
     max_hulls: int = HULLS_OPT,
     max_vertices: int = VERTS_OPT,
     sdf_resolution: int = RES_OPT,
+    glob: Optional[str] = typer.Option(None, help="Only the mesh files this pattern matches under FOLDER (e.g. "
+                                       "'*/mesh.obj'), instead of the rule: one object per subfolder, its main mesh "
+                                       "(named after the folder, or mesh/textured/model), collision parts ignored."),
 ):
     """Decompose into hulls and build SDF grids (cached: a second run is instant)."""
-    from xhand_mjx.objects.meshio import MESH_SUFFIXES, MeshError
+    from xhand_mjx.objects.meshio import MESH_SUFFIXES, MeshError, find_mesh_files
     from xhand_mjx.objects.prepare import prepare_builtin, prepare_folder
 
     settings = _prepare_settings(max_hulls, max_vertices, sdf_resolution, units)
@@ -253,7 +256,13 @@ def objects_prepare(
         if folder is None:
             objs, skipped = prepare_builtin(settings=settings), []
         else:
-            objs, skipped = prepare_folder(folder, settings, keep=tuple(keep))
+            if not folder.is_dir():
+                _fail(f"{folder} is not a folder")
+            found = find_mesh_files(folder, glob)
+            typer.echo(f"{len(found)} objects under {folder}" + (f" matching {glob!r}" if glob else "")
+                       + (f" ({len(found)} x about a minute to prepare when not cached; --glob picks fewer)"
+                          if len(found) > 50 else ""))
+            objs, skipped = prepare_folder(folder, settings, keep=tuple(keep), glob=glob)
     except MeshError as e:
         _fail(str(e))
     typer.echo(f"{'name':<26} {'hulls':>5} {'verts':>5} {'cm^3':>8} {'union/mesh':>10} {'<=2mm':>7} {'s':>6}")

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import re
 from pathlib import Path
 
 import numpy as np
@@ -179,32 +180,56 @@ def load_mesh(path: Path, units: str = "auto", keep_large: bool = False) -> Load
     )
 
 
-def find_mesh_files(folder: Path) -> list[Path]:
-    """Mesh files in `folder`, recursively, one per object: a subfolder holding several meshes
-    (e.g. YCB's mesh.obj beside collision files) contributes its `mesh.*` or `textured.*` file."""
+# a piece of an object rather than an object: collision hulls and convex parts as datasets ship
+# them beside the main mesh (YCB's collision_vhacd_raw.stl, GRAB/ContactDB's contact3.stl,
+# LIBERO's *_col.obj, part2.stl, ...)
+PART_NAME = re.compile(r"^(collision|contact|convex|hull|part|piece)(s?\d*|[_-].*)$|vhacd|[_-](col|coll|collision|convex|hull\d*|part\d+)$")
+MAIN_STEMS = ("mesh", "textured", "model")
+
+
+def is_part_file(path: Path) -> bool:
+    """Whether a mesh file's name says it is a piece of an object (PART_NAME), not an object."""
+    return bool(PART_NAME.search(Path(path).stem.lower()))
+
+
+def find_mesh_files(folder: Path, glob: str | None = None) -> list[Path]:
+    """Mesh files under `folder` (recursively), one per object:
+
+    * a file directly in `folder` is an object unless its name says it is a part (is_part_file);
+    * a subfolder is one object's folder when it holds a file named after it (bunny/bunny.stl)
+      or a generic main mesh (mesh.*, textured.*, model.*): that file is the object and the
+      rest of the folder (collision parts, other formats of it) is ignored; otherwise each of
+      its files that is not a part is an object.
+
+    `glob` (e.g. "*/mesh.obj", relative to `folder`) replaces the rule: exactly the mesh files
+    it matches."""
     folder = Path(folder)
+    if glob:
+        return sorted(p for p in folder.glob(glob) if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
     files = sorted(p for p in folder.rglob("*") if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
     chosen, by_dir = [], {}
     for p in files:
         by_dir.setdefault(p.parent, []).append(p)
     for d, group in sorted(by_dir.items()):
-        main = [p for p in group if p.stem in ("mesh", "textured", "model")]
-        if main and d != folder:
-            chosen.append(main[0])
-        else:
-            chosen.extend(p for p in group if not p.stem.startswith("collision"))
+        if d != folder:
+            named = [p for p in group if p.stem == d.name] or [p for p in group if p.stem.lower() in MAIN_STEMS]
+            if named:
+                chosen.append(named[0])
+                continue
+        chosen.extend(p for p in group if not is_part_file(p))
     return chosen
 
 
 def load_folder(
-    folder: Path, units: str = "auto", keep: tuple[str, ...] = ()
+    folder: Path, units: str = "auto", keep: tuple[str, ...] = (), glob: str | None = None
 ) -> tuple[list[LoadedMesh], list[Skipped]]:
-    """Loads every mesh under `folder`; bad files are skipped with their reason, never fatal."""
+    """Loads every mesh under `folder` (find_mesh_files; `glob` overrides its rule); bad files are
+    skipped with their reason, never fatal."""
     folder = Path(folder)
     if not folder.is_dir():
         raise MeshError(f"not a folder: {folder}")
     loaded, skipped = [], []
-    for path in find_mesh_files(folder):
+    for path in find_mesh_files(folder, glob):
         name = object_name(path)
         try:
             loaded.append(load_mesh(path, units, keep_large=name in keep))

@@ -188,10 +188,12 @@ def prepare_loaded(meshes, settings, masses=None, frictions=None, progress=True)
 
 
 def prepare_folder(
-    folder: Path, settings: PrepareSettings = PrepareSettings(), keep: tuple[str, ...] = (), progress: bool = True
+    folder: Path, settings: PrepareSettings = PrepareSettings(), keep: tuple[str, ...] = (), progress: bool = True,
+    glob: str | None = None,
 ) -> tuple[list[PreparedObject], list[Skipped]]:
-    """Loads and prepares every mesh under `folder` (see meshio for the rules)."""
-    meshes, skipped = load_folder(Path(folder), settings.units, keep)
+    """Loads and prepares every mesh under `folder` (see meshio for the rules; `glob`: exactly
+    the files it matches)."""
+    meshes, skipped = load_folder(Path(folder), settings.units, keep, glob)
     done, failed = prepare_loaded(meshes, settings, progress=progress)
     return done, skipped + failed
 
