@@ -346,3 +346,27 @@ def test_guided_starts_give_the_first_k_steps_of_each_episode_to_the_expert(trai
     assert not np.allclose(scripted[2:], sampled[2:])  # (the two differ, so the check can fail)
     _, warm, _, _ = guided._act_hand(name, run, state.sac.actor, key, jnp.asarray(True), jnp.asarray(0))
     np.testing.assert_array_equal(warm, scripted)  # the warm-up: every env the expert's
+
+
+def test_an_env_gone_non_finite_is_reset_and_counted_and_poisons_nothing(trainer):
+    """NaN injected into one env's physics state: that env is counted unstable and reset, its
+    rows never reach the replay, and the networks stay finite through the next updates."""
+    state = trainer.init(jax.random.PRNGKey(7))
+    for k in range(4):
+        state, _ = trainer.jit_step(state, k < 2)
+    run = state.hands[0]
+    data = run.env.data
+    poisoned = data.replace(qvel=data.qvel.at[1].set(jnp.nan), qpos=data.qpos.at[1, 0].set(jnp.nan))
+    state = state.replace(hands=(run.replace(env=run.env.replace(data=poisoned)), *state.hands[1:]))
+    before = int(state.hands[0].unstable)
+    for _ in range(3):
+        state, metrics = trainer.jit_step(state, False)
+    assert int(state.hands[0].unstable) == before + 1  # counted once, then reset
+    assert np.isfinite(np.asarray(state.hands[0].env.data.qpos)).all()  # the reset env is whole again
+    for ring in (state.agent, state.expert):
+        for leaf in jax.tree.leaves(ring.data):
+            assert np.isfinite(np.asarray(leaf)[: int(ring.size)]).all()
+    for params in (state.sac.actor, state.sac.critic, state.sac.target):
+        assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(params))
+    assert all(np.isfinite(float(v)) for v in metrics.values())
+    assert len(trainer.traces) == 1  # the module's one program
