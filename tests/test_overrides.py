@@ -113,3 +113,43 @@ def test_train_hands_its_set_and_validate_every_to_the_run(tmp_path, monkeypatch
     assert seen["train"].net.point_sharing == "all" and seen["train"].sac.bc_weight == 0.1  # --set after --imitation
     assert seen["env"].physics.iterations == 3 and seen["fit"]["validate_every"] == 50
     assert "train.net.point_sharing=all" in result.output and "env.physics.iterations=3" in result.output
+
+
+def test_a_preset_fills_the_options_left_at_their_defaults_and_its_sets_come_first(tmp_path, monkeypatch):
+    """--preset cpu-smoke: its options where the command line gives none (an option given wins),
+    its --set items before the command line's (which win); every preset names real options."""
+    import inspect
+
+    from typer.testing import CliRunner
+
+    from xhand_mjx import cli
+    from xhand_mjx.env import core
+    from xhand_mjx.learn import presets, train
+
+    options = set(inspect.signature(cli._train).parameters)
+    for name, p in presets.PRESETS.items():
+        assert set(p.options) <= options, name
+        overrides.apply_all(roots(), p.sets)  # its sets are valid overrides
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def joint(envs, config, folder, steps, warmup, seed, **fit_args):
+        seen.update(train=config, steps=steps, warmup=warmup, fit=fit_args, hands=list(envs))
+        raise Stop
+
+    monkeypatch.setattr(core, "GraspEnv", lambda hand, objects, config: seen.setdefault("env", config))
+    monkeypatch.setattr(train, "train_joint", joint)
+    monkeypatch.setattr(cli, "_objects", lambda objects: [type("P", (), {"name": n})() for n in objects.split(",")])
+    result = CliRunner().invoke(cli.app, ["train", "--preset", "cpu-smoke", "--out", str(tmp_path / "r"),
+                                          "--envs", "2", "--set", "train.net.point_sharing=critic"])
+    assert isinstance(result.exception, Stop), result.output
+    smoke = presets.PRESETS["cpu-smoke"]
+    assert seen["train"].envs == 2  # given on the command line: not the preset's 4
+    assert seen["train"].batch == smoke.options["batch"] and seen["steps"] == smoke.options["steps"]
+    assert seen["env"].ibs.n_points == smoke.options["points"] and seen["hands"] == ["shadow"]
+    assert seen["train"].expert_buffer == 2000  # the preset's --set
+    assert seen["train"].net.point_sharing == "critic"  # the command line's --set after the preset's
+    assert seen["fit"]["validate_every"] == smoke.options["validate_every"]
+    assert "preset cpu-smoke" in result.output

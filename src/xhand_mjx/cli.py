@@ -447,6 +447,9 @@ def _warn_cpu_envs(envs: int) -> None:
 
 @app.command("train")
 def train(
+    ctx: typer.Context,
+    preset: Optional[str] = typer.Option(None, help="A named recipe (learn.presets): it sets the options left at "
+                                         "their defaults here, and its --set items come before yours."),
     out: Path = typer.Option(Path("runs/train"), "--out", "-o", help="Run folder (continued when it has a checkpoint)."),
     hand_names: str = typer.Option("shadow,allegro", "--hands", help="Comma-separated hands trained together."),
     objects: str = typer.Option("train", help="Built-in split (train, test, all) or comma-separated object names."),
@@ -477,6 +480,35 @@ def train(
     sets: list[str] = SET_OPT,
 ):
     """Joint training of one policy over several hands (SAC, expert warm-up); resumable."""
+    _train(**_with_preset(ctx, preset))
+
+
+def _with_preset(ctx: typer.Context, name: Optional[str]) -> dict:
+    """The command's parameters with the preset `name` applied: its options where the command
+    line left them at their defaults, its --set items before the command line's."""
+    from xhand_mjx.learn.presets import preset
+
+    params = {k: v for k, v in ctx.params.items() if k != "preset"}
+    if name is None:
+        return params
+    try:
+        chosen = preset(name)
+    except KeyError as e:
+        _fail(f"--preset: {e.args[0]}")
+    for key, value in chosen.options.items():
+        if key not in params:
+            _fail(f"preset {name!r} sets {key!r}, which is no option of this command")  # a broken preset
+        source = ctx.get_parameter_source(key)  # (typer's click or click's own enum: compared by name)
+        if source is None or source.name in ("DEFAULT", "DEFAULT_MAP"):
+            params[key] = value
+    params["sets"] = [*chosen.sets, *params["sets"]]
+    typer.echo(f"preset {name}: {chosen.about}")
+    return params
+
+
+def _train(out, hand_names, objects, steps, warmup, envs, batch, updates, buffer, points, learned_adapters, seed,
+           save_every, imitation, minutes, portable, n_step, reward_scale, length_scale, critic_layer_norm,
+           validate_every, sets):
     from xhand_mjx.env.core import GraspEnv
     from xhand_mjx.learn.checkpoint import CheckpointError
     from xhand_mjx.learn.train import TrainConfig, check_resume, run_identity, train_joint
