@@ -1,4 +1,4 @@
-"""Rewards and termination (env.rewards) against values computed by hand from SPEC.md §5."""
+"""Rewards and termination (env.rewards) against values computed by hand from docs/method.md §5."""
 
 import jax
 import jax.numpy as jnp

@@ -533,7 +533,7 @@ def transfer(
     minutes: float = typer.Option(0.0, help="Stop after this much wall-clock time (saved); 0: no limit."),
 ):
     """Transfer a trained policy to a new hand: the policy stays frozen, the hand's learned adapter
-    trains on the keypoint moves it asks (SPEC.md §4.3). Evaluate with xhand evaluate --run OUT."""
+    trains on the keypoint moves it asks (docs/method.md §10.6). Evaluate with xhand evaluate --run OUT."""
     from xhand_mjx.env.core import GraspEnv
     from xhand_mjx.learn.checkpoint import CheckpointError
     from xhand_mjx.learn.train import TrainConfig, train_transfer

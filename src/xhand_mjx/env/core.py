@@ -1,4 +1,4 @@
-"""The batched grasping environment: reset, observe, act (DESIGN.md §3; SPEC.md §1, §2, §4.4).
+"""The batched grasping environment: reset, observe, act (docs/method.md §4, §5, §8).
 
 Everything that runs per step is a pure jitted function of arrays; `GraspEnv` holds only the
 static side (the scene, index tables, configs) and the device arrays of the object library.
@@ -7,7 +7,7 @@ Frames: world z is up, the floor is z = 0, the object rests near the origin. The
 and observes in the hand's canonical palm frame (mapping.py: x = palm normal, y = toward the
 thumb), so one action means the same motion for every hand.
 
-One decision step (SPEC.md §4.4, DESIGN.md §3c.4) is 5/120 s of simulated time:
+One decision step (docs/method.md §8.2) is 5/120 s of simulated time:
   1. the action (all entries in [-1, 1]) is scaled by `ActionConfig`: wrist translation and
      rotation deltas (palm frame), per finger a middle-phalanx and a fingertip keypoint
      displacement (palm frame; the middle one moves the tip too) and the stop value a_s;
@@ -86,7 +86,7 @@ ACTION_DIM = 3 + 3 + 6 * len(FINGER_SLOTS) + 1  # wrist translation, rotation, k
 
 @dataclasses.dataclass(frozen=True)
 class ActionConfig:
-    """Per-step action ranges (DESIGN.md §3c.3: the supplement's values as written)."""
+    """Per-step action ranges (docs/method.md §8.1: the supplement's values as written)."""
 
     translation: float = 0.025  # m, wrist translation per step (the predecessor's: 0.0025)
     rotation: float = 0.025  # rad, wrist rotation per step
@@ -304,7 +304,7 @@ class GraspEnv:
 
     def _settle(self, bodies: list[ObjectBody]) -> np.ndarray:
         """Each object dropped onto the floor in C MuJoCo with the hand parked 1 m up, then
-        re-centred at x = y = 0 (SPEC.md §1): (B, 7) free-joint poses."""
+        re-centred at x = y = 0 (docs/method.md §5.1): (B, 7) free-joint poses."""
         out = []
         for body in bodies:
             m = compile_scene(self.hand, body, self.config.physics)
@@ -538,7 +538,7 @@ class GraspEnv:
                    up=hand.palm_rot[2])
 
     def grasp_quality(self, library: Library, obj: jax.Array, data, mode: str = "fast") -> jax.Array:
-        """Q1 of one env's hand pose (SPEC.md §5.4): the hand's virtual contact points (sidecar,
+        """Q1 of one env's hand pose (docs/method.md §6): the hand's virtual contact points (sidecar,
         posed by the bodies' frames) in the object frame, their signed distances and the
         object's outward normals from its SDF, through `geometry.q1` (dm-based metric; "fast" is
         what the paper's reward weight 1200 was tuned on)."""
@@ -580,7 +580,7 @@ class GraspEnv:
         Returns (state, obs, rewards, flags), all (E, ...). Flags:
           "reaching": the env was in its policy phase; this step's action was the policy's and
             its transition is a learning transition (delayed when "terminate").
-          "terminate": the stop decision of SPEC.md §5.1; the lift test follows, and the
+          "terminate": the stop decision of docs/method.md §5.2; the lift test follows, and the
             transition's reward comes with "lift_done".
           "truncated": the step limit ended the episode without a stop (the last state's value
             is still bootstrapped).

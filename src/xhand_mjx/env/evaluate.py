@@ -1,4 +1,4 @@
-"""Batch evaluation over the paper's 8 x 3 grid of start poses (SPEC.md §1).
+"""Batch evaluation over the paper's 8 x 3 grid of start poses (docs/method.md §12.1).
 
 Every (object, pose) pair is one env of one batch: B objects x 24 poses. Each decision step is
 the env's own compiled step (`GraspEnv.jit_step`, shared with training and the tests: one

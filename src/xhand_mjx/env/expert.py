@@ -6,7 +6,7 @@ and reads only its observation:
 1. approach: move the wrist along the palm normal (palm frame +x) by `approach` of the
    translation range per step while the palm is more than `standoff` from the object (twice
    the least hand distance of the IBS points between palm and object: the IBS lies halfway)
-   and fewer than two components are close to it (m_i >= 3, SPEC.md §5.1). The stand-off
+   and fewer than two components are close to it (m_i >= 3, docs/method.md §5.2). The stand-off
    leaves the fingers room to close around the object rather than beside it;
 2. close: stand still; every finger's middle keypoint moves along the palm normal and its tip
    toward a grasp centre, at the full keypoint range per step. The grasp centre is the mean of

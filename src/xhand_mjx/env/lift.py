@@ -1,7 +1,7 @@
-"""The physical success test inside the batch: close -> squeeze -> lift -> hold (SPEC.md §5.5, §1).
+"""The physical success test inside the batch: close -> squeeze -> lift -> hold (docs/method.md §7).
 
 After an env stops (the policy's termination), it leaves the policy's control. Every env still
-advances the same physics substeps per decision step (DESIGN.md §3.4), so an env in its lift
+advances the same physics substeps per decision step (docs/method.md §7.1), so an env in its lift
 test costs the batch nothing extra and stalls no one. Its phases, one per decision step:
 
   REACH    the policy acts (env.core).
@@ -50,7 +50,7 @@ FLEXION_MIN = 0.9  # |(axis x tip) . palmar| above this: a flexion joint
 
 @dataclasses.dataclass(frozen=True)
 class LiftConfig:
-    """The post-process and the success test (SPEC.md §5.5; [CODE22] `Gripper.close`)."""
+    """The post-process and the success test (docs/method.md §7; the predecessor's `Gripper.close`)."""
 
     close_seconds: float = 0.5
     squeeze_seconds: float = 0.5
@@ -61,7 +61,7 @@ class LiftConfig:
     finger_speed: tuple = (0.8, 0.8, 0.6)  # rad/s, proximal, middle, distal (and beyond) flexion
     thumb_speed: float = 1.2  # rad/s, every thumb flexion joint
     squeeze_factor: float = 2.0
-    # which joints the squeeze moves: "contact" (SPEC.md §5.5: the touching links' own flexion
+    # which joints the squeeze moves: "contact" (docs/method.md §7.2: the touching links' own flexion
     # joints), "stopped" (every flexion joint a contact stopped, ancestors too) or "flexion"
     # (every flexion joint)
     squeeze_joints: str = "contact"

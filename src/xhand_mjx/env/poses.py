@@ -1,4 +1,4 @@
-"""Initial hand poses (SPEC.md §1): the palm centre on the upper hemisphere of a 20 cm sphere
+"""Initial hand poses (docs/method.md §5.1): the palm centre on the upper hemisphere of a 20 cm sphere
 about the object's centre, the palm facing the centre, the thumb up.
 
 A pose is given by latitude (0 = level with the object's centre, pi/2 = above it), longitude
@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-RADIUS = 0.20  # m, SPEC.md §1
+RADIUS = 0.20  # m, docs/method.md §5.1
 GRID_A0 = (0.0, 0.5, 0.99)  # the predecessor's latitude parameters
 GRID_A2 = tuple(k / 8 for k in range(8))  # ... and longitude parameters
 

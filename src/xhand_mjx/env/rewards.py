@@ -1,4 +1,4 @@
-"""Rewards and termination as pure functions of the IBS counts (SPEC.md §5.1-5.3).
+"""Rewards and termination as pure functions of the IBS counts (docs/method.md §5.2-5.4).
 
 Everything here is elementwise over envs (any leading shape) and returns dicts of named terms,
 so a training log can show every term and a test can check each one by hand.
@@ -18,7 +18,7 @@ import jax.numpy as jnp
 
 @dataclasses.dataclass(frozen=True)
 class RewardConfig:
-    """The paper's constants (SPEC.md §5; ECCV values, the supplement's)."""
+    """The paper's constants (docs/method.md §5; ECCV values, the supplement's)."""
 
     success_weight: float = 180.0  # omega_s
     q1_weight: float = 1200.0  # omega_q (Q1 in the dm-based metric, geometry.q1 "fast")
@@ -40,7 +40,7 @@ def close_components(near_object: jax.Array, cfg: RewardConfig) -> jax.Array:
 
 
 def termination(near_object: jax.Array, stop: jax.Array, u: jax.Array, cfg: RewardConfig) -> dict:
-    """The stop decision of SPEC.md §5.1: at least `min_close_components` components close AND
+    """The stop decision of docs/method.md §5.2: at least `min_close_components` components close AND
     u < a_s (u ~ U[0, 1) drawn by the caller), so a_s <= 0 never stops.
 
     Args:
@@ -57,7 +57,7 @@ def termination(near_object: jax.Array, stop: jax.Array, u: jax.Array, cfg: Rewa
 
 
 def reaching_reward(near_object: jax.Array, penetrating: jax.Array, cfg: RewardConfig) -> dict:
-    """R_c^i per component (SPEC.md §5.3), an immediate target, never bootstrapped.
+    """R_c^i per component (docs/method.md §5.4), an immediate target, never bootstrapped.
 
     R_c^i = -20 when c_i > collision_points; else 0.25 min(10, m_i) when m_i >= 3; else 0.
     Returns dict: "reach" (..., 6) float, "collision" (..., 6) bool.

@@ -1,4 +1,4 @@
-"""One MJX model per hand that serves every object of a set (DESIGN.md §3.2).
+"""One MJX model per hand that serves every object of a set (docs/method.md §3.5).
 
 The scene of a grasping env is the mounted hand, a floor plane at z = 0 and one free object
 body with a fixed number H of convex-mesh geoms ("hull slots"), the object resting on the floor
@@ -47,7 +47,7 @@ OBJECT_BODY = "object"
 FLOOR_GEOM = "floor"
 OBJECT_CONTYPE, OBJECT_CONAFFINITY = 2, 1
 FLOOR_CONTYPE, FLOOR_CONAFFINITY = 1, 2
-DECISION_DT = 5.0 / 120.0  # s of simulated time per decision step (SPEC.md §1; fixed)
+DECISION_DT = 5.0 / 120.0  # s of simulated time per decision step (docs/method.md §13.1; fixed)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,8 +73,8 @@ class PhysicsConfig:
       (within 1e-5 at 1): stiffer friction rows amplify round-off.
     object_condim: contact dimensionality of the object's contacts (with the hand and the
       floor): 3 (MuJoCo's default) sliding friction only; 4 adds torsional friction, which a
-      pinch needs to stop the object turning about the line between two fingertips (SPEC.md
-      §5.6: the original's hand links have spinning friction); 6 adds rolling friction. More
+      pinch needs to stop the object turning about the line between two fingertips (docs/method.md
+      §13.3: the original's hand links have spinning friction); 6 adds rolling friction. More
       rows per contact in the constraint solver.
     cone: "pyramidal" (MuJoCo's default) or "elliptic" friction cones.
     max_hulls, max_hull_vertices: the physics budget of an object's body (objects.physics_hulls):

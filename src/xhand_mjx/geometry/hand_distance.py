@@ -3,7 +3,7 @@
 The IBS needs, at thousands of points per env, the signed distance to the hand, the direction to
 its nearest surface point, which component (palm or finger slot) owns that point, the outward
 normal there and whether it faces the grasping side. MJX reports no distance for separated box
-pairs (DESIGN.md §3b), so the hand's primitives are evaluated here in closed form.
+pairs (docs/method.md §2.3), so the hand's primitives are evaluated here in closed form.
 
 Two entry points, because the IBS evaluates the distance at every grid cell (~69k a hand pose)
 but the other features only at the few thousand points it keeps:
@@ -64,7 +64,7 @@ class HandDistance:
     """Per point (..., P): signed distance `dist` (m, negative inside the hand), `toward` (unit,
     from the point to the nearest hand surface point), `slot` (component of that point), `normal`
     (unit outward surface normal there) and `inner` (normal . the link's palmar axis, in [-1, 1]:
-    > 0 where the surface faces the grasping side, SPEC.md §2.4 channel 11)."""
+    > 0 where the surface faces the grasping side, docs/method.md §4.4 channel 11)."""
 
     dist: jax.Array
     toward: jax.Array

@@ -1,9 +1,9 @@
 """The Interaction Bisector Surface (IBS) between a hand and its scene, sampled in JAX.
 
 The IBS is the set of points equidistant from the hand and the scene (object + floor): the zero
-set of f = d_hand - d_scene (SPEC.md §2). The predecessor found it by a flood fill from a seed,
+set of f = d_hand - d_scene (docs/method.md §4.1). The predecessor found it by a flood fill from a seed,
 one env at a time on a CPU; here every cell of a cubic grid about the palm centre is evaluated at
-once, which needs no data-dependent loop and vmaps over envs (DESIGN.md §3.3):
+once, which needs no data-dependent loop and vmaps over envs (docs/method.md §4.3):
 
 1. f at every cell of a (2n+1)^3 grid of spacing `cell` (n = radius / cell), aligned with the
    palm frame and centred at the palm centre; cells outside the ball of `radius` are ignored.
@@ -21,14 +21,14 @@ once, which needs no data-dependent loop and vmaps over envs (DESIGN.md §3.3):
    dropped) are
    moved onto f = 0 by Newton steps x <- x - f grad f / |grad f|^2 (each at most a cell long;
    a point keeps its best iterate, and is valid when |f| < `converged_cells` cells there).
-4. The per-component counts the rewards need (SPEC.md §2.5) over ALL projected cells, so the
-   paper's thresholds keep their meaning whatever N is (DESIGN.md §3c.2): m_i, the points within
+4. The per-component counts the rewards need (docs/method.md §4.5) over ALL projected cells, so the
+   paper's thresholds keep their meaning whatever N is (docs/method.md §4.5): m_i, the points within
    `contact_dist` of the object nearest to component i, and c_i, those of them that lie inside
    the object (the outward normal at the nearest object point and the direction to it agree,
    n . toward > 0.5).
 5. N of the projected points, drawn uniformly without replacement (the grid spreads them evenly
-   over the surface; the predecessor drew them the same way), with the 18 channels of SPEC.md
-   §2.4 in the hand's canonical palm frame (the same grasp looks the same whatever the wrist
+   over the surface; the predecessor drew them the same way), with the 18 channels of docs/method.md
+   §4.4 in the hand's canonical palm frame (the same grasp looks the same whatever the wrist
    orientation), and a validity mask where fewer than N exist (padded rows are zeros).
 
 Channels of `Ibs.features` (N, 18), palm frame, metres:
@@ -61,14 +61,14 @@ N_SLOTS = len(SLOTS)
 class IbsConfig:
     """Static knobs of the sampler (hashable: pass as a static argument)."""
 
-    radius: float = 0.16  # m, the ball about the palm centre (SPEC.md §2.2)
+    radius: float = 0.16  # m, the ball about the palm centre (docs/method.md §4.2)
     cell: float = 0.008  # m, grid spacing
     n_points: int = 4096  # N points returned
     # IBS cells projected and counted; a hand 4-12 cm from a mug has 1.6-2.5k at 8 mm
     # (experiments/results/bench_geometry_*.md); beyond, the cells far from the object drop
     max_cells: int = 4096
     newton_steps: int = 3
-    contact_dist: float = 0.005  # m, "near the object" for the counts (SPEC.md §2.5)
+    contact_dist: float = 0.005  # m, "near the object" for the counts (docs/method.md §4.5)
     band_cells: float = 2.0  # |f| < band_cells * cell for an IBS cell (the predecessor's rule)
     converged_cells: float = 0.125  # a projected point is valid when |f| < this * cell (1 mm)
     blocks: int = 0  # coarse to fine (module docstring, step 1): 2x2x2 blocks evaluated; 0: every cell

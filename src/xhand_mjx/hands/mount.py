@@ -29,7 +29,7 @@ from xhand_mjx.hands.primitives import contact_points, replace_with_primitive
 SIDECAR_VERSION = 1
 TIMESTEP = 0.005  # s; the scene of the environment may override it
 HAND_CONTYPE = 1  # collision bits of every hand geom (also collides with itself)
-HAND_FRICTION = (1.0, 0.005, 0.0001)  # sliding, torsional, rolling (SPEC §5.6: lateral 1.0)
+HAND_FRICTION = (1.0, 0.005, 0.0001)  # sliding, torsional, rolling (docs/method.md §13.3)
 FINGER_RGBA = {
     "palm": (0.55, 0.55, 0.6, 1.0),
     "pinky": (0.85, 0.45, 0.35, 1.0),

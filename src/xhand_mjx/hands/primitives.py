@@ -1,7 +1,7 @@
 """Primitive collision geometry for hands: stand-ins for meshes, virtual contact points.
 
 MJX collides capsules, spheres and boxes cheaply and refuses box-cylinder and box-ellipsoid pairs
-(DESIGN.md §3b), and the IBS needs an analytic hand distance, so every hand geom must be one of
+(docs/method.md §2.3), and the IBS needs an analytic hand distance, so every hand geom must be one of
 those three. `replace_with_primitive` fits a stand-in to anything else:
 
 * mesh: principal axes of its vertices; a box when the mesh is flat (smallest extent < half the

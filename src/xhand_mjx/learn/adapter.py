@@ -1,4 +1,4 @@
-"""The learned per-hand adapter: keypoint displacements -> joint changes (SPEC.md §4.3).
+"""The learned per-hand adapter: keypoint displacements -> joint changes (docs/method.md §8.4).
 
 The policy speaks keypoints (per finger a middle and a tip displacement, palm frame); a hand
 moves joints. The adapter of a hand is a small MLP

@@ -1,4 +1,4 @@
-"""The hand-agnostic policy and the multi-head critic (SPEC.md §4.2, §6.1; issue 6).
+"""The hand-agnostic policy and the multi-head critic (docs/method.md §9, §10.1; issue 6).
 
 Both read an observation (env.core.Obs) as one token per component slot: the palm and the five
 finger slots pinky .. thumb (geometry.hand_distance.SLOTS). A token is built from
@@ -21,7 +21,7 @@ their inputs (padding) cannot change any output. Decoders:
   tanh-Gaussian over the env's 37 action entries in [-1, 1] (env.core.ACTION_DIM; the env
   scales them by its ranges); an absent finger's entries are 0 and leave the log-probability;
 - critic: the action of each component joins its token (palm: wrist and stop; finger: its six
-  keypoint entries); heads Q_g on the palm token and Q_c^i on token i (SPEC.md §6.1). An
+  keypoint entries); heads Q_g on the palm token and Q_c^i on token i (docs/method.md §9.3). An
   ensemble axis (twin critics by default) comes from nn.vmap.
 
 Sizes are config knobs (NetConfig); the default is the issue's: PointNet 64-128-256, tokens of
@@ -77,7 +77,7 @@ LENGTH_CHANNELS = (0, 1, 2, 9, 10)  # of those, the lengths (m): position, signe
 WRIST = 6  # action entries 0-5: wrist translation (3) and rotation (3)
 KEYPOINT_ACTIONS = 6  # per finger: middle (3) and tip (3) displacement
 STOP = ACTION_DIM - 1  # the last entry: a_s
-LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # the predecessor's clamp (SPEC.md §4.1)
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # the predecessor's clamp (docs/method.md §9.2)
 
 
 @dataclasses.dataclass(frozen=True)

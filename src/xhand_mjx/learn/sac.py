@@ -1,4 +1,4 @@
-"""Soft actor-critic with a vector reward and a multi-head critic, pure functions (SPEC.md §6.1).
+"""Soft actor-critic with a vector reward and a multi-head critic, pure functions (docs/method.md §10.1).
 
 The reward of a transition is a vector: the grasp reward R_g, bootstrapped, and per-component
 reaching rewards R_c^i, immediate (they say how good this step's motion of component i was).
@@ -75,7 +75,7 @@ class SacConfig:
     tau: float = 0.005  # Polyak rate of the target critics per update
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4
-    alpha_lr: float = 3e-4  # Adam on log alpha (the predecessor used SGD at 3e-5, SPEC.md §6.2)
+    alpha_lr: float = 3e-4  # Adam on log alpha (the predecessor used SGD at 3e-5, docs/method.md §10.2)
     init_alpha: float = 0.02  # the predecessor's
     entropy_scale: float = 1.0  # target entropy = -entropy_scale x the action entries that exist
     max_grad_norm: float = 10.0

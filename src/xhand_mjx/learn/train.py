@@ -12,12 +12,12 @@ once:
         env step -> rewards and flags; rows (s, a, R_g, R_c, done, s') into the replay:
           - a reaching step that did not stop: R_g = -3 - 0.25 a_s, R_c its reaching reward;
           - a stop: held per env until its lift test ends, then stored with R_g = 180 S +
-            1200 Q1 and done = 1 (the delayed terminal transition, DESIGN.md §3.4);
+            1200 Q1 and done = 1 (the delayed terminal transition, docs/method.md §7.1);
           - a truncation (step limit): stored with done = 0 (the last state is bootstrapped);
           - an unstable env: nothing; it is reset like every env whose episode ended;
           - with `n_step` n > 1, rows of n-step returns instead (`transition_rows`).
     K updates of the shared policy and critic (learn.sac) on batches that mix expert and agent
-    rows, with the expert's share n_expert / (n_expert + n_agent) (SPEC.md §6.2) or a fixed
+    rows, with the expert's share n_expert / (n_expert + n_agent) (docs/method.md §10.3) or a fixed
     `expert_fraction`; and K updates of each learned adapter on this step's (j, p, dp) of its
     reaching envs (in the warm-up too; each learned adapter is first pretrained on random
     targets, `adapter_pretrain`).
@@ -70,8 +70,8 @@ class TrainConfig:
     batch: int = 256  # rows per gradient update
     updates: int = 1  # K gradient updates per env step
     buffer: int = 100_000  # agent rows (all hands together)
-    expert_buffer: int = 50_000  # rows of the scripted expert (SPEC.md §6.2: 50k)
-    expert_fraction: float = -1.0  # < 0: n_expert / (n_expert + n_agent) (SPEC.md §6.2); else fixed
+    expert_buffer: int = 50_000  # rows of the scripted expert (docs/method.md §10.3: 50k)
+    expert_fraction: float = -1.0  # < 0: n_expert / (n_expert + n_agent) (docs/method.md §10.3); else fixed
     adapters: tuple[str, ...] = ()  # hands that use the learned adapter (the others: IK)
     adapter_pretrain: int = 2000  # updates of each learned adapter on random targets before step 0
     reset_capacity: int = 32  # envs per hand reset in a step at most (the others wait a step)
@@ -593,7 +593,7 @@ def train_joint(envs: dict[str, GraspEnv], config: TrainConfig, folder, steps: i
 def train_transfer(actor, name: str, env: GraspEnv, config: TrainConfig, folder, steps: int, seed: int = 0,
                    source: dict | None = None, **fit_args) -> tuple[Trainer, TrainState]:
     """Stage 2: a new hand under a trained policy `actor`, which stays frozen: only the hand's
-    learned adapter trains, on the keypoint moves that the policy asks of it (SPEC.md §4.3).
+    learned adapter trains, on the keypoint moves that the policy asks of it (docs/method.md §10.6).
     `source`: what identifies the policy (its run folder, env steps), part of the run's identity,
     so a transfer folder is not continued from another policy."""
     # the replay is never read here: the smallest rings that take a step's rows

@@ -1,7 +1,7 @@
 """Convex decomposition of object meshes into a few small hulls, padded to fixed shapes.
 
 MJX collides convex meshes at a cost that grows with their size (a 162-vertex hull costs 40x an
-8-vertex box on a CPU, DESIGN.md §3b; on an H200 64 vertices cost the same as 32,
+8-vertex box on a CPU, docs/method.md §2.3; on an H200 64 vertices cost the same as 32,
 experiments/results/hull_tradeoff_nvidia_h200.md), so each object becomes at most `max_hulls`
 hulls of at most `max_vertices` vertices. CoACD (PyPI `coacd`) cuts the mesh into at most
 `coacd_hulls` near-convex parts. Each part's hull is reduced to `max_vertices` by greedy

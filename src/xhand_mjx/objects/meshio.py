@@ -4,7 +4,7 @@ Rules (each one stated once, here):
 
 * Formats: anything trimesh reads as a triangle mesh (obj, stl, ply, off, glb/gltf); a scene is
   merged into one mesh.
-* Units: metres, unless the largest extent exceeds 10 units, then millimetres (DESIGN.md §3c.7).
+* Units: metres, unless the largest extent exceeds 10 units, then millimetres (docs/method.md §3.1).
   `units="m" | "cm" | "mm"` overrides the rule.
 * Repair: merge duplicate vertices, drop degenerate and duplicate faces, fill small holes, fix
   winding and normals. Repair never makes a valid mesh invalid: a step that opens a watertight
@@ -30,7 +30,7 @@ import numpy as np
 import trimesh
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
-MAX_VOLUME = 1.5e-3  # m^3, the paper's filter (SPEC.md §7)
+MAX_VOLUME = 1.5e-3  # m^3, the paper's filter (docs/method.md §3.1)
 MAX_EXTENT = 0.5  # m
 MIN_VOLUME = 1e-7  # m^3 (0.1 cm^3)
 MIN_THICKNESS = 1e-3  # m

@@ -27,7 +27,7 @@ CACHE_VERSION = 7  # 2: hulls scaled to their part volume; 3: threshold retries;
 # 5: no retry, refinement up to 64 hulls of 64 vertices; 6: exact inside labels, facet trimming,
 # splits chosen by the phantom they remove; 7: CoACD's hulls kept only if they fit with margins
 BUILTIN_DIR = Path(__file__).resolve().parents[3] / "objects"
-# The paper's rule for every object (SPEC.md §5.6): 0.1 kg, lateral friction 1.0.
+# The paper's rule for every object (docs/method.md §3.4): 0.1 kg, lateral friction 1.0.
 DEFAULT_MASS = 0.1
 DEFAULT_FRICTION = 1.0
 

@@ -1,4 +1,4 @@
-"""Signed distance grids of object meshes, in the object frame (DESIGN.md §3.3).
+"""Signed distance grids of object meshes, in the object frame (docs/method.md §3.3).
 
 The IBS needs the scene distance and its direction at thousands of points per env and step, out
 to ~16 cm around the palm; Q1 needs the same near the surface. A mesh is sampled once, offline,
