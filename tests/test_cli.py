@@ -149,3 +149,15 @@ def test_env_show_draws_hand_object_and_ibs(tmp_path):
     assert orange.sum() > 200, "the object is drawn"
     bad = xhand("env", "show", "--object", "no_such_thing", "--out", png, check=False)
     assert bad.returncode == 2 and "unknown object" in bad.stderr
+
+
+def test_film_refuses_bad_input_before_any_slow_work(tmp_path):
+    for args, message in [(("--expert", "--object", "no_such"), "unknown object"),
+                          (("--expert", "--pose", "24"), "--pose must be 0..23"),
+                          (("--expert", "--every", "0"), "--every must be >= 1"),
+                          (("--object", "box_7x7x3"), "give --run"),
+                          (("--expert", "--out", tmp_path / "a.mp4"), "unknown image extension")]:
+        args = args if "--out" in args else (*args, "--out", tmp_path / "e.gif")
+        r = xhand("film", *args, check=False)
+        assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+    assert not (tmp_path / "e.gif").exists()

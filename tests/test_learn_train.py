@@ -219,7 +219,7 @@ def test_validation_is_logged_apart_compiles_once_and_leaves_training_as_it_was(
 
     run = {"hands": ["a", "b"], "config": repr(CONFIG)}
     plain = fit(trainer, tmp_path / "plain", run, steps=4, warmup=2, seed=3, log_every=1, progress=False)
-    policies = evaluation._jit_policy.cache_info().misses
+    policies = evaluation.jit_policy.cache_info().misses
     env_steps = {name: env.jit_step._cache_size() for name, env in trainer.envs.items()}
     checked = fit(trainer, tmp_path / "checked", run, steps=4, warmup=2, seed=3, log_every=1, progress=False,
                   validate_every=2)
@@ -247,8 +247,8 @@ def test_validation_is_logged_apart_compiles_once_and_leaves_training_as_it_was(
     assert all(t["validation_seconds"] <= t["call_seconds"] for t in trained)
     # compiled at the first validation, reused at the second: one greedy policy per hand (the
     # trainer's), at most one new env step program per hand (the validation's batch)
-    assert evaluation._jit_policy.cache_info().misses - policies <= len(trainer.names)
-    assert all(evaluation._jit_policy(trainer.greedy[name])._cache_size() == 1 for name in trainer.names)
+    assert evaluation.jit_policy.cache_info().misses - policies <= len(trainer.names)
+    assert all(evaluation.jit_policy(trainer.greedy[name])._cache_size() == 1 for name in trainer.names)
     assert all(env.jit_step._cache_size() - env_steps[name] <= 1 for name, env in trainer.envs.items())
     assert trainer.compiles() == 1
     # the scores are env.evaluate's for the policy of that step on the validation poses

@@ -607,6 +607,40 @@ def transfer(
                f"policy and adapter in {out} (xhand evaluate --run {out} --hand {hand_name})")
 
 
+def _run_or_expert(run: Optional[Path], expert: bool, hand_name: str, adapter: str, points: int):
+    """(saved policy or None, N points, physics record or None) of a command that acts with a
+    run's policy or (--expert) the scripted expert; bad choices fail here, before slow work."""
+    if adapter not in ("auto", "learned", "ik"):
+        _fail(f"--adapter must be auto, learned or ik, got {adapter!r}")
+    _at_least(1, points=points)
+    if run is None and not expert:
+        _fail("give --run (a training run's folder) or --expert (the scripted expert)")
+    if expert and run is None:
+        return None, points, None  # the CLI's LIFT_PHYSICS
+    saved = _load_policy(run)
+    head = saved[3]
+    if not expert and adapter == "learned" and hand_name not in head["learned_adapters"]:
+        _fail(f"{run} has no learned adapter for {hand_name} (it has: {', '.join(head['learned_adapters']) or 'none'})")
+    return saved, head["points"], head.get("physics")  # what the run trained under
+
+
+def _acting(saved, expert: bool, hand_name: str, env, adapter: str, run: Optional[Path]):
+    """(policy, params, label, title) of the run's policy on `env` or of the hand's expert."""
+    from xhand_mjx.env.expert import expert_for, expert_policy
+    from xhand_mjx.learn.checkpoint import CheckpointError
+    from xhand_mjx.learn.train import trained_policy
+
+    if expert:
+        title = f"{hand_name}, scripted expert (env.expert.expert_for), N = {env.config.ibs.n_points}"
+        return expert_policy(expert_for(hand_name)), None, "expert", title
+    try:
+        policy, params = trained_policy(saved, hand_name, env, adapter)
+    except CheckpointError as e:
+        _fail(str(e))
+    label = "learned" if "adapter" in params else "ik"
+    return policy, params, label, f"{hand_name}, {run.name} at {saved[3]['env_steps']} env steps ({label} adapter)"
+
+
 @app.command("evaluate")
 def evaluate_run(
     run: Optional[Path] = typer.Option(None, "--run", "-r", help="Run folder of xhand train (its policy.json / "
@@ -628,42 +662,17 @@ def evaluate_run(
 
     from xhand_mjx.env.core import GraspEnv
     from xhand_mjx.env.evaluate import default_batch, evaluate
-    from xhand_mjx.env.expert import expert_for, expert_policy
-    from xhand_mjx.learn.checkpoint import CheckpointError
-    from xhand_mjx.learn.train import trained_policy
 
-    if adapter not in ("auto", "learned", "ik"):
-        _fail(f"--adapter must be auto, learned or ik, got {adapter!r}")
     _at_least(0, batch=batch)
-    _at_least(1, points=points)
-    if run is None and not expert:
-        _fail("give --run (a training run's folder) or --expert (the scripted expert)")
-    physics = None  # the CLI's LIFT_PHYSICS, or what the run trained under
-    if expert and run is None:
-        saved, folder = None, out
-    else:
-        folder, saved = run, _load_policy(run)
-        head = saved[3]
-        if not expert and adapter == "learned" and hand_name not in head["learned_adapters"]:
-            _fail(f"{run} has no learned adapter for {hand_name} (it has: "
-                  f"{', '.join(head['learned_adapters']) or 'none'})")
-        points, physics = head["points"], head.get("physics")
+    saved, points, physics = _run_or_expert(run, expert, hand_name, adapter, points)
+    folder = out if run is None else run
     hand = _load(hand_name, None)
     env_config = _env_config(points, physics)  # a bad physics record fails here, before the slow work
     (env_config,) = _overridden(sets, env=env_config)  # --set env.physics.*: e.g. the experts under other physics
     _out_folder("--run" if run is not None else "--out", folder)  # the table goes there
     prepared = _objects(objects)
     env = GraspEnv(hand, prepared, env_config)
-    if expert:
-        policy, params, label = expert_policy(expert_for(hand_name)), None, "expert"
-        title = f"{hand_name}, scripted expert (env.expert.expert_for), N = {points}"
-    else:
-        try:
-            policy, params = trained_policy(saved, hand_name, env, adapter)
-        except CheckpointError as e:
-            _fail(str(e))
-        label = "learned" if "adapter" in params else "ik"
-        title = f"{hand_name}, {run.name} at {head['env_steps']} env steps ({label} adapter)"
+    policy, params, label, title = _acting(saved, expert, hand_name, env, adapter, run)
     typer.echo(f"{len(prepared)} objects x 24 poses: {title}; compiling ...")
     with compile_cache.reporting():
         result = evaluate(env, policy, params, key=jax.random.PRNGKey(seed), progress=True,
@@ -674,6 +683,54 @@ def evaluate_run(
     path.write_text(table + "\n")  # written first: the result of minutes of work is never lost
     typer.echo(table)
     typer.echo(f"written to {path}")
+
+
+@app.command("film")
+def film(
+    out: Path = typer.Option(..., "--out", "-o", help="GIF to write; the filmstrip PNG goes beside it (NAME_strip.png)."),
+    hand_name: str = typer.Option("shadow", "--hand", help="The hand (one the run trained, or a new one)."),
+    obj: str = typer.Option("box_7x7x3", "--object", help="A built-in object name."),
+    run: Optional[Path] = typer.Option(None, "--run", "-r", help="Run folder of xhand train or transfer."),
+    expert: bool = typer.Option(False, "--expert", help="Film the hand's scripted expert instead of a run's policy."),
+    adapter: str = typer.Option("auto", help="learned, ik or auto (as evaluate)."),
+    pose: int = typer.Option(0, help="Start pose: its index 0..23 in the 8 x 3 evaluation grid (latitude-major)."),
+    points: int = typer.Option(1024, help="IBS points with --expert and no --run (a run's policy uses its own)."),
+    every: int = typer.Option(2, help="A frame every this many decision steps."),
+    size: int = typer.Option(240, help="Pixels of each of a frame's two views."),
+    seed: int = typer.Option(0),
+):
+    """One greedy episode as an animated GIF and a filmstrip PNG, with its outcome."""
+    import jax
+
+    from xhand_mjx.env import film as filming
+    from xhand_mjx.env.core import GraspEnv
+    from xhand_mjx.env.poses import grid_angles
+    from xhand_mjx.hands.render import save_png
+    from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin
+
+    if obj not in [e["name"] for e in builtin_manifest()]:
+        _fail(f"unknown object {obj!r} (see `xhand objects list`)")
+    latitude, longitude = grid_angles()
+    if not 0 <= pose < len(latitude):
+        _fail(f"--pose must be 0..{len(latitude) - 1}, got {pose}")
+    _at_least(1, every=every)
+    _at_least(16, size=size)
+    _out_image("--out", out, (".gif",))
+    saved, points, physics = _run_or_expert(run, expert, hand_name, adapter, points)
+    hand = _load(hand_name, None)
+    env = GraspEnv(hand, prepare_builtin(names=(obj,), progress=False), _env_config(points, physics))
+    policy, params, _, title = _acting(saved, expert, hand_name, env, adapter, run)
+    typer.echo(f"{title}: {obj} from grid pose {pose}; compiling ...")
+    with compile_cache.reporting():
+        episode = filming.record(env, policy, params, 0, float(latitude[pose]), float(longitude[pose]),
+                                 jax.random.PRNGKey(seed), every)
+    images = filming.render_frames(env, episode, size)
+    strip = out.with_name(f"{out.stem}_strip.png")
+    filming.save_gif(images, out)
+    save_png(filming.filmstrip(images), strip)
+    outcome = "lifted" if episode.success else ("stopped, not lifted" if episode.stopped else "never stopped")
+    typer.echo(f"{outcome}: {episode.length} decision steps, Q1 {episode.q1:.3f}; {len(images)} frames")
+    typer.echo(f"wrote {out} and {strip}")
 
 
 @app.command("export")

@@ -87,16 +87,18 @@ class _CompileWatch:
             tracing = self.lowered[1] if self.lowered[0] == name else 0.0
             from_cache, self.from_cache, self.lowered = self.from_cache, False, ("", 0.0)
             total = tracing + seconds
+            if total < self.min_seconds:  # small programs, from the cache or not, say nothing
+                return
             if from_cache:
                 self.say(f"{name} from the compilation cache in {total:.1f} s (tracing {tracing:.1f} s)")
-            elif total >= self.min_seconds:
+            else:
                 self.say(f"compiled {name} in {total:.1f} s (tracing {tracing:.1f} s, XLA {seconds:.1f} s)")
 
 
 @contextlib.contextmanager
 def reporting(say: Callable[[str], None] = print, min_seconds: float = 1.0) -> Iterator[None]:
-    """While active, says (through `say`) each program built in `min_seconds` or more and each one
-    loaded from the persistent cache: its name, its seconds in all and those of tracing, and
+    """While active, says (through `say`) each program built or loaded from the persistent cache
+    in `min_seconds` or more (tracing included): its name, its seconds in all and those of tracing, and
     whether XLA compiled it or the cache had it. It listens to jax.monitoring's compile events, so
     it sees the compiles wherever they happen, inside the library's loops too."""
     from jax import monitoring

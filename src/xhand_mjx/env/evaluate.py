@@ -92,7 +92,7 @@ def _track(seen: dict, live: jax.Array, flags: dict) -> dict:
 
 
 @functools.cache
-def _jit_policy(policy):
+def jit_policy(policy):
     return jax.jit(policy)
 
 
@@ -102,7 +102,7 @@ def _run(env: GraspEnv, policy, params, key, obj, latitude, longitude, progress:
     state, obs = env.jit_init(library, k_init, obj, latitude, longitude, joint_noise=False)
     n = obj.shape[0]
     seen = {k: jnp.zeros(n, bool) for k in ("truncated", "unstable", "stopped")}
-    act = _jit_policy(policy)
+    act = jit_policy(policy)
     budget = step_budget(env, n)
     steps = range(budget)
     if progress:

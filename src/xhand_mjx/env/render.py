@@ -35,17 +35,25 @@ def env_arrays(state, obs, index: int) -> dict:
             "phase": int(pick(state.phase))}
 
 
-def render_env(env, state, obs, index: int = 0, size: int = 400, points: bool = True,
-               distance: float = 0.55) -> np.ndarray:
-    """An RGB image (size, 2 size, 3) of env `index` of a batch (GraspEnv, EnvState, Obs)."""
-    a = env_arrays(state, obs, index)
-    model = compile_scene(env.hand, env.bodies[a["obj"]], env.config.physics)
+def scene_model(env, obj: int, size: int = 400, points: bool = True) -> mujoco.MjModel:
+    """The C MuJoCo model that pictures of object `obj` of `env` are drawn with (its hand
+    see-through where the IBS points are drawn); made once for the frames of an episode."""
+    model = compile_scene(env.hand, env.bodies[obj], env.config.physics)
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, size)
     model.vis.global_.offheight = max(model.vis.global_.offheight, size)
     model.vis.headlight.ambient[:] = 0.45
     model.vis.headlight.diffuse[:] = 0.6
     hand_geoms = [model.geom(name).id for name in env.hand.sidecar["geom_component"]]
     model.geom_rgba[hand_geoms, 3] = 0.55 if points else 1.0  # see-through: the IBS shows
+    return model
+
+
+def render_env(env, state, obs, index: int = 0, size: int = 400, points: bool = True,
+               distance: float = 0.55, model: mujoco.MjModel | None = None) -> np.ndarray:
+    """An RGB image (size, 2 size, 3) of env `index` of a batch (GraspEnv, EnvState, Obs).
+    `model`: scene_model of that env's object, when the caller keeps one for many frames."""
+    a = env_arrays(state, obs, index)
+    model = scene_model(env, a["obj"], size, points) if model is None else model
     data = mujoco.MjData(model)
     data.qpos[:] = a["qpos"]
     data.mocap_pos[:], data.mocap_quat[:] = a["mocap_pos"], a["mocap_quat"]
