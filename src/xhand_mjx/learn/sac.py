@@ -81,7 +81,10 @@ class SacConfig:
     max_grad_norm: float = 10.0
     bc_weight: float = 0.0  # the expert-imitation term of the actor loss (module docstring); 0: off
     bc_balanced: int | None = None  # an action entry (the stop) whose imitation error is class-balanced
-    reward_scale: float = 1.0  # k: multiplies R_g and R_c in the critic's loss (module docstring)
+    # k: multiplies R_g and R_c in the critic's loss (module docstring). The entropy term is not
+    # scaled: to keep its weight against the rewards as at k = 1, scale init_alpha by k too
+    # (alpha's tuning moves log alpha by about alpha_lr per update, so the start matters in short runs)
+    reward_scale: float = 1.0
 
 
 @flax.struct.dataclass
