@@ -22,12 +22,16 @@ sysdeps:
 	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq libegl1 libgl1-mesa-dri libosmesa6 >/dev/null; \
 	else echo "warning: install EGL/OSMesa (Mesa) for headless rendering"; fi
 
+# The main job at CPU sizes (N 128 IBS points, 2 test objects x 3 grid poses): the scripted expert's
+# table and a film of one of its grasps, 30 steps of training, and that policy on the same table
+# (its env program is the expert's, loaded from the compilation cache). Minutes, mostly compile.
+DEMO_EVAL := --hand shadow --objects box_7x7x3,cylinder_r2.5_h6 --poses 0,9,20
 demo: $(STAMP) sysdeps
-	$(VENV)/bin/xhand hands list
-	$(VENV)/bin/xhand hands show shadow
+	$(VENV)/bin/xhand evaluate --expert $(DEMO_EVAL) --points 128 --out $(OUT) --film $(OUT)/expert_grasp.gif
+	$(VENV)/bin/xhand train --preset cpu-smoke --out $(OUT)/train
+	$(VENV)/bin/xhand evaluate --run $(OUT)/train $(DEMO_EVAL)
 	$(VENV)/bin/xhand hands render all --out $(OUT)/hands.png
-	$(VENV)/bin/xhand objects list --split test
-	$(VENV)/bin/xhand objects show mug --out $(OUT)/mug.png
+	@echo "demo: tables, films and pictures in $(OUT)/"
 
 # The tests also need the [torch] extra (the PyTorch export's parity tests); the demo does not.
 TORCH_STAMP := $(VENV)/.torch-stamp

@@ -151,13 +151,13 @@ def test_env_show_draws_hand_object_and_ibs(tmp_path):
     assert bad.returncode == 2 and "unknown object" in bad.stderr
 
 
-def test_film_refuses_bad_input_before_any_slow_work(tmp_path):
-    for args, message in [(("--expert", "--object", "no_such"), "unknown object"),
-                          (("--expert", "--pose", "24"), "--pose must be 0..23"),
-                          (("--expert", "--every", "0"), "--every must be >= 1"),
-                          (("--object", "box_7x7x3"), "give --run"),
-                          (("--expert", "--out", tmp_path / "a.mp4"), "unknown image extension")]:
-        args = args if "--out" in args else (*args, "--out", tmp_path / "e.gif")
-        r = xhand("film", *args, check=False)
+def test_evaluate_poses_and_film_refuse_bad_input_before_any_slow_work(tmp_path):
+    base = ("evaluate", "--expert", "--hand", "shadow", "--out", tmp_path / "t")
+    for args, message in [(("--poses", "24"), "--poses must be all or comma-separated indices 0..23"),
+                          (("--poses", "x"), "--poses must be"),
+                          (("--film-every", "0"), "--film-every must be >= 1"),
+                          (("--film", tmp_path / "a.mp4"), "unknown image extension"),
+                          (("--objects", "box_7x7x3", "--film", tmp_path / "a.gif"), "in one batch")]:
+        r = xhand(*base, *args, check=False)
         assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
-    assert not (tmp_path / "e.gif").exists()
+    assert not (tmp_path / "a.gif").exists()

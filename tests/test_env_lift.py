@@ -315,9 +315,17 @@ def test_evaluate_runs_every_pose_to_its_end(env):
     """The expert on one object x three poses (E envs: the compiled step of the other tests)
     with a 4-step limit: every episode ends (stopped or truncated) within the step budget, the
     loop stops when they have; the table lists the object."""
+    from xhand_mjx.env.film import Recorder
+
+    recorder = Recorder(every=1)  # a watch changes nothing of the run (the outcomes below are compared with it)
     res = evaluate(env, expert_policy(), None, jax.random.PRNGKey(0), objects=["box"],
-                   latitude=np.radians([45.0, 89.1, 0.0]), longitude=np.radians([0.0, 90.0, 180.0]))
+                   latitude=np.radians([45.0, 89.1, 0.0]), longitude=np.radians([0.0, 90.0, 180.0]), watch=recorder)
     assert res.success.shape == (1, E)
+    # the watch saw the start and every step until all episodes were over
+    assert recorder.steps == list(range(res.decision_steps + 1)) and recorder.frames[-1]["qpos"].shape[0] == E
+    for i in range(E):
+        frames, _ = recorder.episode(i)
+        assert frames[-1]["phase"] == lift.DONE and frames[0]["obj"] == env.names.index("box")
     assert np.all(res.stopped | res.truncated | res.unstable)
     assert res.decision_steps <= step_budget(env, E)
     assert not res.success[~res.stopped].any()

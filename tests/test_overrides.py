@@ -151,5 +151,5 @@ def test_a_preset_fills_the_options_left_at_their_defaults_and_its_sets_come_fir
     assert seen["env"].ibs.n_points == smoke.options["points"] and seen["hands"] == ["shadow"]
     assert seen["train"].expert_buffer == 2000  # the preset's --set
     assert seen["train"].net.point_sharing == "critic"  # the command line's --set after the preset's
-    assert seen["fit"]["validate_every"] == smoke.options["validate_every"]
+    assert seen["fit"]["validate_every"] == 0 and seen["fit"]["save_every"] == smoke.options["save_every"]
     assert "preset cpu-smoke" in result.output

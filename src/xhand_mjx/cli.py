@@ -655,15 +655,35 @@ def evaluate_run(
     seed: int = typer.Option(0),
     batch: int = typer.Option(0, help="Envs stepped at once (0: all on a GPU, 16 on a CPU, where jax 0.10.2 "
                               "can hang at 32 or more)."),
+    poses: str = typer.Option("all", help="Start poses: all 24 of the 8 x 3 grid, or comma-separated indices "
+                              "0..23 into it (latitude-major), e.g. 0,9,20."),
+    film: Optional[Path] = typer.Option(None, help="Also film one episode (the first that lifted, else the first) "
+                                        "as this GIF, with a filmstrip PNG beside it (NAME_strip.png)."),
+    film_every: int = typer.Option(2, help="With --film: a frame every this many decision steps."),
     sets: list[str] = SET_OPT,
 ):
     """A policy over the 8 x 3 grid of start poses: lift success per object (greedy)."""
     import jax
 
+    from xhand_mjx.env import film as filming
     from xhand_mjx.env.core import GraspEnv
     from xhand_mjx.env.evaluate import default_batch, evaluate
+    from xhand_mjx.env.poses import grid_angles
+    from xhand_mjx.hands.render import save_png
 
     _at_least(0, batch=batch)
+    _at_least(1, film_every=film_every)
+    latitude, longitude = grid_angles()
+    if poses != "all":
+        try:
+            picked = [int(p) for p in poses.split(",") if p.strip()]
+        except ValueError:
+            _fail(f"--poses must be all or comma-separated indices 0..23, got {poses!r}")
+        if not picked or not all(0 <= p < len(latitude) for p in picked):
+            _fail(f"--poses must be all or comma-separated indices 0..{len(latitude) - 1}, got {poses!r}")
+        latitude, longitude = latitude[picked], longitude[picked]
+    if film is not None:
+        _out_image("--film", film, (".gif",))
     saved, points, physics = _run_or_expert(run, expert, hand_name, adapter, points)
     folder = out if run is None else run
     hand = _load(hand_name, None)
@@ -671,66 +691,34 @@ def evaluate_run(
     (env_config,) = _overridden(sets, env=env_config)  # --set env.physics.*: e.g. the experts under other physics
     _out_folder("--run" if run is not None else "--out", folder)  # the table goes there
     prepared = _objects(objects)
+    n = len(prepared) * len(latitude)
+    batch = batch or default_batch()
+    if film is not None and batch is not None and batch < n:  # before the env build
+        _fail(f"--film watches all {n} episodes in one batch: give --batch {n} or fewer objects or --poses "
+              f"(on a CPU at most 16 envs run safely)")
     env = GraspEnv(hand, prepared, env_config)
     policy, params, label, title = _acting(saved, expert, hand_name, env, adapter, run)
-    typer.echo(f"{len(prepared)} objects x 24 poses: {title}; compiling ...")
+    typer.echo(f"{len(prepared)} objects x {len(latitude)} poses: {title}; compiling ...")
+    recorder = filming.Recorder(film_every) if film is not None else None
     with compile_cache.reporting():
-        result = evaluate(env, policy, params, key=jax.random.PRNGKey(seed), progress=True,
-                          batch=batch or default_batch())
+        result = evaluate(env, policy, params, key=jax.random.PRNGKey(seed), latitude=latitude, longitude=longitude,
+                          progress=True, batch=batch, watch=recorder)
     table = result.table(title)
     tag = objects if objects in ("train", "test", "all") else "objects"
-    path = folder / f"eval_{hand_name}_{label}_{tag}.md"
+    path = folder / f"eval_{hand_name}_{label}_{tag}{'' if poses == 'all' else '_poses'}.md"
     path.write_text(table + "\n")  # written first: the result of minutes of work is never lost
     typer.echo(table)
     typer.echo(f"written to {path}")
-
-
-@app.command("film")
-def film(
-    out: Path = typer.Option(..., "--out", "-o", help="GIF to write; the filmstrip PNG goes beside it (NAME_strip.png)."),
-    hand_name: str = typer.Option("shadow", "--hand", help="The hand (one the run trained, or a new one)."),
-    obj: str = typer.Option("box_7x7x3", "--object", help="A built-in object name."),
-    run: Optional[Path] = typer.Option(None, "--run", "-r", help="Run folder of xhand train or transfer."),
-    expert: bool = typer.Option(False, "--expert", help="Film the hand's scripted expert instead of a run's policy."),
-    adapter: str = typer.Option("auto", help="learned, ik or auto (as evaluate)."),
-    pose: int = typer.Option(0, help="Start pose: its index 0..23 in the 8 x 3 evaluation grid (latitude-major)."),
-    points: int = typer.Option(1024, help="IBS points with --expert and no --run (a run's policy uses its own)."),
-    every: int = typer.Option(2, help="A frame every this many decision steps."),
-    size: int = typer.Option(240, help="Pixels of each of a frame's two views."),
-    seed: int = typer.Option(0),
-):
-    """One greedy episode as an animated GIF and a filmstrip PNG, with its outcome."""
-    import jax
-
-    from xhand_mjx.env import film as filming
-    from xhand_mjx.env.core import GraspEnv
-    from xhand_mjx.env.poses import grid_angles
-    from xhand_mjx.hands.render import save_png
-    from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin
-
-    if obj not in [e["name"] for e in builtin_manifest()]:
-        _fail(f"unknown object {obj!r} (see `xhand objects list`)")
-    latitude, longitude = grid_angles()
-    if not 0 <= pose < len(latitude):
-        _fail(f"--pose must be 0..{len(latitude) - 1}, got {pose}")
-    _at_least(1, every=every)
-    _at_least(16, size=size)
-    _out_image("--out", out, (".gif",))
-    saved, points, physics = _run_or_expert(run, expert, hand_name, adapter, points)
-    hand = _load(hand_name, None)
-    env = GraspEnv(hand, prepare_builtin(names=(obj,), progress=False), _env_config(points, physics))
-    policy, params, _, title = _acting(saved, expert, hand_name, env, adapter, run)
-    typer.echo(f"{title}: {obj} from grid pose {pose}; compiling ...")
-    with compile_cache.reporting():
-        episode = filming.record(env, policy, params, 0, float(latitude[pose]), float(longitude[pose]),
-                                 jax.random.PRNGKey(seed), every)
-    images = filming.render_frames(env, episode, size)
-    strip = out.with_name(f"{out.stem}_strip.png")
-    filming.save_gif(images, out)
-    save_png(filming.filmstrip(images), strip)
-    outcome = "lifted" if episode.success else ("stopped, not lifted" if episode.stopped else "never stopped")
-    typer.echo(f"{outcome}: {episode.length} decision steps, Q1 {episode.q1:.3f}; {len(images)} frames")
-    typer.echo(f"wrote {out} and {strip}")
+    if recorder is not None:
+        lifted = result.success.ravel()
+        index = int(lifted.argmax()) if lifted.any() else 0  # env i: object i // P, pose i % P
+        images = filming.render_frames(env, *recorder.episode(index))
+        strip = film.with_name(f"{film.stem}_strip.png")
+        filming.save_gif(images, film)
+        save_png(filming.filmstrip(images), strip)
+        o, p = divmod(index, len(latitude))
+        outcome = "lifted" if lifted[index] else "not lifted"
+        typer.echo(f"filmed {result.names[o]} from pose {p} of these ({outcome}): {film} and {strip}")
 
 
 @app.command("export")

@@ -96,7 +96,7 @@ def jit_policy(policy):
     return jax.jit(policy)
 
 
-def _run(env: GraspEnv, policy, params, key, obj, latitude, longitude, progress: bool):
+def _run(env: GraspEnv, policy, params, key, obj, latitude, longitude, progress: bool, watch=None):
     k_init, key = jax.random.split(key)
     library = env.library
     state, obs = env.jit_init(library, k_init, obj, latitude, longitude, joint_noise=False)
@@ -110,6 +110,8 @@ def _run(env: GraspEnv, policy, params, key, obj, latitude, longitude, progress:
 
         steps = track(steps, description=f"evaluating {n} episodes", transient=True)
     t = 0
+    if watch is not None:
+        watch(0, state, obs)
     for t in steps:
         key, k_act = jax.random.split(key)
         live = state.phase != DONE
@@ -117,6 +119,8 @@ def _run(env: GraspEnv, policy, params, key, obj, latitude, longitude, progress:
         action, joint_change = out if isinstance(out, tuple) else (out, None)
         state, obs, _, flags = env.jit_step(library, state, action, joint_change)
         seen = _track(seen, live, flags)
+        if watch is not None:
+            watch(t + 1, state, obs)
         if t % 8 == 7 and bool(jnp.all(state.phase == DONE)):  # a host sync every 8 steps
             break
     return {"success": state.success & ~seen["unstable"], "q1": jnp.where(seen["stopped"], state.q1, 0.0),
@@ -130,13 +134,15 @@ def default_batch() -> int | None:
 
 
 def evaluate(env: GraspEnv, policy, params=None, key=None, objects=None, latitude=None,
-             longitude=None, progress: bool = False, batch: int | None = None) -> EvalResult:
+             longitude=None, progress: bool = False, batch: int | None = None, watch=None) -> EvalResult:
     """Run `policy` from every start pose on every object; see the module docstring.
 
     objects: indices (or names) into the env's library (default all); latitude, longitude:
     (P,) start poses in radians (default the 8 x 3 grid, `poses.grid_angles`); batch: envs per
     run (None: all B x P at once; the first run uses `key` itself, so a run of at most `batch`
-    envs is the unsplit one)."""
+    envs is the unsplit one). `watch(step, state, obs)`, if given, sees the batch after init
+    (step 0) and after every decision step (e.g. env.film.Recorder); it needs the B x P envs in
+    one run (env i is object i // P, pose i % P)."""
     key = jax.random.PRNGKey(0) if key is None else key
     if objects is None:
         objects = range(len(env.names))
@@ -151,6 +157,8 @@ def evaluate(env: GraspEnv, policy, params=None, key=None, objects=None, latitud
         raise ValueError(f"batch must be >= 1 or None, got {batch}")
     size = n if batch is None else min(batch, n)
     runs = -(-n // size)
+    if watch is not None and runs > 1:
+        raise ValueError(f"watching an evaluation needs its {n} envs in one run (batch >= {n}), got batch {batch}")
     fill = np.minimum(np.arange(runs * size), n - 1)  # the last run padded with copies of the last env
     parts = []
     for r in range(runs):
@@ -159,7 +167,7 @@ def evaluate(env: GraspEnv, policy, params=None, key=None, objects=None, latitud
         if progress and runs > 1:
             print(f"run {r + 1} of {runs} ({size} envs)", flush=True)
         part = _run(env, policy, params, k, jnp.asarray(obj[take]), jnp.asarray(lat[take]),
-                    jnp.asarray(lon[take]), progress)
+                    jnp.asarray(lon[take]), progress, watch)
         parts.append({name: np.asarray(value) for name, value in part.items()})
     out = {k: np.concatenate([part[k] for part in parts])[:n] for k in parts[0] if k != "steps"}
     shaped = {k: out[k].reshape(b, p) for k in ("success", "q1", "length", "stopped", "truncated",

@@ -1,76 +1,67 @@
-"""One episode of a policy as pictures: an animated GIF and a filmstrip PNG.
+"""Episodes of an evaluation as pictures: an animated GIF and a filmstrip PNG.
 
-`record` runs a single env (one object, one start pose) with the policy the way env.evaluate
-does (the same compiled env step, greedy policy, the lift test after a stop) and keeps env 0's
-state every few decision steps; `render_frames` draws them with env.render (both views, the
-IBS points by component, a caption with the step and the phase), `save_gif` and `filmstrip`
-write the two files. The policy has env.evaluate's form: `policy(params, obs, key) -> actions`
-or `(actions, joint changes)`.
+A `Recorder` watches an evaluation (env.evaluate.evaluate's `watch`): every few decision steps
+it copies to the host what a picture needs of every env (env.render.env_arrays: qpos, mocap,
+IBS points, phase). Filming costs the evaluation no other program: the episodes are the
+evaluation's own. `render_frames` then draws one env's frames with env.render (both views, the
+IBS points by component, a caption with the step and the phase); `save_gif` and `filmstrip`
+write the two files.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from xhand_mjx.env.evaluate import jit_policy, step_budget
 from xhand_mjx.env.lift import DONE, PHASES
 
 
-@dataclasses.dataclass
-class Episode:
-    frames: list  # (EnvState, Obs) of the one env, on the host, every `every` steps and the last
-    steps: list  # the decision step of each frame
-    success: bool  # the lift test succeeded
-    stopped: bool  # the policy stopped (a lift test ran)
-    q1: float  # Q1 at the stop (0 without one)
-    length: int  # decision steps of the policy phase
+class Recorder:
+    """Keeps every `every`-th decision step of every env of a watched evaluation (and the step
+    where the last episode ends): `frames[k]` is a dict of host arrays with a leading env axis,
+    `steps[k]` its decision step."""
+
+    def __init__(self, every: int = 2):
+        if every < 1:
+            raise ValueError(f"every must be >= 1, got {every}")
+        self.every, self.frames, self.steps = every, [], []
+
+    def __call__(self, step: int, state, obs) -> None:
+        if step % self.every and not bool(jax.numpy.all(state.phase == DONE)):
+            return
+        self.frames.append(jax.device_get({
+            "qpos": state.data.qpos, "mocap_pos": state.data.mocap_pos, "mocap_quat": state.data.mocap_quat,
+            "obj": state.obj, "points": obs.ibs.points, "valid": obs.ibs.valid, "slot": obs.ibs.slot,
+            "phase": state.phase}))
+        self.steps.append(step)
+
+    def episode(self, index: int) -> tuple[list[dict], list[int]]:
+        """Env `index`'s frames (one env's arrays each, env.render.env_arrays' form) up to and
+        including the first where its episode is over, and their steps."""
+        frames, steps = [], []
+        for frame, step in zip(self.frames, self.steps, strict=True):
+            one = {k: (int(v[index]) if k in ("obj", "phase") else v[index]) for k, v in frame.items()}
+            frames.append(one)
+            steps.append(step)
+            if one["phase"] == DONE:
+                break
+        return frames, steps
 
 
-def record(env, policy, params, obj: int, latitude: float, longitude: float, key=None, every: int = 2) -> Episode:
-    """Runs one episode of `policy` on object index `obj` of `env` from the start pose
-    (latitude, longitude) in radians, keeping a frame every `every` decision steps."""
-    key = jax.random.PRNGKey(0) if key is None else key
-    k_init, key = jax.random.split(key)
-    state, obs = env.jit_init(env.library, k_init, jnp.array([obj], jnp.int32), jnp.array([latitude], jnp.float32),
-                              jnp.array([longitude], jnp.float32), joint_noise=False)
-    act = jit_policy(policy)
-    frames, steps, stopped = [jax.device_get((state, obs))], [0], False
-    for t in range(step_budget(env, 1)):
-        key, k_act = jax.random.split(key)
-        out = act(params, obs, k_act)
-        action, joint_change = out if isinstance(out, tuple) else (out, None)
-        state, obs, _, flags = env.jit_step(env.library, state, action, joint_change)
-        stopped |= bool(flags["terminate"][0])
-        done = bool(state.phase[0] == DONE)
-        if (t + 1) % every == 0 or done:
-            frames.append(jax.device_get((state, obs)))
-            steps.append(t + 1)
-        if done:
-            break
-    length = int(state.length[0]) if int(state.length[0]) > 0 else int(state.steps[0])
-    return Episode(frames=frames, steps=steps, success=bool(state.success[0]), stopped=stopped,
-                   q1=float(state.q1[0]) if stopped else 0.0, length=length)
-
-
-def render_frames(env, episode: Episode, size: int = 240, points: bool = True) -> list[np.ndarray]:
-    """RGB images (size, 2 size, 3) of the episode's frames, each captioned with its decision
-    step and lift phase (one scene model for all of them)."""
+def render_frames(env, frames: list[dict], steps: list[int], size: int = 240, points: bool = True) -> list[np.ndarray]:
+    """RGB images (size, 2 size, 3) of one env's frames (Recorder.episode), each captioned with
+    its decision step and lift phase; one scene model for all of them."""
     from PIL import Image, ImageDraw
 
-    from xhand_mjx.env.render import render_env, scene_model
+    from xhand_mjx.env.render import draw_arrays, scene_model
 
-    state0 = episode.frames[0][0]
-    model = scene_model(env, int(np.asarray(state0.obj)[0]), size, points)
+    model = scene_model(env, frames[0]["obj"], size, points)
     images = []
-    for (state, obs), step in zip(episode.frames, episode.steps, strict=True):
-        picture = Image.fromarray(render_env(env, state, obs, 0, size, points, model=model))
-        phase = PHASES[int(np.asarray(state.phase)[0])]
-        ImageDraw.Draw(picture).text((6, 4), f"step {step}  {phase}", fill=(255, 255, 255))
+    for arrays, step in zip(frames, steps, strict=True):
+        picture = Image.fromarray(draw_arrays(env, model, arrays, size, points))
+        ImageDraw.Draw(picture).text((6, 4), f"step {step}  {PHASES[arrays['phase']]}", fill=(255, 255, 255))
         images.append(np.asarray(picture))
     return images
 

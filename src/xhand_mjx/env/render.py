@@ -49,11 +49,15 @@ def scene_model(env, obj: int, size: int = 400, points: bool = True) -> mujoco.M
 
 
 def render_env(env, state, obs, index: int = 0, size: int = 400, points: bool = True,
-               distance: float = 0.55, model: mujoco.MjModel | None = None) -> np.ndarray:
-    """An RGB image (size, 2 size, 3) of env `index` of a batch (GraspEnv, EnvState, Obs).
-    `model`: scene_model of that env's object, when the caller keeps one for many frames."""
+               distance: float = 0.55) -> np.ndarray:
+    """An RGB image (size, 2 size, 3) of env `index` of a batch (GraspEnv, EnvState, Obs)."""
     a = env_arrays(state, obs, index)
-    model = scene_model(env, a["obj"], size, points) if model is None else model
+    return draw_arrays(env, scene_model(env, a["obj"], size, points), a, size, points, distance)
+
+
+def draw_arrays(env, model: mujoco.MjModel, a: dict, size: int = 400, points: bool = True,
+                distance: float = 0.55) -> np.ndarray:
+    """The picture of one env's arrays `a` (env_arrays' dict) with its object's `scene_model`."""
     data = mujoco.MjData(model)
     data.qpos[:] = a["qpos"]
     data.mocap_pos[:], data.mocap_quat[:] = a["mocap_pos"], a["mocap_quat"]
