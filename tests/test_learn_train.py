@@ -370,3 +370,30 @@ def test_an_env_gone_non_finite_is_reset_and_counted_and_poisons_nothing(trainer
         assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(params))
     assert all(np.isfinite(float(v)) for v in metrics.values())
     assert len(trainer.traces) == 1  # the module's one program
+
+
+def test_a_run_killed_mid_save_continues_from_its_last_whole_checkpoint(trainer, tmp_path):
+    """What a kill leaves: a checkpoint whose orbax folder was never renamed into place (its
+    marker and orbax's temporary folder only), log lines past the last whole checkpoint and one
+    cut off mid-write. The same call continues from the last whole checkpoint with a clean log,
+    and its state and log lines equal a run that was never interrupted."""
+    import shutil
+
+    run = {"hands": ["a", "b"], "config": repr(CONFIG)}
+    fit(trainer, tmp_path / "killed", run, steps=3, warmup=2, seed=3, save_every=2, log_every=1, progress=False)
+    folder = tmp_path / "killed"
+    shutil.rmtree(folder / "checkpoints" / "3")  # the save at 3 was cut before orbax's rename
+    (folder / "checkpoints" / "3.orbax-checkpoint-tmp-1766370000").mkdir()
+    with (folder / "log.jsonl").open("a") as log:
+        log.write('{"env_steps": 4, "updates": 2, "exp')  # a line cut mid-write
+    assert checkpoint.latest(folder).name == "2"
+    resumed = fit(trainer, folder, run, steps=4, warmup=2, seed=3, log_every=1, progress=False)
+    straight = fit(trainer, tmp_path / "straight", run, steps=4, warmup=2, seed=3, log_every=1, progress=False)
+    assert leaves_equal(resumed, straight)
+    lines = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
+    assert [line["env_steps"] for line in lines] == [1, 2, 3, 4]
+    want = [json.loads(line) for line in (tmp_path / "straight" / "log.jsonl").read_text().splitlines()]
+    for got, ref in zip(lines, want, strict=True):
+        assert {k: v for k, v in got.items() if k != "call_seconds"} == \
+            {k: v for k, v in ref.items() if k != "call_seconds"}
+    assert checkpoint.latest(folder).name == "4"

@@ -497,6 +497,8 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     else:
         state = checkpoint.restore(last, state)
     done = int(state.env_steps)
+    if last is not None:
+        trim_log(folder / "log.jsonl", done)
     expert_until = done + warmup if refill else warmup
     end = steps
     validation_key, validating = jax.random.PRNGKey(seed), 0.0  # seconds of this call spent validating
@@ -535,6 +537,34 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     if end > done or last is None:
         save(trainer, folder, state, max(end, done), portable)
     return state
+
+
+def trim_log(path, steps: int) -> int:
+    """Keeps of a run's log.jsonl the lines of env steps <= `steps` (the checkpoint it continues
+    from): lines a killed or stopped run wrote after its newest checkpoint describe steps that
+    the continuation runs again, and a line cut off mid-write is no JSON. Returns the lines
+    dropped."""
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        return 0
+    kept, dropped = [], 0
+    for line in path.read_text().splitlines():
+        try:
+            ok = int(json.loads(line)["env_steps"]) <= steps
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            ok = False
+        if ok:
+            kept.append(line)
+        else:
+            dropped += 1
+    if dropped:
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text("".join(line + "\n" for line in kept))
+        tmp.replace(path)  # atomic: a kill now leaves the old log or the new one
+    return dropped
 
 
 def portable_part(state: TrainState) -> TrainState:
