@@ -201,3 +201,25 @@ def test_no_failed_to_import_warp_lines():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "imported" in r.stdout, r.stderr
     assert "Failed to import" not in r.stdout + r.stderr
+
+
+def test_objects_may_be_a_folder_of_meshes(tmp_path, monkeypatch):
+    """--objects DIR: a folder of meshes by objects prepare's rules; a missing folder or one
+    without a usable mesh is refused before any env build."""
+    import trimesh
+
+    monkeypatch.setattr(core, "GraspEnv", lambda *a, **k: (_ for _ in ()).throw(SlowWorkStarted("env build")))
+    assert "no such folder" in refused("evaluate", "--expert", "--hand", "shadow", "--objects", tmp_path / "nope",
+                                       "--out", tmp_path / "t")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "notes.obj").write_text("not a mesh")
+    assert "no usable mesh" in refused("evaluate", "--expert", "--hand", "shadow", "--objects", empty,
+                                       "--out", tmp_path / "t")
+    meshes = tmp_path / "meshes"
+    (meshes / "crate").mkdir(parents=True)
+    trimesh.creation.box(extents=(0.05, 0.04, 0.03)).export(meshes / "crate" / "mesh.obj")
+    trimesh.creation.box(extents=(0.01, 0.01, 0.01)).export(meshes / "crate" / "collision_0.stl")  # a part: left out
+    monkeypatch.setenv("XHAND_CACHE", str(tmp_path / "cache"))
+    assert [o.name for o in cli._objects(str(meshes))] == ["crate"]
+    assert cli._objects_tag(str(meshes)) == "meshes" and cli._objects_tag("test") == "test"

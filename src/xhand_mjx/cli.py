@@ -351,24 +351,48 @@ def env_show(
 
 
 def objects_known(objects: str) -> tuple:
-    """(split, names) of an --objects value: a built-in split or known object names; else a clear
-    error, before any slow work."""
+    """(split, names, folder) of an --objects value: a built-in split, known object names, or
+    a folder of meshes (a path that exists); else a clear error, before any slow work."""
     from xhand_mjx.objects.prepare import builtin_manifest
 
     if objects in ("train", "test", "all"):
-        return (None if objects == "all" else objects), ()
+        return (None if objects == "all" else objects), (), None
+    if ("/" in objects or Path(objects).is_dir()) and "," not in objects:
+        if not Path(objects).is_dir():
+            _fail(f"--objects {objects}: no such folder")
+        return None, (), Path(objects)
     picked = tuple(o for o in objects.split(",") if o)
     unknown = sorted(set(picked) - {e["name"] for e in builtin_manifest()})
     if unknown or not picked:
-        _fail(f"unknown objects {unknown or objects!r} (see `xhand objects list`)")
-    return None, picked
+        _fail(f"unknown objects {unknown or objects!r} (see `xhand objects list`; a folder of meshes is a path)")
+    return None, picked, None
 
 
 def _objects(objects: str) -> list:
-    from xhand_mjx.objects.prepare import prepare_builtin
+    """The prepared objects of an --objects value (objects_known); a folder's unusable meshes are
+    listed and left out, a folder with none usable is an error."""
+    from xhand_mjx.objects.meshio import MeshError
+    from xhand_mjx.objects.prepare import prepare_builtin, prepare_folder
 
-    split, picked = objects_known(objects)
-    return prepare_builtin(split=split, names=picked, progress=True)
+    split, picked, folder = objects_known(objects)
+    if folder is None:
+        return prepare_builtin(split=split, names=picked, progress=True)
+    try:
+        prepared, skipped = prepare_folder(folder)
+    except MeshError as e:
+        _fail(f"--objects {folder}: {e}")
+    for s in skipped:
+        typer.echo(f"warning: {s.path}: {s.reason} (left out)", err=True)
+    if not prepared:
+        _fail(f"--objects {folder}: no usable mesh (see `xhand objects prepare {folder}`)")
+    return prepared
+
+
+def _objects_tag(objects: str) -> str:
+    """The --objects value as it names a results file: a split, a folder's name, or "objects"."""
+    if objects in ("train", "test", "all"):
+        return objects
+    return Path(objects).name if objects_known(objects)[2] is not None else "objects"
 
 
 def _load_policy(run: Path):
@@ -452,7 +476,8 @@ def train(
                                          "their defaults here, and its --set items come before yours."),
     out: Path = typer.Option(Path("runs/train"), "--out", "-o", help="Run folder (continued when it has a checkpoint)."),
     hand_names: str = typer.Option("shadow,allegro", "--hands", help="Comma-separated hands trained together."),
-    objects: str = typer.Option("train", help="Built-in split (train, test, all) or comma-separated object names."),
+    objects: str = typer.Option("train", help="Built-in split (train, test, all), comma-separated object names, or a folder of "
+                         "meshes (objects prepare's rules)."),
     steps: int = typer.Option(2000, help="Env steps per hand in all, warm-up included."),
     warmup: int = typer.Option(200, help="Env steps of the scripted expert at the start."),
     envs: int = typer.Option(256, help="Envs per hand."),
@@ -570,7 +595,8 @@ def transfer(
     run: Path = typer.Option(..., "--run", "-r", help="Run folder of xhand train whose policy is transferred."),
     hand_name: str = typer.Option(..., "--hand", help="The new hand: only its learned adapter trains."),
     out: Path = typer.Option(..., "--out", "-o", help="Folder of the transfer run (continued when it has one)."),
-    objects: str = typer.Option("train", help="Built-in split (train, test, all) or comma-separated object names."),
+    objects: str = typer.Option("train", help="Built-in split (train, test, all), comma-separated object names, or a folder of "
+                         "meshes (objects prepare's rules)."),
     steps: int = typer.Option(300, help="Env steps under the frozen policy."),
     envs: int = typer.Option(256, help="Envs of the new hand."),
     updates: int = typer.Option(1, help="Adapter updates per env step."),
@@ -646,7 +672,8 @@ def evaluate_run(
     run: Optional[Path] = typer.Option(None, "--run", "-r", help="Run folder of xhand train (its policy.json / "
                                        "policy.msgpack); the table is written there."),
     hand_name: str = typer.Option(..., "--hand", help="Hand to evaluate (one the run trained, or a new one)."),
-    objects: str = typer.Option("test", help="Built-in split (train, test, all) or comma-separated object names."),
+    objects: str = typer.Option("test", help="Built-in split (train, test, all), comma-separated object names, or a folder of "
+                         "meshes (objects prepare's rules)."),
     adapter: str = typer.Option("auto", help="learned, ik (zero-shot), or auto (learned if the run has one)."),
     expert: bool = typer.Option(False, "--expert", help="Evaluate the hand's scripted expert instead of a run's "
                                 "policy (the baseline; with --run, at that run's N and physics, table there)."),
@@ -704,7 +731,7 @@ def evaluate_run(
         result = evaluate(env, policy, params, key=jax.random.PRNGKey(seed), latitude=latitude, longitude=longitude,
                           progress=True, batch=batch, watch=recorder)
     table = result.table(title)
-    tag = objects if objects in ("train", "test", "all") else "objects"
+    tag = _objects_tag(objects)
     path = folder / f"eval_{hand_name}_{label}_{tag}{'' if poses == 'all' else '_poses'}.md"
     path.write_text(table + "\n")  # written first: the result of minutes of work is never lost
     typer.echo(table)
