@@ -223,3 +223,12 @@ def test_objects_may_be_a_folder_of_meshes(tmp_path, monkeypatch):
     monkeypatch.setenv("XHAND_CACHE", str(tmp_path / "cache"))
     assert [o.name for o in cli._objects(str(meshes))] == ["crate"]
     assert cli._objects_tag(str(meshes)) == "meshes" and cli._objects_tag("test") == "test"
+
+
+def test_a_hand_file_without_sidecar_or_mapping_and_a_latitude_out_of_range_are_named(tmp_path, no_slow_work):
+    xml = tmp_path / "my_hand.xml"
+    xml.write_text("<mujoco/>")
+    line = refused("hands", "show", xml)
+    assert "no sidecar my_hand.json" in line and "--mapping" in line
+    assert "no such file" in refused("hands", "show", tmp_path / "absent.urdf")
+    assert "--latitude must be 0..90" in refused("env", "show", "--latitude", "500", "--out", tmp_path / "e.png")

@@ -99,3 +99,15 @@ def test_the_cli_refuses_damaged_weights_before_the_env_build(tmp_path, actor, n
     result = CliRunner().invoke(cli.app, ["evaluate", "--run", str(old), "--hand", "shadow", "--objects", "mug"])
     assert isinstance(result.exception, SlowWorkStarted), result.output
     assert result.stderr.startswith("warning: ") and "no weights checksum" in result.stderr
+
+
+def test_physics_values_out_of_range_in_policy_json_are_refused(tmp_path, actor, no_slow_work):  # noqa: F811
+    """policy.json's physics record is checked by value too (substeps 0 would divide by zero)."""
+    import dataclasses as dc
+
+    from xhand_mjx.env.scene import PhysicsConfig
+
+    for field, value in (("substeps", 0), ("iterations", -2), ("impratio", 0.0), ("max_contact_points", 0)):
+        folder = tmp_path / field
+        checkpoint.save_policy(folder, SMALL, actor, {}, META | {"physics": dc.asdict(PhysicsConfig()) | {field: value}})
+        assert field in refused("evaluate", "--run", folder, "--hand", "shadow", "--objects", "mug")

@@ -78,6 +78,12 @@ def _load(name: str, mapping: Optional[Path]):
             from xhand_mjx.hands.external import load_mjx_shadow
 
             return load_mjx_shadow()
+        if name.endswith((".xml", ".urdf")) and not Path(name).with_suffix(".json").is_file():
+            if not Path(name).is_file():
+                _fail(f"{name}: no such file")
+            _fail(f"{name} has no sidecar {Path(name).with_suffix('.json').name} beside it (only hands saved by "
+                  f"`xhand hands build` have one): for any other MJCF or URDF hand give --mapping FILE.toml "
+                  f"(docs/hand_format.md)")
         return hands.load(name)
     except hands.HandError as e:
         _fail(str(e))
@@ -334,6 +340,8 @@ def env_show(
     if obj not in [e["name"] for e in builtin_manifest()]:
         _fail(f"unknown object {obj!r} (see `xhand objects list`)")
     _at_least(0, steps=steps)
+    if not 0.0 <= latitude <= 90.0:
+        _fail(f"--latitude must be 0..90 degrees (0 side, 90 top), got {latitude}")
     _out_image("--out", out, PIL_IMAGES)
     env = GraspEnv(_load(hand, None), prepare_builtin(names=(obj,), progress=False), EnvConfig())
     with compile_cache.reporting():

@@ -98,6 +98,15 @@ class PhysicsConfig:
 
     def __post_init__(self):
         HullBudget(self.max_hulls, self.max_hull_vertices)  # checks them
+        for name in ("substeps", "iterations", "ls_iterations"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("max_geom_pairs", "max_contact_points"):
+            if getattr(self, name) == 0 or getattr(self, name) < -1:
+                raise ValueError(f"{name} must be >= 1 or -1 (no cap), got {getattr(self, name)}")
+        if not self.impratio > 0 or self.target_margin < 0:
+            raise ValueError(f"impratio must be > 0 and target_margin >= 0, got {self.impratio} and "
+                             f"{self.target_margin}")
         if self.object_condim not in (1, 3, 4, 6):
             raise ValueError(f"object_condim {self.object_condim}: MuJoCo takes 1, 3, 4 or 6")
         if self.cone not in ("pyramidal", "elliptic"):

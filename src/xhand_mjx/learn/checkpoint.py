@@ -266,7 +266,7 @@ def _check_fields(head: dict, path: Path, physics_config) -> None:
     if head.get("physics") is not None:
         try:
             _config(physics_config, head["physics"])
-        except TypeError as e:
+        except (TypeError, ValueError) as e:  # a wrong type, or a value PhysicsConfig refuses (substeps 0)
             raise CheckpointError(f"{path}: physics: {e}") from None
 
 
