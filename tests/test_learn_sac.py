@@ -206,6 +206,25 @@ def test_replay_ring_wraps_and_samples_only_written_rows():
         replay.add(buf, {"x": jnp.ones((6, 2)), "i": jnp.arange(6)})
 
 
+def test_a_tagged_ring_draws_only_rows_whose_tags_were_not_dropped():
+    buf = replay.init({"i": jnp.zeros((), jnp.int32)}, capacity=6, tagged=True)
+    buf = replay.add_masked(buf, {"i": jnp.arange(4)}, jnp.array([True, True, True, False]),
+                            tags=jnp.array([7, 8, 7, 9]))
+    np.testing.assert_array_equal(np.asarray(buf.tag[:3]), [7, 8, 7])
+    assert int(replay.drawable(buf)) == 3
+    buf = replay.drop(buf, jnp.array([7, 9]), jnp.array([True, False]))  # episode 7 failed; 9 not asked
+    assert int(replay.drawable(buf)) == 1 and int(buf.size) == 3
+    rows = replay.sample(buf, jax.random.PRNGKey(1), 300)
+    assert set(np.asarray(rows["i"]).tolist()) == {1}  # only the row of tag 8
+    buf = replay.add_masked(buf, {"i": jnp.arange(10, 15)}, jnp.ones(5, bool), tags=jnp.full(5, 11))
+    # wrapping from the cursor (3): slots 3, 4, 5, 0, 1 take tag 11, so the tag-8 row (slot 1) is overwritten
+    assert int(replay.drawable(buf)) == 5
+    drawn = set(np.asarray(replay.sample(buf, jax.random.PRNGKey(2), 500)["i"]).tolist())
+    assert drawn == set(range(10, 15))
+    with pytest.raises(ValueError, match="tags"):
+        replay.add(buf, {"i": jnp.arange(2)})
+
+
 # --- the probe: a 1-D reach with a known optimum --------------------------------------------
 # x starts in [-1, 1]; each of T steps moves it by SPEED x a (a in [-1, 1]); the grasp-like
 # reward is 1 - |x'| each step, and one component's immediate reward is 0.1 (1 - |x'|). The best

@@ -36,8 +36,10 @@ from xhand_mjx.learn.train import (
 pytestmark = pytest.mark.xdist_group("train_step")
 
 SMALL = NetConfig(point_mlp=(16, 32), keypoint_mlp=(16,), width=32, layers=1, heads=2, ffn=32, decoder=(32,))
+# expert_successes_only: the module's one program carries the tagged expert ring (learn.replay),
+# so its tests run through that path; without it the step is the same less the tags
 CONFIG = TrainConfig(envs=4, batch=16, updates=2, buffer=256, expert_buffer=64, adapters=("b",), adapter_pretrain=0,
-                     reset_capacity=2, net=SMALL)
+                     reset_capacity=2, net=SMALL, expert_successes_only=True)
 
 
 @pytest.fixture(scope="module")
@@ -397,3 +399,30 @@ def test_a_run_killed_mid_save_continues_from_its_last_whole_checkpoint(trainer,
         assert {k: v for k, v in got.items() if k != "call_seconds"} == \
             {k: v for k, v in ref.items() if k != "call_seconds"}
     assert checkpoint.latest(folder).name == "4"
+
+
+def test_a_failed_expert_episode_leaves_the_expert_ring_draw(trainer):
+    """expert_successes_only: rows carry their episode's id; two envs truncated at the step
+    limit (failed episodes) take their rows out of the draw, the just-stored ones included,
+    while the rows of episodes still running stay; the restarted envs get new ids."""
+    from xhand_mjx.learn import replay
+
+    state = trainer.init(jax.random.PRNGKey(11))
+    ids = [np.asarray(h.episode_id) for h in state.hands]
+    assert sorted(np.concatenate(ids).tolist()) == list(range(2 * CONFIG.envs))  # unique over both hands
+    for _ in range(2):
+        state, _ = trainer.jit_step(state, True)
+    assert int(state.expert.size) == 16 and int(replay.drawable(state.expert)) == 16
+    run = state.hands[0]
+    limit = trainer.envs["a"].config.rewards.max_steps
+    steps = run.env.steps.at[:2].set(limit - 1)  # hand a's envs 0 and 1 hit the step limit next step
+    state = state.replace(hands=(run.replace(env=run.env.replace(steps=steps)), *state.hands[1:]))
+    state, _ = trainer.jit_step(state, True)
+    assert int(state.expert.size) == 24  # all of this step's rows were written ...
+    assert int(replay.drawable(state.expert)) == 24 - 2 * 3  # ... and the two episodes' 3 rows each dropped
+    dropped = ~np.asarray(state.expert.valid[:24])
+    assert set(np.asarray(state.expert.tag[:24])[dropped].tolist()) == {int(ids[0][0]), int(ids[0][1])}
+    new = np.asarray(state.hands[0].episode_id)
+    np.testing.assert_array_equal(new[:2], ids[0][:2] + 2 * CONFIG.envs)  # restarted: new ids
+    np.testing.assert_array_equal(new[2:], ids[0][2:])
+    assert len(trainer.traces) == 1

@@ -18,16 +18,23 @@ class Replay:
     data: Any  # pytree, each leaf (capacity, ...)
     cursor: jax.Array  # () int32: the next row written
     size: jax.Array  # () int32: rows written so far, at most the capacity
+    # a tagged ring (init's `tagged`): each row's tag (e.g. its episode) and whether it may be
+    # drawn; `drop` clears the rows of given tags. None: untagged, every written row is drawn.
+    tag: jax.Array | None = None  # (capacity,) int32
+    valid: jax.Array | None = None  # (capacity,) bool
 
     @property
     def capacity(self) -> int:
         return jax.tree.leaves(self.data)[0].shape[0]
 
 
-def init(example: Any, capacity: int) -> Replay:
-    """An empty buffer for rows shaped like `example` (a pytree of one transition, no batch axis)."""
+def init(example: Any, capacity: int, tagged: bool = False) -> Replay:
+    """An empty buffer for rows shaped like `example` (a pytree of one transition, no batch axis);
+    `tagged`: its rows carry tags that `drop` can take out of the draw."""
     data = jax.tree.map(lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example)
-    return Replay(data=data, cursor=jnp.zeros((), jnp.int32), size=jnp.zeros((), jnp.int32))
+    tags = (jnp.full(capacity, -1, jnp.int32), jnp.zeros(capacity, bool)) if tagged else (None, None)
+    return Replay(data=data, cursor=jnp.zeros((), jnp.int32), size=jnp.zeros((), jnp.int32), tag=tags[0],
+                  valid=tags[1])
 
 
 def add(buffer: Replay, rows: Any) -> Replay:
@@ -35,9 +42,9 @@ def add(buffer: Replay, rows: Any) -> Replay:
     return add_masked(buffer, rows, jnp.ones(jax.tree.leaves(rows)[0].shape[0], bool))
 
 
-def add_masked(buffer: Replay, rows: Any, keep: jax.Array) -> Replay:
+def add_masked(buffer: Replay, rows: Any, keep: jax.Array, tags: jax.Array | None = None) -> Replay:
     """Writes the rows where `keep` (n,) is True, in order, at the cursor (fixed shapes: the
-    others are dropped inside the scatter)."""
+    others are dropped inside the scatter); a tagged ring takes their `tags` (n,) too."""
     cap = buffer.capacity
     rank = jnp.cumsum(keep) - 1  # position among the kept rows
     index = jnp.where(keep, (buffer.cursor + rank) % cap, cap)  # cap: out of bounds, dropped
@@ -45,11 +52,33 @@ def add_masked(buffer: Replay, rows: Any, keep: jax.Array) -> Replay:
     if keep.shape[0] > cap:
         raise ValueError(f"{keep.shape[0]} rows do not fit a buffer of {cap}")
     data = jax.tree.map(lambda d, r: d.at[index].set(r.astype(d.dtype), mode="drop"), buffer.data, rows)
-    return Replay(data=data, cursor=(buffer.cursor + n) % cap, size=jnp.minimum(buffer.size + n, cap))
+    out = Replay(data=data, cursor=(buffer.cursor + n) % cap, size=jnp.minimum(buffer.size + n, cap))
+    if buffer.tag is None:
+        return out
+    if tags is None:
+        raise ValueError("a tagged ring needs the rows' tags")
+    return out.replace(tag=buffer.tag.at[index].set(tags.astype(jnp.int32), mode="drop"),
+                       valid=buffer.valid.at[index].set(True, mode="drop"))
+
+
+def drop(buffer: Replay, tags: jax.Array, which: jax.Array) -> Replay:
+    """A tagged ring with its rows of the tags `tags[which]` ((m,), (m,) bool) out of the draw."""
+    hit = jnp.any((buffer.tag[:, None] == tags[None, :]) & which[None, :], axis=1)
+    return buffer.replace(valid=buffer.valid & ~hit)
+
+
+def drawable(buffer: Replay) -> jax.Array:
+    """() int32: the rows a draw can take (written, and in a tagged ring not dropped)."""
+    return buffer.size if buffer.valid is None else jnp.sum(buffer.valid).astype(jnp.int32)
 
 
 def sample(buffer: Replay, key: jax.Array, batch: int) -> Any:
-    """`batch` rows drawn uniformly (with replacement) from the rows written; the buffer must hold
-    at least one."""
-    index = jax.random.randint(key, (batch,), 0, jnp.maximum(buffer.size, 1))
+    """`batch` rows drawn uniformly (with replacement) from the rows written (in a tagged ring,
+    those not dropped); the buffer must hold at least one."""
+    if buffer.valid is None:
+        index = jax.random.randint(key, (batch,), 0, jnp.maximum(buffer.size, 1))
+    else:  # uniform over the valid rows: the k-th valid row for k uniform below their count
+        rank = jnp.cumsum(buffer.valid)
+        k = jax.random.randint(key, (batch,), 0, jnp.maximum(rank[-1], 1))
+        index = jnp.minimum(jnp.searchsorted(rank, k, side="right"), buffer.capacity - 1)
     return jax.tree.map(lambda d: d[index], buffer.data)

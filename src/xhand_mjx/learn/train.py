@@ -86,6 +86,10 @@ class TrainConfig:
     # The rows go to the agent ring like the policy's. 0: off (the policy acts from the start).
     guide_steps: int = 0
     guide_anneal: int = 0
+    # the expert ring keeps only episodes that lifted: each row is tagged with its episode, and
+    # when an expert episode ends without a lift (a failed lift test, the step limit, an unstable
+    # state) its rows leave the draw (learn.replay's tagged ring). False: every expert row stays.
+    expert_successes_only: bool = False
 
 
 @flax.struct.dataclass
@@ -114,6 +118,9 @@ class HandRun:
     # the rows before the newest whose n-step sums are open; None with n_step 1 (none are: the
     # state then has the one-step layout, and its checkpoints restore as before)
     open_rows: OpenRows | None = None
+    # (E,) int32 each env's current episode, unique over hands and episodes: the expert ring's
+    # tags (TrainConfig.expert_successes_only; None without it)
+    episode_id: jax.Array | None = None
 
 
 @flax.struct.dataclass
@@ -273,14 +280,16 @@ class Trainer:
             if c.n_step > 1:
                 slots = _empty_rows(example.replace(done=None, next_obs=None, horizon=None), c.n_step - 1)
                 open_rows = OpenRows(rows=_empty_rows(slots, c.envs), count=jnp.zeros(c.envs, jnp.int32))
+            episode_id = (i * c.envs + jnp.arange(c.envs, dtype=jnp.int32)) if c.expert_successes_only else None
             runs.append(HandRun(env=env_state, obs=obs, pending=_empty_rows(example.replace(horizon=None), c.envs),
                                 adapter=ad_params, adapter_opt=ad_opt, episodes=zero, successes=zero, unstable=zero,
-                                open_rows=open_rows))
+                                open_rows=open_rows, episode_id=episode_id))
         tokens = tokens_from_obs(runs[0].obs)
         actor = self.policy.init(k_net, tokens)
         critic = self.critic.init(k_crit, tokens, jnp.zeros((c.envs, ACTION_DIM)))
         state = TrainState(sac=self.sac.init(actor, critic), agent=replay.init(example, c.buffer),
-                           expert=replay.init(example, c.expert_buffer), hands=tuple(runs), key=key,
+                           expert=replay.init(example, c.expert_buffer, tagged=c.expert_successes_only),
+                           hands=tuple(runs), key=key,
                            env_steps=jnp.zeros((), jnp.int32))
         # committed to the device, as the step's outputs are: a state of uncommitted arrays (or
         # a mix) is another signature to XLA, and the step would compile twice
@@ -331,12 +340,17 @@ class Trainer:
         ended = lift_done | truncated | unstable
         lifted = jnp.sum(lift_done & env_state.success)
         # every env whose episode is over (this step or, over the reset capacity, before) restarts
-        env_state, obs = env.reset_where(env.library, env_state, obs, env_state.phase == DONE, k_reset,
-                                         self.config.reset_capacity)
+        over = env_state.phase == DONE
+        ended_well = lift_done & env_state.success
+        env_state, obs = env.reset_where(env.library, env_state, obs, over, k_reset, self.config.reset_capacity)
+        episode_id = run.episode_id
+        if episode_id is not None:  # a restarted env starts a new episode: a new id (stride: all hands' envs)
+            stride = len(self.names) * self.config.envs
+            episode_id = jnp.where(over & (env_state.phase != DONE), episode_id + stride, episode_id)
         run = run.replace(env=env_state, obs=obs, pending=pending, open_rows=open_rows,
-                          episodes=run.episodes + jnp.sum(ended),
+                          episodes=run.episodes + jnp.sum(ended), episode_id=episode_id,
                           successes=run.successes + lifted, unstable=run.unstable + jnp.sum(unstable))
-        return run, rows, keep, (displacements, flags["reaching"])
+        return run, rows, keep, (displacements, flags["reaching"]), ended & ~ended_well
 
     def step(self, state: TrainState, expert=False, learn_policy=True):
         """One env step for every hand and K updates (module docstring). With `expert` (a bool,
@@ -349,9 +363,15 @@ class Trainer:
         runs, adapter_data = [], {}
         agent, expert_buf = state.agent, state.expert
         for name, run, k in zip(self.names, state.hands, k_hands, strict=True):
-            old_obs = run.obs
-            run, rows, keep, (displacements, reaching) = self._hand_step(name, run, state, k, expert)
-            expert_buf = replay.add_masked(expert_buf, rows, keep & expert)
+            old_obs, old_id = run.obs, run.episode_id
+            run, rows, keep, (displacements, reaching), failed = self._hand_step(name, run, state, k, expert)
+            if old_id is None:
+                expert_buf = replay.add_masked(expert_buf, rows, keep & expert)
+            else:  # rows tagged with their episode (slot-major, as transition_rows gives them); a
+                # failed expert episode's rows, those stored now included, leave the draw
+                tags = jnp.tile(old_id, rows.reward_g.shape[0] // old_id.shape[0])
+                expert_buf = replay.add_masked(expert_buf, rows, keep & expert, tags)
+                expert_buf = replay.drop(expert_buf, old_id, failed & expert)
             agent = replay.add_masked(agent, rows, keep & ~expert & ~frozen)  # transfer stores nothing
             if name in self.adapters:
                 adapter_data[name] = (old_obs.joints, old_obs.keypoints, displacements, reaching)
@@ -382,7 +402,7 @@ class Trainer:
 
     def _updates(self, sac_state: SacState, agent: replay.Replay, expert: replay.Replay, key):
         c = self.config
-        n_a, n_e = agent.size.astype(jnp.float32), expert.size.astype(jnp.float32)
+        n_a, n_e = agent.size.astype(jnp.float32), replay.drawable(expert).astype(jnp.float32)
         share = n_e / jnp.maximum(n_a + n_e, 1.0) if c.expert_fraction < 0 else jnp.float32(c.expert_fraction)
         share = jnp.where(n_e > 0, jnp.where(n_a > 0, share, 1.0), 0.0)
 
