@@ -97,11 +97,11 @@ def bench(hand_name, objects, batch, n_points, args):
 
 def write_table(out: Path, device: str, rows: list) -> None:
     lines = [f"# Env decision-step benchmark ({device})", "",
-             f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
-             f"`python experiments/bench_env.py {' '.join(sys.argv[1:])}`",
+             (f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
+             f"`python experiments/bench_env.py {' '.join(sys.argv[1:])}`"),
              "- one decision step = 5/120 s simulated; physics = IK adapter + substeps; IBS = the observation", "",
-             "| hand | objects | hull budget | slots | batch | N | decision steps/s | step ms | physics ms | IBS ms "
-             "| rest ms | IBS share | compile s (step) |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             ("| hand | objects | hull budget | slots | batch | N | decision steps/s | step ms | physics ms | IBS ms "
+             "| rest ms | IBS share | compile s (step) |"), "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['hand']} | {r['objects']} | {r['budget']} | {r['slots']} | {r['batch']} | {r['N']} "
                      f"| {r['steps_per_s']:,.0f} | {r['step_ms']:.1f} "

@@ -89,13 +89,13 @@ def main() -> int:
               f"dls {mean['dls']:.3f} mm; {seconds:.0f} s", flush=True)
     out = args.out or REPO / "experiments" / "results" / f"adapters_{dev_name.lower().replace(' ', '_')}.md"
     lines = [f"# Learned adapters vs zero change and damped least squares ({dev_name})", "",
-             f"- date {datetime.date.today()}, jax {jax.__version__}; command `python "
-             f"{shlex.join(['experiments/check_adapters.py', *sys.argv[1:]])}`",
-             f"- {args.steps} Adam updates of batch {args.batch} per hand (fresh random targets each); held-out: "
+             (f"- date {datetime.date.today()}, jax {jax.__version__}; command `python "
+             f"{shlex.join(['experiments/check_adapters.py', *sys.argv[1:]])}`"),
+             (f"- {args.steps} Adam updates of batch {args.batch} per hand (fresh random targets each); held-out: "
              f"{args.held_out} targets FK(j + dj*), j uniform in the joint range, dj* uniform within +-"
-             f"{actions.joint_step} rad; errors are RMS over the present finger keypoints, mean over targets", "",
-             "| hand | nu | zero change (mm) | learned (mm) | cut | DLS IK (mm) | added self-overlap (mm^2) "
-             "| train (s, incl. compile) | final loss |",
+             f"{actions.joint_step} rad; errors are RMS over the present finger keypoints, mean over targets"), "",
+             ("| hand | nu | zero change (mm) | learned (mm) | cut | DLS IK (mm) | added self-overlap (mm^2) "
+             "| train (s, incl. compile) | final loss |"),
              "|---|---|---|---|---|---|---|---|---|"]
     for name, nu, mean, cut, added, seconds, loss in rows:
         lines.append(f"| {name} | {nu} | {mean['zero']:.3f} | {mean['learned']:.3f} | {100 * cut:.1f}% | "

@@ -84,10 +84,10 @@ def main() -> int:
     device = dev.device_kind if dev.platform != "cpu" else "CPU"
     out = args.out or REPO / "experiments" / "results" / f"expert_grid_{device.lower().replace(' ', '_')}.md"
     sections = [f"# Scripted expert on the 8 x 3 grid ({device})", "",
-                f"- date {datetime.date.today()}, jax {jax.__version__}; command "
-                f"`python experiments/check_expert.py {shlex.join(sys.argv[1:])}`",
-                "- env defaults (EnvConfig()) but for the overrides in the command; start poses without joint noise; "
-                "one batch per hand", ""]
+                (f"- date {datetime.date.today()}, jax {jax.__version__}; command "
+                f"`python experiments/check_expert.py {shlex.join(sys.argv[1:])}`"),
+                ("- env defaults (EnvConfig()) but for the overrides in the command; start poses without joint noise; "
+                "one batch per hand"), ""]
     config = EnvConfig()
     config = dataclasses.replace(config, lift=overridden(config.lift, args.lift),
                                  physics=overridden(config.physics, args.physics))
@@ -117,9 +117,9 @@ def main() -> int:
             label = variant or "expert_for"
             first = len(sections)
             sections += [result.table(f"## {hand_name}, expert {label}"), "",
-                         f"- {result.success.size} episodes, {result.decision_steps} decision steps; env build "
+                         (f"- {result.success.size} episodes, {result.decision_steps} decision steps; env build "
                          f"{build_s:.0f} s, first evaluation (compile + run) {first_s:.0f} s, second {run_s:.1f} s; "
-                         f"second run identical: {same}"]
+                         f"second run identical: {same}")]
             for name, won in zip(result.names, result.success):
                 lat, lon = np.degrees(result.latitude[won]), np.degrees(result.longitude[won])
                 sections.append(f"- {name} lifted from (latitude:longitude) "

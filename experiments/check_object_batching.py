@@ -175,14 +175,14 @@ def main() -> int:
     device = dev.device_kind if dev.platform != "cpu" else "CPU"
     precision = "float64" if jax.config.jax_enable_x64 else "float32"
     lines = [f"# Per-env objects vs their own models ({device}, {precision})", "",
-             f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}; command "
-             f"`python experiments/check_object_batching.py {shlex.join(sys.argv[1:])}`",
-             f"- hand {args.hand} (parked), {len(bodies)} objects in one scene model, {slots} hull slots; "
+             (f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}; command "
+             f"`python experiments/check_object_batching.py {shlex.join(sys.argv[1:])}`"),
+             (f"- hand {args.hand} (parked), {len(bodies)} objects in one scene model, {slots} hull slots; "
              f"{SETTLE} steps of settling then a kick {KICK.tolist()} and {PUSH} steps; batched rollouts of "
              f"{min(args.batch or len(bodies), len(bodies))} envs; own and batched models took "
-             f"{own_s:.0f} s with --jobs {args.jobs}", "",
-             "| object | max |batched - own| (m) | before the kick (m) | first step over 1e-6 | pushed (mm) | "
-             "tilt in the push (deg) | settled z: MJX - C (mm) | up axis: MJX vs C (deg) | ok |",
+             f"{own_s:.0f} s with --jobs {args.jobs}"), "",
+             ("| object | max |batched - own| (m) | before the kick (m) | first step over 1e-6 | pushed (mm) | "
+             "tilt in the push (deg) | settled z: MJX - C (mm) | up axis: MJX vs C (deg) | ok |"),
              "|---|---|---|---|---|---|---|---|---|"]
     bad = 0
     for i, o in enumerate(prepared):

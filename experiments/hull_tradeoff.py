@@ -76,13 +76,13 @@ def write(args, device: str, rows: list) -> None:
     lines = [
         f"# Hull budget: fit vs MJX step cost ({device})",
         "",
-        f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}, device {device}, "
-        f"batch {args.batch}; command `python experiments/hull_tradeoff.py --batch {args.batch}`",
-        f"- fit over {len(OBJECTS)} built-in objects: {', '.join(OBJECTS)}; step scene: Rutgers hand + floor + "
-        f"`{args.scene_object}` as H mesh geoms (all H slots, fillers included)",
+        (f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}, device {device}, "
+        f"batch {args.batch}; command `python experiments/hull_tradeoff.py --batch {args.batch}`"),
+        (f"- fit over {len(OBJECTS)} built-in objects: {', '.join(OBJECTS)}; step scene: Rutgers hand + floor + "
+        f"`{args.scene_object}` as H mesh geoms (all H slots, fillers included)"),
         "",
-        "| H | V | objects fitting [0.9, 1.15] and ≥ 99% within 2 mm | median union/mesh | worst coverage "
-        "| step (ms, batch) | step vs first row | compile (s) |",
+        ("| H | V | objects fitting [0.9, 1.15] and ≥ 99% within 2 mm | median union/mesh | worst coverage "
+        "| step (ms, batch) | step vs first row | compile (s) |"),
         "|---|---|---|---|---|---|---|---|",
     ]
     for H, V, ok, n, ratio, cov, t, c in rows:

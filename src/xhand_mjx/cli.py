@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -67,7 +66,7 @@ PIL_IMAGES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 FIGURE_IMAGES = (".png", ".jpg", ".jpeg", ".pdf", ".svg", ".tif", ".tiff", ".webp")
 
 
-def _load(name: str, mapping: Optional[Path]):
+def _load(name: str, mapping: Path | None):
     """A built-in hand by name, a saved hand (.xml + .json), or an external MJCF/URDF + mapping."""
     from xhand_mjx import hands
 
@@ -115,7 +114,7 @@ def hands_list(
 @hands_app.command("show")
 def hands_show(
     name: str = typer.Argument(..., help="Built-in hand, saved .xml, or (with --mapping) an MJCF/URDF."),
-    mapping: Optional[Path] = MAPPING_OPT,
+    mapping: Path | None = MAPPING_OPT,
     as_json: bool = typer.Option(False, "--json", help="Print the whole sidecar as JSON."),
 ):
     """Structure of one hand: fingers, joints, couplings, keypoints, contact points."""
@@ -152,7 +151,7 @@ def hands_show(
 def hands_render(
     name: str = typer.Argument(..., help="Built-in hand, saved .xml, or (with --mapping) an MJCF/URDF; 'all' for the five."),
     out: Path = typer.Option(..., "--out", "-o", help="PNG file to write."),
-    mapping: Optional[Path] = MAPPING_OPT,
+    mapping: Path | None = MAPPING_OPT,
     size: int = typer.Option(480, help="Image height (and width per hand) in pixels."),
 ):
     """A picture of the hand at rest: keypoints red, virtual contact points blue. Headless."""
@@ -210,7 +209,7 @@ def _prepare_settings(max_hulls: int, max_vertices: int, sdf_resolution: int, un
 
 
 @objects_app.command("list")
-def objects_list(split: Optional[str] = typer.Option(None, help="train or test (default: both).")):
+def objects_list(split: str | None = typer.Option(None, help="train or test (default: both).")):
     """The built-in object set: name, split, family, size, volume, mass, friction."""
     from xhand_mjx.objects.prepare import builtin_manifest
 
@@ -243,13 +242,13 @@ RES_OPT = typer.Option(64, help="SDF grid samples along the longest side.")
 
 @objects_app.command("prepare")
 def objects_prepare(
-    folder: Optional[Path] = typer.Argument(None, help="A folder of meshes (default: the built-in set)."),
+    folder: Path | None = typer.Argument(None, help="A folder of meshes (default: the built-in set)."),
     units: str = typer.Option("auto", help="auto (metres unless > 10 units: mm), m, cm or mm."),
     keep: list[str] = typer.Option([], help="Keep this object even if over the volume filter (repeatable)."),
     max_hulls: int = HULLS_OPT,
     max_vertices: int = VERTS_OPT,
     sdf_resolution: int = RES_OPT,
-    glob: Optional[str] = typer.Option(None, help="Only the mesh files this pattern matches under FOLDER (e.g. "
+    glob: str | None = typer.Option(None, help="Only the mesh files this pattern matches under FOLDER (e.g. "
                                        "'*/mesh.obj'), instead of the rule: one object per subfolder, its main mesh "
                                        "(named after the folder, or mesh/textured/model), collision parts ignored."),
 ):
@@ -426,7 +425,7 @@ def _seconds(minutes: float):
     return minutes * 60 if minutes > 0 else None
 
 
-def _env_config(points: int, physics: Optional[dict] = None):
+def _env_config(points: int, physics: dict | None = None):
     """The env config of training and evaluation: the defaults with N IBS points and the lift
     physics the scripted experts were measured with (env.scene.LIFT_PHYSICS: impratio 10), or
     the `physics` a run's policy.json says it trained under."""
@@ -480,7 +479,7 @@ def _warn_cpu_envs(envs: int) -> None:
 @app.command("train")
 def train(
     ctx: typer.Context,
-    preset: Optional[str] = typer.Option(None, help="A named recipe (learn.presets): it sets the options left at "
+    preset: str | None = typer.Option(None, help="A named recipe (learn.presets): it sets the options left at "
                                          "their defaults here, and its --set items come before yours."),
     out: Path = typer.Option(Path("runs/train"), "--out", "-o", help="Run folder (continued when it has a checkpoint)."),
     hand_names: str = typer.Option("shadow,allegro", "--hands", help="Comma-separated hands trained together."),
@@ -516,7 +515,7 @@ def train(
     _train(**_with_preset(ctx, preset))
 
 
-def _with_preset(ctx: typer.Context, name: Optional[str]) -> dict:
+def _with_preset(ctx: typer.Context, name: str | None) -> dict:
     """The command's parameters with the preset `name` applied: its options where the command
     line left them at their defaults, its --set items before the command line's."""
     from xhand_mjx.learn.presets import preset
@@ -641,7 +640,7 @@ def transfer(
                f"policy and adapter in {out} (xhand evaluate --run {out} --hand {hand_name})")
 
 
-def _run_or_expert(run: Optional[Path], expert: bool, hand_name: str, adapter: str, points: int):
+def _run_or_expert(run: Path | None, expert: bool, hand_name: str, adapter: str, points: int):
     """(saved policy or None, N points, physics record or None) of a command that acts with a
     run's policy or (--expert) the scripted expert; bad choices fail here, before slow work."""
     if adapter not in ("auto", "learned", "ik"):
@@ -658,7 +657,7 @@ def _run_or_expert(run: Optional[Path], expert: bool, hand_name: str, adapter: s
     return saved, head["points"], head.get("physics")  # what the run trained under
 
 
-def _acting(saved, expert: bool, hand_name: str, env, adapter: str, run: Optional[Path]):
+def _acting(saved, expert: bool, hand_name: str, env, adapter: str, run: Path | None):
     """(policy, params, label, title) of the run's policy on `env` or of the hand's expert."""
     from xhand_mjx.env.expert import expert_for, expert_policy
     from xhand_mjx.learn.checkpoint import CheckpointError
@@ -677,7 +676,7 @@ def _acting(saved, expert: bool, hand_name: str, env, adapter: str, run: Optiona
 
 @app.command("evaluate")
 def evaluate_run(
-    run: Optional[Path] = typer.Option(None, "--run", "-r", help="Run folder of xhand train (its policy.json / "
+    run: Path | None = typer.Option(None, "--run", "-r", help="Run folder of xhand train (its policy.json / "
                                        "policy.msgpack); the table is written there."),
     hand_name: str = typer.Option(..., "--hand", help="Hand to evaluate (one the run trained, or a new one)."),
     objects: str = typer.Option("test", help="Built-in split (train, test, all), comma-separated object names, or a folder of "
@@ -692,7 +691,7 @@ def evaluate_run(
                               "can hang at 32 or more)."),
     poses: str = typer.Option("all", help="Start poses: all 24 of the 8 x 3 grid, or comma-separated indices "
                               "0..23 into it (latitude-major), e.g. 0,9,20."),
-    film: Optional[Path] = typer.Option(None, help="Also film one episode (the first that lifted, else the first) "
+    film: Path | None = typer.Option(None, help="Also film one episode (the first that lifted, else the first) "
                                         "as this GIF, with a filmstrip PNG beside it (NAME_strip.png)."),
     film_every: int = typer.Option(2, help="With --film: a frame every this many decision steps."),
     sets: list[str] = SET_OPT,

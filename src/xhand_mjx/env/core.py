@@ -30,7 +30,6 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import trimesh
-from xhand_mjx.mjx_import import mjx
 
 from xhand_mjx.env import poses
 from xhand_mjx.env.lift import (
@@ -75,6 +74,7 @@ from xhand_mjx.geometry.ibs import HandPose, IbsConfig, sample_ibs
 from xhand_mjx.geometry.q1 import q1
 from xhand_mjx.geometry.scene_distance import ScenePose, scene_sdf
 from xhand_mjx.hands.hand import Hand
+from xhand_mjx.mjx_import import mjx
 from xhand_mjx.objects.prepare import PreparedObject
 from xhand_mjx.objects.sdf import grid_library, library_grid
 from xhand_mjx.objects.sdf import query as sdf_query
@@ -312,7 +312,7 @@ class GraspEnv:
             d.qpos[self.hand_qadr + 2] += 1.0
             d.mocap_pos[0, 2] += 1.0
             d.qpos[self.obj_qadr + 2] += 0.005
-            for _ in range(int(round(self.config.settle_seconds / m.opt.timestep))):
+            for _ in range(round(self.config.settle_seconds / m.opt.timestep)):
                 mujoco.mj_step(m, d)
             q = d.qpos[self.obj_qadr:self.obj_qadr + 7].copy()
             q[:2] = 0.0

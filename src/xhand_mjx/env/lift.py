@@ -81,7 +81,7 @@ class LiftConfig:
     @staticmethod
     def steps(seconds: float) -> int:
         """Decision steps (5/120 s each) of a phase, at least one."""
-        return max(1, int(round(seconds / DECISION_DT)))
+        return max(1, round(seconds / DECISION_DT))
 
     @property
     def post_steps(self) -> int:

@@ -35,9 +35,9 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import trimesh
-from xhand_mjx.mjx_import import mjx
 
 from xhand_mjx.hands.hand import Hand
+from xhand_mjx.mjx_import import mjx
 from xhand_mjx.objects.decompose import pad_hulls
 from xhand_mjx.objects.physics_hulls import HullBudget, physics_hulls
 from xhand_mjx.objects.prepare import PreparedObject, deepest_grid_point

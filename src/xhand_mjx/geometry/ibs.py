@@ -82,7 +82,7 @@ class IbsConfig:
 
     @property
     def half_cells(self) -> int:
-        return int(round(self.radius / self.cell))
+        return round(self.radius / self.cell)
 
 
 @flax.struct.dataclass
@@ -239,7 +239,7 @@ def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: Sce
         step_len = jnp.linalg.norm(step, axis=-1, keepdims=True)
         current = evaluate(x + step * jnp.minimum(1.0, cfg.cell / jnp.maximum(step_len, 1e-12)))
         better = jnp.abs(current[1].dist - current[2].dist) < jnp.abs(best[1].dist - best[2].dist)
-        best = jax.tree.map(lambda new, old: jnp.where(better.reshape(-1, *([1] * (new.ndim - 1))), new, old),
+        best = jax.tree.map(lambda new, old, better=better: jnp.where(better.reshape(-1, *([1] * (new.ndim - 1))), new, old),
                             current, best)
     x, h, sc = best
 

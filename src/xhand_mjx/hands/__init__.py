@@ -12,7 +12,7 @@ from pathlib import Path
 
 from xhand_mjx.hands.builder import build_spec, builtin_names
 from xhand_mjx.hands.errors import HandError
-from xhand_mjx.hands.hand import Hand, sidecar_json
+from xhand_mjx.hands.hand import Hand, sidecar_json  # noqa: F401 (public: hands.sidecar_json)
 from xhand_mjx.hands.mapping import FINGER_TYPES, HandMapping
 from xhand_mjx.hands.mount import mount
 

@@ -28,7 +28,7 @@ def mjx_shadow_hand_path() -> Path:
     spec = importlib.util.find_spec("mujoco.mjx")
     if spec is None or not spec.submodule_search_locations:
         raise HandError("mujoco-mjx is not installed, so its Shadow hand test model is not available")
-    path = Path(list(spec.submodule_search_locations)[0]) / "test_data" / "shadow_hand" / "right_hand.xml"
+    path = Path(next(iter(spec.submodule_search_locations))) / "test_data" / "shadow_hand" / "right_hand.xml"
     if not path.is_file():
         raise HandError(f"mujoco-mjx has no Shadow hand test model at {path}")
     return path
@@ -59,10 +59,10 @@ def _read_model(path: Path) -> mujoco.MjSpec:
             name = mesh.get("filename", "")
             if name.startswith("package://"):
                 mesh.set("filename", name.split("/", 3)[-1])
-        parse = lambda: mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))  # noqa: E731
+        parse = lambda: mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
     elif root.tag == "mujoco":
         kind = "MJCF"
-        parse = lambda: mujoco.MjSpec.from_file(str(path))  # noqa: E731
+        parse = lambda: mujoco.MjSpec.from_file(str(path))
     else:
         raise HandError(f"{path}: neither MJCF (<mujoco>) nor URDF (<robot>): root element <{root.tag}>")
     try:

@@ -31,7 +31,7 @@ class Hand:
     model: mujoco.MjModel
 
     @classmethod
-    def from_xml(cls, xml: str, sidecar: dict) -> "Hand":
+    def from_xml(cls, xml: str, sidecar: dict) -> Hand:
         version = sidecar.get("version")
         if version != SIDECAR_VERSION:
             raise HandError(
@@ -45,7 +45,7 @@ class Hand:
         return cls(name=sidecar["name"], xml=xml, sidecar=sidecar, model=model)
 
     @classmethod
-    def from_files(cls, xml_path: Path) -> "Hand":
+    def from_files(cls, xml_path: Path) -> Hand:
         """Loads a hand written by `save` (MJCF + `<name>.json` sidecar beside it)."""
         xml_path = Path(xml_path)
         side = xml_path.with_suffix(".json")

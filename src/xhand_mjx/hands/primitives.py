@@ -51,7 +51,7 @@ def fit_mesh_primitive(verts_body: np.ndarray) -> dict:
     """
     c = verts_body.mean(axis=0)
     x = verts_body - c
-    evals, evecs = np.linalg.eigh(x.T @ x)
+    _, evecs = np.linalg.eigh(x.T @ x)
     axes = evecs[:, ::-1]  # longest first
     if np.linalg.det(axes) < 0:
         axes[:, 2] *= -1

@@ -30,12 +30,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from xhand_mjx.mjx_import import mjx
 
 from xhand_mjx.env.core import FINGER_SLOTS, ActionConfig, coupling_maps, keypoint_sites
 from xhand_mjx.geometry.hand_distance import CAPSULE, make_hand_primitives
 from xhand_mjx.hands.hand import Hand
 from xhand_mjx.learn.networks import MLP
+from xhand_mjx.mjx_import import mjx
 
 LENGTH = 0.1  # m: keypoint positions enter the MLP in units of this
 SCALE = 0.01  # m: keypoint errors in the loss in units of this

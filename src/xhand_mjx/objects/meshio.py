@@ -90,7 +90,7 @@ def _read(path: Path) -> trimesh.Trimesh:
         raise MeshError("empty file")
     try:
         loaded = trimesh.load(path, force="mesh", process=False)
-    except Exception as e:  # trimesh raises many types for bad files
+    except Exception as e:  # noqa: BLE001 (trimesh raises many types for bad files)
         raise MeshError(f"not a readable mesh ({type(e).__name__}: {e})") from None
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise MeshError("no triangles in the file")

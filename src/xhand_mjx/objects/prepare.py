@@ -127,7 +127,7 @@ def prepare_mesh(
     if use_cache and path.is_file():
         try:
             return _load(path, mass, friction, mesh.name)
-        except Exception:  # a corrupt or foreign cache entry is rebuilt, never trusted
+        except Exception:  # noqa: BLE001 (a corrupt or foreign cache entry, whatever it raises, is rebuilt)
             path.unlink(missing_ok=True)
     start = time.perf_counter()
     sdf = build_sdf(mesh.vertices, mesh.faces, settings.sdf_resolution, settings.sdf_margin)
@@ -182,7 +182,7 @@ def prepare_loaded(meshes, settings, masses=None, frictions=None, progress=True)
             done.append(prepare_mesh(mesh, settings,
                                      masses[i] if masses else DEFAULT_MASS,
                                      frictions[i] if frictions else DEFAULT_FRICTION))
-        except Exception as e:  # CoACD or the SDF failing on one odd mesh must not stop a set
+        except Exception as e:  # noqa: BLE001 (CoACD or the SDF failing on one odd mesh must not stop a set)
             skipped.append(Skipped(mesh.path, f"preparation failed ({type(e).__name__}: {e})"))
     return done, skipped
 
