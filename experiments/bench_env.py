@@ -46,16 +46,29 @@ def timed(fn, *args, repeats):
 
 
 def bench(hand_name, objects, batch, n_points, args):
-    physics = PhysicsConfig(max_geom_pairs=args.max_geom_pairs, max_contact_points=args.max_contact_points,
-                            max_hulls=args.max_hulls, max_hull_vertices=args.max_hull_vertices)
-    cfg = EnvConfig(physics=physics, ibs=IbsConfig(n_points=n_points, max_cells=max(n_points, args.capacity),
-                                                   newton_steps=args.newton_steps))
+    physics = PhysicsConfig(
+        max_geom_pairs=args.max_geom_pairs,
+        max_contact_points=args.max_contact_points,
+        max_hulls=args.max_hulls,
+        max_hull_vertices=args.max_hull_vertices,
+    )
+    cfg = EnvConfig(
+        physics=physics,
+        ibs=IbsConfig(n_points=n_points, max_cells=max(n_points, args.capacity), newton_steps=args.newton_steps),
+    )
     t0 = time.perf_counter()
     env = GraspEnv(hands.load(hand_name), objects, cfg)
     build_s = time.perf_counter() - t0
     slots = len(env.bodies[0].hull_valid)
-    tag = {"hand": hand_name, "batch": batch, "N": n_points, "objects": len(objects), "slots": slots,
-           "budget": f"{args.max_hulls}x{args.max_hull_vertices}", "build_s": round(build_s, 1)}
+    tag = {
+        "hand": hand_name,
+        "batch": batch,
+        "N": n_points,
+        "objects": len(objects),
+        "slots": slots,
+        "budget": f"{args.max_hulls}x{args.max_hull_vertices}",
+        "build_s": round(build_s, 1),
+    }
     obj = jnp.arange(batch) % len(objects)
     lat, lon, radius, roll = poses.random_angles(jax.random.PRNGKey(0), (batch,))
     init = jax.jit(lambda lib, key: env.init(lib, key, obj, lat, lon, radius, roll))
@@ -69,12 +82,18 @@ def bench(hand_name, objects, batch, n_points, args):
         # a jit, committed to the device (a sharding annotation); the action is uncommitted.
         key = jax.random.PRNGKey(1)
         device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-        state = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=x.weak_type, sharding=device),
-                             jax.eval_shape(init, env.library, key)[0])
+        state = jax.tree.map(
+            lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=x.weak_type, sharding=device),
+            jax.eval_shape(init, env.library, key)[0],
+        )
         action = jax.ShapeDtypeStruct((batch, ACTION_DIM), jnp.float32)
         compile_s, lower_s = {}, {}
-        for name, fn, fargs in (("step", step, (env.library, state, action)), ("init", init, (env.library, key)),
-                                ("act", act, (env.library, state, action)), ("observe", observe, (env.library, state))):
+        for name, fn, fargs in (
+            ("step", step, (env.library, state, action)),
+            ("init", init, (env.library, key)),
+            ("act", act, (env.library, state, action)),
+            ("observe", observe, (env.library, state)),
+        ):
             if name not in args.programs.split(","):
                 continue
             t0 = time.perf_counter()
@@ -89,24 +108,40 @@ def bench(hand_name, objects, batch, n_points, args):
     step_c, step_t, _ = timed(step, env.library, state, action, repeats=args.steps)
     act_c, act_t, _ = timed(act, env.library, state, action, repeats=args.steps)
     obs_c, obs_t, _ = timed(observe, env.library, state, repeats=args.steps)
-    return tag | {"steps_per_s": batch / step_t,
-            "step_ms": step_t * 1e3, "physics_ms": act_t * 1e3, "ibs_ms": obs_t * 1e3,
-            "rest_ms": max(0.0, step_t - act_t - obs_t) * 1e3, "substeps": physics.substeps,
-            "compile_s": {"init": init_s, "step": step_c, "act": act_c, "observe": obs_c}}
+    return tag | {
+        "steps_per_s": batch / step_t,
+        "step_ms": step_t * 1e3,
+        "physics_ms": act_t * 1e3,
+        "ibs_ms": obs_t * 1e3,
+        "rest_ms": max(0.0, step_t - act_t - obs_t) * 1e3,
+        "substeps": physics.substeps,
+        "compile_s": {"init": init_s, "step": step_c, "act": act_c, "observe": obs_c},
+    }
 
 
 def write_table(out: Path, device: str, rows: list) -> None:
-    lines = [f"# Env decision-step benchmark ({device})", "",
-             (f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
-             f"`python experiments/bench_env.py {' '.join(sys.argv[1:])}`"),
-             "- one decision step = 5/120 s simulated; physics = IK adapter + substeps; IBS = the observation", "",
-             ("| hand | objects | hull budget | slots | batch | N | decision steps/s | step ms | physics ms | IBS ms "
-             "| rest ms | IBS share | compile s (step) |"), "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# Env decision-step benchmark ({device})",
+        "",
+        (
+            f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
+            f"`python experiments/bench_env.py {' '.join(sys.argv[1:])}`"
+        ),
+        "- one decision step = 5/120 s simulated; physics = IK adapter + substeps; IBS = the observation",
+        "",
+        (
+            "| hand | objects | hull budget | slots | batch | N | decision steps/s | step ms | physics ms | IBS ms "
+            "| rest ms | IBS share | compile s (step) |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['hand']} | {r['objects']} | {r['budget']} | {r['slots']} | {r['batch']} | {r['N']} "
-                     f"| {r['steps_per_s']:,.0f} | {r['step_ms']:.1f} "
-                     f"| {r['physics_ms']:.1f} | {r['ibs_ms']:.1f} | {r['rest_ms']:.1f} "
-                     f"| {r['ibs_ms'] / r['step_ms']:.0%} | {r['compile_s']['step']:.0f} |")
+        lines.append(
+            f"| {r['hand']} | {r['objects']} | {r['budget']} | {r['slots']} | {r['batch']} | {r['N']} "
+            f"| {r['steps_per_s']:,.0f} | {r['step_ms']:.1f} "
+            f"| {r['physics_ms']:.1f} | {r['ibs_ms']:.1f} | {r['rest_ms']:.1f} "
+            f"| {r['ibs_ms'] / r['step_ms']:.0%} | {r['compile_s']['step']:.0f} |"
+        )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
 
@@ -126,8 +161,11 @@ def main() -> int:
     ap.add_argument("--max-contact-points", type=int, default=32)
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--programs", default="step,init,act,observe", help="with --compile-only: which to compile")
-    ap.add_argument("--compile-only", action="store_true",
-                    help="only compile (fills JAX's persistent cache); prints compile times, writes no table")
+    ap.add_argument(
+        "--compile-only",
+        action="store_true",
+        help="only compile (fills JAX's persistent cache); prints compile times, writes no table",
+    )
     args = ap.parse_args()
     dev = jax.devices()[0]
     device = dev.device_kind if dev.platform != "cpu" else "CPU"

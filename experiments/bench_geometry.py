@@ -79,8 +79,7 @@ def ibs_costs(cfg: IbsConfig, n_prims: int, ibs_cells_found: float) -> tuple[flo
     full_point = 2 * hand_flops + scene_flops + 300  # features at the nearest primitive
     project = cfg.max_cells * (cfg.newton_steps + 1) * full_point
     flops = grid + project
-    bytes_ = cube * scene_reads + cfg.max_cells * (cfg.newton_steps + 1) * scene_reads \
-        + cfg.n_points * 18 * 4
+    bytes_ = cube * scene_reads + cfg.max_cells * (cfg.newton_steps + 1) * scene_reads + cfg.n_points * 18 * 4
     return float(flops), float(bytes_)
 
 
@@ -98,9 +97,15 @@ def time_call(fn, *args, repeats: int):
 def bench_ibs(args, hand, sdf, card):
     rows = []
     centre = np.zeros(3)  # the mesh is centred at its centre of mass
-    variants = [(cell, n_points, capacity, steps, blocks) for cell in args.cells for n_points in args.points
-                for capacity in args.max_cells for steps in args.newton_steps for blocks in args.blocks
-                if capacity >= n_points]
+    variants = [
+        (cell, n_points, capacity, steps, blocks)
+        for cell in args.cells
+        for n_points in args.points
+        for capacity in args.max_cells
+        for steps in args.newton_steps
+        for blocks in args.blocks
+        if capacity >= n_points
+    ]
     for cell, n_points, capacity, steps, blocks in variants:
         cfg = IbsConfig(cell=cell, n_points=n_points, max_cells=capacity, newton_steps=steps, blocks=blocks)
         for envs in args.envs:
@@ -131,27 +136,42 @@ def bench_ibs(args, hand, sdf, card):
                     if part == "hand":
                         return jnp.sum(hand_sdf(prims, p.prim_pos, p.prim_rot, world)[0])
                     return jnp.sum(scene_sdf(scene, world))
+
                 return jax.lax.map(one, poses, batch_size=chunk)
 
             repeats = max(2, min(20, int(args.budget_s * 4096 / max(envs, 1) / 10)))
             compile_s, dt, out = time_call(jax.jit(run), prims, scene, poses, keys, repeats=repeats)
             _, dt_grid, _ = time_call(jax.jit(grid_only), prims, scene, poses, repeats=repeats)
             _, dt_compact, _ = time_call(jax.jit(grid_compact), prims, scene, poses, repeats=repeats)
-            dt_part = {part: time_call(jax.jit(functools.partial(grid_part, part=part)), prims, scene,
-                                       poses, repeats=repeats)[1] for part in ("hand", "scene")}
+            dt_part = {
+                part: time_call(jax.jit(functools.partial(grid_part, part=part)), prims, scene, poses, repeats=repeats)[
+                    1
+                ]
+                for part in ("hand", "scene")
+            }
             flops, bytes_ = ibs_costs(cfg, len(prims.kind), float(np.mean(out.n_cells)))
             row = {
-                "cell_mm": cell * 1e3, "N": n_points, "envs": envs, "capacity": cfg.max_cells,
-                "newton_steps": cfg.newton_steps, "blocks": cfg.blocks, "ibs_per_s": envs / dt,
+                "cell_mm": cell * 1e3,
+                "N": n_points,
+                "envs": envs,
+                "capacity": cfg.max_cells,
+                "newton_steps": cfg.newton_steps,
+                "blocks": cfg.blocks,
+                "ibs_per_s": envs / dt,
                 "mean_blocks": float(np.mean(out.n_blocks)),
                 "block_overflow_envs": int(np.sum(np.asarray(out.n_blocks) > cfg.blocks)) if cfg.blocks else 0,
-                "batch_ms": dt * 1e3, "grid_pass_share": dt_grid / dt, "compile_s": compile_s,
+                "batch_ms": dt * 1e3,
+                "grid_pass_share": dt_grid / dt,
+                "compile_s": compile_s,
                 "compaction_share": (dt_compact - dt_grid) / dt,
-                "grid_hand_share": dt_part["hand"] / dt, "grid_scene_share": dt_part["scene"] / dt,
-                "mean_cells": float(np.mean(out.n_cells)), "max_cells": int(np.max(out.n_cells)),
+                "grid_hand_share": dt_part["hand"] / dt,
+                "grid_scene_share": dt_part["scene"] / dt,
+                "mean_cells": float(np.mean(out.n_cells)),
+                "max_cells": int(np.max(out.n_cells)),
                 "overflow_envs": int(np.sum(np.asarray(out.n_cells) > cfg.max_cells)),
                 "mean_valid": float(np.mean(np.sum(out.valid, axis=-1))),
-                "gflop_per_ibs": flops / 1e9, "mb_per_ibs": bytes_ / 1e6,
+                "gflop_per_ibs": flops / 1e9,
+                "mb_per_ibs": bytes_ / 1e6,
             }
             if card:
                 peak_flops, bandwidth = CARDS[card]
@@ -193,8 +213,15 @@ def bench_q1(args):
             print(json.dumps(rows[-1]), flush=True)
         ok = out["exact"] > 0
         ratio = out["fast"][ok] / out["exact"][ok]
-        rows.append({"q1_mode": "fast/exact", "batch": batch, "ratio_mean": float(ratio.mean()),
-                     "ratio_max": float(ratio.max()), "positive": int(ok.sum())})
+        rows.append(
+            {
+                "q1_mode": "fast/exact",
+                "batch": batch,
+                "ratio_mean": float(ratio.mean()),
+                "ratio_max": float(ratio.max()),
+                "positive": int(ok.sum()),
+            }
+        )
         print(json.dumps(rows[-1]), flush=True)
     return rows
 
@@ -203,18 +230,26 @@ def write_table(path: Path, args, device: str, ibs_rows, q1_rows):
     lines = [
         f"# Geometry benchmark ({device})",
         "",
-        (f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
-        f"`python experiments/bench_geometry.py {' '.join(args.argv)}`"),
-        ("- scene: Shadow hand (18 primitives) at random poses 4-12 cm from the built-in mug, floor; "
-        "ball 16 cm; one IBS = one env"),
+        (
+            f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
+            f"`python experiments/bench_geometry.py {' '.join(args.argv)}`"
+        ),
+        (
+            "- scene: Shadow hand (18 primitives) at random poses 4-12 cm from the built-in mug, floor; "
+            "ball 16 cm; one IBS = one env"
+        ),
         "",
-        ("Shares are of the full IBS time: the grid pass (f at the ball's cells and the IBS-cell mask), and within "
-         "it the hand distance and the scene distance alone at those cells; compaction: choosing the cells to "
-         "project (`_first_cells`); the rest is the projection, the counts and the sampling. Valid: mean valid "
-         "points of the N returned."),
+        (
+            "Shares are of the full IBS time: the grid pass (f at the ball's cells and the IBS-cell mask), and within "
+            "it the hand distance and the scene distance alone at those cells; compaction: choosing the cells to "
+            "project (`_first_cells`); the rest is the projection, the counts and the sampling. Valid: mean valid "
+            "points of the N returned."
+        ),
         "",
-        ("| cell mm | N | capacity | Newton steps | blocks (mean needed, envs over) | envs | IBS/s | batch ms | grid pass share | hand / scene share | compaction share | "
-        "cells found (mean / max) | valid of N | GFLOP / IBS | MB / IBS | roofline IBS/s | share of roofline | compile s |"),
+        (
+            "| cell mm | N | capacity | Newton steps | blocks (mean needed, envs over) | envs | IBS/s | batch ms | grid pass share | hand / scene share | compaction share | "
+            "cells found (mean / max) | valid of N | GFLOP / IBS | MB / IBS | roofline IBS/s | share of roofline | compile s |"
+        ),
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in ibs_rows:
@@ -231,8 +266,10 @@ def write_table(path: Path, args, device: str, ibs_rows, q1_rows):
         lines += ["", "| Q1 mode | batch | Q1/s | compile s | fast/exact mean / max |", "|---|---|---|---|---|"]
         for r in q1_rows:
             if r["q1_mode"] == "fast/exact":
-                lines.append(f"| fast/exact | {r['batch']} | | | {r['ratio_mean']:.3f} / {r['ratio_max']:.3f} "
-                             f"({r['positive']} grasps with Q1 > 0) |")
+                lines.append(
+                    f"| fast/exact | {r['batch']} | | | {r['ratio_mean']:.3f} / {r['ratio_max']:.3f} "
+                    f"({r['positive']} grasps with Q1 > 0) |"
+                )
             else:
                 lines.append(f"| {r['q1_mode']} | {r['batch']} | {r['q1_per_s']:,.0f} | {r['compile_s']:.1f} | |")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -247,8 +284,11 @@ def main() -> None:
     ap.add_argument("--envs", default="1,1024,4096,16384")
     ap.add_argument("--points", default="1024,4096")
     ap.add_argument("--cells", default="0.008,0.006")
-    ap.add_argument("--max-cells", default=str(IbsConfig().max_cells),
-                    help="IBS cells projected (capacity), comma list; values below N are skipped")
+    ap.add_argument(
+        "--max-cells",
+        default=str(IbsConfig().max_cells),
+        help="IBS cells projected (capacity), comma list; values below N are skipped",
+    )
     ap.add_argument("--newton-steps", default=str(IbsConfig().newton_steps), help="comma list")
     ap.add_argument("--blocks", default="0", help="comma list of IbsConfig.blocks (0: the dense grid pass)")
     ap.add_argument("--chunk", type=int, default=4096, help="envs per lax.map step (bounds memory)")
@@ -278,7 +318,9 @@ def main() -> None:
     ibs_rows = bench_ibs(args, hand, sdf, card)
     q1_rows = [] if args.no_q1 else bench_q1(args)
     slug = device.lower().replace(" ", "_").replace("(", "").replace(")", "")
-    write_table(args.out or REPO / "experiments" / "results" / f"bench_geometry_{slug}.md", args, device, ibs_rows, q1_rows)
+    write_table(
+        args.out or REPO / "experiments" / "results" / f"bench_geometry_{slug}.md", args, device, ibs_rows, q1_rows
+    )
 
 
 if __name__ == "__main__":

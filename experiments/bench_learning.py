@@ -91,8 +91,11 @@ def point_passes(fn, args, batch: int, n_points: int, net: NetConfig) -> tuple[i
                 shape = tuple(eqn.outvars[0].aval.shape)
                 if shape[-3:] == (batch, n_points, last):
                     forward += math.prod(shape[:-3])
-                elif (sorted(shape[-2:]) == kernel and shape[-3:-1] != (batch, n_points)
-                      and any(tuple(v.aval.shape[-3:-1]) == (batch, n_points) for v in eqn.invars)):
+                elif (
+                    sorted(shape[-2:]) == kernel
+                    and shape[-3:-1] != (batch, n_points)
+                    and any(tuple(v.aval.shape[-3:-1]) == (batch, n_points) for v in eqn.invars)
+                ):
                     backward += math.prod(shape[:-2])
             for value in eqn.params.values():
                 for sub in value if isinstance(value, list | tuple) else (value,):
@@ -111,9 +114,13 @@ def synthetic_tokens(key, batch: int, n_points: int) -> Tokens:
     present = jnp.ones((batch, N_COMPONENTS), bool).at[1::2, 1].set(False)
     slot = jax.random.randint(k2, (batch, n_points), -1, N_COMPONENTS)
     slot = jnp.where(present[jnp.arange(batch)[:, None], jnp.maximum(slot, 0)], slot, -1)
-    return Tokens(points=jax.random.normal(k1, (batch, n_points, POINT_CHANNELS)), point_slot=slot.astype(jnp.int32),
-                  keypoints=0.05 * jax.random.normal(k3, (batch, N_COMPONENTS, 2, 3)), present=present,
-                  up=jax.random.normal(k4, (batch, 3)))
+    return Tokens(
+        points=jax.random.normal(k1, (batch, n_points, POINT_CHANNELS)),
+        point_slot=slot.astype(jnp.int32),
+        keypoints=0.05 * jax.random.normal(k3, (batch, N_COMPONENTS, 2, 3)),
+        present=present,
+        up=jax.random.normal(k4, (batch, 3)),
+    )
 
 
 def net_variant(text: str) -> NetConfig:
@@ -129,8 +136,14 @@ def update_setup(net: NetConfig, batch: int, n_points: int) -> tuple[Sac, SacSta
     k = jax.random.split(jax.random.PRNGKey(0), 6)
     obs, next_obs = synthetic_tokens(k[0], batch, n_points), synthetic_tokens(k[1], batch, n_points)
     action = jax.random.uniform(k[2], (batch, ACTION_DIM), minval=-1, maxval=1) * action_mask(obs.present)
-    rows = Batch(obs=obs, action=action, reward_g=jax.random.normal(k[3], (batch,)),
-                 reward_c=jax.random.normal(k[4], (batch, N_COMPONENTS)), done=jnp.zeros(batch), next_obs=next_obs)
+    rows = Batch(
+        obs=obs,
+        action=action,
+        reward_g=jax.random.normal(k[3], (batch,)),
+        reward_c=jax.random.normal(k[4], (batch, N_COMPONENTS)),
+        done=jnp.zeros(batch),
+        next_obs=next_obs,
+    )
     return sac, sac.init(policy.init(k[5], obs), critic.init(k[5], obs, action)), rows
 
 
@@ -144,15 +157,25 @@ def bench_updates(batch: int, n_points: int, per_call: int, repeats: int, varian
         def one(s, kk):
             s, metrics = sac.update(s, rows, kk)
             return s, metrics["critic_loss"]
+
         return jax.lax.scan(one, state, jax.random.split(key, per_call))
 
     one_update = jax.jit(sac.update)
     flops = xla_flops(one_update, state, rows, jax.random.PRNGKey(1))
     passes = point_passes(sac.update, (state, rows, jax.random.PRNGKey(1)), batch, n_points, net)
     first, per, _ = timed(updates, state, rows, jax.random.PRNGKey(2), repeats=repeats)
-    return {"variant": variant, "batch": batch, "N": n_points, "params": params, "updates_per_s": per_call / per,
-            "update_ms": per / per_call * 1e3, "gflop_per_update": flops / 1e9,
-            "tflops": flops * per_call / per / 1e12, "compile_s": first, "point_passes": passes}
+    return {
+        "variant": variant,
+        "batch": batch,
+        "N": n_points,
+        "params": params,
+        "updates_per_s": per_call / per,
+        "update_ms": per / per_call * 1e3,
+        "gflop_per_update": flops / 1e9,
+        "tflops": flops * per_call / per / 1e12,
+        "compile_s": first,
+        "point_passes": passes,
+    }
 
 
 def bench_matmul(n: int, repeats: int) -> float:
@@ -160,7 +183,7 @@ def bench_matmul(n: int, repeats: int) -> float:
     a = jax.random.normal(jax.random.PRNGKey(0), (n, n), jnp.float32)
     mm = jax.jit(lambda x: x @ x)
     _, per, _ = timed(mm, a, repeats=repeats)
-    return 2 * n ** 3 / per / 1e12
+    return 2 * n**3 / per / 1e12
 
 
 def bench_replay(env: GraspEnv, batch: int, n_points: int, buffer_rows: int, repeats: int) -> dict:
@@ -169,8 +192,14 @@ def bench_replay(env: GraspEnv, batch: int, n_points: int, buffer_rows: int, rep
     lat, lon, radius, roll = poses.random_angles(jax.random.PRNGKey(0), (batch,))
     state, obs = env.jit_init(env.library, jax.random.PRNGKey(1), obj, lat, lon, radius, roll)
     row = jax.tree.map(lambda x: x[0], tokens_from_obs(obs))
-    example = Batch(obs=row, action=jnp.zeros(ACTION_DIM), reward_g=jnp.zeros(()), reward_c=jnp.zeros(6),
-                    done=jnp.zeros(()), next_obs=row)
+    example = Batch(
+        obs=row,
+        action=jnp.zeros(ACTION_DIM),
+        reward_g=jnp.zeros(()),
+        reward_c=jnp.zeros(6),
+        done=jnp.zeros(()),
+        next_obs=row,
+    )
     # a full ring (zeros: the gather costs the same), so draws spread over all of it
     stored = replay.init(example, buffer_rows).replace(size=jnp.int32(buffer_rows))
     row_bytes = sum(x.nbytes for x in jax.tree.leaves(example))
@@ -180,17 +209,29 @@ def bench_replay(env: GraspEnv, batch: int, n_points: int, buffer_rows: int, rep
 
     # compact rows: what the IBS needs to be recomputed (positions, the object, the IBS key)
     data = state.data
-    compact_example = {"qpos": data.qpos[0], "mocap_pos": data.mocap_pos[0], "mocap_quat": data.mocap_quat[0],
-                       "obj": obj[0], "key": state.key[0]}
-    compact_example = {"s": compact_example, "next": compact_example, "action": jnp.zeros(ACTION_DIM),
-                       "reward_g": jnp.zeros(()), "reward_c": jnp.zeros(6), "done": jnp.zeros(())}
+    compact_example = {
+        "qpos": data.qpos[0],
+        "mocap_pos": data.mocap_pos[0],
+        "mocap_quat": data.mocap_quat[0],
+        "obj": obj[0],
+        "key": state.key[0],
+    }
+    compact_example = {
+        "s": compact_example,
+        "next": compact_example,
+        "action": jnp.zeros(ACTION_DIM),
+        "reward_g": jnp.zeros(()),
+        "reward_c": jnp.zeros(6),
+        "done": jnp.zeros(()),
+    }
     compact_bytes = sum(x.nbytes for x in jax.tree.leaves(compact_example))
     compact = replay.init(compact_example, buffer_rows)
 
     def observe_one(library, c):
         model = env_model(library.model, env.scene.per_object, c["obj"])
-        d = mjx.make_data(model, impl="jax").replace(qpos=c["qpos"], mocap_pos=c["mocap_pos"],
-                                                      mocap_quat=c["mocap_quat"])
+        d = mjx.make_data(model, impl="jax").replace(
+            qpos=c["qpos"], mocap_pos=c["mocap_pos"], mocap_quat=c["mocap_quat"]
+        )
         return env.observe(library, c["obj"], mjx.kinematics(model, d), c["key"])
 
     def sample_compact(library, buf, key):
@@ -200,22 +241,44 @@ def bench_replay(env: GraspEnv, batch: int, n_points: int, buffer_rows: int, rep
 
     # the compact ring holds zeros; fill it with the real start states so that the IBS runs on
     # real scenes (the cost of the IBS depends on the geometry)
-    first_rows = {"qpos": data.qpos, "mocap_pos": data.mocap_pos, "mocap_quat": data.mocap_quat, "obj": obj,
-                  "key": state.key}
-    fill = {"s": first_rows, "next": first_rows, "action": jnp.zeros((batch, ACTION_DIM)),
-            "reward_g": jnp.zeros(batch), "reward_c": jnp.zeros((batch, 6)), "done": jnp.zeros(batch)}
-    compact = replay.add(compact, jax.tree.map(lambda x: x[:min(batch, buffer_rows)], fill))
+    first_rows = {
+        "qpos": data.qpos,
+        "mocap_pos": data.mocap_pos,
+        "mocap_quat": data.mocap_quat,
+        "obj": obj,
+        "key": state.key,
+    }
+    fill = {
+        "s": first_rows,
+        "next": first_rows,
+        "action": jnp.zeros((batch, ACTION_DIM)),
+        "reward_g": jnp.zeros(batch),
+        "reward_c": jnp.zeros((batch, 6)),
+        "done": jnp.zeros(batch),
+    }
+    compact = replay.add(compact, jax.tree.map(lambda x: x[: min(batch, buffer_rows)], fill))
     sample_c = jax.jit(sample_compact)
     c_first, c_per, _ = timed(sample_c, env.library, compact, jax.random.PRNGKey(3), repeats=repeats)
-    return {"hand": env.hand.name, "batch": batch, "N": n_points, "buffer_rows": buffer_rows,
-            "obs_row_kB": row_bytes / 1e3, "compact_row_kB": compact_bytes / 1e3,
-            "obs_sample_ms": obs_per * 1e3, "compact_sample_ms": c_per * 1e3,
-            "compile_s": {"obs": obs_first, "compact": c_first}}
+    return {
+        "hand": env.hand.name,
+        "batch": batch,
+        "N": n_points,
+        "buffer_rows": buffer_rows,
+        "obs_row_kB": row_bytes / 1e3,
+        "compact_row_kB": compact_bytes / 1e3,
+        "obs_sample_ms": obs_per * 1e3,
+        "compact_sample_ms": c_per * 1e3,
+        "compile_s": {"obs": obs_first, "compact": c_first},
+    }
 
 
 def bench_train(train_envs: dict, envs: int, batch: int, updates: int, repeats: int) -> dict:
-    trainer = Trainer(train_envs, TrainConfig(envs=envs, batch=batch, updates=updates, buffer=max(4 * batch, 1024),
-                                              expert_buffer=max(4 * batch, 1024)))
+    trainer = Trainer(
+        train_envs,
+        TrainConfig(
+            envs=envs, batch=batch, updates=updates, buffer=max(4 * batch, 1024), expert_buffer=max(4 * batch, 1024)
+        ),
+    )
     state = trainer.init(jax.random.PRNGKey(0))
     first = time.perf_counter()  # compiles (one program for both flags); expert rows for the sampler
     state, _ = jax.block_until_ready(trainer.jit_step(state, True))
@@ -225,37 +288,68 @@ def bench_train(train_envs: dict, envs: int, batch: int, updates: int, repeats: 
         state, _ = trainer.jit_step(state, False)
     jax.block_until_ready(state)
     per = (time.perf_counter() - t0) / repeats
-    return {"hands": list(train_envs), "envs_per_hand": envs, "batch": batch, "updates_per_step": updates,
-            "env_steps_per_s": len(train_envs) * envs / per, "step_ms": per * 1e3, "compile_s": first}
+    return {
+        "hands": list(train_envs),
+        "envs_per_hand": envs,
+        "batch": batch,
+        "updates_per_step": updates,
+        "env_steps_per_s": len(train_envs) * envs / per,
+        "step_ms": per * 1e3,
+        "compile_s": first,
+    }
 
 
 def write_table(out: Path, device: str, matmul: float, upd: list, rep: list, train: list) -> None:
-    lines = [f"# Learning benchmark ({device})", "",
-             (f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
-             f"`python experiments/bench_learning.py {' '.join(sys.argv[1:])}`"),
-             f"- the device's float32 matmul at default precision: {matmul:.2f} TFLOP/s (measured here)", "",
-             "## SAC updates (default networks)", "",
-             ("| variant | batch | N | parameters | point passes fwd/bwd | updates/s | ms/update | GFLOP/update (XLA) "
-              "| TFLOP/s | share of matmul | compile s |"), "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# Learning benchmark ({device})",
+        "",
+        (
+            f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
+            f"`python experiments/bench_learning.py {' '.join(sys.argv[1:])}`"
+        ),
+        f"- the device's float32 matmul at default precision: {matmul:.2f} TFLOP/s (measured here)",
+        "",
+        "## SAC updates (default networks)",
+        "",
+        (
+            "| variant | batch | N | parameters | point passes fwd/bwd | updates/s | ms/update | GFLOP/update (XLA) "
+            "| TFLOP/s | share of matmul | compile s |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in upd:
         fwd, bwd = r["point_passes"]
-        lines.append(f"| {r['variant']} | {r['batch']} | {r['N']} | {r['params']:,} | {fwd}/{bwd} "
-                     f"| {r['updates_per_s']:,.1f} | {r['update_ms']:.2f} | {r['gflop_per_update']:.1f} "
-                     f"| {r['tflops']:.2f} | {r['tflops'] / matmul:.0%} | {r['compile_s']:.0f} |")
+        lines.append(
+            f"| {r['variant']} | {r['batch']} | {r['N']} | {r['params']:,} | {fwd}/{bwd} "
+            f"| {r['updates_per_s']:,.1f} | {r['update_ms']:.2f} | {r['gflop_per_update']:.1f} "
+            f"| {r['tflops']:.2f} | {r['tflops'] / matmul:.0%} | {r['compile_s']:.0f} |"
+        )
     if rep:
-        lines += ["", "## Replay: stored observations vs compact states (IBS recomputed)", "",
-                  ("| hand | batch | N | ring rows | obs row kB | compact row kB | draw obs ms | draw compact + IBS "
-                  "ms |"), "|---|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "## Replay: stored observations vs compact states (IBS recomputed)",
+            "",
+            ("| hand | batch | N | ring rows | obs row kB | compact row kB | draw obs ms | draw compact + IBS ms |"),
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for r in rep:
-            lines.append(f"| {r['hand']} | {r['batch']} | {r['N']} | {r['buffer_rows']:,} | {r['obs_row_kB']:.1f} "
-                         f"| {r['compact_row_kB']:.2f} | {r['obs_sample_ms']:.2f} | {r['compact_sample_ms']:.2f} |")
+            lines.append(
+                f"| {r['hand']} | {r['batch']} | {r['N']} | {r['buffer_rows']:,} | {r['obs_row_kB']:.1f} "
+                f"| {r['compact_row_kB']:.2f} | {r['obs_sample_ms']:.2f} | {r['compact_sample_ms']:.2f} |"
+            )
     if train:
-        lines += ["", "## Training step (env step of every hand + K updates)", "",
-                  "| hands | envs per hand | batch | K | env steps/s | ms/step | compile + first step s |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "## Training step (env step of every hand + K updates)",
+            "",
+            "| hands | envs per hand | batch | K | env steps/s | ms/step | compile + first step s |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for r in train:
-            lines.append(f"| {'+'.join(r['hands'])} | {r['envs_per_hand']} | {r['batch']} | {r['updates_per_step']} "
-                         f"| {r['env_steps_per_s']:,.0f} | {r['step_ms']:.1f} | {r['compile_s']:.0f} |")
+            lines.append(
+                f"| {'+'.join(r['hands'])} | {r['envs_per_hand']} | {r['batch']} | {r['updates_per_step']} "
+                f"| {r['env_steps_per_s']:,.0f} | {r['step_ms']:.1f} | {r['compile_s']:.0f} |"
+            )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
 
@@ -264,9 +358,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--batches", default="256,1024")
     ap.add_argument("--points", type=int, default=1024)
-    ap.add_argument("--variants", default="default",
-                    help="comma-separated NetConfig variants for the update timing: 'default' or "
-                         "'field=value+field=value', e.g. default,pool_grad=autodiff,point_dtype=bfloat16")
+    ap.add_argument(
+        "--variants",
+        default="default",
+        help="comma-separated NetConfig variants for the update timing: 'default' or "
+        "'field=value+field=value', e.g. default,pool_grad=autodiff,point_dtype=bfloat16",
+    )
     ap.add_argument("--per-call", type=int, default=10, help="updates per jitted call (a lax.scan)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--matmul", type=int, default=8192, help="side of the square matmul that rates the device")

@@ -84,22 +84,39 @@ def main() -> int:
         added = jax.vmap(kin.self_collision)(kin.clamp(j + learned), j)
         mean = {k: 1e3 * float(v.mean()) for k, v in errors.items()}
         cut = 1.0 - mean["learned"] / mean["zero"]
-        rows.append((name, kin.nu, mean, cut, 1e6 * float(added.mean()), seconds, float(np.mean(np.asarray(losses)[-100:]))))
-        print(f"{name}: zero {mean['zero']:.3f} mm, learned {mean['learned']:.3f} mm ({100 * cut:.1f}% cut), "
-              f"dls {mean['dls']:.3f} mm; {seconds:.0f} s", flush=True)
+        rows.append(
+            (name, kin.nu, mean, cut, 1e6 * float(added.mean()), seconds, float(np.mean(np.asarray(losses)[-100:])))
+        )
+        print(
+            f"{name}: zero {mean['zero']:.3f} mm, learned {mean['learned']:.3f} mm ({100 * cut:.1f}% cut), "
+            f"dls {mean['dls']:.3f} mm; {seconds:.0f} s",
+            flush=True,
+        )
     out = args.out or REPO / "experiments" / "results" / f"adapters_{dev_name.lower().replace(' ', '_')}.md"
-    lines = [f"# Learned adapters vs zero change and damped least squares ({dev_name})", "",
-             (f"- date {datetime.date.today()}, jax {jax.__version__}; command `python "
-             f"{shlex.join(['experiments/check_adapters.py', *sys.argv[1:]])}`"),
-             (f"- {args.steps} Adam updates of batch {args.batch} per hand (fresh random targets each); held-out: "
-             f"{args.held_out} targets FK(j + dj*), j uniform in the joint range, dj* uniform within +-"
-             f"{actions.joint_step} rad; errors are RMS over the present finger keypoints, mean over targets"), "",
-             ("| hand | nu | zero change (mm) | learned (mm) | cut | DLS IK (mm) | added self-overlap (mm^2) "
-             "| train (s, incl. compile) | final loss |"),
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# Learned adapters vs zero change and damped least squares ({dev_name})",
+        "",
+        (
+            f"- date {datetime.date.today()}, jax {jax.__version__}; command `python "
+            f"{shlex.join(['experiments/check_adapters.py', *sys.argv[1:]])}`"
+        ),
+        (
+            f"- {args.steps} Adam updates of batch {args.batch} per hand (fresh random targets each); held-out: "
+            f"{args.held_out} targets FK(j + dj*), j uniform in the joint range, dj* uniform within +-"
+            f"{actions.joint_step} rad; errors are RMS over the present finger keypoints, mean over targets"
+        ),
+        "",
+        (
+            "| hand | nu | zero change (mm) | learned (mm) | cut | DLS IK (mm) | added self-overlap (mm^2) "
+            "| train (s, incl. compile) | final loss |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for name, nu, mean, cut, added, seconds, loss in rows:
-        lines.append(f"| {name} | {nu} | {mean['zero']:.3f} | {mean['learned']:.3f} | {100 * cut:.1f}% | "
-                     f"{mean['dls']:.3f} | {added:.4f} | {seconds:.0f} | {loss:.4f} |")
+        lines.append(
+            f"| {name} | {nu} | {mean['zero']:.3f} | {mean['learned']:.3f} | {100 * cut:.1f}% | "
+            f"{mean['dls']:.3f} | {added:.4f} | {seconds:.0f} | {loss:.4f} |"
+        )
     ok = all(r[3] >= 0.8 for r in rows)
     lines += ["", f"{sum(r[3] >= 0.8 for r in rows)} of {len(rows)} hands cut the error by 80% or more."]
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -56,7 +56,9 @@ from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin
 REPO = Path(__file__).resolve().parents[1]
 # 33 programs, minutes each on a CPU: keep them in JAX's persistent cache (the tests' folder), so a
 # run that is stopped or repeated does not compile them again
-jax.config.update("jax_compilation_cache_dir", os.environ.get("JAX_COMPILATION_CACHE_DIR", str(REPO / ".cache" / "jax")))
+jax.config.update(
+    "jax_compilation_cache_dir", os.environ.get("JAX_COMPILATION_CACHE_DIR", str(REPO / ".cache" / "jax"))
+)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 SETTLE, PUSH = 216, 40  # 1 s of settling: the comparison with C is of objects at rest
 KICK = np.array([0.3, 0.1, 0.0, 0.0, 0.0, 4.0], np.float32)
@@ -79,7 +81,7 @@ def rollout(step, model, d, kick):
     def body(d, t):
         d = d.replace(qvel=jnp.where(t == SETTLE, d.qvel + kick, d.qvel))
         d = step(model, d)
-        return d, d.qpos[..., nq - 7:nq]
+        return d, d.qpos[..., nq - 7 : nq]
 
     return jax.lax.scan(body, d, jnp.arange(SETTLE + PUSH))[1]
 
@@ -105,7 +107,11 @@ def own_rollouts(hand_name: str, names: tuple, indices: list) -> list:
     out = []
     t0 = time.perf_counter()
     for k, i in enumerate(indices):
-        print(f"own model {k + 1}/{len(indices)}: {names[i]} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+        print(
+            f"own model {k + 1}/{len(indices)}: {names[i]} ({time.perf_counter() - t0:.0f} s)",
+            file=sys.stderr,
+            flush=True,
+        )
         m = compile_scene(hand, bodies[i])  # the scene's physics: PhysicsConfig()
         out.append(np.asarray(own_fn(mjx.put_model(m, impl="jax"), mjx.put_data(m, start(m), impl="jax"), KICK)))
         # each object's program is used once: free it, or 32 of them exhaust the process's memory
@@ -120,14 +126,21 @@ def main() -> int:
     ap.add_argument("--objects", default=None, help="comma list (default: every built-in test object)")
     ap.add_argument("--jobs", type=int, default=1, help="processes compiling the objects' own models")
     ap.add_argument("--x64", action="store_true", help="run in float64 (the batching alone; see the docstring)")
-    ap.add_argument("--batch", type=int, default=0,
-                    help="envs per batched rollout (0: all objects in one batch); the model holds every object")
+    ap.add_argument(
+        "--batch",
+        type=int,
+        default=0,
+        help="envs per batched rollout (0: all objects in one batch); the model holds every object",
+    )
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     if args.batch < 0:
         ap.error(f"--batch {args.batch}: want 0 (one batch) or a positive number of envs")
-    names = tuple(args.objects.split(",")) if args.objects else tuple(
-        e["name"] for e in builtin_manifest() if e["split"] == "test")
+    names = (
+        tuple(args.objects.split(","))
+        if args.objects
+        else tuple(e["name"] for e in builtin_manifest() if e["split"] == "test")
+    )
     hand, prepared, bodies = scene_bodies(args.hand, names)
     slots = len(bodies[0].hull_valid)
     scene = build_scene(hand, bodies)
@@ -153,12 +166,16 @@ def main() -> int:
         out = []
         for g0 in range(0, n, size):
             ids = np.minimum(np.arange(g0, g0 + size), n - 1)
-            print(f"batched group {g0 // size + 1}/{-(-n // size)} ({time.perf_counter() - t0:.0f} s)",
-                  file=sys.stderr, flush=True)
+            print(
+                f"batched group {g0 // size + 1}/{-(-n // size)} ({time.perf_counter() - t0:.0f} s)",
+                file=sys.stderr,
+                flush=True,
+            )
             group = jax.tree.map(lambda x, i=ids: x[i], batch)
-            out.append(np.asarray(batched_fn(scene.model, group, jnp.asarray(ids), KICK))[:, :min(size, n - g0)])
+            out.append(np.asarray(batched_fn(scene.model, group, jnp.asarray(ids), KICK))[:, : min(size, n - g0)])
         return np.concatenate(out, axis=1)
-    chunks = [list(range(len(bodies)))[k::args.jobs] for k in range(args.jobs)]
+
+    chunks = [list(range(len(bodies)))[k :: args.jobs] for k in range(args.jobs)]
     own_traj = [None] * len(bodies)
     if args.jobs == 1:
         own_traj = own_rollouts(args.hand, names, chunks[0])
@@ -174,16 +191,26 @@ def main() -> int:
     dev = jax.devices()[0]
     device = dev.device_kind if dev.platform != "cpu" else "CPU"
     precision = "float64" if jax.config.jax_enable_x64 else "float32"
-    lines = [f"# Per-env objects vs their own models ({device}, {precision})", "",
-             (f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}; command "
-             f"`python experiments/check_object_batching.py {shlex.join(sys.argv[1:])}`"),
-             (f"- hand {args.hand} (parked), {len(bodies)} objects in one scene model, {slots} hull slots; "
-             f"{SETTLE} steps of settling then a kick {KICK.tolist()} and {PUSH} steps; batched rollouts of "
-             f"{min(args.batch or len(bodies), len(bodies))} envs; own and batched models took "
-             f"{own_s:.0f} s with --jobs {args.jobs}"), "",
-             ("| object | max |batched - own| (m) | before the kick (m) | first step over 1e-6 | pushed (mm) | "
-             "tilt in the push (deg) | settled z: MJX - C (mm) | up axis: MJX vs C (deg) | ok |"),
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# Per-env objects vs their own models ({device}, {precision})",
+        "",
+        (
+            f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}; command "
+            f"`python experiments/check_object_batching.py {shlex.join(sys.argv[1:])}`"
+        ),
+        (
+            f"- hand {args.hand} (parked), {len(bodies)} objects in one scene model, {slots} hull slots; "
+            f"{SETTLE} steps of settling then a kick {KICK.tolist()} and {PUSH} steps; batched rollouts of "
+            f"{min(args.batch or len(bodies), len(bodies))} envs; own and batched models took "
+            f"{own_s:.0f} s with --jobs {args.jobs}"
+        ),
+        "",
+        (
+            "| object | max |batched - own| (m) | before the kick (m) | first step over 1e-6 | pushed (mm) | "
+            "tilt in the push (deg) | settled z: MJX - C (mm) | up axis: MJX vs C (deg) | ok |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     bad = 0
     for i, o in enumerate(prepared):
         per_step = np.max(np.abs(traj[:, i, :3] - own_traj[i][:, :3]), axis=-1)  # (T,)
@@ -191,9 +218,12 @@ def main() -> int:
         over = np.flatnonzero(per_step > 1e-6)
         first = f"{over[0]} ({'settle' if over[0] < SETTLE else 'push'})" if len(over) else "-"
         # how far the object's up axis swings while pushed: a tipping or rocking body is chaotic
-        ups = np.stack([up_axis(q[3:]) for q in own_traj[i][SETTLE - 1:]])
-        tilt = float(np.degrees(np.arccos(np.clip(ups @ ups[0] / np.linalg.norm(ups, axis=-1)
-                                                  / np.linalg.norm(ups[0]), -1, 1))).max())
+        ups = np.stack([up_axis(q[3:]) for q in own_traj[i][SETTLE - 1 :]])
+        tilt = float(
+            np.degrees(
+                np.arccos(np.clip(ups @ ups[0] / np.linalg.norm(ups, axis=-1) / np.linalg.norm(ups[0]), -1, 1))
+            ).max()
+        )
         pushed = float(np.linalg.norm(own_traj[i][-1, :2] - own_traj[i][SETTLE - 1, :2])) * 1e3
         q_mjx, q_c = own_traj[i][SETTLE - 1], c_settled[i]
         dz = (q_mjx[2] - q_c[2]) * 1e3
@@ -201,11 +231,14 @@ def main() -> int:
         angle = float(np.degrees(np.arccos(np.clip(u @ v / np.linalg.norm(u) / np.linalg.norm(v), -1, 1))))
         ok = deviation < 1e-5 and abs(dz) < 1.0 and angle < 2.0
         bad += not ok
-        lines.append(f"| {o.name} | {deviation:.1e} | {settled_dev:.1e} | {first} | {pushed:.1f} | {tilt:.1f} | "
-                     f"{dz:+.2f} | {angle:.2f} | {'yes' if ok else 'NO'} |")
+        lines.append(
+            f"| {o.name} | {deviation:.1e} | {settled_dev:.1e} | {first} | {pushed:.1f} | {tilt:.1f} | "
+            f"{dz:+.2f} | {angle:.2f} | {'yes' if ok else 'NO'} |"
+        )
     lines += ["", f"{len(bodies) - bad} of {len(bodies)} objects within all three bounds."]
     out = args.out or REPO / "experiments" / "results" / (
-        f"object_batching_{device.lower().replace(' ', '_')}{'_x64' if args.x64 else ''}.md")
+        f"object_batching_{device.lower().replace(' ', '_')}{'_x64' if args.x64 else ''}.md"
+    )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -58,8 +58,9 @@ def main(argv=None) -> int:
     obj = jnp.arange(args.envs, dtype=jnp.int32) % len(objects)
     lat, lon, radius, roll = poses.random_angles(jax.random.PRNGKey(0), (args.envs,))
     for name, env in envs.items():
-        out[f"{name}/init_s"] = compile_seconds(env.init, env.library, jax.random.PRNGKey(1), obj, lat, lon,
-                                                radius, roll)
+        out[f"{name}/init_s"] = compile_seconds(
+            env.init, env.library, jax.random.PRNGKey(1), obj, lat, lon, radius, roll
+        )
         state, obs = env.jit_init(env.library, jax.random.PRNGKey(1), obj, lat, lon, radius, roll)
         out[f"{name}/step_s"] = compile_seconds(env.step, env.library, state, jnp.zeros((args.envs, ACTION_DIM)))
 
@@ -72,15 +73,18 @@ def main(argv=None) -> int:
             state, obs, _, _ = env.step(library, state, action)
             return env.reset_where(library, state, obs, state.phase == DONE, key, max(1, args.envs // 2))
 
-        out[f"{name}/step_and_reset_s"] = compile_seconds(step_and_reset, env.library, state, obs,
-                                                          jnp.zeros((args.envs, ACTION_DIM)), jax.random.PRNGKey(4))
+        out[f"{name}/step_and_reset_s"] = compile_seconds(
+            step_and_reset, env.library, state, obs, jnp.zeros((args.envs, ACTION_DIM)), jax.random.PRNGKey(4)
+        )
         print(json.dumps(out), file=sys.stderr, flush=True)
-    trainer = Trainer(envs, TrainConfig(envs=args.envs, batch=args.batch, buffer=4 * args.batch,
-                                        expert_buffer=4 * args.batch))
+    trainer = Trainer(
+        envs, TrainConfig(envs=args.envs, batch=args.batch, buffer=4 * args.batch, expert_buffer=4 * args.batch)
+    )
     state = trainer.init(jax.random.PRNGKey(2))
     rows = jax.tree.map(lambda x: x[: args.batch], state.expert.data)  # zeros: shapes are what compiles
-    out["sac_update_s"] = compile_seconds(trainer.sac.update, state.sac, rows, jax.random.PRNGKey(3),
-                                          jnp.zeros(args.batch))
+    out["sac_update_s"] = compile_seconds(
+        trainer.sac.update, state.sac, rows, jax.random.PRNGKey(3), jnp.zeros(args.batch)
+    )
     out["train_step_s"] = compile_seconds(trainer.step, state, jnp.asarray(False), jnp.asarray(True))
     print(json.dumps(out), flush=True)
     return 0

@@ -30,12 +30,21 @@ def main() -> None:
     variants = {
         "straight on": (state, 0),
         "portable continuation": (completed(portable_part(state), fresh), 20),
-        "fresh Adam only": (state.replace(sac=sac.replace(actor_opt=fresh.sac.actor_opt,
-                                                          critic_opt=fresh.sac.critic_opt)), 0),
+        "fresh Adam only": (
+            state.replace(sac=sac.replace(actor_opt=fresh.sac.actor_opt, critic_opt=fresh.sac.critic_opt)),
+            0,
+        ),
         "target := critic only": (state.replace(sac=sac.replace(target=sac.critic)), 0),
         "empty rings + refill only": (state.replace(agent=fresh.agent, expert=fresh.expert), 20),
-        "fresh envs only": (state.replace(hands=tuple(h.replace(env=f.env, obs=f.obs, pending=f.pending)
-                                                      for h, f in zip(state.hands, fresh.hands, strict=True))), 0),
+        "fresh envs only": (
+            state.replace(
+                hands=tuple(
+                    h.replace(env=f.env, obs=f.obs, pending=f.pending)
+                    for h, f in zip(state.hands, fresh.hands, strict=True)
+                )
+            ),
+            0,
+        ),
     }
     for name, (start, expert_steps) in variants.items():
         s, rows = jax.device_put(start, jax.devices()[0]), []
@@ -43,8 +52,11 @@ def main() -> None:
             s, m = trainer.jit_step(s, k < expert_steps, True)
             rows.append((float(m["critic_loss"]), float(m["entropy"])))
         rows = np.array(rows).reshape(4, 10, 2).mean(axis=1)
-        print(f"{name}: critic loss per 10 steps {np.round(rows[:, 0], 2).tolist()}, "
-              f"entropy {np.round(rows[:, 1], 1).tolist()} (0: expert steps, no update)", flush=True)
+        print(
+            f"{name}: critic loss per 10 steps {np.round(rows[:, 0], 2).tolist()}, "
+            f"entropy {np.round(rows[:, 1], 1).tolist()} (0: expert steps, no update)",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -57,11 +57,17 @@ def pieces(net: NetConfig, batch: int, n_points: int) -> list[tuple[str, object,
         ("PointNet forward + weight gradient", point_net_grad, (points, obs)),
         ("policy forward", policy.apply, (state.actor, obs)),
         (f"critic ensemble forward (E {net.ensemble})", critic.apply, (state.critic, obs, action)),
-        ("update: target y (actor on s', target critic; shared s' features given)", sac.critic_targets,
-         (state, rows, key, next_features)),
+        (
+            "update: target y (actor on s', target critic; shared s' features given)",
+            sac.critic_targets,
+            (state, rows, key, next_features),
+        ),
         ("update: critic loss + gradient", critic_grad, (state.critic, rows, y_g)),
-        ("update: actor loss + gradient (critic on s, ã; shared s features given)", actor_grad,
-         (state.actor, state.critic, state.log_alpha, obs, key, features)),
+        (
+            "update: actor loss + gradient (critic on s, ã; shared s features given)",
+            actor_grad,
+            (state.actor, state.critic, state.log_alpha, obs, key, features),
+        ),
         ("update: whole (with optimisers, Polyak)", sac.update, (state, rows, key)),
     ]
 
@@ -73,9 +79,15 @@ def main() -> int:
     ap.add_argument("--variants", default="default,point_sharing=critic,point_sharing=all")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
-    lines = [(f"- date {datetime.date.today()}, jax {jax.__version__}, device {jax.devices()[0].device_kind}; "
-              f"command `python experiments/flops_learning.py {' '.join(sys.argv[1:])}`"), "",
-             "| variant | piece | GFLOP (XLA) | point passes fwd/bwd |", "|---|---|---|---|"]
+    lines = [
+        (
+            f"- date {datetime.date.today()}, jax {jax.__version__}, device {jax.devices()[0].device_kind}; "
+            f"command `python experiments/flops_learning.py {' '.join(sys.argv[1:])}`"
+        ),
+        "",
+        "| variant | piece | GFLOP (XLA) | point passes fwd/bwd |",
+        "|---|---|---|---|",
+    ]
     for variant in args.variants.split(","):
         net = net_variant(variant)
         for name, fn, fn_args in pieces(net, args.batch, args.points):

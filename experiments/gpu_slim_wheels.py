@@ -12,8 +12,21 @@ import argparse
 import zipfile
 from pathlib import Path
 
-UNUSED_WHEELS = ("brax", "jaxopt", "ml_collections", "tensorboardx", "flask", "flask_cors", "itsdangerous",
-                 "blinker", "werkzeug", "tyro", "docstring_parser", "typeguard", "shtab")
+UNUSED_WHEELS = (
+    "brax",
+    "jaxopt",
+    "ml_collections",
+    "tensorboardx",
+    "flask",
+    "flask_cors",
+    "itsdangerous",
+    "blinker",
+    "werkzeug",
+    "tyro",
+    "docstring_parser",
+    "typeguard",
+    "shtab",
+)
 UNUSED_PREFIXES = ("mujoco/experimental/", "mujoco/mjx/test_data/", "mujoco/_render_filament")
 
 

@@ -35,22 +35,24 @@ def _shown(path: Path) -> str:
         return os.path.relpath(Path(path).resolve(), REPO)
     except ValueError:
         return str(path)
+
+
 SAME_ANCHOR = 2e-4  # m: joints closer than this share one anchor
 LEN_TOL, RANGE_TOL = 0.10, 5.0  # flag: relative length difference, degrees at a range end
 STRIP = ("right_hand_", "rh_", "j_")  # reference name prefixes dropped in the tables
 FIVE = ("pinky", "ring", "middle", "index", "thumb")
 
 # Reference joints per finger, base -> tip: a name prefix (MuJoCo tree order) or an explicit list.
-SVH = {"pinky": ("Finger_Spread", "Pinky", "j13", "j17"),
-       "ring": ("ring_spread", "Ring_Finger", "j12", "j16"),
-       "middle": ("Middle_Finger_Proximal", "Middle_Finger_Distal", "j15"),
-       "index": ("index_spread", "Index_Finger_Proximal", "Index_Finger_Distal", "j14"),
-       "thumb": ("Thumb_Opposition", "Thumb_Flexion", "j3", "j4")}
+SVH = {
+    "pinky": ("Finger_Spread", "Pinky", "j13", "j17"),
+    "ring": ("ring_spread", "Ring_Finger", "j12", "j16"),
+    "middle": ("Middle_Finger_Proximal", "Middle_Finger_Distal", "j15"),
+    "index": ("index_spread", "Index_Finger_Proximal", "Index_Finger_Distal", "j14"),
+    "thumb": ("Thumb_Opposition", "Thumb_Flexion", "j3", "j4"),
+}
 REFERENCES = {
-    "shadow": ("shadow_hand/right_hand.xml",
-               {f: "rh_" + p for f, p in zip(FIVE, ("LF", "RF", "MF", "FF", "TH"))}),
-    "schunk": ("schunk_svh/svh_right_hand.xml",
-               {f: ["right_hand_" + n for n in names] for f, names in SVH.items()}),
+    "shadow": ("shadow_hand/right_hand.xml", {f: "rh_" + p for f, p in zip(FIVE, ("LF", "RF", "MF", "FF", "TH"))}),
+    "schunk": ("schunk_svh/svh_right_hand.xml", {f: ["right_hand_" + n for n in names] for f, names in SVH.items()}),
     "mano": ("mano_urdf/mano.urdf", {f: f"j_{f}" for f in FIVE}),
     "rutgers": ("rutgers_graspit/Rutgers.xml", None),  # GraspIt DH, see rutgers_reference
     "allegro": ("wonik_allegro/right_hand.xml", dict(zip(FIVE[1:], ("rf", "mf", "ff", "th")))),
@@ -96,11 +98,14 @@ def geom_reach(m, d, g, origin, u) -> float:
     base = float((d.geom_xpos[g] - origin) @ u)
     if t == G.mjGEOM_MESH:
         k = m.geom_dataid[g]
-        return base + float((m.mesh_vert[m.mesh_vertadr[k]:][: m.mesh_vertnum[k]] @ ru).max())
-    extent = {int(G.mjGEOM_BOX): lambda: np.abs(ru) @ s, int(G.mjGEOM_SPHERE): lambda: s[0],
-              int(G.mjGEOM_CAPSULE): lambda: s[1] * abs(ru[2]) + s[0],
-              int(G.mjGEOM_CYLINDER): lambda: s[1] * abs(ru[2]) + s[0] * np.hypot(ru[0], ru[1]),
-              int(G.mjGEOM_ELLIPSOID): lambda: np.linalg.norm(s * ru)}
+        return base + float((m.mesh_vert[m.mesh_vertadr[k] :][: m.mesh_vertnum[k]] @ ru).max())
+    extent = {
+        int(G.mjGEOM_BOX): lambda: np.abs(ru) @ s,
+        int(G.mjGEOM_SPHERE): lambda: s[0],
+        int(G.mjGEOM_CAPSULE): lambda: s[1] * abs(ru[2]) + s[0],
+        int(G.mjGEOM_CYLINDER): lambda: s[1] * abs(ru[2]) + s[0] * np.hypot(ru[0], ru[1]),
+        int(G.mjGEOM_ELLIPSOID): lambda: np.linalg.norm(s * ru),
+    }
     return base + float(extent[t]())  # KeyError: a geom type not handled here
 
 
@@ -182,7 +187,7 @@ def our_chains(hand) -> dict[str, Chain]:
 
 
 def short(name: str) -> str:
-    return next((name[len(p):] for p in STRIP if name.startswith(p)), name)
+    return next((name[len(p) :] for p in STRIP if name.startswith(p)), name)
 
 
 def anchor_groups(ch: Chain) -> list[tuple[str, np.ndarray]]:
@@ -207,21 +212,29 @@ def length_rows(ours: Chain, ref: Chain) -> tuple[list, float]:
     """Rows [ours, ref, ours mm, ref mm, Δ, flag]; the worst like-for-like |Δ| (a fraction)."""
     (oi, on, ot, site), (ri, rn, rt, _) = segments(ours), segments(ref)
     pairs = list(zip_longest(oi, ri, fillvalue=("-", None)))
-    pairs += [((f"{on} → geom end", ot), (f"{rn} → tip", rt)),
-              (("total (base → geom end)", sum(v for _, v in oi) + ot),
-               ("total (base → tip)", sum(v for _, v in ri) + rt))]
+    pairs += [
+        ((f"{on} → geom end", ot), (f"{rn} → tip", rt)),
+        (("total (base → geom end)", sum(v for _, v in oi) + ot), ("total (base → tip)", sum(v for _, v in ri) + rt)),
+    ]
     rows, worst = [], 0.0
     for (lo, vo), (lr, vr) in pairs:
         rel = None if vo is None or vr is None or vr == 0 else (vo - vr) / vr
         worst = worst if rel is None else max(worst, abs(rel))
-        rows.append([lo, lr, "-" if vo is None else f"{vo * 1e3:.2f}",
-                     "-" if vr is None else f"{vr * 1e3:.2f}",
-                     "-" if rel is None else f"{rel * 100:+.1f} %",
-                     "⚠" if rel is None or abs(rel) > LEN_TOL else ""])
+        rows.append(
+            [
+                lo,
+                lr,
+                "-" if vo is None else f"{vo * 1e3:.2f}",
+                "-" if vr is None else f"{vr * 1e3:.2f}",
+                "-" if rel is None else f"{rel * 100:+.1f} %",
+                "⚠" if rel is None or abs(rel) > LEN_TOL else "",
+            ]
+        )
     rel = (site - rt) / rt
     flag = "" if abs(rel) <= LEN_TOL else "(r)" if abs(ot - rt) / rt <= LEN_TOL else "⚠"
-    rows.insert(-2, [f"{on} → tip site", f"{rn} → tip", f"{site * 1e3:.2f}", f"{rt * 1e3:.2f}",
-                     f"{rel * 100:+.1f} %", flag])
+    rows.insert(
+        -2, [f"{on} → tip site", f"{rn} → tip", f"{site * 1e3:.2f}", f"{rt * 1e3:.2f}", f"{rel * 100:+.1f} %", flag]
+    )
     return rows, worst
 
 
@@ -238,21 +251,30 @@ def range_rows(ours: Chain, ref: Chain) -> tuple[list, float]:
         if o and r and o[1] is not None and r[1] is not None:
             diff = max(abs(o[1][0] - r[1][0]), abs(o[1][1] - r[1][1]))
             worst = max(worst, diff)
-        rows.append([o[0] if o else "-", r[0] if r else "-", fmt_range(o[1]) if o else "-",
-                     fmt_range(r[1]) if r else "-", "-" if diff is None else f"{diff:.2f}",
-                     "⚠" if diff is None or diff > RANGE_TOL else ""])
+        rows.append(
+            [
+                o[0] if o else "-",
+                r[0] if r else "-",
+                fmt_range(o[1]) if o else "-",
+                fmt_range(r[1]) if r else "-",
+                "-" if diff is None else f"{diff:.2f}",
+                "⚠" if diff is None or diff > RANGE_TOL else "",
+            ]
+        )
     return rows, worst
 
 
 def md_table(header: list[str], rows: list[list]) -> list[str]:
     return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + [
-        "| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+        "| " + " | ".join(str(c) for c in r) + " |" for r in rows
+    ]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--assets", type=Path, default=DEFAULT_ASSETS,
-                    help="folder of the reference hand models (default: %(default)s)")
+    ap.add_argument(
+        "--assets", type=Path, default=DEFAULT_ASSETS, help="folder of the reference hand models (default: %(default)s)"
+    )
     ap.add_argument("--out", type=Path, default=REPO / "experiments/results/hands_vs_reference.md")
     ap.add_argument("--hands", default=",".join(REFERENCES), help="comma-separated hand names")
     args = ap.parse_args()
@@ -261,15 +283,26 @@ def main() -> int:
         ap.error(f"no reference known for {unknown}; choose from {list(REFERENCES)}")
     paths = {n: args.assets / REFERENCES[n][0] for n in names}
     if missing := [str(p) for p in paths.values() if not p.is_file()]:
-        print(f"error: reference hand models not found under {args.assets}:", *missing,
-              "pass --assets DIR (the folder holding shadow_hand/, schunk_svh/, ...)",
-              sep="\n  ", file=sys.stderr)
+        print(
+            f"error: reference hand models not found under {args.assets}:",
+            *missing,
+            "pass --assets DIR (the folder holding shadow_hand/, schunk_svh/, ...)",
+            sep="\n  ",
+            file=sys.stderr,
+        )
         return 1
 
     argv = [os.path.relpath(sys.executable), os.path.relpath(__file__), *sys.argv[1:]]
-    head = ["# Built-in hands vs their reference models", "",
-            f"- date: {datetime.date.today().isoformat()}", f"- command: `{' '.join(argv)}`",
-            f"- mujoco {mujoco.__version__}; reference models from `{_shown(args.assets)}`", "", NOTE, ""]
+    head = [
+        "# Built-in hands vs their reference models",
+        "",
+        f"- date: {datetime.date.today().isoformat()}",
+        f"- command: `{' '.join(argv)}`",
+        f"- mujoco {mujoco.__version__}; reference models from `{_shown(args.assets)}`",
+        "",
+        NOTE,
+        "",
+    ]
     summary, body = [], []
     for name in names:
         path, select = paths[name], REFERENCES[name][1]
@@ -283,18 +316,30 @@ def main() -> int:
             (lr, wl), (rr, wr) = length_rows(ch, ref[finger]), range_rows(ch, ref[finger])
             lens += [[finger, *r] for r in lr]
             rngs += [[finger, *r] for r in rr]
-            summary.append([name, finger, f"{len(ch.joints)} / {len(ref[finger].joints)}",
-                            f"{wl * 100:.2f} %", f"{wr:.2f}", sum(r[-1] == "⚠" for r in lr + rr)])
-        body += [f"## {name}: {hand.title}", "", f"Reference: `{REFERENCES[name][0]}`", "",
-                 "Link lengths:", ""]
+            summary.append(
+                [
+                    name,
+                    finger,
+                    f"{len(ch.joints)} / {len(ref[finger].joints)}",
+                    f"{wl * 100:.2f} %",
+                    f"{wr:.2f}",
+                    sum(r[-1] == "⚠" for r in lr + rr),
+                ]
+            )
+        body += [f"## {name}: {hand.title}", "", f"Reference: `{REFERENCES[name][0]}`", "", "Link lengths:", ""]
         body += md_table(["finger", "ours", "reference", "ours mm", "ref mm", "Δ", "flag"], lens)
         body += ["", "Joint ranges, matched in chain order:", ""]
-        body += md_table(["finger", "ours", "reference", "ours deg", "ref deg", "max |Δ| deg",
-                          "flag"], rngs) + [""]
-    head += ["## Summary", "", "Per finger: worst like-for-like length Δ (tip-site rows excluded), "
-             + "worst range-end Δ, and the number of ⚠ rows.", ""]
-    head += md_table(["hand", "finger", "joints ours / ref", "worst |Δ| length",
-                      "worst |Δ| range (deg)", "⚠ rows"], summary)
+        body += md_table(["finger", "ours", "reference", "ours deg", "ref deg", "max |Δ| deg", "flag"], rngs) + [""]
+    head += [
+        "## Summary",
+        "",
+        "Per finger: worst like-for-like length Δ (tip-site rows excluded), "
+        + "worst range-end Δ, and the number of ⚠ rows.",
+        "",
+    ]
+    head += md_table(
+        ["hand", "finger", "joints ours / ref", "worst |Δ| length", "worst |Δ| range (deg)", "⚠ rows"], summary
+    )
     text = "\n".join(head + [""] + body)
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)

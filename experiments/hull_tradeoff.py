@@ -76,17 +76,25 @@ def write(args, device: str, rows: list) -> None:
     lines = [
         f"# Hull budget: fit vs MJX step cost ({device})",
         "",
-        (f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}, device {device}, "
-        f"batch {args.batch}; command `python experiments/hull_tradeoff.py --batch {args.batch}`"),
-        (f"- fit over {len(OBJECTS)} built-in objects: {', '.join(OBJECTS)}; step scene: Rutgers hand + floor + "
-        f"`{args.scene_object}` as H mesh geoms (all H slots, fillers included)"),
+        (
+            f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}, device {device}, "
+            f"batch {args.batch}; command `python experiments/hull_tradeoff.py --batch {args.batch}`"
+        ),
+        (
+            f"- fit over {len(OBJECTS)} built-in objects: {', '.join(OBJECTS)}; step scene: Rutgers hand + floor + "
+            f"`{args.scene_object}` as H mesh geoms (all H slots, fillers included)"
+        ),
         "",
-        ("| H | V | objects fitting [0.9, 1.15] and ≥ 99% within 2 mm | median union/mesh | worst coverage "
-        "| step (ms, batch) | step vs first row | compile (s) |"),
+        (
+            "| H | V | objects fitting [0.9, 1.15] and ≥ 99% within 2 mm | median union/mesh | worst coverage "
+            "| step (ms, batch) | step vs first row | compile (s) |"
+        ),
         "|---|---|---|---|---|---|---|---|",
     ]
     for H, V, ok, n, ratio, cov, t, c in rows:
-        lines.append(f"| {H} | {V} | {ok} / {n} | {ratio:.3f} | {cov:.1%} | {t * 1e3:.2f} | {t / base:.2f}x | {c:.0f} |")
+        lines.append(
+            f"| {H} | {V} | {ok} / {n} | {ratio:.3f} | {cov:.1%} | {t * 1e3:.2f} | {t / base:.2f}x | {c:.0f} |"
+        )
     out = args.out or default_out(device)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
@@ -108,8 +116,18 @@ def main() -> int:
         passing = sum(0.9 <= f["volume_ratio"] <= 1.15 and f["coverage_2mm"] >= 0.99 for f in fits)
         scene_obj = next(o for o in objs if o.name == args.scene_object)
         t, c = step_time(scene(scene_obj.hulls.vertices, hand), args.batch)
-        rows.append((H, V, passing, len(objs), statistics.median(f["volume_ratio"] for f in fits),
-                     min(f["coverage_2mm"] for f in fits), t, c))
+        rows.append(
+            (
+                H,
+                V,
+                passing,
+                len(objs),
+                statistics.median(f["volume_ratio"] for f in fits),
+                min(f["coverage_2mm"] for f in fits),
+                t,
+                c,
+            )
+        )
         print(rows[-1], flush=True)
         write(args, device, rows)
     print((args.out or default_out(device)).read_text())

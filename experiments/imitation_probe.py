@@ -72,8 +72,11 @@ def main(argv=None) -> int:
     ap.add_argument("--imitation", type=float, default=0.2)
     ap.add_argument("--held-out", type=float, default=0.2)
     ap.add_argument("--plain-stop", action="store_true", help="the stop's error not class-balanced (bc_balanced off)")
-    ap.add_argument("--net", default="default",
-                    help="NetConfig variant: 'default' or 'field=value+field=value', e.g. point_mlp=64-128")
+    ap.add_argument(
+        "--net",
+        default="default",
+        help="NetConfig variant: 'default' or 'field=value+field=value', e.g. point_mlp=64-128",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("experiments/results/imitation_probe_cpu.md"))
     args = ap.parse_args(argv)
@@ -82,18 +85,26 @@ def main(argv=None) -> int:
     objects = prepare_builtin(names=args.objects.split(","))
     env = GraspEnv(hands.load(args.hand), objects, train_env_config(args.points))  # xhand train's env
     capacity = args.envs * args.warmup
-    config = TrainConfig(envs=args.envs, batch=args.batch, buffer=args.envs, expert_buffer=capacity,
-                         net=net_variant(args.net))
-    config = dataclasses.replace(config, sac=dataclasses.replace(
-        config.sac, bc_weight=args.imitation, bc_balanced=None if args.plain_stop else config.sac.bc_balanced))
+    config = TrainConfig(
+        envs=args.envs, batch=args.batch, buffer=args.envs, expert_buffer=capacity, net=net_variant(args.net)
+    )
+    config = dataclasses.replace(
+        config,
+        sac=dataclasses.replace(
+            config.sac, bc_weight=args.imitation, bc_balanced=None if args.plain_stop else config.sac.bc_balanced
+        ),
+    )
     trainer = Trainer({args.hand: env}, config)
     state = trainer.init(jax.random.PRNGKey(args.seed))
     for _ in range(args.warmup):
         state, _ = trainer.jit_step(state, True)
     n = int(state.expert.size)  # rows in the order written (the ring does not wrap: capacity >= rows)
     h = state.hands[0]
-    print(f"warm-up: {n} expert rows, {int(h.episodes)} episodes, {int(h.successes)} lifted, "
-          f"{time.monotonic() - t0:.0f} s", file=sys.stderr)
+    print(
+        f"warm-up: {n} expert rows, {int(h.episodes)} episodes, {int(h.successes)} lifted, "
+        f"{time.monotonic() - t0:.0f} s",
+        file=sys.stderr,
+    )
     cut = round(n * (1 - args.held_out))
     rows = jax.tree.map(lambda x: x[:n], state.expert.data)
     train = jax.tree.map(lambda x: x[:cut], rows)
@@ -118,8 +129,13 @@ def main(argv=None) -> int:
     for done in range(args.every, args.updates + 1, args.every):
         key, k = jax.random.split(key)
         sac_state, metrics = updates(sac_state, k)
-        lines.append((done, held_out_errors(sac.actor, sac_state.actor, test, fit_mean),
-                      {m: float(jnp.mean(v)) for m, v in metrics.items()}))
+        lines.append(
+            (
+                done,
+                held_out_errors(sac.actor, sac_state.actor, test, fit_mean),
+                {m: float(jnp.mean(v)) for m, v in metrics.items()},
+            )
+        )
         print(done, lines[-1][1], file=sys.stderr)
     train_s = time.monotonic() - t1
 
@@ -128,26 +144,36 @@ def main(argv=None) -> int:
     out = [
         f"# Imitation probe: {args.hand}'s scripted expert, held-out action error ({jax.devices()[0].device_kind})",
         "",
-        (f"- date {datetime.date.today()}, jax {jax.__version__}; command `python experiments/imitation_probe.py "
-        f"{command}`"),
-        (f"- {n} expert rows from {args.warmup} warm-up steps of {args.envs} envs ({int(h.episodes)} episodes, "
-        f"{int(h.successes)} lifted) over {args.objects}; N = {args.points}; the last {len(test.action)} rows "
-        f"held out; batch {args.batch}, imitation weight {args.imitation}, stop error "
-        f"{'plain' if args.plain_stop else 'class-balanced (bc_balanced)'}, networks: {args.net}"),
+        (
+            f"- date {datetime.date.today()}, jax {jax.__version__}; command `python experiments/imitation_probe.py "
+            f"{command}`"
+        ),
+        (
+            f"- {n} expert rows from {args.warmup} warm-up steps of {args.envs} envs ({int(h.episodes)} episodes, "
+            f"{int(h.successes)} lifted) over {args.objects}; N = {args.points}; the last {len(test.action)} rows "
+            f"held out; batch {args.batch}, imitation weight {args.imitation}, stop error "
+            f"{'plain' if args.plain_stop else 'class-balanced (bc_balanced)'}, networks: {args.net}"
+        ),
         f"- {args.updates} updates in {train_s:.0f} s ({args.updates / train_s:.1f} updates/s, compile included)",
         "",
-        ("Mean squared error per existing action entry (actions in [-1, 1]); 'mean action': the training rows' "
-        "mean action, the best constant."),
+        (
+            "Mean squared error per existing action entry (actions in [-1, 1]); 'mean action': the training rows' "
+            "mean action, the best constant."
+        ),
         "",
         "| updates | wrist | keypoints | stop | stops caught | false stops | imitation (train batch) | critic loss |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for done, err, met in lines:
-        out.append(f"| {done} | {err['wrist']:.4f} | {err['keypoints']:.4f} | {err['stop']:.4f} | "
-                   f"{err['stops caught']} | {err['false stops']} | {met.get('imitation', float('nan')):.4f} | "
-                   f"{met.get('critic_loss', float('nan')):.2f} |")
-    out.append(f"| mean action | {first['wrist (mean action)']:.4f} | {first['keypoints (mean action)']:.4f} | "
-               f"{first['stop (mean action)']:.4f} | | | | |")
+        out.append(
+            f"| {done} | {err['wrist']:.4f} | {err['keypoints']:.4f} | {err['stop']:.4f} | "
+            f"{err['stops caught']} | {err['false stops']} | {met.get('imitation', float('nan')):.4f} | "
+            f"{met.get('critic_loss', float('nan')):.2f} |"
+        )
+    out.append(
+        f"| mean action | {first['wrist (mean action)']:.4f} | {first['keypoints (mean action)']:.4f} | "
+        f"{first['stop (mean action)']:.4f} | | | | |"
+    )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(out) + "\n")
     print("\n".join(out))

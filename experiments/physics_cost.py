@@ -67,15 +67,20 @@ def pressing_state(scene, batch: int, rng: np.random.Generator):
     for _ in range(batch):
         palm = np.array([0.0, 0.0, obj_z + obj_top + 0.02]) + rng.uniform(-0.01, 0.01, 3)
         q = m.qpos0.copy()
-        q[hand_free:hand_free + 3] = palm + rot @ root_rest
-        q[hand_free + 3:hand_free + 7] = quat
+        q[hand_free : hand_free + 3] = palm + rot @ root_rest
+        q[hand_free + 3 : hand_free + 7] = quat
         qs.append(q)
         mocap.append(palm)
     lo, hi = m.actuator_ctrlrange.T
     ctrl = lo + 0.6 * (hi - lo)
-    dx = jax.vmap(lambda q, p: mjx.make_data(m, impl="jax").replace(
-        qpos=q, ctrl=jnp.asarray(ctrl, jnp.float32), mocap_pos=p[None], mocap_quat=jnp.asarray(quat[None], jnp.float32)))(
-        jnp.asarray(np.array(qs), jnp.float32), jnp.asarray(np.array(mocap), jnp.float32))
+    dx = jax.vmap(
+        lambda q, p: mjx.make_data(m, impl="jax").replace(
+            qpos=q,
+            ctrl=jnp.asarray(ctrl, jnp.float32),
+            mocap_pos=p[None],
+            mocap_quat=jnp.asarray(quat[None], jnp.float32),
+        )
+    )(jnp.asarray(np.array(qs), jnp.float32), jnp.asarray(np.array(mocap), jnp.float32))
     return dx
 
 
@@ -84,8 +89,12 @@ def time_variant(hand, mug, name: str, batch: int, steps: int = 20):
     physics = PhysicsConfig(**kwargs)
     h = mug.hulls
     body = ObjectBody.from_prepared(mug, slots=max(slots, int(h.valid.sum())))
-    body = dataclasses.replace(body, hull_vertices=body.hull_vertices[:slots], hull_counts=body.hull_counts[:slots],
-                               hull_valid=body.hull_valid[:slots])
+    body = dataclasses.replace(
+        body,
+        hull_vertices=body.hull_vertices[:slots],
+        hull_counts=body.hull_counts[:slots],
+        hull_valid=body.hull_valid[:slots],
+    )
     scene = build_scene(hand, [body], physics)
     dx = pressing_state(scene, batch, np.random.default_rng(0))
     idx = jnp.zeros(batch, jnp.int32)
@@ -107,26 +116,46 @@ def time_variant(hand, mug, name: str, batch: int, steps: int = 20):
     contact = out._impl.contact
     active = float(jnp.mean(jnp.sum(contact.dist < 0, axis=-1)))
     finite = bool(jnp.all(jnp.isfinite(out.qpos)))
-    return {"variant": name, "H": slots, **dataclasses.asdict(physics), "batch": batch,
-            "step_ms": statistics.median(times) * 1e3, "compile_s": compile_s,
-            "contacts": int(contact.dist.shape[-1]), "active": active, "finite": finite}
+    return {
+        "variant": name,
+        "H": slots,
+        **dataclasses.asdict(physics),
+        "batch": batch,
+        "step_ms": statistics.median(times) * 1e3,
+        "compile_s": compile_s,
+        "contacts": int(contact.dist.shape[-1]),
+        "active": active,
+        "finite": finite,
+    }
 
 
 def write_table(out: Path, device: str, rows: list) -> None:
     base = rows[0]["step_ms"]
-    lines = [f"# Physics step cost of the grasping scene ({device})", "",
-             (f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}, device {device}; "
-             f"command `python experiments/physics_cost.py {' '.join(sys.argv[1:])}`"),
-             ("- scene: Shadow hand pressing the built-in mug (its first H hulls, 64 vertices at most) on the floor; "
-             "impl=jax; timestep 1/216 s"), "",
-             ("| variant | H | iterations / ls | max_geom_pairs | max_contact_points | step ms (batch) | vs first | "
-             "physics steps/s | contacts (static) | active (mean) | finite | compile s |"),
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# Physics step cost of the grasping scene ({device})",
+        "",
+        (
+            f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}, device {device}; "
+            f"command `python experiments/physics_cost.py {' '.join(sys.argv[1:])}`"
+        ),
+        (
+            "- scene: Shadow hand pressing the built-in mug (its first H hulls, 64 vertices at most) on the floor; "
+            "impl=jax; timestep 1/216 s"
+        ),
+        "",
+        (
+            "| variant | H | iterations / ls | max_geom_pairs | max_contact_points | step ms (batch) | vs first | "
+            "physics steps/s | contacts (static) | active (mean) | finite | compile s |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['variant']} | {r['H']} | {r['iterations']} / {r['ls_iterations']} | {r['max_geom_pairs']} "
-                     f"| {r['max_contact_points']} | {r['step_ms']:.2f} | {r['step_ms'] / base:.2f}x "
-                     f"| {r['batch'] / r['step_ms'] * 1e3:,.0f} | {r['contacts']} | {r['active']:.1f} | {r['finite']} "
-                     f"| {r['compile_s']:.0f} |")
+        lines.append(
+            f"| {r['variant']} | {r['H']} | {r['iterations']} / {r['ls_iterations']} | {r['max_geom_pairs']} "
+            f"| {r['max_contact_points']} | {r['step_ms']:.2f} | {r['step_ms'] / base:.2f}x "
+            f"| {r['batch'] / r['step_ms'] * 1e3:,.0f} | {r['contacts']} | {r['active']:.1f} | {r['finite']} "
+            f"| {r['compile_s']:.0f} |"
+        )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
 

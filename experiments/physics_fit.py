@@ -50,22 +50,34 @@ def main() -> int:
         row = f"| {obj.name} | {split} | {int(obj.hulls.valid.sum())} |"
         for b in budgets:
             fit = physics_fit(mesh, physics_hulls(obj.hulls.hulls, b))
-            row += (f" {fit['hulls']} / {fit['max_vertices']} / {fit['largest_face']} | {fit['volume_ratio']:.3f} "
-                    f"| {fit['coverage_2mm']:.1%} | {fit['coverage_3mm']:.1%} |")
+            row += (
+                f" {fit['hulls']} / {fit['max_vertices']} / {fit['largest_face']} | {fit['volume_ratio']:.3f} "
+                f"| {fit['coverage_2mm']:.1%} | {fit['coverage_3mm']:.1%} |"
+            )
             summary[b]["filled"] += fit["volume_ratio"] > 1.15
             summary[b]["cov3"] += fit["coverage_3mm"] >= 0.99
         s = sdf.get(obj.name)
         row += f" {s['near_p95_mm']:.2f} |" if s else " - |"
         lines.append(row)
         print(row, flush=True)
-    notes = [f"- {b.max_hulls} x {b.max_vertices}: {summary[b]['cov3']} of {len(objects)} objects with >= 99% of "
-             f"the surface within 3 mm; {summary[b]['filled']} with union/mesh above 1.15 (a cavity or gap filled)"
-             for b in budgets]
-    doc = [f"# Physics hulls of the built-in objects ({', '.join(f'{b.max_hulls}x{b.max_vertices}' for b in budgets)})",
-           "", f"- date {datetime.date.today()}, command `python experiments/physics_fit.py --budgets {args.budgets}`",
-           ("- the geometric hulls are the prepared ones (objects.decompose: up to 64 x 64, fitted within "
+    notes = [
+        f"- {b.max_hulls} x {b.max_vertices}: {summary[b]['cov3']} of {len(objects)} objects with >= 99% of "
+        f"the surface within 3 mm; {summary[b]['filled']} with union/mesh above 1.15 (a cavity or gap filled)"
+        for b in budgets
+    ]
+    doc = [
+        f"# Physics hulls of the built-in objects ({', '.join(f'{b.max_hulls}x{b.max_vertices}' for b in budgets)})",
+        "",
+        f"- date {datetime.date.today()}, command `python experiments/physics_fit.py --budgets {args.budgets}`",
+        (
+            "- the geometric hulls are the prepared ones (objects.decompose: up to 64 x 64, fitted within "
             "[0.9, 1.15] x the volume and 99% of the surface within 2 mm); the IBS, rewards and clearance read "
-            "the SDF, not these"), *notes, "", *lines]
+            "the SDF, not these"
+        ),
+        *notes,
+        "",
+        *lines,
+    ]
     args.out.write_text("\n".join(doc) + "\n")
     print("\n".join(notes))
     return 0

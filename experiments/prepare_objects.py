@@ -63,13 +63,18 @@ def sdf_errors(obj, seed: int = 0) -> dict:
     in_range = (d >= 0.05) & (d <= 0.15)
     cell = float(obj.sdf.spacing)
     out = {}
-    for label, pts, exact in (("near", near, mesh_sdf(obj.vertices, obj.faces, near)),
-                              ("far", candidates[in_range][:2000], d[in_range][:2000])):
+    for label, pts, exact in (
+        ("near", near, mesh_sdf(obj.vertices, obj.faces, near)),
+        ("far", candidates[in_range][:2000], d[in_range][:2000]),
+    ):
         approx = np.asarray(query(obj.sdf, jnp.asarray(pts, jnp.float32))[0])
         err = np.abs(approx - exact)
         if label == "near":
-            out |= {"near_median_mm": 1e3 * float(np.median(err)), "near_p95_mm": 1e3 * float(np.percentile(err, 95)),
-                    "near_p95_cells": float(np.percentile(err, 95)) / cell}
+            out |= {
+                "near_median_mm": 1e3 * float(np.median(err)),
+                "near_p95_mm": 1e3 * float(np.percentile(err, 95)),
+                "near_p95_cells": float(np.percentile(err, 95)) / cell,
+            }
         else:
             rel = err / np.abs(exact)
             out |= {"far_median_rel": float(np.median(rel)), "far_p95_rel": float(np.percentile(rel, 95))}
@@ -83,20 +88,30 @@ def difference(obj, seed: int = 12345) -> dict:
     solid = SolidSamples(mesh, lambda p: sdf_distance(obj.sdf, p), seed=seed)
     held = inside_union(obj.hulls.hulls, solid.points)
     share = solid.volume_per_point / obj.volume
-    return {"outside": float(np.sum(held & ~solid.inside) * share),
-            "uncovered": float(np.sum(~held & solid.inside) * share)}
+    return {
+        "outside": float(np.sum(held & ~solid.inside) * share),
+        "uncovered": float(np.sum(~held & solid.inside) * share),
+    }
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--set", default="ycb", help="ycb, builtin, or a folder of meshes")
     ap.add_argument("--max-hulls", type=int, default=PrepareSettings().decompose.max_hulls)
-    ap.add_argument("--max-hulls-for", action="append", default=None, metavar="NAME=N",
-                    help="a hull ceiling for one object (repeatable; ycb default: "
-                    + ", ".join(f"{k}={v}" for k, v in YCB_MAX_HULLS.items()) + ")")
+    ap.add_argument(
+        "--max-hulls-for",
+        action="append",
+        default=None,
+        metavar="NAME=N",
+        help="a hull ceiling for one object (repeatable; ycb default: "
+        + ", ".join(f"{k}={v}" for k, v in YCB_MAX_HULLS.items())
+        + ")",
+    )
     ap.add_argument("--max-vertices", type=int, default=PrepareSettings().decompose.max_vertices)
     ap.add_argument("--sdf-resolution", type=int, default=PrepareSettings().sdf_resolution)
-    ap.add_argument("--out", type=Path, default=None, help="markdown file (default experiments/results/objects_<set>.md)")
+    ap.add_argument(
+        "--out", type=Path, default=None, help="markdown file (default experiments/results/objects_<set>.md)"
+    )
     args = ap.parse_args()
     from xhand_mjx.objects.decompose import DecomposeSettings
 
@@ -122,28 +137,48 @@ def main() -> int:
     for mesh in meshes:  # one at a time, the report rewritten after each: a long run keeps its work
         own = settings
         if mesh.name in ceilings:
-            own = dataclasses.replace(settings, decompose=dataclasses.replace(settings.decompose,
-                                                                              max_hulls=ceilings[mesh.name]))
+            own = dataclasses.replace(
+                settings, decompose=dataclasses.replace(settings.decompose, max_hulls=ceilings[mesh.name])
+            )
         done, failed = prepare_loaded([mesh], own, progress=False)
         skipped += failed
         n_failed += len(failed)
         for o in done:
             valid = o.hulls.valid
-            rows.append({"name": o.name, "hulls": int(valid.sum()), "max_vertices": int(o.hulls.counts[valid].max()),
-                         "volume_cm3": o.volume * 1e6, **o.fit, **difference(o), **sdf_errors(o),
-                         "cached": o.from_cache,
-                         "prepare_s_first": o.seconds})
+            rows.append(
+                {
+                    "name": o.name,
+                    "hulls": int(valid.sum()),
+                    "max_vertices": int(o.hulls.counts[valid].max()),
+                    "volume_cm3": o.volume * 1e6,
+                    **o.fit,
+                    **difference(o),
+                    **sdf_errors(o),
+                    "cached": o.from_cache,
+                    "prepare_s_first": o.seconds,
+                }
+            )
             print(f"{o.name}: {rows[-1]}", flush=True)
-        write_report(out, label, args, settings, rows, skipped, done=len(rows) + n_failed, total=len(meshes),
-                     ceilings=ceilings)
+        write_report(
+            out, label, args, settings, rows, skipped, done=len(rows) + n_failed, total=len(meshes), ceilings=ceilings
+        )
     if not meshes:
         write_report(out, label, args, settings, rows, skipped, done=0, total=0, ceilings=ceilings)
     print(out.read_text())
     return 0
 
 
-def write_report(out: Path, label: str, args, settings, rows: list[dict], skipped, done: int, total: int,
-                 ceilings: dict | None = None) -> None:
+def write_report(
+    out: Path,
+    label: str,
+    args,
+    settings,
+    rows: list[dict],
+    skipped,
+    done: int,
+    total: int,
+    ceilings: dict | None = None,
+) -> None:
     ok_fit = [r for r in rows if 0.9 <= r["volume_ratio"] <= 1.15 and r["coverage_2mm"] >= 0.99]
     import jax
 
@@ -151,17 +186,25 @@ def write_report(out: Path, label: str, args, settings, rows: list[dict], skippe
         f"# Prepared objects: {label}",
         "",
         f"- date: {datetime.date.today()}, command: `python experiments/prepare_objects.py --set {args.set}`",
-        (f"- settings: {settings.decompose.coacd_hulls} CoACD parts, split further where they do not fit up to "
-        f"max_hulls {args.max_hulls}; max_vertices {args.max_vertices}, SDF {args.sdf_resolution} "
-        f"samples on the longest side, margin 2 cm; jax {jax.__version__} on {jax.devices()[0].device_kind}, "
-        f"{os.cpu_count()} CPU cores (times: wall clock, with whatever else the machine ran)"
-        + ("; max_hulls for single objects (YCB_MAX_HULLS in the script says why): "
-           + ", ".join(f"{k} {v}" for k, v in ceilings.items()) if ceilings else "")),
+        (
+            f"- settings: {settings.decompose.coacd_hulls} CoACD parts, split further where they do not fit up to "
+            f"max_hulls {args.max_hulls}; max_vertices {args.max_vertices}, SDF {args.sdf_resolution} "
+            f"samples on the longest side, margin 2 cm; jax {jax.__version__} on {jax.devices()[0].device_kind}, "
+            f"{os.cpu_count()} CPU cores (times: wall clock, with whatever else the machine ran)"
+            + (
+                "; max_hulls for single objects (YCB_MAX_HULLS in the script says why): "
+                + ", ".join(f"{k} {v}" for k, v in ceilings.items())
+                if ceilings
+                else ""
+            )
+        ),
         f"- hull fit within [0.9, 1.15] x volume and >= 99% of the surface within 2 mm: {len(ok_fit)} of {len(rows)}"
         + ("" if done == total else f" (partial: {done} of {total} objects so far)"),
         "",
-        ("| object | hulls | max verts | cm³ | union/mesh | surface ≤ 2 mm | outside / uncovered "
-        "| SDF near median / p95 (mm) | p95 (cells) | SDF 5-15 cm median / p95 (rel) | prepare (s) |"),
+        (
+            "| object | hulls | max verts | cm³ | union/mesh | surface ≤ 2 mm | outside / uncovered "
+            "| SDF near median / p95 (mm) | p95 (cells) | SDF 5-15 cm median / p95 (rel) | prepare (s) |"
+        ),
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:

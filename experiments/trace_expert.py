@@ -40,8 +40,11 @@ def main() -> int:
     ap.add_argument("--points", type=int, default=256, help="IBS points (fewer is faster on CPU)")
     ap.add_argument("--size", type=int, default=320)
     ap.add_argument("--distance", type=float, default=0.3, help="camera distance, m")
-    ap.add_argument("--expert", default="",
-                    help="ExpertConfig overrides, e.g. standoff=0.03,grasp_depth=0.05 ('claw,...': from CLAW_EXPERT)")
+    ap.add_argument(
+        "--expert",
+        default="",
+        help="ExpertConfig overrides, e.g. standoff=0.03,grasp_depth=0.05 ('claw,...': from CLAW_EXPERT)",
+    )
     ap.add_argument("--lift", default="", help="LiftConfig overrides, e.g. squeeze_joints=stopped")
     ap.add_argument("--physics", default="", help="PhysicsConfig overrides, e.g. object_condim=4")
     ap.add_argument("--every", type=int, default=0, help="also log (no frame) every K steps before the close")
@@ -50,8 +53,9 @@ def main() -> int:
     poses = [tuple(float(v) for v in p.split(":")) for p in args.poses.split(",")]
     expert = expert_config(args.expert)
     config = EnvConfig(ibs=IbsConfig(n_points=args.points, max_cells=2048))
-    config = dataclasses.replace(config, lift=overridden(config.lift, args.lift),
-                                 physics=overridden(config.physics, args.physics))
+    config = dataclasses.replace(
+        config, lift=overridden(config.lift, args.lift), physics=overridden(config.physics, args.physics)
+    )
     env = GraspEnv(hands.load(args.hand), prepare_builtin(names=(args.object,), progress=False), config)
     n = len(poses)
     lat = jnp.radians(jnp.array([p[0] for p in poses], jnp.float32))
@@ -73,20 +77,27 @@ def main() -> int:
             touch = np.flatnonzero(np.asarray(touching_bodies(env.closing, one, 0.001)))
             names = ",".join(env.scene.mj_model.body(int(b)).name for b in touch)
             tips = np.asarray(obs.keypoints[i, 3::2]) * 100  # palm frame, cm: pinky .. thumb tips
-            shown = " ".join(f"{s[0]}({','.join(f'{v:.1f}' for v in tip)})"
-                             for s, tip, on in zip(FINGER_SLOTS, tips, np.asarray(obs.keypoint_mask[i, 3::2])) if on)
-            log[i].append(f"t{t + 1} {PHASES[new[i]]} z_obj {z:.3f} z_palm {palm:.3f} touching [{names}] "
-                          f"tips cm {shown}")
+            shown = " ".join(
+                f"{s[0]}({','.join(f'{v:.1f}' for v in tip)})"
+                for s, tip, on in zip(FINGER_SLOTS, tips, np.asarray(obs.keypoint_mask[i, 3::2]))
+                if on
+            )
+            log[i].append(
+                f"t{t + 1} {PHASES[new[i]]} z_obj {z:.3f} z_palm {palm:.3f} touching [{names}] tips cm {shown}"
+            )
             if not changed[i]:
                 continue
-            frames[i].append(render_env(env, state, obs, i, size=args.size, points=bool(new[i] <= 1),
-                                        distance=args.distance))
+            frames[i].append(
+                render_env(env, state, obs, i, size=args.size, points=bool(new[i] <= 1), distance=args.distance)
+            )
         phase = new
         if (phase == DONE).all():
             break
     for i, (la, lo) in enumerate(poses):
-        print(f"pose {la:g}:{lo:g}{' raised' if bool(state.raised[i]) else ''} success {bool(state.success[i])} "
-              f"q1 {float(state.q1[i]):.3f}: " + "; ".join(log[i]))
+        print(
+            f"pose {la:g}:{lo:g}{' raised' if bool(state.raised[i]) else ''} success {bool(state.success[i])} "
+            f"q1 {float(state.q1[i]):.3f}: " + "; ".join(log[i])
+        )
     width = max(len(f) for f in frames)
     blank = np.full_like(frames[0][0], 255)
     rows = [np.concatenate(f + [blank] * (width - len(f)), axis=1) for f in frames]

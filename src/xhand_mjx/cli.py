@@ -80,9 +80,11 @@ def _load(name: str, mapping: Path | None):
         if name.endswith((".xml", ".urdf")) and not Path(name).with_suffix(".json").is_file():
             if not Path(name).is_file():
                 _fail(f"{name}: no such file")
-            _fail(f"{name} has no sidecar {Path(name).with_suffix('.json').name} beside it (only hands saved by "
-                  f"`xhand hands build` have one): for any other MJCF or URDF hand give --mapping FILE.toml "
-                  f"(docs/hand_format.md)")
+            _fail(
+                f"{name} has no sidecar {Path(name).with_suffix('.json').name} beside it (only hands saved by "
+                f"`xhand hands build` have one): for any other MJCF or URDF hand give --mapping FILE.toml "
+                f"(docs/hand_format.md)"
+            )
         return hands.load(name)
     except hands.HandError as e:
         _fail(str(e))
@@ -106,9 +108,7 @@ def hands_list(
     for r in rows:
         fingers = ",".join(r["fingers"])
         dof = "(" + ",".join(str(x) for x in r["dof_per_finger"]) + ")"
-        typer.echo(
-            f"{r['name']:<11} {fingers:<34} {dof:<18} {r['total_dof']:>4} {r['joints']:>6} {r['mass_kg']:>8.3f}"
-        )
+        typer.echo(f"{r['name']:<11} {fingers:<34} {dof:<18} {r['total_dof']:>4} {r['joints']:>6} {r['mass_kg']:>8.3f}")
 
 
 @hands_app.command("show")
@@ -149,7 +149,9 @@ def hands_show(
 
 @hands_app.command("render")
 def hands_render(
-    name: str = typer.Argument(..., help="Built-in hand, saved .xml, or (with --mapping) an MJCF/URDF; 'all' for the five."),
+    name: str = typer.Argument(
+        ..., help="Built-in hand, saved .xml, or (with --mapping) an MJCF/URDF; 'all' for the five."
+    ),
     out: Path = typer.Option(..., "--out", "-o", help="PNG file to write."),
     mapping: Path | None = MAPPING_OPT,
     size: int = typer.Option(480, help="Image height (and width per hand) in pixels."),
@@ -168,7 +170,9 @@ def hands_render(
     except Exception as e:  # GL context failures come from the platform, not from the hand
         if isinstance(e, typer.Exit):
             raise
-        _fail(f"rendering failed ({type(e).__name__}: {e}); on a headless machine try MUJOCO_GL=egl or MUJOCO_GL=osmesa")
+        _fail(
+            f"rendering failed ({type(e).__name__}: {e}); on a headless machine try MUJOCO_GL=egl or MUJOCO_GL=osmesa"
+        )
     typer.echo(f"wrote {save_png(image, out)}")
 
 
@@ -217,8 +221,10 @@ def objects_list(split: str | None = typer.Option(None, help="train or test (def
     typer.echo(f"{'name':<22} {'split':<6} {'family':<16} {'extents (cm)':<20} {'cm^3':>7} {'kg':>5} {'mu':>4}")
     for e in rows:
         ext = "x".join(f"{x * 100:.1f}" for x in e["extents"])
-        typer.echo(f"{e['name']:<22} {e['split']:<6} {e['family']:<16} {ext:<20} {e['volume'] * 1e6:>7.1f} "
-                   f"{e['mass']:>5.2f} {e['friction']:>4.1f}")
+        typer.echo(
+            f"{e['name']:<22} {e['split']:<6} {e['family']:<16} {ext:<20} {e['volume'] * 1e6:>7.1f} "
+            f"{e['mass']:>5.2f} {e['friction']:>4.1f}"
+        )
     typer.echo(f"{len(rows)} objects")
 
 
@@ -234,8 +240,9 @@ def objects_generate(out: Path = typer.Option(None, "--out", "-o", help="Folder 
 
 # The library's defaults (the CLI must hit the same cache entries as the Python API).
 _DEFAULT_HULLS, _DEFAULT_VERTICES = 64, 64
-HULLS_OPT = typer.Option(_DEFAULT_HULLS, help="Most convex hulls per object (only objects that "
-                         "CoACD's 8 parts do not fit get more than 8).")
+HULLS_OPT = typer.Option(
+    _DEFAULT_HULLS, help="Most convex hulls per object (only objects that CoACD's 8 parts do not fit get more than 8)."
+)
 VERTS_OPT = typer.Option(_DEFAULT_VERTICES, help="Most vertices per hull.")
 RES_OPT = typer.Option(64, help="SDF grid samples along the longest side.")
 
@@ -248,9 +255,12 @@ def objects_prepare(
     max_hulls: int = HULLS_OPT,
     max_vertices: int = VERTS_OPT,
     sdf_resolution: int = RES_OPT,
-    glob: str | None = typer.Option(None, help="Only the mesh files this pattern matches under FOLDER (e.g. "
-                                       "'*/mesh.obj'), instead of the rule: one object per subfolder, its main mesh "
-                                       "(named after the folder, or mesh/textured/model), collision parts ignored."),
+    glob: str | None = typer.Option(
+        None,
+        help="Only the mesh files this pattern matches under FOLDER (e.g. "
+        "'*/mesh.obj'), instead of the rule: one object per subfolder, its main mesh "
+        "(named after the folder, or mesh/textured/model), collision parts ignored.",
+    ),
 ):
     """Decompose into hulls and build SDF grids (cached: a second run is instant)."""
     from xhand_mjx.objects.meshio import MESH_SUFFIXES, MeshError, find_mesh_files
@@ -264,24 +274,34 @@ def objects_prepare(
             if not folder.is_dir():
                 _fail(f"{folder} is not a folder")
             found = find_mesh_files(folder, glob)
-            typer.echo(f"{len(found)} objects under {folder}" + (f" matching {glob!r}" if glob else "")
-                       + (f" ({len(found)} x about a minute to prepare when not cached; --glob picks fewer)"
-                          if len(found) > 50 else ""))
+            typer.echo(
+                f"{len(found)} objects under {folder}"
+                + (f" matching {glob!r}" if glob else "")
+                + (
+                    f" ({len(found)} x about a minute to prepare when not cached; --glob picks fewer)"
+                    if len(found) > 50
+                    else ""
+                )
+            )
             objs, skipped = prepare_folder(folder, settings, keep=tuple(keep), glob=glob)
     except MeshError as e:
         _fail(str(e))
     typer.echo(f"{'name':<26} {'hulls':>5} {'verts':>5} {'cm^3':>8} {'union/mesh':>10} {'<=2mm':>7} {'s':>6}")
     for o in objs:
         valid = o.hulls.valid
-        typer.echo(f"{o.name:<26} {int(valid.sum()):>5} {int(o.hulls.counts[valid].max()):>5} {o.volume * 1e6:>8.1f} "
-                   f"{o.fit['volume_ratio']:>10.3f} {o.fit['coverage_2mm']:>7.1%} "
-                   f"{'cached' if o.from_cache else f'{o.seconds:.1f}':>6}")
+        typer.echo(
+            f"{o.name:<26} {int(valid.sum()):>5} {int(o.hulls.counts[valid].max()):>5} {o.volume * 1e6:>8.1f} "
+            f"{o.fit['volume_ratio']:>10.3f} {o.fit['coverage_2mm']:>7.1%} "
+            f"{'cached' if o.from_cache else f'{o.seconds:.1f}':>6}"
+        )
     typer.echo(f"prepared {len(objs)}, skipped {len(skipped)}")
     for s in skipped:
         typer.echo(f"  skipped {s.path}: {s.reason}")
     if not objs:
-        _fail(f"nothing prepared: {folder} holds no usable mesh file"
-              + (" (the reasons above)" if skipped else f" (none of {', '.join(MESH_SUFFIXES)})"))
+        _fail(
+            f"nothing prepared: {folder} holds no usable mesh file"
+            + (" (the reasons above)" if skipped else f" (none of {', '.join(MESH_SUFFIXES)})")
+        )
     if skipped:
         raise typer.Exit(code=EXIT_PARTIAL)
 
@@ -344,16 +364,20 @@ def env_show(
     _out_image("--out", out, PIL_IMAGES)
     env = GraspEnv(_load(hand, None), prepare_builtin(names=(obj,), progress=False), EnvConfig())
     with compile_cache.reporting():
-        state, obs = jax.jit(lambda lib, key: env.init(lib, key, jnp.array([0]), jnp.radians(latitude),
-                                                       jnp.radians(longitude), joint_noise=False))(
-            env.library, jax.random.PRNGKey(seed))
+        state, obs = jax.jit(
+            lambda lib, key: env.init(
+                lib, key, jnp.array([0]), jnp.radians(latitude), jnp.radians(longitude), joint_noise=False
+            )
+        )(env.library, jax.random.PRNGKey(seed))
         step = jax.jit(env.step)
         for _ in range(steps):
             state, obs, _, _ = step(env.library, state, scripted_expert(obs))
     counts = np.asarray(obs.ibs.near_object[0]).tolist()
-    typer.echo(f"{env.hand.name} on {obj}: phase {PHASES[int(state.phase[0])]}, step {int(state.steps[0])}, "
-               f"{int(obs.ibs.valid[0].sum())} IBS points, near-object counts (palm, pinky..thumb) {counts}"
-               + (", start pose raised" if bool(state.raised[0]) else ""))
+    typer.echo(
+        f"{env.hand.name} on {obj}: phase {PHASES[int(state.phase[0])]}, step {int(state.steps[0])}, "
+        f"{int(obs.ibs.valid[0].sum())} IBS points, near-object counts (palm, pinky..thumb) {counts}"
+        + (", start pose raised" if bool(state.raised[0]) else "")
+    )
     typer.echo(f"wrote {save_png(render_env(env, state, obs, 0), out)}")
 
 
@@ -438,9 +462,13 @@ def _env_config(points: int, physics: dict | None = None):
         _fail(f"the env settings (the run's physics or --points) do not make an env config: {e}")
 
 
-SET_OPT = typer.Option([], "--set", help="A setting by its path, e.g. train.sac.tau=0.01, train.net.point_mlp=64,128 "
-                       "or env.physics.iterations=4 (repeatable; applied after the other options). Of env, only "
-                       "env.physics.* (recorded in policy.json, so evaluate and transfer follow it).")
+SET_OPT = typer.Option(
+    [],
+    "--set",
+    help="A setting by its path, e.g. train.sac.tau=0.01, train.net.point_mlp=64,128 "
+    "or env.physics.iterations=4 (repeatable; applied after the other options). Of env, only "
+    "env.physics.* (recorded in policy.json, so evaluate and transfer follow it).",
+)
 
 
 def _overridden(sets: list[str], train_default=None, **roots):
@@ -472,19 +500,30 @@ def _warn_cpu_envs(envs: int) -> None:
     from xhand_mjx.env.evaluate import CPU_BATCH
 
     if jax.default_backend() == "cpu" and envs > CPU_BATCH:
-        typer.echo(f"warning: --envs {envs} on a CPU: jax 0.10.2 can hang for good stepping 32 or more envs "
-                   f"at once (README, Tests); {CPU_BATCH} or fewer run safely", err=True)
+        typer.echo(
+            f"warning: --envs {envs} on a CPU: jax 0.10.2 can hang for good stepping 32 or more envs "
+            f"at once (README, Tests); {CPU_BATCH} or fewer run safely",
+            err=True,
+        )
 
 
 @app.command("train")
 def train(
     ctx: typer.Context,
-    preset: str | None = typer.Option(None, help="A named recipe (learn.presets): it sets the options left at "
-                                         "their defaults here, and its --set items come before yours."),
-    out: Path = typer.Option(Path("runs/train"), "--out", "-o", help="Run folder (continued when it has a checkpoint)."),
+    preset: str | None = typer.Option(
+        None,
+        help="A named recipe (learn.presets): it sets the options left at "
+        "their defaults here, and its --set items come before yours.",
+    ),
+    out: Path = typer.Option(
+        Path("runs/train"), "--out", "-o", help="Run folder (continued when it has a checkpoint)."
+    ),
     hand_names: str = typer.Option("shadow,allegro", "--hands", help="Comma-separated hands trained together."),
-    objects: str = typer.Option("train", help="Built-in split (train, test, all), comma-separated object names, or a folder of "
-                         "meshes (objects prepare's rules)."),
+    objects: str = typer.Option(
+        "train",
+        help="Built-in split (train, test, all), comma-separated object names, or a folder of "
+        "meshes (objects prepare's rules).",
+    ),
     steps: int = typer.Option(2000, help="Env steps per hand in all, warm-up included."),
     warmup: int = typer.Option(200, help="Env steps of the scripted expert at the start."),
     envs: int = typer.Option(256, help="Envs per hand."),
@@ -495,20 +534,30 @@ def train(
     learned_adapters: str = typer.Option("", help="Comma-separated hands that use the learned adapter (else IK)."),
     seed: int = typer.Option(0),
     save_every: int = typer.Option(500, help="Checkpoint every this many env steps."),
-    imitation: float = typer.Option(0.0, help="Weight of the actor's pull toward the expert's actions on expert rows "
-                                    "(learn.sac: TD3+BC-style; 0 = the paper's plain SAC)."),
-    minutes: float = typer.Option(0.0, help="Stop after this much wall-clock time (saved; run again to continue); "
-                                  "0: no limit."),
-    portable: bool = typer.Option(False, help="Checkpoints of the networks and counters only (a few MB, to move a "
-                                  "run between machines; continuing restarts the envs and the replay, then "
-                                  "--warmup expert steps refill it)."),
+    imitation: float = typer.Option(
+        0.0,
+        help="Weight of the actor's pull toward the expert's actions on expert rows "
+        "(learn.sac: TD3+BC-style; 0 = the paper's plain SAC).",
+    ),
+    minutes: float = typer.Option(
+        0.0, help="Stop after this much wall-clock time (saved; run again to continue); 0: no limit."
+    ),
+    portable: bool = typer.Option(
+        False,
+        help="Checkpoints of the networks and counters only (a few MB, to move a "
+        "run between machines; continuing restarts the envs and the replay, then "
+        "--warmup expert steps refill it).",
+    ),
     n_step: int = typer.Option(1, help="n-step returns of the grasp reward (1: one-step, the paper's)."),
     reward_scale: float = typer.Option(1.0, help="Scale of every reward inside the learner (their ratios kept)."),
     length_scale: float = typer.Option(1.0, help="m: the network's length inputs are divided by it (1: metres)."),
     critic_layer_norm: bool = typer.Option(False, help="LayerNorm in the critic's decoders."),
-    validate_every: int = typer.Option(0, help="Every this many env steps, the greedy policy's success on the "
-                                       "validation grid (train objects x 3 poses) into log.jsonl and the curve; "
-                                       "0: none."),
+    validate_every: int = typer.Option(
+        0,
+        help="Every this many env steps, the greedy policy's success on the "
+        "validation grid (train objects x 3 poses) into log.jsonl and the curve; "
+        "0: none.",
+    ),
     sets: list[str] = SET_OPT,
 ):
     """Joint training of one policy over several hands (SAC, expert warm-up); resumable."""
@@ -538,15 +587,45 @@ def _with_preset(ctx: typer.Context, name: str | None) -> dict:
     return params
 
 
-def _train(out, hand_names, objects, steps, warmup, envs, batch, updates, buffer, points, learned_adapters, seed,
-           save_every, imitation, minutes, portable, n_step, reward_scale, length_scale, critic_layer_norm,
-           validate_every, sets):
+def _train(
+    out,
+    hand_names,
+    objects,
+    steps,
+    warmup,
+    envs,
+    batch,
+    updates,
+    buffer,
+    points,
+    learned_adapters,
+    seed,
+    save_every,
+    imitation,
+    minutes,
+    portable,
+    n_step,
+    reward_scale,
+    length_scale,
+    critic_layer_norm,
+    validate_every,
+    sets,
+):
     from xhand_mjx.env.core import GraspEnv
     from xhand_mjx.learn.checkpoint import CheckpointError
     from xhand_mjx.learn.train import TrainConfig, check_resume, run_identity, train_joint
 
-    _at_least(1, steps=steps, envs=envs, batch=batch, updates=updates, buffer=buffer, points=points,
-              save_every=save_every, n_step=n_step)
+    _at_least(
+        1,
+        steps=steps,
+        envs=envs,
+        batch=batch,
+        updates=updates,
+        buffer=buffer,
+        points=points,
+        save_every=save_every,
+        n_step=n_step,
+    )
     _at_least(0, warmup=warmup, imitation=imitation, minutes=minutes, validate_every=validate_every)
     if reward_scale <= 0 or length_scale <= 0:
         _fail(f"--reward-scale and --length-scale must be > 0, got {reward_scale} and {length_scale}")
@@ -563,12 +642,16 @@ def _train(out, hand_names, objects, steps, warmup, envs, batch, updates, buffer
         _fail(f"--learned-adapters names hands not in --hands: {sorted(set(adapters) - set(names))}")
     config = TrainConfig(envs=envs, batch=batch, updates=updates, buffer=buffer, adapters=adapters, n_step=n_step)
     config = dataclasses.replace(
-        config, sac=dataclasses.replace(config.sac, bc_weight=imitation, reward_scale=reward_scale),
-        net=dataclasses.replace(config.net, length_scale=length_scale, critic_layer_norm=critic_layer_norm))
+        config,
+        sac=dataclasses.replace(config.sac, bc_weight=imitation, reward_scale=reward_scale),
+        net=dataclasses.replace(config.net, length_scale=length_scale, critic_layer_norm=critic_layer_norm),
+    )
     config, env_config = _overridden(sets, TrainConfig(), train=config, env=_env_config(points))
     if config.buffer < config.envs:
-        _fail(f"train.buffer must be >= train.envs: one env step writes a row per env, got "
-              f"{config.buffer} < {config.envs}")
+        _fail(
+            f"train.buffer must be >= train.envs: one env step writes a row per env, got "
+            f"{config.buffer} < {config.envs}"
+        )
     _out_folder("--out", out)
     prepared = _objects(objects)
     try:  # a run folder of another run, or a damaged checkpoint, is refused before the env build
@@ -580,8 +663,18 @@ def _train(out, hand_names, objects, steps, warmup, envs, batch, updates, buffer
     typer.echo("compiling the train step (minutes on a CPU) ...")
     try:
         with compile_cache.reporting():
-            _, state = train_joint(environments, config, out, steps, warmup, seed, save_every=save_every,
-                                   seconds=_seconds(minutes), portable=portable, validate_every=validate_every)
+            _, state = train_joint(
+                environments,
+                config,
+                out,
+                steps,
+                warmup,
+                seed,
+                save_every=save_every,
+                seconds=_seconds(minutes),
+                portable=portable,
+                validate_every=validate_every,
+            )
     except CheckpointError as e:
         _fail(str(e))
     for name, h in zip(names, state.hands, strict=True):
@@ -602,8 +695,11 @@ def transfer(
     run: Path = typer.Option(..., "--run", "-r", help="Run folder of xhand train whose policy is transferred."),
     hand_name: str = typer.Option(..., "--hand", help="The new hand: only its learned adapter trains."),
     out: Path = typer.Option(..., "--out", "-o", help="Folder of the transfer run (continued when it has one)."),
-    objects: str = typer.Option("train", help="Built-in split (train, test, all), comma-separated object names, or a folder of "
-                         "meshes (objects prepare's rules)."),
+    objects: str = typer.Option(
+        "train",
+        help="Built-in split (train, test, all), comma-separated object names, or a folder of "
+        "meshes (objects prepare's rules).",
+    ),
     steps: int = typer.Option(300, help="Env steps under the frozen policy."),
     envs: int = typer.Option(256, help="Envs of the new hand."),
     updates: int = typer.Option(1, help="Adapter updates per env step."),
@@ -630,14 +726,24 @@ def transfer(
     typer.echo(f"transferring the policy of {run} ({head['env_steps']} env steps) to {hand_name}; compiling ...")
     try:
         with compile_cache.reporting():
-            _, state = train_transfer(actor, hand_name, env, config, out, steps, seed,
-                                      source={"run": str(run.resolve()), "env_steps": head["env_steps"]},
-                                      seconds=_seconds(minutes))
+            _, state = train_transfer(
+                actor,
+                hand_name,
+                env,
+                config,
+                out,
+                steps,
+                seed,
+                source={"run": str(run.resolve()), "env_steps": head["env_steps"]},
+                seconds=_seconds(minutes),
+            )
     except CheckpointError as e:
         _fail(str(e))
     h = state.hands[0]
-    typer.echo(f"{hand_name}: {int(h.episodes)} episodes, {int(h.successes)} lifted, {int(h.unstable)} unstable; "
-               f"policy and adapter in {out} (xhand evaluate --run {out} --hand {hand_name})")
+    typer.echo(
+        f"{hand_name}: {int(h.episodes)} episodes, {int(h.successes)} lifted, {int(h.unstable)} unstable; "
+        f"policy and adapter in {out} (xhand evaluate --run {out} --hand {hand_name})"
+    )
 
 
 def _run_or_expert(run: Path | None, expert: bool, hand_name: str, adapter: str, points: int):
@@ -676,23 +782,43 @@ def _acting(saved, expert: bool, hand_name: str, env, adapter: str, run: Path | 
 
 @app.command("evaluate")
 def evaluate_run(
-    run: Path | None = typer.Option(None, "--run", "-r", help="Run folder of xhand train (its policy.json / "
-                                       "policy.msgpack); the table is written there."),
+    run: Path | None = typer.Option(
+        None,
+        "--run",
+        "-r",
+        help="Run folder of xhand train (its policy.json / policy.msgpack); the table is written there.",
+    ),
     hand_name: str = typer.Option(..., "--hand", help="Hand to evaluate (one the run trained, or a new one)."),
-    objects: str = typer.Option("test", help="Built-in split (train, test, all), comma-separated object names, or a folder of "
-                         "meshes (objects prepare's rules)."),
+    objects: str = typer.Option(
+        "test",
+        help="Built-in split (train, test, all), comma-separated object names, or a folder of "
+        "meshes (objects prepare's rules).",
+    ),
     adapter: str = typer.Option("auto", help="learned, ik (zero-shot), or auto (learned if the run has one)."),
-    expert: bool = typer.Option(False, "--expert", help="Evaluate the hand's scripted expert instead of a run's "
-                                "policy (the baseline; with --run, at that run's N and physics, table there)."),
+    expert: bool = typer.Option(
+        False,
+        "--expert",
+        help="Evaluate the hand's scripted expert instead of a run's "
+        "policy (the baseline; with --run, at that run's N and physics, table there).",
+    ),
     points: int = typer.Option(1024, help="IBS points with --expert and no --run (a run's policy uses its own)."),
-    out: Path = typer.Option(Path("runs/expert"), "--out", "-o", help="Folder of the table with --expert and no --run."),
+    out: Path = typer.Option(
+        Path("runs/expert"), "--out", "-o", help="Folder of the table with --expert and no --run."
+    ),
     seed: int = typer.Option(0),
-    batch: int = typer.Option(0, help="Envs stepped at once (0: all on a GPU, 16 on a CPU, where jax 0.10.2 "
-                              "can hang at 32 or more)."),
-    poses: str = typer.Option("all", help="Start poses: all 24 of the 8 x 3 grid, or comma-separated indices "
-                              "0..23 into it (latitude-major), e.g. 0,9,20."),
-    film: Path | None = typer.Option(None, help="Also film one episode (the first that lifted, else the first) "
-                                        "as this GIF, with a filmstrip PNG beside it (NAME_strip.png)."),
+    batch: int = typer.Option(
+        0, help="Envs stepped at once (0: all on a GPU, 16 on a CPU, where jax 0.10.2 can hang at 32 or more)."
+    ),
+    poses: str = typer.Option(
+        "all",
+        help="Start poses: all 24 of the 8 x 3 grid, or comma-separated indices "
+        "0..23 into it (latitude-major), e.g. 0,9,20.",
+    ),
+    film: Path | None = typer.Option(
+        None,
+        help="Also film one episode (the first that lifted, else the first) "
+        "as this GIF, with a filmstrip PNG beside it (NAME_strip.png).",
+    ),
     film_every: int = typer.Option(2, help="With --film: a frame every this many decision steps."),
     sets: list[str] = SET_OPT,
 ):
@@ -728,15 +854,26 @@ def evaluate_run(
     n = len(prepared) * len(latitude)
     batch = batch or default_batch()
     if film is not None and batch is not None and batch < n:  # before the env build
-        _fail(f"--film watches all {n} episodes in one batch: give --batch {n} or fewer objects or --poses "
-              f"(on a CPU at most 16 envs run safely)")
+        _fail(
+            f"--film watches all {n} episodes in one batch: give --batch {n} or fewer objects or --poses "
+            f"(on a CPU at most 16 envs run safely)"
+        )
     env = GraspEnv(hand, prepared, env_config)
     policy, params, label, title = _acting(saved, expert, hand_name, env, adapter, run)
     typer.echo(f"{len(prepared)} objects x {len(latitude)} poses: {title}; compiling ...")
     recorder = filming.Recorder(film_every) if film is not None else None
     with compile_cache.reporting():
-        result = evaluate(env, policy, params, key=jax.random.PRNGKey(seed), latitude=latitude, longitude=longitude,
-                          progress=True, batch=batch, watch=recorder)
+        result = evaluate(
+            env,
+            policy,
+            params,
+            key=jax.random.PRNGKey(seed),
+            latitude=latitude,
+            longitude=longitude,
+            progress=True,
+            batch=batch,
+            watch=recorder,
+        )
     table = result.table(title)
     tag = _objects_tag(objects)
     path = folder / f"eval_{hand_name}_{label}_{tag}{'' if poses == 'all' else '_poses'}.md"
@@ -774,8 +911,9 @@ def export(
         written = export_run(run, _out_folder("--out", out or run / "export"), load_hand=lambda name: _load(name, None))
     except CheckpointError as e:
         _fail(str(e))
-    typer.echo(f"wrote {', '.join(p.name for p in written)} to {written[-1].parent} "
-               "(xhand_mjx.torch_policy.load reads it)")
+    typer.echo(
+        f"wrote {', '.join(p.name for p in written)} to {written[-1].parent} (xhand_mjx.torch_policy.load reads it)"
+    )
 
 
 def main() -> None:
@@ -789,8 +927,9 @@ def main() -> None:
         app()
     except Exception:  # noqa: BLE001  (typer re-raises what is not its own or click's)
         traceback.print_exc()
-        typer.secho("internal error: the traceback above is a bug of xhand_mjx, please report it",
-                    fg=typer.colors.RED, err=True)
+        typer.secho(
+            "internal error: the traceback above is a bug of xhand_mjx, please report it", fg=typer.colors.RED, err=True
+        )
         sys.exit(EXIT_INTERNAL)
 
 

@@ -52,8 +52,10 @@ def enable(min_compile_seconds: float = 1.0) -> Path | None:
     folder = cache_folder()
     settings = {"jax_enable_compilation_cache": folder is not None}
     if folder is not None:
-        settings |= {"jax_compilation_cache_dir": str(folder),
-                     "jax_persistent_cache_min_compile_time_secs": float(min_compile_seconds)}
+        settings |= {
+            "jax_compilation_cache_dir": str(folder),
+            "jax_persistent_cache_min_compile_time_secs": float(min_compile_seconds),
+        }
     if "jax" in sys.modules:
         for name, value in settings.items():
             sys.modules["jax"].config.update(name, value)

@@ -91,8 +91,10 @@ def apply(roots: dict, item: str) -> dict:
             new = replaced(old, names[1:], here)
         else:
             if dataclasses.is_dataclass(old):
-                raise OverrideError(f"{here} is a group of settings; set one of its fields "
-                                    f"({', '.join(f.name for f in dataclasses.fields(old))})")
+                raise OverrideError(
+                    f"{here} is a group of settings; set one of its fields "
+                    f"({', '.join(f.name for f in dataclasses.fields(old))})"
+                )
             new = _read(_hint(config, name), old, text.strip(), here)
         try:
             return dataclasses.replace(config, **{name: new})
@@ -118,7 +120,14 @@ def changed(config, default) -> list[str]:
         if dataclasses.is_dataclass(a) and dataclasses.is_dataclass(b) and type(a) is type(b):
             out += [f"{f.name}.{c}" for c in changed(a, b)]
         elif a != b:
-            text = ",".join(map(str, a)) if isinstance(a, tuple) else "none" if a is None else str(a).lower() \
-                if isinstance(a, bool) else str(a)
+            text = (
+                ",".join(map(str, a))
+                if isinstance(a, tuple)
+                else "none"
+                if a is None
+                else str(a).lower()
+                if isinstance(a, bool)
+                else str(a)
+            )
             out.append(f"{f.name}={text}")
     return out

@@ -50,18 +50,14 @@ class _Params:
             raise ExportError(f"{self.source} lacks the tensor {name!r}")
         t = self.tensors[name]
         if tuple(t.shape) != tuple(shape):
-            raise ExportError(
-                f"{self.source}: {name!r} is {tuple(t.shape)}, the network needs {tuple(shape)}"
-            )
+            raise ExportError(f"{self.source}: {name!r} is {tuple(t.shape)}, the network needs {tuple(shape)}")
         self.used.add(name)
         return t.to(torch.float32)
 
     def finish(self) -> None:
         unused = sorted(set(self.tensors) - self.used)
         if unused:
-            raise ExportError(
-                f"{self.source} holds tensors this network does not have: {unused[:5]}"
-            )
+            raise ExportError(f"{self.source} holds tensors this network does not have: {unused[:5]}")
 
 
 def _set(param: nn.Parameter, value: torch.Tensor) -> None:
@@ -143,8 +139,14 @@ class TorchPolicy(nn.Module):
     """learn.networks.Policy in PyTorch (module docstring): tokens in; mean, log_std and the
     action mask out. Built from config.json's "net" (NetConfig fields) and "action"."""
 
-    def __init__(self, net: dict, action: dict, components: int = 6, point_channels: int = 13,
-                 length_channels: tuple[int, ...] = (0, 1, 2, 9, 10)):
+    def __init__(
+        self,
+        net: dict,
+        action: dict,
+        components: int = 6,
+        point_channels: int = 13,
+        length_channels: tuple[int, ...] = (0, 1, 2, 9, 10),
+    ):
         super().__init__()
         self.net, self.components, self.length_channels = dict(net), components, list(length_channels)
         self.wrist = action["wrist"][1] - action["wrist"][0]
@@ -160,12 +162,8 @@ class TorchPolicy(nn.Module):
         self.attention = nn.ModuleList(Attention(width, net["heads"]) for _ in range(layers))
         self.ffn_in = nn.ModuleList(nn.Linear(width, net["ffn"]) for _ in range(layers))
         self.ffn_out = nn.ModuleList(nn.Linear(net["ffn"], width) for _ in range(layers))
-        self.finger_decoder = MLP(
-            width, [*net["decoder"], 2 * self.finger_entries], final_activation=False
-        )
-        self.palm_decoder = MLP(
-            width, [*net["decoder"], 2 * (self.wrist + 1)], final_activation=False
-        )
+        self.finger_decoder = MLP(width, [*net["decoder"], 2 * self.finger_entries], final_activation=False)
+        self.palm_decoder = MLP(width, [*net["decoder"], 2 * (self.wrist + 1)], final_activation=False)
         # the JAX actor's per-point compute dtype (bfloat16 there only approximates float32)
         dtypes = {"float32": torch.float32, "bfloat16": torch.bfloat16}
         if net.get("point_dtype", "float32") not in dtypes:
@@ -207,10 +205,7 @@ class TorchPolicy(nn.Module):
         (B, N, components, P) array."""
         zero = per_point.new_zeros(())
         return torch.stack(
-            [
-                torch.where((point_slot == i)[..., None], per_point, zero).amax(dim=1)
-                for i in range(self.components)
-            ],
+            [torch.where((point_slot == i)[..., None], per_point, zero).amax(dim=1) for i in range(self.components)],
             dim=1,
         )
 
@@ -309,9 +304,7 @@ def read_config(folder: Path) -> dict:
     """config.json of an export folder; ExportError when missing or of another format."""
     path = Path(folder) / "config.json"
     if not path.is_file():
-        raise ExportError(
-            f"{path} is missing: {folder} is not an export folder (xhand export --run R)"
-        )
+        raise ExportError(f"{path} is missing: {folder} is not an export folder (xhand export --run R)")
     try:
         config = json.loads(path.read_text())
     except json.JSONDecodeError as e:
@@ -338,7 +331,10 @@ def load(folder: Path) -> TorchPolicy:
     config = read_config(folder)
     tokens = config["tokens"]
     policy = TorchPolicy(
-        config["net"], config["action"], len(tokens["components"]), tokens["point_channels"],
+        config["net"],
+        config["action"],
+        len(tokens["components"]),
+        tokens["point_channels"],
         tuple(tokens.get("length_channels", (0, 1, 2, 9, 10))),
     )
     policy.load_flax(_tensors(folder, config["actor"]))

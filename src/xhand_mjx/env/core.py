@@ -129,8 +129,9 @@ def train_env_config(points: int = 1024, physics: PhysicsConfig | None = None) -
     points (the cell capacity at least N), under the lift physics the scripted experts were
     measured with (env.scene.LIFT_PHYSICS: impratio 10) or the given `physics`."""
     cfg = EnvConfig(physics=LIFT_PHYSICS if physics is None else physics)
-    return dataclasses.replace(cfg, ibs=dataclasses.replace(cfg.ibs, n_points=points,
-                                                            max_cells=max(points, cfg.ibs.max_cells)))
+    return dataclasses.replace(
+        cfg, ibs=dataclasses.replace(cfg.ibs, n_points=points, max_cells=max(points, cfg.ibs.max_cells))
+    )
 
 
 @flax.struct.dataclass
@@ -178,12 +179,14 @@ class Obs:
 def mat_to_quat(r: jax.Array) -> jax.Array:
     """Unit quaternion (w, x, y, z) of a rotation matrix (3, 3), branch-free (Shepperd)."""
     t = jnp.trace(r)
-    cands = jnp.stack([
-        jnp.array([1.0 + t, r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]),
-        jnp.array([r[2, 1] - r[1, 2], 1.0 + r[0, 0] - r[1, 1] - r[2, 2], r[0, 1] + r[1, 0], r[0, 2] + r[2, 0]]),
-        jnp.array([r[0, 2] - r[2, 0], r[0, 1] + r[1, 0], 1.0 - r[0, 0] + r[1, 1] - r[2, 2], r[1, 2] + r[2, 1]]),
-        jnp.array([r[1, 0] - r[0, 1], r[0, 2] + r[2, 0], r[1, 2] + r[2, 1], 1.0 - r[0, 0] - r[1, 1] + r[2, 2]]),
-    ])
+    cands = jnp.stack(
+        [
+            jnp.array([1.0 + t, r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]),
+            jnp.array([r[2, 1] - r[1, 2], 1.0 + r[0, 0] - r[1, 1] - r[2, 2], r[0, 1] + r[1, 0], r[0, 2] + r[2, 0]]),
+            jnp.array([r[0, 2] - r[2, 0], r[0, 1] + r[1, 0], 1.0 - r[0, 0] + r[1, 1] - r[2, 2], r[1, 2] + r[2, 1]]),
+            jnp.array([r[1, 0] - r[0, 1], r[0, 2] + r[2, 0], r[1, 2] + r[2, 1], 1.0 - r[0, 0] - r[1, 1] + r[2, 2]]),
+        ]
+    )
     best = jnp.argmax(jnp.array([t, r[0, 0], r[1, 1], r[2, 2]]))  # the best-conditioned formula
     q = cands[best]
     return q / jnp.linalg.norm(q) * jnp.where(q[0] < 0, -1.0, 1.0)
@@ -192,15 +195,25 @@ def mat_to_quat(r: jax.Array) -> jax.Array:
 def quat_mul(a: jax.Array, b: jax.Array) -> jax.Array:
     w1, x1, y1, z1 = a
     w2, x2, y2, z2 = b
-    return jnp.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+    return jnp.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )
 
 
 def quat_to_mat(q: jax.Array) -> jax.Array:
     w, x, y, z = q / jnp.linalg.norm(q)
-    return jnp.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return jnp.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def rotvec_to_mat(v: jax.Array) -> jax.Array:
@@ -269,7 +282,7 @@ class GraspEnv:
         self.obj_body = m.body("object").id
         self.palm_body = m.body(side["palm_frame_body"]).id
         self.palm_site = m.site("kp_palm_centre").id
-        self.root_rest = np.array(m.qpos0[self.hand_qadr:self.hand_qadr + 7])  # root pose in the palm frame
+        self.root_rest = np.array(m.qpos0[self.hand_qadr : self.hand_qadr + 7])  # root pose in the palm frame
         # the joint range (the policy's targets); the actuators take `target_margin` more
         margin = config.physics.target_margin
         self.act_lo, self.act_hi = (np.asarray(x, np.float32) for x in (m.actuator_ctrlrange.T + [[margin], [-margin]]))
@@ -282,16 +295,22 @@ class GraspEnv:
         points = side["contact_points"]  # virtual contact points (GraspIt-style), body frames
         self.cp_body = np.array([m.body(c["body"]).id for c in points], np.int32)
         self.cp_pos = np.array([c["pos"] for c in points], np.float32)
-        surface = np.stack([trimesh.sample.sample_surface(trimesh.Trimesh(v, f, process=False),
-                                                          config.surface_samples, seed=k)[0]
-                            for k, (v, f) in enumerate(meshes)])
+        surface = np.stack(
+            [
+                trimesh.sample.sample_surface(trimesh.Trimesh(v, f, process=False), config.surface_samples, seed=k)[0]
+                for k, (v, f) in enumerate(meshes)
+            ]
+        )
         # the compiled init and step every caller shares (evaluation, training, tests): one
         # compile per batch size
         self.jit_init = jax.jit(self.init, static_argnames=("joint_noise",))
         self.jit_step = jax.jit(self.step)
-        self.library = Library(model=self.scene.model, sdf=grid_library(grids),
-                               settled_qpos=jnp.asarray(self._settle(bodies), jnp.float32),
-                               surface=jnp.asarray(surface, jnp.float32))
+        self.library = Library(
+            model=self.scene.model,
+            sdf=grid_library(grids),
+            settled_qpos=jnp.asarray(self._settle(bodies), jnp.float32),
+            surface=jnp.asarray(surface, jnp.float32),
+        )
 
     # --- static set-up ---------------------------------------------------------------------
 
@@ -314,7 +333,7 @@ class GraspEnv:
             d.qpos[self.obj_qadr + 2] += 0.005
             for _ in range(round(self.config.settle_seconds / m.opt.timestep)):
                 mujoco.mj_step(m, d)
-            q = d.qpos[self.obj_qadr:self.obj_qadr + 7].copy()
+            q = d.qpos[self.obj_qadr : self.obj_qadr + 7].copy()
             q[:2] = 0.0
             out.append(q)
         return np.array(out)
@@ -328,7 +347,7 @@ class GraspEnv:
         quat = mat_to_quat(rot)
         root_quat = quat_mul(quat, jnp.asarray(self.root_rest[3:]))
         a = self.hand_qadr
-        qpos = qpos.at[a:a + 3].set(root_pos).at[a + 3:a + 7].set(root_quat)
+        qpos = qpos.at[a : a + 3].set(root_pos).at[a + 3 : a + 7].set(root_quat)
         return qpos, palm[None], quat[None]
 
     def clearance(self, library: Library, obj: jax.Array, prim_pos, prim_rot, lift: jax.Array) -> jax.Array:
@@ -342,13 +361,23 @@ class GraspEnv:
         shift = jnp.stack([jnp.zeros_like(lift), jnp.zeros_like(lift), lift], axis=-1)  # (..., 3)
         d_hand = hand_sdf(self.prims, prim_pos, prim_rot, surface[None] - shift[..., None, :])[0]
         samples, radius = _primitive_samples(self.prims, prim_pos, prim_rot)  # (P, 3), (P,)
-        scene = ScenePose(sdf=library_grid(library.sdf, obj), obj_pos=obj_pos, obj_rot=obj_rot,
-                          floor_z=jnp.float32(0.0))
+        scene = ScenePose(
+            sdf=library_grid(library.sdf, obj), obj_pos=obj_pos, obj_rot=obj_rot, floor_z=jnp.float32(0.0)
+        )
         d_obj = scene_sdf(scene, samples[None] + shift[..., None, :]) - radius
         return jnp.minimum(jnp.min(d_hand, axis=-1), jnp.min(d_obj, axis=-1))
 
-    def reset(self, library: Library, key: jax.Array, obj: jax.Array, latitude, longitude,
-              radius=poses.RADIUS, roll=0.0, joint_noise: bool = True):
+    def reset(
+        self,
+        library: Library,
+        key: jax.Array,
+        obj: jax.Array,
+        latitude,
+        longitude,
+        radius=poses.RADIUS,
+        roll=0.0,
+        joint_noise: bool = True,
+    ):
         """Start states of a batch of envs (E,): object `obj` settled, the palm on the sphere of
         `radius` about the object's centre at (latitude, longitude), facing it, thumb up, turned
         by `roll` about the palm normal; finger targets at rest (+ the predecessor's noise).
@@ -371,7 +400,7 @@ class GraspEnv:
     def _reset_one(self, library, key, obj, latitude, longitude, radius, roll, joint_noise):
         model = env_model(library.model, self.scene.per_object, obj)
         settled = library.settled_qpos[obj]
-        qpos = model.qpos0.at[self.obj_qadr:self.obj_qadr + 7].set(settled)
+        qpos = model.qpos0.at[self.obj_qadr : self.obj_qadr + 7].set(settled)
         # the object's centre: its centre of mass (the object frame's origin), settled
         palm, rot = poses.palm_pose(settled[:3], latitude, longitude, radius, roll)
         ctrl = jnp.asarray(self.rest_ctrl)
@@ -379,8 +408,9 @@ class GraspEnv:
             ctrl = poses.joint_noise(key, ctrl, jnp.asarray(self.act_lo), jnp.asarray(self.act_hi))
         qpos = self._set_fingers(qpos, ctrl)
         qpos, mocap_pos, mocap_quat = self.place_hand(qpos, palm, rot)
-        data = mjx.make_data(model, impl="jax").replace(qpos=qpos, ctrl=ctrl, mocap_pos=mocap_pos,
-                                                        mocap_quat=mocap_quat)
+        data = mjx.make_data(model, impl="jax").replace(
+            qpos=qpos, ctrl=ctrl, mocap_pos=mocap_pos, mocap_quat=mocap_quat
+        )
         data = mjx.kinematics(model, data)
         prim_pos, prim_rot = pose_primitives(self.prims, data.geom_xpos, data.geom_xmat)
         cfg = self.config
@@ -393,8 +423,9 @@ class GraspEnv:
         # positions and the frames the IK Jacobians read (cdof, subtree_com); the first
         # physics step computes the rest (a full forward here would compile the contact
         # solver a second time for nothing)
-        data = mjx.com_pos(model, mjx.kinematics(model, data.replace(qpos=qpos, mocap_pos=mocap_pos,
-                                                                     mocap_quat=mocap_quat)))
+        data = mjx.com_pos(
+            model, mjx.kinematics(model, data.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat))
+        )
         return data, {"lift": lift, "raised": lift > 0, "clear": jnp.any(clear), "palm_target": palm}
 
     def _set_fingers(self, qpos, ctrl):
@@ -407,13 +438,20 @@ class GraspEnv:
 
     def hand_pose(self, data) -> HandPose:
         prim_pos, prim_rot = pose_primitives(self.prims, data.geom_xpos, data.geom_xmat)
-        return HandPose(prim_pos=prim_pos, prim_rot=prim_rot, palm_centre=data.site_xpos[self.palm_site],
-                        palm_rot=data.xmat[self.palm_body].reshape(3, 3))
+        return HandPose(
+            prim_pos=prim_pos,
+            prim_rot=prim_rot,
+            palm_centre=data.site_xpos[self.palm_site],
+            palm_rot=data.xmat[self.palm_body].reshape(3, 3),
+        )
 
     def object_pose(self, library: Library, obj, data) -> ScenePose:
-        return ScenePose(sdf=library_grid(library.sdf, obj), obj_pos=data.xpos[self.obj_body],
-                         obj_rot=data.xmat[self.obj_body].reshape(3, 3), floor_z=jnp.float32(0.0))
-
+        return ScenePose(
+            sdf=library_grid(library.sdf, obj),
+            obj_pos=data.xpos[self.obj_body],
+            obj_rot=data.xmat[self.obj_body].reshape(3, 3),
+            floor_z=jnp.float32(0.0),
+        )
 
     # --- acting ---------------------------------------------------------------------------
 
@@ -423,8 +461,12 @@ class GraspEnv:
         thumb; middle, tip) and the stop value a_s."""
         a = jnp.clip(action, -1.0, 1.0)
         c = self.config.actions
-        return {"translation": a[0:3] * c.translation, "rotation": a[3:6] * c.rotation,
-                "keypoints": a[6:36].reshape(len(FINGER_SLOTS), 2, 3) * c.keypoint, "stop": a[36]}
+        return {
+            "translation": a[0:3] * c.translation,
+            "rotation": a[3:6] * c.rotation,
+            "keypoints": a[6:36].reshape(len(FINGER_SLOTS), 2, 3) * c.keypoint,
+            "stop": a[36],
+        }
 
     def ik_adapter(self, model, data, keypoints_palm: jax.Array) -> jax.Array:
         """Joint-target changes (nu,) that move the finger keypoints by the given palm-frame
@@ -466,8 +508,18 @@ class GraspEnv:
         data, parts, _, _ = self.advance(library, obj, data, action, jnp.int32(REACH), no, no)
         return data, parts
 
-    def advance(self, library: Library, obj: jax.Array, data, action: jax.Array, phase, stopped, contact_joint,
-                phase_steps=0, joint_change=None):
+    def advance(
+        self,
+        library: Library,
+        obj: jax.Array,
+        data,
+        action: jax.Array,
+        phase,
+        stopped,
+        contact_joint,
+        phase_steps=0,
+        joint_change=None,
+    ):
         """One decision step of one env in any phase (env.lift): the physics substeps under the
         phase's control law. REACH: the policy's action (wrist target interpolated, finger
         targets from the adapter: `joint_change` (nu,) where a learned adapter gave one, else
@@ -522,8 +574,9 @@ class GraspEnv:
             contact_joint = contact_joint | (closing & flex & ((touch @ jnp.asarray(table.own, jnp.float32)) > 0))
             return d, stopped | newly, contact_joint
 
-        data, stopped, contact_joint = jax.lax.fori_loop(0, n, substep, (data.replace(ctrl=ctrl0), stopped,
-                                                                          contact_joint))
+        data, stopped, contact_joint = jax.lax.fori_loop(
+            0, n, substep, (data.replace(ctrl=ctrl0), stopped, contact_joint)
+        )
         return data, parts, stopped, contact_joint
 
     # --- observing and stepping ---------------------------------------------------------
@@ -533,9 +586,13 @@ class GraspEnv:
         hand = self.hand_pose(data)
         ibs = sample_ibs(self.config.ibs, self.prims, hand, self.object_pose(library, obj, data), key)
         kp = (data.site_xpos[self.kp_sites] - hand.palm_centre) @ hand.palm_rot
-        return Obs(ibs=ibs, keypoints=jnp.where(jnp.asarray(self.kp_mask)[:, None], kp, 0.0),
-                   keypoint_mask=jnp.asarray(self.kp_mask), joints=data.qpos[jnp.asarray(self.act_qadr)],
-                   up=hand.palm_rot[2])
+        return Obs(
+            ibs=ibs,
+            keypoints=jnp.where(jnp.asarray(self.kp_mask)[:, None], kp, 0.0),
+            keypoint_mask=jnp.asarray(self.kp_mask),
+            joints=data.qpos[jnp.asarray(self.act_qadr)],
+            up=hand.palm_rot[2],
+        )
 
     def grasp_quality(self, library: Library, obj: jax.Array, data, mode: str = "fast") -> jax.Array:
         """Q1 of one env's hand pose (docs/method.md §6): the hand's virtual contact points (sidecar,
@@ -543,8 +600,9 @@ class GraspEnv:
         object's outward normals from its SDF, through `geometry.q1` (dm-based metric; "fast" is
         what the paper's reward weight 1200 was tuned on)."""
         scene = self.object_pose(library, obj, data)
-        world = data.xpos[self.cp_body] + jnp.einsum("kij,kj->ki", data.xmat[self.cp_body].reshape(-1, 3, 3),
-                                                     jnp.asarray(self.cp_pos))
+        world = data.xpos[self.cp_body] + jnp.einsum(
+            "kij,kj->ki", data.xmat[self.cp_body].reshape(-1, 3, 3), jnp.asarray(self.cp_pos)
+        )
         local = (world - scene.obj_pos) @ scene.obj_rot  # object frame
         dist, normal = sdf_query(scene.sdf, local)
         return q1(local, dist, normal, jnp.ones(local.shape[0], bool), mode=mode)
@@ -554,21 +612,41 @@ class GraspEnv:
         the object farther than `max_drift` from where it started."""
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         fast = jnp.max(jnp.abs(data.qvel)) > self.config.max_speed
-        drift = jnp.linalg.norm(data.qpos[self.obj_qadr:self.obj_qadr + 3] - obj_start) > self.config.max_drift
+        drift = jnp.linalg.norm(data.qpos[self.obj_qadr : self.obj_qadr + 3] - obj_start) > self.config.max_drift
         return ~finite | fast | drift
 
-    def init(self, library: Library, key: jax.Array, obj: jax.Array, latitude, longitude, radius=poses.RADIUS,
-             roll=0.0, joint_noise: bool = True) -> tuple[EnvState, Obs]:
+    def init(
+        self,
+        library: Library,
+        key: jax.Array,
+        obj: jax.Array,
+        latitude,
+        longitude,
+        radius=poses.RADIUS,
+        roll=0.0,
+        joint_noise: bool = True,
+    ) -> tuple[EnvState, Obs]:
         """Envs at the given start poses (see `reset`) and their first observation."""
         k_reset, k_obs, k_state = jax.random.split(key, 3)
         data, info = self.reset(library, k_reset, obj, latitude, longitude, radius, roll, joint_noise)
         n, nu = obj.shape[0], self.act_lo.shape[0]
         zeros = jnp.zeros(n, jnp.int32)
-        state = EnvState(data=data, obj=obj, steps=zeros, key=jax.random.split(k_state, n),
-                         obj_start=data.qpos[:, self.obj_qadr:self.obj_qadr + 3], raised=info["raised"],
-                         phase=zeros + REACH, phase_steps=zeros, stopped=jnp.zeros((n, nu), bool),
-                         contact_joint=jnp.zeros((n, nu), bool), q1=jnp.zeros(n), lift_z0=jnp.zeros(n),
-                         length=zeros, success=jnp.zeros(n, bool))
+        state = EnvState(
+            data=data,
+            obj=obj,
+            steps=zeros,
+            key=jax.random.split(k_state, n),
+            obj_start=data.qpos[:, self.obj_qadr : self.obj_qadr + 3],
+            raised=info["raised"],
+            phase=zeros + REACH,
+            phase_steps=zeros,
+            stopped=jnp.zeros((n, nu), bool),
+            contact_joint=jnp.zeros((n, nu), bool),
+            q1=jnp.zeros(n),
+            lift_z0=jnp.zeros(n),
+            length=zeros,
+            success=jnp.zeros(n, bool),
+        )
         obs = jax.vmap(self.observe, in_axes=(None, 0, 0, 0))(library, obj, data, jax.random.split(k_obs, n))
         return state, obs
 
@@ -596,19 +674,24 @@ class GraspEnv:
         reaching = start == REACH
 
         def advance(obj, data, phase, since, stopped, contact_joint, action, dj):
-            data, parts, stopped, contact_joint = self.advance(library, obj, data, action, phase, stopped,
-                                                               contact_joint, since, dj)
+            data, parts, stopped, contact_joint = self.advance(
+                library, obj, data, action, phase, stopped, contact_joint, since, dj
+            )
             return data, parts["stop"], stopped, contact_joint
 
-        data, stop, stopped, contact_joint = jax.vmap(advance)(state.obj, state.data, start, state.phase_steps,
-                                                               state.stopped, state.contact_joint, action,
-                                                               joint_change)
+        data, stop, stopped, contact_joint = jax.vmap(advance)(
+            state.obj, state.data, start, state.phase_steps, state.stopped, state.contact_joint, action, joint_change
+        )
         keys = jax.vmap(lambda k: jax.random.split(k, 3))(state.key)
         observe = jax.vmap(self.observe, in_axes=(None, 0, 0, 0))
         # envs all in their lift tests (the tail of an evaluation) skip the IBS
-        obs = jax.lax.cond(jnp.any(reaching), lambda: observe(library, state.obj, data, keys[:, 0]),
-                           lambda: jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(
-                               observe, library, state.obj, data, keys[:, 0])))
+        obs = jax.lax.cond(
+            jnp.any(reaching),
+            lambda: observe(library, state.obj, data, keys[:, 0]),
+            lambda: jax.tree.map(
+                lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(observe, library, state.obj, data, keys[:, 0])
+            ),
+        )
         r = cfg.rewards
         term = termination(obs.ibs.near_object, stop, jax.vmap(jax.random.uniform)(keys[:, 1]), r)
         terminate = reaching & term["terminate"]
@@ -624,9 +707,17 @@ class GraspEnv:
         squeeze_over = since >= lc.steps(lc.squeeze_seconds)
         hold_over = (start == HOLD) & (since >= lc.steps(lc.hold_seconds))
         phase = jnp.select(
-            [terminate, truncated, (start == CLOSE) & close_over, (start == SQUEEZE) & squeeze_over,
-             (start == LIFT) & (since >= lc.steps(lc.lift_seconds)), hold_over],
-            [WAIT_Q1, DONE, SQUEEZE, LIFT, HOLD, DONE], start)
+            [
+                terminate,
+                truncated,
+                (start == CLOSE) & close_over,
+                (start == SQUEEZE) & squeeze_over,
+                (start == LIFT) & (since >= lc.steps(lc.lift_seconds)),
+                hold_over,
+            ],
+            [WAIT_Q1, DONE, SQUEEZE, LIFT, HOLD, DONE],
+            start,
+        )
         q1_value, measured = self.q1_batch(library, state.obj, data, phase == WAIT_Q1)
         phase = jnp.where(measured, CLOSE, phase)
         lift_done = hold_over & ~unstable
@@ -634,17 +725,32 @@ class GraspEnv:
         phase = jnp.where(unstable, DONE, phase)
         q1 = jnp.where(measured, q1_value, state.q1)
         state = state.replace(
-            data=data, key=keys[:, 2], steps=state.steps + reaching, phase=phase,
-            phase_steps=jnp.where(phase == start, since, 0), stopped=stopped, contact_joint=contact_joint,
-            q1=q1, lift_z0=jnp.where((start == SQUEEZE) & (phase == LIFT), obj_z, state.lift_z0),
+            data=data,
+            key=keys[:, 2],
+            steps=state.steps + reaching,
+            phase=phase,
+            phase_steps=jnp.where(phase == start, since, 0),
+            stopped=stopped,
+            contact_joint=contact_joint,
+            q1=q1,
+            lift_z0=jnp.where((start == SQUEEZE) & (phase == LIFT), obj_z, state.lift_z0),
             length=jnp.where(terminate | truncated, state.steps + 1, state.length),
-            success=jnp.where(hold_over, success, state.success))
-        rewards = {"reach": jnp.where(reaching[:, None], reach["reach"], 0.0),
-                   "collision": reaching[:, None] & reach["collision"],
-                   "grasp_step": jnp.where(reaching & ~terminate, step_grasp_reward(stop, r), 0.0),
-                   "grasp_terminal": jnp.where(lift_done, terminal_grasp_reward(success, q1, r)["grasp"], 0.0)}
-        flags = {"reaching": reaching, "terminate": terminate, "close_enough": term["close_enough"],
-                 "truncated": truncated, "lift_done": lift_done, "unstable": unstable}
+            success=jnp.where(hold_over, success, state.success),
+        )
+        rewards = {
+            "reach": jnp.where(reaching[:, None], reach["reach"], 0.0),
+            "collision": reaching[:, None] & reach["collision"],
+            "grasp_step": jnp.where(reaching & ~terminate, step_grasp_reward(stop, r), 0.0),
+            "grasp_terminal": jnp.where(lift_done, terminal_grasp_reward(success, q1, r)["grasp"], 0.0),
+        }
+        flags = {
+            "reaching": reaching,
+            "terminate": terminate,
+            "close_enough": term["close_enough"],
+            "truncated": truncated,
+            "lift_done": lift_done,
+            "unstable": unstable,
+        }
         return state, obs, rewards, flags
 
     def q1_batch(self, library: Library, obj: jax.Array, data, waiting: jax.Array):
@@ -660,8 +766,9 @@ class GraspEnv:
         q = jax.vmap(lambda o, f: self.grasp_quality(library, o, f, self.config.lift.q1_mode))(obj[safe], frames)
         return jnp.zeros(n).at[index].set(q, mode="drop"), measured
 
-    def reset_where(self, library: Library, state: EnvState, obs: Obs, mask: jax.Array, key: jax.Array,
-                    capacity: int | None = None):
+    def reset_where(
+        self, library: Library, state: EnvState, obs: Obs, mask: jax.Array, key: jax.Array, capacity: int | None = None
+    ):
         """Envs where `mask` (E,) is True start a new training episode (same object, a random
         start pose, `poses.random_angles`); the others are left bit-identical. With `capacity`
         (static), at most that many of them (the lowest indices) are reset, on a gathered batch
@@ -680,8 +787,9 @@ class GraspEnv:
         chosen = mask & (jnp.cumsum(mask) <= capacity)
         index = jnp.nonzero(chosen, size=capacity, fill_value=n)[0]  # n: an empty slot
         lat, lon, radius, roll = poses.random_angles(key, (capacity,))
-        fresh, fresh_obs = self.init(library, jax.random.fold_in(key, 1), state.obj[jnp.minimum(index, n - 1)],
-                                     lat, lon, radius, roll)
+        fresh, fresh_obs = self.init(
+            library, jax.random.fold_in(key, 1), state.obj[jnp.minimum(index, n - 1)], lat, lon, radius, roll
+        )
 
         def put(new, old):
             return old.at[index].set(new.astype(old.dtype), mode="drop")
@@ -715,8 +823,11 @@ def _primitive_samples(prims, prim_pos, prim_rot, per_axis: int = 5):
     axis_pts = jnp.stack([jnp.zeros_like(t), jnp.zeros_like(t), t], axis=-1)  # along local z
     local_cap = axis_pts[None] * size[:, None, 1:2]  # (G, per_axis, 3), capsule half length
     local_box = grid[None] * size[:, None, :]  # (G, per_axis^3, 3)
-    local = jnp.where((kind == BOX)[:, None, None], local_box,
-                      jnp.pad(local_cap, ((0, 0), (0, grid.shape[0] - per_axis), (0, 0)), mode="edge"))
+    local = jnp.where(
+        (kind == BOX)[:, None, None],
+        local_box,
+        jnp.pad(local_cap, ((0, 0), (0, grid.shape[0] - per_axis), (0, 0)), mode="edge"),
+    )
     radius = jnp.where(kind == BOX, 0.0, size[:, 0])  # spheres and capsules: r
     world = prim_pos[:, None] + jnp.einsum("gij,gpj->gpi", prim_rot, local)
     return world.reshape(-1, 3), jnp.repeat(radius, grid.shape[0])

@@ -54,9 +54,11 @@ class EvalResult:
         out = {}
         for i, name in enumerate(self.names):
             stopped = self.stopped[i]
-            out[name] = {"success": float(self.success[i].mean()),
-                         "q1": float(self.q1[i][stopped].mean()) if stopped.any() else 0.0,
-                         "length": float(self.length[i].mean())}
+            out[name] = {
+                "success": float(self.success[i].mean()),
+                "q1": float(self.q1[i][stopped].mean()) if stopped.any() else 0.0,
+                "length": float(self.length[i].mean()),
+            }
         return out
 
     def table(self, title: str = "") -> str:
@@ -64,14 +66,19 @@ class EvalResult:
         rows = self.per_object()
         lines = ([f"{title}", ""] if title else []) + [
             "| object | success | Q1 (stopped) | length | stopped | truncated | unstable | raised |",
-            "|---|---|---|---|---|---|---|---|"]
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for i, (name, r) in enumerate(rows.items()):
-            lines.append(f"| {name} | {r['success']:.1%} | {r['q1']:.3f} | {r['length']:.0f} "
-                         f"| {int(self.stopped[i].sum())} | {int(self.truncated[i].sum())} "
-                         f"| {int(self.unstable[i].sum())} | {int(self.raised[i].sum())} |")
-        lines.append(f"| **mean** | **{self.success.mean():.1%}** | | {self.length.mean():.0f} | "
-                     f"{int(self.stopped.sum())} | {int(self.truncated.sum())} | {int(self.unstable.sum())} "
-                     f"| {int(self.raised.sum())} |")
+            lines.append(
+                f"| {name} | {r['success']:.1%} | {r['q1']:.3f} | {r['length']:.0f} "
+                f"| {int(self.stopped[i].sum())} | {int(self.truncated[i].sum())} "
+                f"| {int(self.unstable[i].sum())} | {int(self.raised[i].sum())} |"
+            )
+        lines.append(
+            f"| **mean** | **{self.success.mean():.1%}** | | {self.length.mean():.0f} | "
+            f"{int(self.stopped.sum())} | {int(self.truncated.sum())} | {int(self.unstable.sum())} "
+            f"| {int(self.raised.sum())} |"
+        )
         return "\n".join(lines)
 
 
@@ -86,9 +93,11 @@ def step_budget(env: GraspEnv, n_envs: int) -> int:
 @jax.jit
 def _track(seen: dict, live: jax.Array, flags: dict) -> dict:
     """Outcomes seen so far, per env; `live`: the env's episode had not ended before the step."""
-    return {"truncated": seen["truncated"] | (live & flags["truncated"]),
-            "unstable": seen["unstable"] | (live & flags["unstable"]),
-            "stopped": seen["stopped"] | (live & flags["terminate"])}
+    return {
+        "truncated": seen["truncated"] | (live & flags["truncated"]),
+        "unstable": seen["unstable"] | (live & flags["unstable"]),
+        "stopped": seen["stopped"] | (live & flags["terminate"]),
+    }
 
 
 @functools.cache
@@ -123,9 +132,14 @@ def _run(env: GraspEnv, policy, params, key, obj, latitude, longitude, progress:
             watch(t + 1, state, obs)
         if t % 8 == 7 and bool(jnp.all(state.phase == DONE)):  # a host sync every 8 steps
             break
-    return {"success": state.success & ~seen["unstable"], "q1": jnp.where(seen["stopped"], state.q1, 0.0),
-            "length": jnp.where(state.length > 0, state.length, state.steps), "raised": state.raised,
-            "steps": t + 1, **seen}
+    return {
+        "success": state.success & ~seen["unstable"],
+        "q1": jnp.where(seen["stopped"], state.q1, 0.0),
+        "length": jnp.where(state.length > 0, state.length, state.steps),
+        "raised": state.raised,
+        "steps": t + 1,
+        **seen,
+    }
 
 
 def default_batch() -> int | None:
@@ -133,8 +147,18 @@ def default_batch() -> int | None:
     return CPU_BATCH if jax.default_backend() == "cpu" else None
 
 
-def evaluate(env: GraspEnv, policy, params=None, key=None, objects=None, latitude=None,
-             longitude=None, progress: bool = False, batch: int | None = None, watch=None) -> EvalResult:
+def evaluate(
+    env: GraspEnv,
+    policy,
+    params=None,
+    key=None,
+    objects=None,
+    latitude=None,
+    longitude=None,
+    progress: bool = False,
+    batch: int | None = None,
+    watch=None,
+) -> EvalResult:
     """Run `policy` from every start pose on every object; see the module docstring.
 
     objects: indices (or names) into the env's library (default all); latitude, longitude:
@@ -162,15 +186,30 @@ def evaluate(env: GraspEnv, policy, params=None, key=None, objects=None, latitud
     fill = np.minimum(np.arange(runs * size), n - 1)  # the last run padded with copies of the last env
     parts = []
     for r in range(runs):
-        take = fill[r * size:(r + 1) * size]
+        take = fill[r * size : (r + 1) * size]
         k = key if r == 0 else jax.random.fold_in(key, r)
         if progress and runs > 1:
             print(f"run {r + 1} of {runs} ({size} envs)", flush=True)
-        part = _run(env, policy, params, k, jnp.asarray(obj[take]), jnp.asarray(lat[take]),
-                    jnp.asarray(lon[take]), progress, watch)
+        part = _run(
+            env,
+            policy,
+            params,
+            k,
+            jnp.asarray(obj[take]),
+            jnp.asarray(lat[take]),
+            jnp.asarray(lon[take]),
+            progress,
+            watch,
+        )
         parts.append({name: np.asarray(value) for name, value in part.items()})
     out = {k: np.concatenate([part[k] for part in parts])[:n] for k in parts[0] if k != "steps"}
-    shaped = {k: out[k].reshape(b, p) for k in ("success", "q1", "length", "stopped", "truncated",
-                                                 "unstable", "raised")}
-    return EvalResult(names=tuple(env.names[i] for i in index), latitude=latitude, longitude=longitude,
-                      decision_steps=max(int(part["steps"]) for part in parts), **shaped)
+    shaped = {
+        k: out[k].reshape(b, p) for k in ("success", "q1", "length", "stopped", "truncated", "unstable", "raised")
+    }
+    return EvalResult(
+        names=tuple(env.names[i] for i in index),
+        latitude=latitude,
+        longitude=longitude,
+        decision_steps=max(int(part["steps"]) for part in parts),
+        **shaped,
+    )

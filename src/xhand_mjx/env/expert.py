@@ -116,8 +116,16 @@ class ExpertConfig:
 # N = 128, PhysicsConfig(impratio=10); experiments/results/expert_overhead_cpu.md): the claw with
 # the object's near face at the thumb, the wrist roll and the overhead approach. Allegro never
 # ends its approach with it (same file). ExpertConfig() stays the plain definition above.
-CLAW_EXPERT = ExpertConfig(preshape_depth=0.035, standoff=0.015, tip_depth=0.02, centre_fraction=0.3,
-                           align_gain=0.5, near_to_thumb=0.01, shape_wait=0.25, overhead=0.015)
+CLAW_EXPERT = ExpertConfig(
+    preshape_depth=0.035,
+    standoff=0.015,
+    tip_depth=0.02,
+    centre_fraction=0.3,
+    align_gain=0.5,
+    near_to_thumb=0.01,
+    shape_wait=0.25,
+    overhead=0.015,
+)
 
 # Allegro's long, thick fingers: the claw whose descent waits only for the tips, hooked deeper
 # (5 cm), stopping 3 cm off the object, fingers counted for the stop only within 8 mm of it.
@@ -125,8 +133,7 @@ CLAW_EXPERT = ExpertConfig(preshape_depth=0.035, standoff=0.015, tip_depth=0.02,
 # experiments/results/expert_allegro_preshape_cpu.md). An earlier Allegro variant (the first
 # three of these knobs) cost Shadow 4 of 16 box poses (its descent came before the thumb
 # opposed); this one is not measured on Shadow. So each hand keeps its own: `expert_for`.
-ALLEGRO_EXPERT = dataclasses.replace(CLAW_EXPERT, wait_thumb=False, stop_gap=0.008, standoff=0.03,
-                                     preshape_depth=0.05)
+ALLEGRO_EXPERT = dataclasses.replace(CLAW_EXPERT, wait_thumb=False, stop_gap=0.008, standoff=0.03, preshape_depth=0.05)
 EXPERTS = {"allegro": ALLEGRO_EXPERT}
 
 
@@ -162,8 +169,9 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
         # palm within THUMB_REACHED of its target.
         deep = tips[..., 0] >= config.preshape_depth - 0.005
         shallow = jnp.any(present & ~deep, axis=-1)
-        thumb_off = present[:, -1] & (~deep[:, -1] | (jnp.linalg.norm(tips[:, -1, 1:] - across[:, 1:], axis=-1)
-                                                      > THUMB_REACHED))
+        thumb_off = present[:, -1] & (
+            ~deep[:, -1] | (jnp.linalg.norm(tips[:, -1, 1:] - across[:, 1:], axis=-1) > THUMB_REACHED)
+        )
         unshaped = shallow | thumb_off
     else:
         shallow = unshaped = jnp.zeros(n, bool)
@@ -180,8 +188,9 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     moving = ~approaching[:, None] | (is_thumb[None] & opposing[:, None])
     if config.preshape_depth > 0:
         # a finger shapes until its tip is deep enough, the thumb until its tip is at its target
-        shaping = approaching[:, None] & jnp.where(is_thumb[None], thumb_off[:, None],
-                                                   fingers[:, :, 1, 0] < config.preshape_depth)
+        shaping = approaching[:, None] & jnp.where(
+            is_thumb[None], thumb_off[:, None], fingers[:, :, 1, 0] < config.preshape_depth
+        )
         # the other fingers hook: the tip moves along the palm normal, the middle keypoint stays
         # (the distal joints bend, the finger's base stays in the palm plane)
         hook = jnp.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]) * present[:, :, None, None]
@@ -208,8 +217,9 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     return action.at[:, -1].set(jnp.where(stop, 1.0, -1.0))
 
 
-def centring(obs: Obs, centre: jax.Array, config: ExpertConfig,
-             translation_range: float = ActionConfig.translation) -> jax.Array:
+def centring(
+    obs: Obs, centre: jax.Array, config: ExpertConfig, translation_range: float = ActionConfig.translation
+) -> jax.Array:
     """(E, 2) wrist translation actions along palm y, z (fractions of the range) that move the
     grasp centre `centre` (E, 3, palm frame) toward its target across the palm: y = 0 and z =
     `centre_fraction` x the mean z of the present non-thumb fingers' middle keypoints (with
@@ -232,8 +242,9 @@ def centring_error(obs: Obs, centre: jax.Array, config: ExpertConfig) -> jax.Arr
     return error
 
 
-def alignment(obs: Obs, centre: jax.Array, config: ExpertConfig,
-              rotation_range: float = ActionConfig.rotation) -> jax.Array:
+def alignment(
+    obs: Obs, centre: jax.Array, config: ExpertConfig, rotation_range: float = ActionConfig.rotation
+) -> jax.Array:
     """(E,) wrist roll actions about the palm normal (palm x, fractions of the range) that turn
     the long axis of the seen object points (their covariance in the palm y-z plane about their
     mean `centre` (E, 3), `grasp_centre`) onto palm y: `align_gain` x its angle from y, the
@@ -250,8 +261,13 @@ def alignment(obs: Obs, centre: jax.Array, config: ExpertConfig,
     return jnp.where((count >= 8) & (elongation > config.align_min), move, 0.0)
 
 
-def overhead(obs: Obs, centre: jax.Array, config: ExpertConfig,
-             translation_range: float = ActionConfig.translation, rotation_range: float = ActionConfig.rotation):
+def overhead(
+    obs: Obs,
+    centre: jax.Array,
+    config: ExpertConfig,
+    translation_range: float = ActionConfig.translation,
+    rotation_range: float = ActionConfig.rotation,
+):
     """The overhead approach: (hover (E,) bool, translation (E, 3), tilt (E, 2): rotation about
     palm y, z), actions as fractions of their ranges.
 

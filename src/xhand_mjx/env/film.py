@@ -31,10 +31,20 @@ class Recorder:
     def __call__(self, step: int, state, obs) -> None:
         if step % self.every and not bool(jax.numpy.all(state.phase == DONE)):
             return
-        self.frames.append(jax.device_get({
-            "qpos": state.data.qpos, "mocap_pos": state.data.mocap_pos, "mocap_quat": state.data.mocap_quat,
-            "obj": state.obj, "points": obs.ibs.points, "valid": obs.ibs.valid, "slot": obs.ibs.slot,
-            "phase": state.phase}))
+        self.frames.append(
+            jax.device_get(
+                {
+                    "qpos": state.data.qpos,
+                    "mocap_pos": state.data.mocap_pos,
+                    "mocap_quat": state.data.mocap_quat,
+                    "obj": state.obj,
+                    "points": obs.ibs.points,
+                    "valid": obs.ibs.valid,
+                    "slot": obs.ibs.slot,
+                    "phase": state.phase,
+                }
+            )
+        )
         self.steps.append(step)
 
     def episode(self, index: int) -> tuple[list[dict], list[int]]:
@@ -83,5 +93,5 @@ def filmstrip(images: list[np.ndarray], count: int = 6, columns: int = 2) -> np.
     pick = np.unique(np.linspace(0, len(images) - 1, min(count, len(images))).round().astype(int))
     tiles = [images[i] for i in pick]
     tiles += [np.full_like(tiles[0], 255)] * (-len(tiles) % columns)
-    rows = [np.concatenate(tiles[r:r + columns], axis=1) for r in range(0, len(tiles), columns)]
+    rows = [np.concatenate(tiles[r : r + columns], axis=1) for r in range(0, len(tiles), columns)]
     return np.concatenate(rows, axis=0)

@@ -86,8 +86,9 @@ class LiftConfig:
     @property
     def post_steps(self) -> int:
         """Decision steps of close + squeeze + lift + hold at most (Q1 waits not counted)."""
-        return sum(self.steps(s) for s in (self.close_seconds, self.squeeze_seconds, self.lift_seconds,
-                                           self.hold_seconds))
+        return sum(
+            self.steps(s) for s in (self.close_seconds, self.squeeze_seconds, self.lift_seconds, self.hold_seconds)
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,9 +161,15 @@ def closing_table(m: mujoco.MjModel, sidecar: dict, config: LiftConfig = LiftCon
                 k = m.body_parentid[k]
             stops[b, a] |= k == jb
     obj = m.body(OBJECT_BODY).id
-    return ClosingTable(flex=flex, sign=sign, speed=speed, stops=stops, own=own,
-                        geom_body=np.asarray(m.geom_bodyid, np.int32),
-                        object_geom=np.asarray(m.geom_bodyid == obj))
+    return ClosingTable(
+        flex=flex,
+        sign=sign,
+        speed=speed,
+        stops=stops,
+        own=own,
+        geom_body=np.asarray(m.geom_bodyid, np.int32),
+        object_geom=np.asarray(m.geom_bodyid == obj),
+    )
 
 
 def lift_rise(config: LiftConfig, step) -> jax.Array:

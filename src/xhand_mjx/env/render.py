@@ -14,25 +14,46 @@ import numpy as np
 from xhand_mjx.env.scene import compile_scene
 
 # one colour per component slot: palm, pinky, ring, middle, index, thumb
-SLOT_RGBA = np.array([[0.35, 0.35, 0.35, 1.0], [0.6, 0.2, 0.8, 1.0], [0.1, 0.6, 0.9, 1.0],
-                      [0.1, 0.75, 0.3, 1.0], [0.95, 0.7, 0.1, 1.0], [0.9, 0.15, 0.15, 1.0]], np.float32)
+SLOT_RGBA = np.array(
+    [
+        [0.35, 0.35, 0.35, 1.0],
+        [0.6, 0.2, 0.8, 1.0],
+        [0.1, 0.6, 0.9, 1.0],
+        [0.1, 0.75, 0.3, 1.0],
+        [0.95, 0.7, 0.1, 1.0],
+        [0.9, 0.15, 0.15, 1.0],
+    ],
+    np.float32,
+)
 
 
 def _add_sphere(scene: mujoco.MjvScene, pos, radius: float, rgba) -> None:
     if scene.ngeom >= scene.maxgeom:
         return
-    mujoco.mjv_initGeom(scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, np.array([radius, 0, 0]),
-                        np.asarray(pos, float), np.eye(3).reshape(9), np.asarray(rgba, np.float32))
+    mujoco.mjv_initGeom(
+        scene.geoms[scene.ngeom],
+        mujoco.mjtGeom.mjGEOM_SPHERE,
+        np.array([radius, 0, 0]),
+        np.asarray(pos, float),
+        np.eye(3).reshape(9),
+        np.asarray(rgba, np.float32),
+    )
     scene.ngeom += 1
 
 
 def env_arrays(state, obs, index: int) -> dict:
     """One env's arrays, on the host: qpos, mocap, object index, IBS points, valid, slot."""
     pick = lambda x: np.asarray(x[index])
-    return {"qpos": pick(state.data.qpos), "mocap_pos": pick(state.data.mocap_pos),
-            "mocap_quat": pick(state.data.mocap_quat), "obj": int(pick(state.obj)),
-            "points": pick(obs.ibs.points), "valid": pick(obs.ibs.valid), "slot": pick(obs.ibs.slot),
-            "phase": int(pick(state.phase))}
+    return {
+        "qpos": pick(state.data.qpos),
+        "mocap_pos": pick(state.data.mocap_pos),
+        "mocap_quat": pick(state.data.mocap_quat),
+        "obj": int(pick(state.obj)),
+        "points": pick(obs.ibs.points),
+        "valid": pick(obs.ibs.valid),
+        "slot": pick(obs.ibs.slot),
+        "phase": int(pick(state.phase)),
+    }
 
 
 def scene_model(env, obj: int, size: int = 400, points: bool = True) -> mujoco.MjModel:
@@ -48,15 +69,17 @@ def scene_model(env, obj: int, size: int = 400, points: bool = True) -> mujoco.M
     return model
 
 
-def render_env(env, state, obs, index: int = 0, size: int = 400, points: bool = True,
-               distance: float = 0.55) -> np.ndarray:
+def render_env(
+    env, state, obs, index: int = 0, size: int = 400, points: bool = True, distance: float = 0.55
+) -> np.ndarray:
     """An RGB image (size, 2 size, 3) of env `index` of a batch (GraspEnv, EnvState, Obs)."""
     a = env_arrays(state, obs, index)
     return draw_arrays(env, scene_model(env, a["obj"], size, points), a, size, points, distance)
 
 
-def draw_arrays(env, model: mujoco.MjModel, a: dict, size: int = 400, points: bool = True,
-                distance: float = 0.55) -> np.ndarray:
+def draw_arrays(
+    env, model: mujoco.MjModel, a: dict, size: int = 400, points: bool = True, distance: float = 0.55
+) -> np.ndarray:
     """The picture of one env's arrays `a` (env_arrays' dict) with its object's `scene_model`."""
     data = mujoco.MjData(model)
     data.qpos[:] = a["qpos"]

@@ -105,8 +105,9 @@ class PhysicsConfig:
             if getattr(self, name) == 0 or getattr(self, name) < -1:
                 raise ValueError(f"{name} must be >= 1 or -1 (no cap), got {getattr(self, name)}")
         if not self.impratio > 0 or self.target_margin < 0:
-            raise ValueError(f"impratio must be > 0 and target_margin >= 0, got {self.impratio} and "
-                             f"{self.target_margin}")
+            raise ValueError(
+                f"impratio must be > 0 and target_margin >= 0, got {self.impratio} and {self.target_margin}"
+            )
         if self.object_condim not in (1, 3, 4, 6):
             raise ValueError(f"object_condim {self.object_condim}: MuJoCo takes 1, 3, 4 or 6")
         if self.cone not in ("pyramidal", "elliptic"):
@@ -143,8 +144,9 @@ class ObjectBody:
     rest: np.ndarray | None = None
 
     @classmethod
-    def from_prepared(cls, obj: PreparedObject, slots: int | None = None,
-                      budget: HullBudget | None = None) -> ObjectBody:
+    def from_prepared(
+        cls, obj: PreparedObject, slots: int | None = None, budget: HullBudget | None = None
+    ) -> ObjectBody:
         """From a prepared object: its hulls, or with `budget` its physics hulls within that
         budget (objects.physics_hulls), in `slots` hull slots (default: as many as it has; the
         extra slots hold a tiny tetrahedron buried at the object's deepest point)."""
@@ -159,8 +161,16 @@ class ObjectBody:
             raise ValueError(f"object {obj.name!r}: {len(hulls)} hulls do not fit {n} slots")
         h = pad_hulls(hulls, n, max(len(p) for p in hulls), deepest_grid_point(obj.sdf))
         rest = rest_rotation(np.concatenate(hulls))  # on the hulls the simulator collides, not the mesh
-        return cls(obj.name, h.vertices, h.counts, h.valid, obj.mass, obj.friction,
-                   mesh_inertia(obj.vertices, obj.faces, obj.mass), rest)
+        return cls(
+            obj.name,
+            h.vertices,
+            h.counts,
+            h.valid,
+            obj.mass,
+            obj.friction,
+            mesh_inertia(obj.vertices, obj.faces, obj.mass),
+            rest,
+        )
 
 
 def object_bodies(objects: list[PreparedObject], budget: HullBudget | None = None) -> list[ObjectBody]:
@@ -186,20 +196,28 @@ def _scene_spec(hand: Hand, obj: ObjectBody, physics: PhysicsConfig) -> mujoco.M
     spec.option.iterations = physics.iterations
     spec.option.ls_iterations = physics.ls_iterations
     spec.option.impratio = physics.impratio
-    spec.option.cone = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL,
-                        "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}[physics.cone]
-    for name, value in (("max_geom_pairs", physics.max_geom_pairs),
-                        ("max_contact_points", physics.max_contact_points)):
+    spec.option.cone = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}[
+        physics.cone
+    ]
+    for name, value in (("max_geom_pairs", physics.max_geom_pairs), ("max_contact_points", physics.max_contact_points)):
         if value > -1:
             spec.add_numeric(name=name, data=[float(value)])
     for act in spec.actuators:
         act.ctrlrange = [act.ctrlrange[0] - physics.target_margin, act.ctrlrange[1] + physics.target_margin]
-    spec.worldbody.add_geom(name=FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
-                            contype=FLOOR_CONTYPE, conaffinity=FLOOR_CONAFFINITY,
-                            friction=[1.0, 0.005, 0.0001])
+    spec.worldbody.add_geom(
+        name=FLOOR_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[0, 0, 0.05],
+        contype=FLOOR_CONTYPE,
+        conaffinity=FLOOR_CONAFFINITY,
+        friction=[1.0, 0.005, 0.0001],
+    )
     rest = np.eye(3) if obj.rest is None else np.asarray(obj.rest, float)
-    lowest = min((obj.hull_vertices[h, : obj.hull_counts[h]] @ rest.T)[:, 2].min()
-                 for h in range(len(obj.hull_counts)) if obj.hull_valid[h])
+    lowest = min(
+        (obj.hull_vertices[h, : obj.hull_counts[h]] @ rest.T)[:, 2].min()
+        for h in range(len(obj.hull_counts))
+        if obj.hull_valid[h]
+    )
     rest_quat = np.zeros(4)
     mujoco.mju_mat2Quat(rest_quat, rest.reshape(-1))
     body = spec.worldbody.add_body(name=OBJECT_BODY, pos=[0.0, 0.0, -lowest], quat=rest_quat)
@@ -219,10 +237,17 @@ def _scene_spec(hand: Hand, obj: ObjectBody, physics: PhysicsConfig) -> mujoco.M
     for h in range(len(obj.hull_counts)):
         name = f"hull{h}"
         spec.add_mesh(name=name, uservert=obj.hull_vertices[h, : obj.hull_counts[h]].reshape(-1).tolist())
-        body.add_geom(name=f"object_{name}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name,
-                      contype=OBJECT_CONTYPE, conaffinity=OBJECT_CONAFFINITY, condim=physics.object_condim,
-                      friction=[obj.friction, 0.005, 0.0001], group=3 if not obj.hull_valid[h] else 0,
-                      rgba=[0.8, 0.55, 0.3, 1.0])
+        body.add_geom(
+            name=f"object_{name}",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=name,
+            contype=OBJECT_CONTYPE,
+            conaffinity=OBJECT_CONAFFINITY,
+            condim=physics.object_condim,
+            friction=[obj.friction, 0.005, 0.0001],
+            group=3 if not obj.hull_valid[h] else 0,
+            rgba=[0.8, 0.55, 0.3, 1.0],
+        )
     return spec
 
 
@@ -247,10 +272,15 @@ def _pad_convex(meshes: list, sizes: dict) -> list:
         face = np.asarray(cm.face)
         if face.shape[1] < sizes["poly"]:  # polygon length: repeat each face's last index
             face = np.concatenate([face, np.repeat(face[:, -1:], sizes["poly"] - face.shape[1], 1)], 1)
-        out.append(type(cm)(vert=_pad_rows(cm.vert, sizes["vert"]), face=_pad_rows(face, sizes["face"]),
-                            face_normal=_pad_rows(cm.face_normal, sizes["face"]),
-                            edge=_pad_rows(cm.edge, sizes["edge"]),
-                            edge_face_normal=_pad_rows(cm.edge_face_normal, sizes["edge"])))
+        out.append(
+            type(cm)(
+                vert=_pad_rows(cm.vert, sizes["vert"]),
+                face=_pad_rows(face, sizes["face"]),
+                face_normal=_pad_rows(cm.face_normal, sizes["face"]),
+                edge=_pad_rows(cm.edge, sizes["edge"]),
+                edge_face_normal=_pad_rows(cm.edge_face_normal, sizes["edge"]),
+            )
+        )
     return out
 
 
@@ -305,9 +335,12 @@ def build_scene(hand: Hand, objects: list[ObjectBody], physics: PhysicsConfig = 
     convex = [list(m._impl.mesh_convex) for m in mx]
     for s in range(n_slots):
         per_obj = [c[s] for c in convex]
-        sizes = {"vert": max(len(c.vert) for c in per_obj), "face": max(len(c.face) for c in per_obj),
-                 "poly": max(np.asarray(c.face).shape[1] for c in per_obj),
-                 "edge": max(len(c.edge) for c in per_obj)}
+        sizes = {
+            "vert": max(len(c.vert) for c in per_obj),
+            "face": max(len(c.face) for c in per_obj),
+            "poly": max(np.asarray(c.face).shape[1] for c in per_obj),
+            "edge": max(len(c.edge) for c in per_obj),
+        }
         for c, padded in zip(convex, _pad_convex(per_obj, sizes)):
             c[s] = jax.tree.map(jnp.asarray, padded)
     mx = [m.tree_replace({"_impl.mesh_convex": tuple(c)}) for m, c in zip(mx, convex)]
@@ -327,8 +360,14 @@ def build_scene(hand: Hand, objects: list[ObjectBody], physics: PhysicsConfig = 
             leaves.append(jnp.asarray(np.stack(column)))
             axes.append(0)
     model = jax.tree_util.tree_unflatten(treedef, leaves)
-    return Scene(model=model, per_object=tuple(a == 0 for a in axes), names=tuple(o.name for o in objects),
-                 mj_model=mj_models[0], physics=physics, hand=hand)
+    return Scene(
+        model=model,
+        per_object=tuple(a == 0 for a in axes),
+        names=tuple(o.name for o in objects),
+        mj_model=mj_models[0],
+        physics=physics,
+        hand=hand,
+    )
 
 
 def env_model(model: mjx.Model, per_object: tuple, index: jax.Array) -> mjx.Model:

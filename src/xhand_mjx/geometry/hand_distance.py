@@ -27,8 +27,11 @@ import numpy as np
 from xhand_mjx.hands.errors import HandError
 
 SPHERE, CAPSULE, BOX = 0, 1, 2  # our kind codes (not MuJoCo's)
-_KIND_OF_MJ = {int(mujoco.mjtGeom.mjGEOM_SPHERE): SPHERE, int(mujoco.mjtGeom.mjGEOM_CAPSULE): CAPSULE,
-               int(mujoco.mjtGeom.mjGEOM_BOX): BOX}
+_KIND_OF_MJ = {
+    int(mujoco.mjtGeom.mjGEOM_SPHERE): SPHERE,
+    int(mujoco.mjtGeom.mjGEOM_CAPSULE): CAPSULE,
+    int(mujoco.mjtGeom.mjGEOM_BOX): BOX,
+}
 SLOTS = ("palm", "pinky", "ring", "middle", "index", "thumb")  # component slots, hand-agnostic
 
 
@@ -82,8 +85,10 @@ def make_hand_primitives(hand) -> HandPrimitives:
         g = model.geom(name).id
         gtype = int(model.geom_type[g])
         if gtype not in _KIND_OF_MJ:
-            raise HandError(f"hand {hand.name!r}: geom {name!r} is a {mujoco.mjtGeom(gtype).name}; "
-                            "the IBS needs spheres, capsules and boxes")
+            raise HandError(
+                f"hand {hand.name!r}: geom {name!r} is a {mujoco.mjtGeom(gtype).name}; "
+                "the IBS needs spheres, capsules and boxes"
+            )
         body = model.body(model.geom_bodyid[g]).name
         rot = np.zeros(9)
         mujoco.mju_quat2Mat(rot, model.geom_quat[g])
@@ -178,8 +183,7 @@ def hand_sdf(prims: HandPrimitives, prim_pos: jax.Array, prim_rot: jax.Array, po
     return best_d, best_g
 
 
-def hand_distance(prims: HandPrimitives, prim_pos: jax.Array, prim_rot: jax.Array,
-                  points: jax.Array) -> HandDistance:
+def hand_distance(prims: HandPrimitives, prim_pos: jax.Array, prim_rot: jax.Array, points: jax.Array) -> HandDistance:
     """`hand_sdf` plus direction, component slot, normal and inner-side value (see HandDistance),
     all in the points' frame."""
     _, g = hand_sdf(prims, prim_pos, prim_rot, points)

@@ -212,8 +212,7 @@ def _first_cells(cfg: IbsConfig, mask: jax.Array, first: jax.Array) -> jax.Array
     return jnp.zeros(m, jnp.int32).at[rank].set(ball, mode="drop")
 
 
-def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: ScenePose,
-               key: jax.Array) -> Ibs:
+def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: ScenePose, key: jax.Array) -> Ibs:
     """The IBS of one hand pose in one scene (module docstring). Jittable with `cfg` static;
     vmap over envs (hand, scene, key batched; prims shared or batched)."""
     mask, near, n_blocks = ibs_cells(cfg, prims, hand, scene)
@@ -239,8 +238,11 @@ def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: Sce
         step_len = jnp.linalg.norm(step, axis=-1, keepdims=True)
         current = evaluate(x + step * jnp.minimum(1.0, cfg.cell / jnp.maximum(step_len, 1e-12)))
         better = jnp.abs(current[1].dist - current[2].dist) < jnp.abs(best[1].dist - best[2].dist)
-        best = jax.tree.map(lambda new, old, better=better: jnp.where(better.reshape(-1, *([1] * (new.ndim - 1))), new, old),
-                            current, best)
+        best = jax.tree.map(
+            lambda new, old, better=better: jnp.where(better.reshape(-1, *([1] * (new.ndim - 1))), new, old),
+            current,
+            best,
+        )
     x, h, sc = best
 
     in_ball = jnp.sum((x - hand.palm_centre) ** 2, axis=-1) <= cfg.radius**2

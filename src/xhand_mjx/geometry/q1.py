@@ -204,13 +204,18 @@ def polyhedral_contacts(contacts: Contacts, edges: int) -> Contacts:
     k = contacts.points.shape[0]
     t1, t2 = tangent_frames(contacts.normals)
     angle = 2.0 * jnp.pi * jnp.arange(edges) / edges
-    rim = contacts.normals[:, None] + contacts.mu * (jnp.cos(angle)[None, :, None] * t1[:, None]
-                                                     + jnp.sin(angle)[None, :, None] * t2[:, None])
+    rim = contacts.normals[:, None] + contacts.mu * (
+        jnp.cos(angle)[None, :, None] * t1[:, None] + jnp.sin(angle)[None, :, None] * t2[:, None]
+    )
     length = jnp.linalg.norm(rim, axis=-1)  # (K, E)
     rep = lambda x: jnp.repeat(x, edges, axis=0)
-    return Contacts(points=rep(contacts.points), normals=(rim / length[..., None]).reshape(k * edges, 3),
-                    weights=(contacts.weights[:, None] * length).reshape(-1), valid=rep(contacts.valid),
-                    mu=jnp.zeros_like(contacts.mu))
+    return Contacts(
+        points=rep(contacts.points),
+        normals=(rim / length[..., None]).reshape(k * edges, 3),
+        weights=(contacts.weights[:, None] * length).reshape(-1),
+        valid=rep(contacts.valid),
+        mu=jnp.zeros_like(contacts.mu),
+    )
 
 
 def _safe_norm(x):
@@ -262,8 +267,7 @@ def wrench_support(s, contacts: Contacts):
 
 def q1_fast_from_contacts(contacts: Contacts) -> jax.Array:
     """Q1_fast = min of H over `fast_directions()`: a scalar, an upper bound of Q1."""
-    return jnp.min(wrench_support(jnp.asarray(_FAST_DIRECTIONS, contacts.points.dtype),
-                                  contacts))
+    return jnp.min(wrench_support(jnp.asarray(_FAST_DIRECTIONS, contacts.points.dtype), contacts))
 
 
 def _tangent_basis(sigma):
@@ -290,9 +294,14 @@ def _descent_matrices(contacts: Contacts):
     normal_row = jnp.concatenate([n, jnp.cross(p, n)], axis=-1)
     projector = jnp.eye(3, dtype=p.dtype) - n[:, :, None] * n[:, None, :]  # (K, 3, 3)
     zero = jnp.zeros_like(p[:, 0])
-    skew = jnp.stack([jnp.stack([zero, -p[:, 2], p[:, 1]], -1),
-                      jnp.stack([p[:, 2], zero, -p[:, 0]], -1),
-                      jnp.stack([-p[:, 1], p[:, 0], zero], -1)], axis=-2)  # [p]x, (K, 3, 3)
+    skew = jnp.stack(
+        [
+            jnp.stack([zero, -p[:, 2], p[:, 1]], -1),
+            jnp.stack([p[:, 2], zero, -p[:, 0]], -1),
+            jnp.stack([-p[:, 1], p[:, 0], zero], -1),
+        ],
+        axis=-2,
+    )  # [p]x, (K, 3, 3)
     tangent_map = jnp.concatenate([projector, -projector @ skew], axis=-1)
     return normal_row, tangent_map
 
@@ -317,15 +326,17 @@ def _smoothed_log_h(sigma, temperature, normal_row, tangent_map, contacts: Conta
     grad_pieces = w[:, None] * (normal_row + mu * pull / root[:, None])
     gram = jnp.einsum("kij,kil->kjl", tangent_map, tangent_map)
     hess_pieces = (w * mu)[:, None, None] * (
-        gram / root[:, None, None] - pull[:, :, None] * pull[:, None, :] / root[:, None, None] ** 3)
+        gram / root[:, None, None] - pull[:, :, None] * pull[:, None, :] / root[:, None, None] ** 3
+    )
 
     scaled = jnp.where(contacts.valid, pieces / temperature, -jnp.inf)
     prob = jax.nn.softmax(scaled)  # padding gets 0
     soft_max = temperature * jax.nn.logsumexp(scaled)
     grad_soft = prob @ grad_pieces
-    hess_soft = jnp.einsum("k,kij->ij", prob, hess_pieces) + (
-        jnp.einsum("k,ki,kj->ij", prob, grad_pieces, grad_pieces)
-        - jnp.outer(grad_soft, grad_soft)) / temperature
+    hess_soft = (
+        jnp.einsum("k,kij->ij", prob, hess_pieces)
+        + (jnp.einsum("k,ki,kj->ij", prob, grad_pieces, grad_pieces) - jnp.outer(grad_soft, grad_soft)) / temperature
+    )
 
     metric_inv_sq = jnp.asarray(_METRIC_INV**2, sigma.dtype)
     quad = jnp.dot(sigma, metric_inv_sq * sigma)  # |M^-1 sigma|^2
@@ -334,8 +345,12 @@ def _smoothed_log_h(sigma, temperature, normal_row, tangent_map, contacts: Conta
     safe_soft = jnp.where(positive, soft_max, 1.0)
     value = jnp.log(safe_soft) - 0.5 * jnp.log(quad)
     grad = grad_soft / safe_soft - d_quad / quad
-    hess = (hess_soft / safe_soft - jnp.outer(grad_soft, grad_soft) / safe_soft**2
-            - jnp.diag(metric_inv_sq) / quad + 2.0 * jnp.outer(d_quad, d_quad) / quad**2)
+    hess = (
+        hess_soft / safe_soft
+        - jnp.outer(grad_soft, grad_soft) / safe_soft**2
+        - jnp.diag(metric_inv_sq) / quad
+        + 2.0 * jnp.outer(d_quad, d_quad) / quad**2
+    )
     value = jnp.where(positive, value, jnp.log(1e-30))
     grad = jnp.where(positive, grad, 0.0)
     hess = jnp.where(positive, hess, jnp.eye(6, dtype=sigma.dtype))
@@ -359,11 +374,9 @@ def _descend(sigma0, contacts: Contacts, temperatures, force_only: bool):
 
     def step(k, carry):
         sigma, damping, best_h, best_sigma = carry
-        max_piece = jnp.max(jnp.where(contacts.valid, _rim_support(
-            sigma[:3], sigma[3:], contacts), -jnp.inf))
+        max_piece = jnp.max(jnp.where(contacts.valid, _rim_support(sigma[:3], sigma[3:], contacts), -jnp.inf))
         temperature = temperatures[k] * jnp.maximum(jnp.abs(max_piece), 1e-30)
-        value, grad, hess = _smoothed_log_h(sigma, temperature, normal_row, tangent_map,
-                                            contacts)
+        value, grad, hess = _smoothed_log_h(sigma, temperature, normal_row, tangent_map, contacts)
         basis = jnp.eye(6, 3, dtype=dtype) if force_only else _tangent_basis(sigma)
         grad_b = basis.T @ grad
         eigval, eigvec = jnp.linalg.eigh(basis.T @ hess @ basis)
@@ -426,8 +439,9 @@ def refine(seeds, contacts: Contacts, num_iters: int = EXACT_ITERS):
     return best_h, _sigma_to_s(best_sigma)
 
 
-def exact_search(contacts: Contacts, num_seeds: int = EXACT_SEEDS,
-                 num_iters: int = EXACT_ITERS, grid_iters: int = TORQUE_GRID_ITERS):
+def exact_search(
+    contacts: Contacts, num_seeds: int = EXACT_SEEDS, num_iters: int = EXACT_ITERS, grid_iters: int = TORQUE_GRID_ITERS
+):
     """The exact mode's search: (min H found (), the unit direction s (6,) that gave it).
 
     Phase 1: for each of the 56 torque directions of the grid, the grid point (in sigma) with
@@ -441,8 +455,7 @@ def exact_search(contacts: Contacts, num_seeds: int = EXACT_SEEDS,
     groups = jnp.asarray(_SIGMA_GRID_GROUPS)
     per_group = groups[jnp.arange(groups.shape[0]), jnp.argmin(h_grid[groups], axis=1)]
     temperatures = _schedule(_TEMPERATURES_GRID, grid_iters, dtype)
-    grid_h, grid_sigma = jax.vmap(lambda s0: _descend(s0, contacts, temperatures, True))(
-        grid[per_group])
+    grid_h, grid_sigma = jax.vmap(lambda s0: _descend(s0, contacts, temperatures, True))(grid[per_group])
     _, best_grid = jax.lax.top_k(-grid_h, min(num_seeds, groups.shape[0]))
     refined_h, refined_s = refine(_sigma_to_s(grid_sigma[best_grid]), contacts, num_iters)
     all_h = jnp.concatenate([grid_h, refined_h])
@@ -451,8 +464,17 @@ def exact_search(contacts: Contacts, num_seeds: int = EXACT_SEEDS,
     return all_h[best], all_s[best]
 
 
-def q1(points, dist, normals, valid, mode: str = "exact", *, num_seeds: int = EXACT_SEEDS,
-       num_iters: int = EXACT_ITERS, cone_edges: int | None = None) -> jax.Array:
+def q1(
+    points,
+    dist,
+    normals,
+    valid,
+    mode: str = "exact",
+    *,
+    num_seeds: int = EXACT_SEEDS,
+    num_iters: int = EXACT_ITERS,
+    cone_edges: int | None = None,
+) -> jax.Array:
     """Generalized Q1 of one grasp: a scalar >= 0 (0 when the origin is not inside W).
 
     Args:

@@ -1,9 +1,9 @@
 """Hands: built-in specs, the MJCF builder, external MJCF/URDF loading, and the Hand object.
 
-    from xhand_mjx import hands
-    hand = hands.load("shadow")                  # a built-in hand
-    ext = hands.load_external("right_hand.xml", "mapping.toml")
-    hand.finger_dof                              # (4, 3, 3, 3, 5)
+from xhand_mjx import hands
+hand = hands.load("shadow")                  # a built-in hand
+ext = hands.load_external("right_hand.xml", "mapping.toml")
+hand.finger_dof                              # (4, 3, 3, 3, 5)
 """
 
 from __future__ import annotations

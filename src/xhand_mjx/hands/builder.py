@@ -99,9 +99,7 @@ def build_spec(name_or_path: str | Path) -> BuiltSpec:
     if path.suffix != ".toml":
         path = SPEC_DIR / f"{name_or_path}.toml"
         if not path.is_file():
-            raise HandError(
-                f"unknown hand {str(name_or_path)!r}; built-in hands: {', '.join(builtin_names())}"
-            )
+            raise HandError(f"unknown hand {str(name_or_path)!r}; built-in hands: {', '.join(builtin_names())}")
     d = read_toml(path)
     where = str(path)
     for key in ("name", "palm", "fingers"):
@@ -156,9 +154,7 @@ def build_spec(name_or_path: str | Path) -> BuiltSpec:
                     axis = j.get("axis", "flex")
                     axis = AXES[axis] if isinstance(axis, str) else tuple(float(a) for a in axis)
                 lo, hi = (np.deg2rad(float(v)) for v in j["range"])
-                body.add_joint(
-                    name=j["name"], type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis, range=[lo, hi]
-                )
+                body.add_joint(name=j["name"], type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis, range=[lo, hi])
                 joint_names.append(j["name"])
                 if "follow" in j:
                     couplings.append(Coupling(j["name"], j["follow"], float(j.get("ratio", 1.0))))
@@ -181,7 +177,9 @@ def build_spec(name_or_path: str | Path) -> BuiltSpec:
             FingerMap(
                 type=ftype,
                 joints=tuple(joint_names),
-                middle=PointRef(bodies[mid_link], (0.0, 0.0, float(mid.get("at", 0.5)) * float(links[mid_link]["length"]))),
+                middle=PointRef(
+                    bodies[mid_link], (0.0, 0.0, float(mid.get("at", 0.5)) * float(links[mid_link]["length"]))
+                ),
                 tip=PointRef(bodies[-1], (0.0, 0.0, float(links[-1]["length"]) - radius)),
                 palmar_axis=tuple(float(v) for v in palmar),
             )

@@ -139,6 +139,7 @@ def sidecar_json(sidecar: dict) -> str:
     """The sidecar as JSON text. Zeros are written unsigned: a rounded value of order 1e-12 gets
     the sign of its last bits, which differ between machines (CI wrote 0.0 where another
     machine wrote -0.0), and `xhand hands build` must reproduce the committed files anywhere."""
+
     def unsigned(x):
         if isinstance(x, float):
             return x + 0.0  # -0.0 + 0.0 == 0.0
@@ -147,4 +148,5 @@ def sidecar_json(sidecar: dict) -> str:
         if isinstance(x, (list, tuple)):
             return [unsigned(v) for v in x]
         return x
+
     return json.dumps(unsigned(sidecar), indent=1) + "\n"

@@ -132,9 +132,7 @@ class HandMapping:
         for c in self.couplings:
             for role, j in (("joint", c.joint), ("leader", c.leader)):
                 if j not in finger_joints:
-                    raise HandError(
-                        f"hand {self.name!r}: coupling {role} {j!r} is not a joint of any finger"
-                    )
+                    raise HandError(f"hand {self.name!r}: coupling {role} {j!r} is not a joint of any finger")
             if c.joint in followers:
                 raise HandError(f"hand {self.name!r}: joint {c.joint!r} is coupled twice")
             followers.add(c.joint)
@@ -218,8 +216,14 @@ def mapping_from_dict(d: dict, where: str) -> HandMapping:
         cw = f"{where}: couplings[{i}]"
         if "joint" not in _table(c, cw) or "leader" not in c:
             raise HandError(f"{cw} needs 'joint' and 'leader'")
-        couplings.append(Coupling(str(c["joint"]), str(c["leader"]), _number(c.get("ratio", 1.0), f"{cw}.ratio"),
-                                  _number(c.get("offset", 0.0), f"{cw}.offset")))
+        couplings.append(
+            Coupling(
+                str(c["joint"]),
+                str(c["leader"]),
+                _number(c.get("ratio", 1.0), f"{cw}.ratio"),
+                _number(c.get("offset", 0.0), f"{cw}.offset"),
+            )
+        )
     drive_fields = {f.name for f in dataclasses.fields(Drive)}
     drive_d = _table(d.get("drive", {}), f"{where}: drive")
     if set(drive_d) - drive_fields:

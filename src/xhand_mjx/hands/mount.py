@@ -112,9 +112,7 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
     finger_joints = [j for f in mapping.fingers for j in f.joints]
     stray = [name for name, b in joint_body.items() if name not in finger_joints and b is not palm]
     if stray:
-        raise HandError(
-            f"hand {hand!r}: joints {stray} are below the palm but in no finger; add them to a finger"
-        )
+        raise HandError(f"hand {hand!r}: joints {stray} are below the palm but in no finger; add them to a finger")
 
     # --- root: strip everything above and beside the palm subtree.
     ancestors = _ancestors(palm, world)
@@ -222,9 +220,22 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
     # Every hand gets the same solver settings, whatever its source file said (the mjx test
     # Shadow hand, e.g., ships iterations=1 and a cap of 15 geom pairs for its own benchmark).
     default = mujoco.MjSpec().option
-    for field in ("iterations", "ls_iterations", "impratio", "tolerance", "ls_tolerance",
-                  "solver", "cone", "jacobian", "noslip_iterations", "ccd_iterations",
-                  "disableflags", "enableflags", "gravity", "o_margin"):
+    for field in (
+        "iterations",
+        "ls_iterations",
+        "impratio",
+        "tolerance",
+        "ls_tolerance",
+        "solver",
+        "cone",
+        "jacobian",
+        "noslip_iterations",
+        "ccd_iterations",
+        "disableflags",
+        "enableflags",
+        "gravity",
+        "o_margin",
+    ):
         setattr(spec.option, field, getattr(default, field))
     for seq in (spec.numerics, spec.texts, spec.tuples):
         for el in list(seq):
@@ -337,12 +348,15 @@ def _sidecar(model, mapping: HandMapping, components, component_of, removed_join
         "palmar_axis": palmar_axis,
         "contact_points": contact_points(model, data, component_of, palmar_axis),
         "couplings": [
-            {"joint": c.joint, "leader": c.leader, "ratio": c.ratio, "offset": c.offset}
-            for c in mapping.couplings
+            {"joint": c.joint, "leader": c.leader, "ratio": c.ratio, "offset": c.offset} for c in mapping.couplings
         ],
         "actuators": {model.joint(model.actuator_trnid[a, 0]).name: model.actuator(a).name for a in range(model.nu)},
         "removed_joints": removed_joints,
         "rest_excluded_pairs": [list(p) for p in excluded],
-        "drive": {"kp": mapping.drive.kp, "damping": mapping.drive.damping,
-                  "armature": mapping.drive.armature, "force_limit": mapping.drive.force_limit},
+        "drive": {
+            "kp": mapping.drive.kp,
+            "damping": mapping.drive.damping,
+            "armature": mapping.drive.armature,
+            "force_limit": mapping.drive.force_limit,
+        },
     }

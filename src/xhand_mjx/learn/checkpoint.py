@@ -52,13 +52,17 @@ def check_run(folder: Path, run: dict) -> None:
         raise CheckpointError(f"{path} is missing: {folder} is not a run folder of xhand train")
     have = json.loads(path.read_text())
     if have.get("format") != FORMAT:
-        raise CheckpointError(f"{folder} was written by checkpoint format {have.get('format')!r}, this code "
-                              f"reads {FORMAT}: start a new run folder (or use the version that wrote it)")
+        raise CheckpointError(
+            f"{folder} was written by checkpoint format {have.get('format')!r}, this code "
+            f"reads {FORMAT}: start a new run folder (or use the version that wrote it)"
+        )
     want = {"format": FORMAT} | json.loads(json.dumps(run))
     diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
     if diff:
-        raise CheckpointError(f"{folder} holds another run: {', '.join(diff)} differ "
-                              f"(saved {[have.get(k) for k in diff]}, asked {[want.get(k) for k in diff]})")
+        raise CheckpointError(
+            f"{folder} holds another run: {', '.join(diff)} differ "
+            f"(saved {[have.get(k) for k in diff]}, asked {[want.get(k) for k in diff]})"
+        )
 
 
 def _leaves(state) -> dict:
@@ -110,8 +114,11 @@ def verify(path: Path) -> None:
         if have.get(name) != size:
             now = "is missing" if name not in have else f"is {have[name]} bytes, {size} when saved"
             older = [p.name for p in _steps_dirs(Path(path).parent.parent) if p.name != Path(path).name]
-            hint = (f"; delete {path} and {marker.name} beside it to continue from checkpoint {older[-1]}" if older
-                    else "; delete it (and run.json) to start the run afresh")
+            hint = (
+                f"; delete {path} and {marker.name} beside it to continue from checkpoint {older[-1]}"
+                if older
+                else "; delete it (and run.json) to start the run afresh"
+            )
             raise CheckpointError(f"checkpoint {path} is damaged: its file {name} {now}{hint}")
 
 
@@ -127,8 +134,10 @@ def restore(path: Path, like):
     initialised state of the same run)."""
     verify(path)
     flat, treedef = jax.tree.flatten(like)
-    wanted = {"leaves": {k: jax.ShapeDtypeStruct(np.shape(x), x.dtype) for k, x in _leaves(like).items()},
-              "count": jax.ShapeDtypeStruct((), np.int64)}
+    wanted = {
+        "leaves": {k: jax.ShapeDtypeStruct(np.shape(x), x.dtype) for k, x in _leaves(like).items()},
+        "count": jax.ShapeDtypeStruct((), np.int64),
+    }
     try:
         with ocp.StandardCheckpointer() as ckpt:
             restored = ckpt.restore(Path(path).absolute(), wanted)
@@ -136,8 +145,10 @@ def restore(path: Path, like):
         raise CheckpointError(f"cannot restore {path} into this run's state: {e}") from None
     if int(restored["count"]) != len(flat):
         raise CheckpointError(f"{path} holds a state of {int(restored['count'])} arrays, this run's has {len(flat)}")
-    leaves = [jax.numpy.asarray(restored["leaves"][str(i)], x.dtype) if str(i) in restored["leaves"] else x
-              for i, x in enumerate(flat)]
+    leaves = [
+        jax.numpy.asarray(restored["leaves"][str(i)], x.dtype) if str(i) in restored["leaves"] else x
+        for i, x in enumerate(flat)
+    ]
     # committed to the device like a jitted step's outputs (else the next step compiles again)
     return jax.device_put(jax.tree.unflatten(treedef, leaves), jax.devices()[0])
 
@@ -162,8 +173,12 @@ def save_policy(folder: Path, net, actor, adapters: dict, meta: dict) -> Path:
     params = jax.device_get({"actor": actor, "adapters": adapters})
     body = serialization.msgpack_serialize(serialization.to_state_dict(params))
     (folder / "policy.msgpack").write_bytes(body)
-    head = {"format": POLICY_FORMAT, "net": dataclasses.asdict(net), "learned_adapters": sorted(adapters),
-            "weights_sha256": hashlib.sha256(body).hexdigest()} | meta
+    head = {
+        "format": POLICY_FORMAT,
+        "net": dataclasses.asdict(net),
+        "learned_adapters": sorted(adapters),
+        "weights_sha256": hashlib.sha256(body).hexdigest(),
+    } | meta
     (folder / "policy.json").write_text(json.dumps(head, indent=1, sort_keys=True) + "\n")
     return folder / "policy.msgpack"
 
@@ -184,8 +199,10 @@ def load_policy(folder: Path):
     folder = Path(folder)
     head_path, body_path = folder / "policy.json", folder / "policy.msgpack"
     if not head_path.is_file() or not body_path.is_file():
-        raise CheckpointError(f"{folder} holds no trained policy (policy.json and policy.msgpack; "
-                              "xhand train writes them with every checkpoint)")
+        raise CheckpointError(
+            f"{folder} holds no trained policy (policy.json and policy.msgpack; "
+            "xhand train writes them with every checkpoint)"
+        )
     try:
         head = json.loads(head_path.read_text())
     except json.JSONDecodeError as e:
@@ -207,9 +224,13 @@ def load_policy(folder: Path):
         params = serialization.msgpack_restore(body)
     except Exception as e:  # noqa: BLE001  (msgpack raises several types on a damaged file)
         raise CheckpointError(f"cannot read {body_path}: {e}") from None
-    dummy = Tokens(points=np.zeros((1, 4, 13), np.float32), point_slot=np.zeros((1, 4), np.int32),
-                   keypoints=np.zeros((1, 6, 2, 3), np.float32), present=np.ones((1, 6), bool),
-                   up=np.zeros((1, 3), np.float32))
+    dummy = Tokens(
+        points=np.zeros((1, 4, 13), np.float32),
+        point_slot=np.zeros((1, 4), np.int32),
+        keypoints=np.zeros((1, 6, 2, 3), np.float32),
+        present=np.ones((1, 6), bool),
+        up=np.zeros((1, 3), np.float32),
+    )
     try:
         want = jax.eval_shape(Policy(net).init, jax.random.PRNGKey(0), dummy)
     except Exception as e:  # noqa: BLE001  (flax and jax raise many types on impossible sizes)
@@ -218,11 +239,15 @@ def load_policy(folder: Path):
         raise CheckpointError(f"{body_path} does not hold the policy network that {head_path} describes")
     # after decoding, so that a file of another kind is "cannot read", not "damaged"
     if "weights_sha256" not in head:
-        warnings.warn(f"{head_path} has no weights checksum (written before checksums): {body_path} "
-                      "is loaded unchecked", stacklevel=2)
+        warnings.warn(
+            f"{head_path} has no weights checksum (written before checksums): {body_path} is loaded unchecked",
+            stacklevel=2,
+        )
     elif hashlib.sha256(body).hexdigest() != head["weights_sha256"]:
-        raise CheckpointError(f"{body_path} is damaged: its sha256 differs from the weights_sha256 that "
-                              f"{head_path} recorded when it was saved")
+        raise CheckpointError(
+            f"{body_path} is damaged: its sha256 differs from the weights_sha256 that "
+            f"{head_path} recorded when it was saved"
+        )
     _check_finite(params, body_path)
     return net, params["actor"], params.get("adapters", {}), head
 
@@ -280,14 +305,17 @@ def _check_finite(params, path: Path) -> None:
         if not np.isfinite(x).all():
             raise CheckpointError(f"{path} is damaged: parameter {jax.tree_util.keystr(key)} holds NaN or inf")
         if x.size and np.abs(x).max() > MAX_PARAMETER:
-            raise CheckpointError(f"{path} is damaged: parameter {jax.tree_util.keystr(key)} holds "
-                                  f"|{np.abs(x).max():.3g}| > {MAX_PARAMETER:g}")
+            raise CheckpointError(
+                f"{path} is damaged: parameter {jax.tree_util.keystr(key)} holds "
+                f"|{np.abs(x).max():.3g}| > {MAX_PARAMETER:g}"
+            )
 
 
 def param_shapes(tree) -> list:
     """(key path, shape) of every leaf: two parameter trees of one network agree on these."""
-    return sorted((jax.tree_util.keystr(path), tuple(np.shape(x)))
-                  for path, x in jax.tree_util.tree_flatten_with_path(tree)[0])
+    return sorted(
+        (jax.tree_util.keystr(path), tuple(np.shape(x))) for path, x in jax.tree_util.tree_flatten_with_path(tree)[0]
+    )
 
 
 def _remove(path: Path) -> None:

@@ -93,14 +93,28 @@ def curve_figure(log: Path, warmup: int | None = None):
     hands = hands_in(rows)
     for hand in hands:
         steps, rate, expert = window_success(rows, hand)
-        line, = top.plot(steps[~expert], rate[~expert], marker=".", label=hand)
+        (line,) = top.plot(steps[~expert], rate[~expert], marker=".", label=hand)
         if np.any(expert):  # the expert's own episodes: not the policy's success
-            top.plot(steps[expert], rate[expert], ls="none", marker="x", color=line.get_color(), alpha=0.5,
-                     label=f"{hand} (scripted expert)")
+            top.plot(
+                steps[expert],
+                rate[expert],
+                ls="none",
+                marker="x",
+                color=line.get_color(),
+                alpha=0.5,
+                label=f"{hand} (scripted expert)",
+            )
         steps, rate = validation_success(validation, hand, len(hands))
         if steps.size:
-            top.plot(steps, rate, ls="--", marker="s", markersize=4, color=line.get_color(),
-                     label=f"{hand} (greedy, validation grid)")
+            top.plot(
+                steps,
+                rate,
+                ls="--",
+                marker="s",
+                markersize=4,
+                color=line.get_color(),
+                label=f"{hand} (greedy, validation grid)",
+            )
     top.set_ylabel("lift success (episodes ended in the window" + ("; validation" if validation else "") + ")")
     top.set_ylim(-0.02, 1.02)
     top.legend()

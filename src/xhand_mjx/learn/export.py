@@ -102,9 +102,7 @@ def export_policy(
     adapter_config = adapter_config or adapter_module.AdapterConfig()
     joint_ranges = joint_ranges or {}
     if set(adapters) - set(joint_ranges):
-        raise ValueError(
-            f"no joint range given for the adapters of {sorted(set(adapters) - set(joint_ranges))}"
-        )
+        raise ValueError(f"no joint range given for the adapters of {sorted(set(adapters) - set(joint_ranges))}")
     out = Path(out_folder)
     out.mkdir(parents=True, exist_ok=True)
     save_file(flatten_params(actor), str(out / ACTOR_FILE), metadata={"format": str(EXPORT_FORMAT)})
@@ -114,9 +112,7 @@ def export_policy(
     for hand in sorted(adapters):
         lo, hi = joint_ranges[hand]
         file = _file_name(hand, taken)
-        save_file(
-            flatten_params(adapters[hand]), str(out / file), metadata={"format": str(EXPORT_FORMAT)}
-        )
+        save_file(flatten_params(adapters[hand]), str(out / file), metadata={"format": str(EXPORT_FORMAT)})
         written.append(out / file)
         learned[hand] = {
             "file": file,
@@ -130,8 +126,11 @@ def export_policy(
         "format": EXPORT_FORMAT,
         "net": dataclasses.asdict(net),
         "actor": ACTOR_FILE,
-        "tokens": {"components": list(SLOTS), "point_channels": networks.POINT_CHANNELS,
-                   "length_channels": list(networks.LENGTH_CHANNELS)},
+        "tokens": {
+            "components": list(SLOTS),
+            "point_channels": networks.POINT_CHANNELS,
+            "length_channels": list(networks.LENGTH_CHANNELS),
+        },
         "action": action_layout(),
         "learned_adapters": learned,
     }
@@ -166,13 +165,10 @@ def export_run(run_folder: Path, out_folder: Path, load_hand=None) -> list[Path]
             hi=tuple(ranges[name][1]),
             config=head["adapter"],
         )
-        want = jax.eval_shape(
-            lambda a=shaped: adapter_module.init_adapter(a, jax.random.PRNGKey(0))
-        )
+        want = jax.eval_shape(lambda a=shaped: adapter_module.init_adapter(a, jax.random.PRNGKey(0)))
         if param_shapes(params) != param_shapes(want):
             raise CheckpointError(
-                f"the learned adapter of {name} in {run_folder} does not fit that hand "
-                f"({hand.model.nu} actuators)"
+                f"the learned adapter of {name} in {run_folder} does not fit that hand ({hand.model.nu} actuators)"
             )
     meta = {
         "hands": head.get("hands", []),

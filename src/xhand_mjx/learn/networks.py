@@ -92,7 +92,9 @@ class NetConfig:
     ensemble: int = 2  # critics (twin)
     # speed knobs (outputs unchanged up to rounding; experiments/bench_learning.py --variants):
     point_dtype: str = "float32"  # the per-point MLP's compute dtype ("bfloat16": half its memory traffic)
-    pool_grad: str = "one_pass"  # the pooling's gradient: "one_pass" (slot_max) or jnp.max's ("autodiff", a pass per slot)
+    pool_grad: str = (
+        "one_pass"  # the pooling's gradient: "one_pass" (slot_max) or jnp.max's ("autodiff", a pass per slot)
+    )
     pool_fwd: str = "masked"  # the pooling itself: "masked" (a masked max per slot) or "segment" (one scatter-max pass)
     # signal scales (module docstring):
     length_scale: float = 1.0  # m: the length inputs are divided by it (1: metres, as the env gives them)
@@ -162,8 +164,9 @@ def sac_networks(policy: Policy, critic: CriticEnsemble) -> dict:
     -> actor params whose PointNet copy is the critic's ("all"; the identity for "critic")."""
     c = critic.config
     if policy.config.point_sharing != c.point_sharing:
-        raise ValueError(f"the policy's point_sharing {policy.config.point_sharing!r} is not the critic's "
-                         f"{c.point_sharing!r}")
+        raise ValueError(
+            f"the policy's point_sharing {policy.config.point_sharing!r} is not the critic's {c.point_sharing!r}"
+        )
     heads = {"actor": actor_head(policy), "critic": critic.apply}
     if c.point_sharing == "own":
         return heads
@@ -280,8 +283,9 @@ class PointEncoder(nn.Module):
 
     @nn.compact
     def __call__(self, inp: Tokens) -> jax.Array:
-        return pooled_points(MLP(self.config.point_mlp, dtype=self.config.point_dtype, name=POINT_MLP), inp,
-                             self.config)
+        return pooled_points(
+            MLP(self.config.point_mlp, dtype=self.config.point_dtype, name=POINT_MLP), inp, self.config
+        )
 
 
 class TokenEncoder(nn.Module):
@@ -333,10 +337,17 @@ class Policy(nn.Module):
         fingers = MLP(c.decoder + (2 * KEYPOINT_ACTIONS,), final_activation=False)(tokens[:, 1:])  # (B, 5, 12)
         wrist = MLP(c.decoder + (2 * (WRIST + 1),), final_activation=False)(tokens[:, 0])  # (B, 14)
         b = tokens.shape[0]
-        mean = jnp.concatenate([wrist[:, :WRIST], fingers[..., :KEYPOINT_ACTIONS].reshape(b, -1),
-                                wrist[:, WRIST:WRIST + 1]], axis=-1)
-        log_std = jnp.concatenate([wrist[:, WRIST + 1:2 * WRIST + 1], fingers[..., KEYPOINT_ACTIONS:].reshape(b, -1),
-                                   wrist[:, 2 * WRIST + 1:]], axis=-1)
+        mean = jnp.concatenate(
+            [wrist[:, :WRIST], fingers[..., :KEYPOINT_ACTIONS].reshape(b, -1), wrist[:, WRIST : WRIST + 1]], axis=-1
+        )
+        log_std = jnp.concatenate(
+            [
+                wrist[:, WRIST + 1 : 2 * WRIST + 1],
+                fingers[..., KEYPOINT_ACTIONS:].reshape(b, -1),
+                wrist[:, 2 * WRIST + 1 :],
+            ],
+            axis=-1,
+        )
         mask = action_mask(inp.present)
         log_std = jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
         return jnp.where(mask, mean, 0.0), jnp.where(mask, log_std, LOG_STD_MIN)
@@ -382,8 +393,14 @@ class CriticEnsemble(nn.Module):
                 raise ValueError("pooled point features given to critics that each have their own PointNet")
         elif pooled is None:
             pooled = PointEncoder(c, name=SHARED_POINTS)(inp)
-        ensemble = nn.vmap(Critic, variable_axes={"params": 0}, split_rngs={"params": True},
-                           in_axes=None, out_axes=0, axis_size=c.ensemble)
+        ensemble = nn.vmap(
+            Critic,
+            variable_axes={"params": 0},
+            split_rngs={"params": True},
+            in_axes=None,
+            out_axes=0,
+            axis_size=c.ensemble,
+        )
         return ensemble(c)(inp, action, pooled)
 
 

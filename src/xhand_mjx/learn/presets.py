@@ -21,10 +21,20 @@ class Preset:
 PRESETS = {
     "cpu-smoke": Preset(
         about="30 steps of the whole loop on a CPU (expert warm-up, SAC updates, a checkpoint and the policy "
-              "files): shows that training runs, learns nothing; minutes, mostly compile",
-        options={"hand_names": "shadow", "objects": "cube_5,cylinder_r3_h10", "envs": 4, "points": 128,
-                 "batch": 32, "updates": 1, "buffer": 2000, "steps": 30, "warmup": 10, "save_every": 30,
-                 "n_step": 3},
+        "files): shows that training runs, learns nothing; minutes, mostly compile",
+        options={
+            "hand_names": "shadow",
+            "objects": "cube_5,cylinder_r3_h10",
+            "envs": 4,
+            "points": 128,
+            "batch": 32,
+            "updates": 1,
+            "buffer": 2000,
+            "steps": 30,
+            "warmup": 10,
+            "save_every": 30,
+            "n_step": 3,
+        },
         sets=("train.expert_buffer=2000", "train.net.point_sharing=all"),
     ),
 }

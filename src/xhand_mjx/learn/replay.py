@@ -33,8 +33,7 @@ def init(example: Any, capacity: int, tagged: bool = False) -> Replay:
     `tagged`: its rows carry tags that `drop` can take out of the draw."""
     data = jax.tree.map(lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example)
     tags = (jnp.full(capacity, -1, jnp.int32), jnp.zeros(capacity, bool)) if tagged else (None, None)
-    return Replay(data=data, cursor=jnp.zeros((), jnp.int32), size=jnp.zeros((), jnp.int32), tag=tags[0],
-                  valid=tags[1])
+    return Replay(data=data, cursor=jnp.zeros((), jnp.int32), size=jnp.zeros((), jnp.int32), tag=tags[0], valid=tags[1])
 
 
 def add(buffer: Replay, rows: Any) -> Replay:
@@ -57,8 +56,10 @@ def add_masked(buffer: Replay, rows: Any, keep: jax.Array, tags: jax.Array | Non
         return out
     if tags is None:
         raise ValueError("a tagged ring needs the rows' tags")
-    return out.replace(tag=buffer.tag.at[index].set(tags.astype(jnp.int32), mode="drop"),
-                       valid=buffer.valid.at[index].set(True, mode="drop"))
+    return out.replace(
+        tag=buffer.tag.at[index].set(tags.astype(jnp.int32), mode="drop"),
+        valid=buffer.valid.at[index].set(True, mode="drop"),
+    )
 
 
 def drop(buffer: Replay, tags: jax.Array, which: jax.Array) -> Replay:

@@ -125,17 +125,27 @@ class Sac:
     def optimizers(self):
         c = self.config
         clip = optax.clip_by_global_norm(c.max_grad_norm)
-        return (optax.chain(clip, optax.adam(c.actor_lr)), optax.chain(clip, optax.adam(c.critic_lr)),
-                optax.adam(c.alpha_lr))
+        return (
+            optax.chain(clip, optax.adam(c.actor_lr)),
+            optax.chain(clip, optax.adam(c.critic_lr)),
+            optax.adam(c.alpha_lr),
+        )
 
     def init(self, actor_params, critic_params) -> SacState:
         a_opt, c_opt, al_opt = self.optimizers()
         log_alpha = jnp.log(jnp.asarray(self.config.init_alpha, jnp.float32))
         if self.tie is not None:  # the actor acts with the critic's encoder from the start
             actor_params = self.tie(actor_params, critic_params)
-        return SacState(actor=actor_params, critic=critic_params, target=critic_params, log_alpha=log_alpha,
-                        actor_opt=a_opt.init(actor_params), critic_opt=c_opt.init(critic_params),
-                        alpha_opt=al_opt.init(log_alpha), updates=jnp.zeros((), jnp.int32))
+        return SacState(
+            actor=actor_params,
+            critic=critic_params,
+            target=critic_params,
+            log_alpha=log_alpha,
+            actor_opt=a_opt.init(actor_params),
+            critic_opt=c_opt.init(critic_params),
+            alpha_opt=al_opt.init(log_alpha),
+            updates=jnp.zeros((), jnp.int32),
+        )
 
     def _actor(self, params, obs, features):
         return self.actor(params, obs) if features is None else self.actor(params, obs, features)
@@ -155,7 +165,7 @@ class Sac:
         next_action, next_logp, _ = self.policy_sample(state.actor, batch.next_obs, key, next_features)
         q_next = jnp.min(self._critic(state.target, batch.next_obs, next_action, next_features)[..., 0], axis=0)
         alpha = jnp.exp(state.log_alpha)
-        discount = c.gamma if batch.horizon is None else c.gamma ** batch.horizon
+        discount = c.gamma if batch.horizon is None else c.gamma**batch.horizon
         return c.reward_scale * batch.reward_g + discount * (1.0 - batch.done) * (q_next - alpha * next_logp)
 
     def critic_loss(self, critic_params, batch: Batch, y_g: jax.Array):
@@ -167,15 +177,16 @@ class Sac:
         reach = jnp.mean(jnp.sum((q[..., 1:] - self.config.reward_scale * batch.reward_c) ** 2, axis=-1), axis=-1)
         return jnp.sum(grasp + reach), ({"q_g": jnp.mean(q[..., 0]), "critic_loss": jnp.sum(grasp + reach)}, features)
 
-    def actor_loss(self, actor_params, critic_params, log_alpha, obs, key, demo=None, demo_action=None,
-                   features=None):
+    def actor_loss(self, actor_params, critic_params, log_alpha, obs, key, demo=None, demo_action=None, features=None):
         """L_pi. `features`: the shared encoder's features of obs, read by actor and critic
         behind a stop-gradient (the actor loss trains no encoder parameter)."""
         if features is not None:
             features = jax.lax.stop_gradient(features)
         mean, log_std, mask = self._actor(actor_params, obs, features)
         action, logp = sample_action(mean, log_std, mask, key)
-        q = jnp.sum(jnp.min(self._critic(critic_params, obs, action, features), axis=0), axis=-1)  # min per head, summed
+        q = jnp.sum(
+            jnp.min(self._critic(critic_params, obs, action, features), axis=0), axis=-1
+        )  # min per head, summed
         alpha = jnp.exp(log_alpha)
         loss = jnp.mean(alpha * logp - q)
         imitation = jnp.zeros(())
@@ -187,8 +198,9 @@ class Sac:
                 i = self.config.bc_balanced
                 positive = demo_action[:, i] > 0
                 n_pos = jnp.sum(demo * positive)
-                weight = jnp.where(positive, n_demo / (2 * jnp.maximum(n_pos, 1.0)),
-                                   n_demo / (2 * jnp.maximum(n_demo - n_pos, 1.0)))
+                weight = jnp.where(
+                    positive, n_demo / (2 * jnp.maximum(n_pos, 1.0)), n_demo / (2 * jnp.maximum(n_demo - n_pos, 1.0))
+                )
                 err = err + (weight - 1.0) * sq[:, i]
             imitation = jnp.sum(demo * err) / n_demo
             scale = jax.lax.stop_gradient(jnp.mean(jnp.abs(q)))
@@ -208,7 +220,8 @@ class Sac:
         upd, critic_opt = c_opt.update(grads, state.critic_opt, state.critic)
         critic = optax.apply_updates(state.critic, upd)
         (a_loss, (logp, mask, imitation)), grads = jax.value_and_grad(self.actor_loss, has_aux=True)(
-            state.actor, critic, state.log_alpha, batch.obs, k_actor, demo, batch.action, features)
+            state.actor, critic, state.log_alpha, batch.obs, k_actor, demo, batch.action, features
+        )
         upd, actor_opt = a_opt.update(grads, state.actor_opt, state.actor)
         actor = optax.apply_updates(state.actor, upd)
         if self.tie is not None:
@@ -219,7 +232,19 @@ class Sac:
         upd, alpha_opt = al_opt.update(a_grad, state.alpha_opt, state.log_alpha)
         log_alpha = optax.apply_updates(state.log_alpha, upd)
         target = jax.tree.map(lambda t, p: (1.0 - c.tau) * t + c.tau * p, state.target, critic)
-        info = info | {"actor_loss": a_loss, "alpha": jnp.exp(log_alpha), "entropy": -jnp.mean(logp),
-                       "imitation": imitation}
-        return SacState(actor=actor, critic=critic, target=target, log_alpha=log_alpha, actor_opt=actor_opt,
-                        critic_opt=critic_opt, alpha_opt=alpha_opt, updates=state.updates + 1), info
+        info = info | {
+            "actor_loss": a_loss,
+            "alpha": jnp.exp(log_alpha),
+            "entropy": -jnp.mean(logp),
+            "imitation": imitation,
+        }
+        return SacState(
+            actor=actor,
+            critic=critic,
+            target=target,
+            log_alpha=log_alpha,
+            actor_opt=actor_opt,
+            critic_opt=critic_opt,
+            alpha_opt=alpha_opt,
+            updates=state.updates + 1,
+        ), info

@@ -147,8 +147,9 @@ def _where_rows(mask: jax.Array, a: Batch, b: Batch) -> Batch:
     return jax.tree.map(lambda x, y: jnp.where(mask.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), a, b)
 
 
-def transition_rows(step_rows: Batch, pending: Batch, open_rows: OpenRows | None, flags: dict,
-                    grasp_terminal: jax.Array, gamma: float):
+def transition_rows(
+    step_rows: Batch, pending: Batch, open_rows: OpenRows | None, flags: dict, grasp_terminal: jax.Array, gamma: float
+):
     """This step's learning rows and which to keep, the stops still waiting, and the open rows.
 
     `step_rows` are (s, a, R_g = the step's, R_c, done = 0, s') of every env (E,). With
@@ -178,8 +179,9 @@ def transition_rows(step_rows: Batch, pending: Batch, open_rows: OpenRows | None
     e = step_rows.reward_g.shape[0]
     pending = _where_rows(terminate, step_rows, pending)
     if open_rows is None:  # n 1: no rows open before the newest
-        opened = jax.tree.map(lambda x: jnp.zeros((e, 0) + x.shape[1:], x.dtype),
-                              step_rows.replace(done=None, next_obs=None))
+        opened = jax.tree.map(
+            lambda x: jnp.zeros((e, 0) + x.shape[1:], x.dtype), step_rows.replace(done=None, next_obs=None)
+        )
         open_rows = OpenRows(rows=opened, count=jnp.zeros(e, jnp.int32))
     n = open_rows.rows.reward_g.shape[1] + 1
     joins = flags["reaching"] & ~unstable  # this step's row enters (a stop's waits in pending)
@@ -188,8 +190,9 @@ def transition_rows(step_rows: Batch, pending: Batch, open_rows: OpenRows | None
     newest_valid = (joins & ~terminate) | lift_done
     # the window: the open rows then the newest, (E, n); valid slots are contiguous, ending at
     # the newest (or, without it, at the last open row)
-    window = jax.tree.map(lambda o, x: jnp.concatenate([o, x[:, None]], axis=1), open_rows.rows,
-                          newest.replace(done=None, next_obs=None))
+    window = jax.tree.map(
+        lambda o, x: jnp.concatenate([o, x[:, None]], axis=1), open_rows.rows, newest.replace(done=None, next_obs=None)
+    )
     slot = jnp.arange(n)
     valid = jnp.concatenate([slot[None, :-1] >= n - 1 - open_rows.count[:, None], newest_valid[:, None]], axis=1)
     later = (slot[None, :] >= slot[:, None])[None] & valid[:, None, :]  # (E, i, j): reward j is in row i's sum
@@ -202,14 +205,17 @@ def transition_rows(step_rows: Batch, pending: Batch, open_rows: OpenRows | None
     regular = joins & ~terminate & ~flags["truncated"]
     keep = valid & (ended[:, None] | (regular[:, None] & (slot == 0)[None]))
     done = jnp.broadcast_to(lift_done[:, None], (e, n)).astype(step_rows.done.dtype)
-    rows = window.replace(reward_g=reward_g, done=done, horizon=None if n == 1 else horizon,
-                          next_obs=jax.tree.map(lambda x: jnp.broadcast_to(x[:, None], (e, n) + x.shape[1:]), next_obs))
+    rows = window.replace(
+        reward_g=reward_g,
+        done=done,
+        horizon=None if n == 1 else horizon,
+        next_obs=jax.tree.map(lambda x: jnp.broadcast_to(x[:, None], (e, n) + x.shape[1:]), next_obs),
+    )
     slot_major = lambda x: jnp.swapaxes(x, 0, 1).reshape((n * e,) + x.shape[2:])
     rows, keep = jax.tree.map(slot_major, rows), slot_major(keep)
     # what stays open: after a row joins, the window less its oldest slot; after an episode end,
     # nothing; otherwise (a stop waiting, a lift test, an env waiting for its reset) as it was
-    shifted = OpenRows(rows=jax.tree.map(lambda x: x[:, 1:], window),
-                       count=jnp.minimum(open_rows.count + 1, n - 1))
+    shifted = OpenRows(rows=jax.tree.map(lambda x: x[:, 1:], window), count=jnp.minimum(open_rows.count + 1, n - 1))
     kept = _where_rows(regular, shifted, open_rows)
     kept = kept.replace(count=jnp.where(ended, 0, kept.count))
     return rows, keep, pending, (None if n == 1 else kept)
@@ -265,15 +271,29 @@ class Trainer:
             tokens = tokens_from_obs(obs)
             if example is None:
                 row = jax.tree.map(lambda x: x[0], tokens)
-                example = Batch(obs=row, action=jnp.zeros(ACTION_DIM),
-                                reward_g=jnp.zeros(()), reward_c=jnp.zeros(6), done=jnp.zeros(()), next_obs=row,
-                                horizon=None if c.n_step == 1 else jnp.zeros(()))
+                example = Batch(
+                    obs=row,
+                    action=jnp.zeros(ACTION_DIM),
+                    reward_g=jnp.zeros(()),
+                    reward_c=jnp.zeros(6),
+                    done=jnp.zeros(()),
+                    next_obs=row,
+                    horizon=None if c.n_step == 1 else jnp.zeros(()),
+                )
             ad_params, ad_opt = {}, {}
             if name in self.adapters:
                 ad_params = init_adapter(self.adapters[name], jax.random.fold_in(k_ad, i))
-                if c.adapter_pretrain > 0 and pretrain_adapters:  # so that the warm-up's expert moves its fingers as asked
-                    ad_params, _ = train_adapter(ad_params, self.adapters[name], self.kinematics[name],
-                                                 jax.random.fold_in(k_ad, 100 + i), c.adapter_pretrain, 256)
+                if (
+                    c.adapter_pretrain > 0 and pretrain_adapters
+                ):  # so that the warm-up's expert moves its fingers as asked
+                    ad_params, _ = train_adapter(
+                        ad_params,
+                        self.adapters[name],
+                        self.kinematics[name],
+                        jax.random.fold_in(k_ad, 100 + i),
+                        c.adapter_pretrain,
+                        256,
+                    )
                 ad_opt = optax.adam(c.adapter.lr).init(ad_params)
             zero = jnp.zeros((), jnp.int32)
             open_rows = None
@@ -281,16 +301,31 @@ class Trainer:
                 slots = _empty_rows(example.replace(done=None, next_obs=None, horizon=None), c.n_step - 1)
                 open_rows = OpenRows(rows=_empty_rows(slots, c.envs), count=jnp.zeros(c.envs, jnp.int32))
             episode_id = (i * c.envs + jnp.arange(c.envs, dtype=jnp.int32)) if c.expert_successes_only else None
-            runs.append(HandRun(env=env_state, obs=obs, pending=_empty_rows(example.replace(horizon=None), c.envs),
-                                adapter=ad_params, adapter_opt=ad_opt, episodes=zero, successes=zero, unstable=zero,
-                                open_rows=open_rows, episode_id=episode_id))
+            runs.append(
+                HandRun(
+                    env=env_state,
+                    obs=obs,
+                    pending=_empty_rows(example.replace(horizon=None), c.envs),
+                    adapter=ad_params,
+                    adapter_opt=ad_opt,
+                    episodes=zero,
+                    successes=zero,
+                    unstable=zero,
+                    open_rows=open_rows,
+                    episode_id=episode_id,
+                )
+            )
         tokens = tokens_from_obs(runs[0].obs)
         actor = self.policy.init(k_net, tokens)
         critic = self.critic.init(k_crit, tokens, jnp.zeros((c.envs, ACTION_DIM)))
-        state = TrainState(sac=self.sac.init(actor, critic), agent=replay.init(example, c.buffer),
-                           expert=replay.init(example, c.expert_buffer, tagged=c.expert_successes_only),
-                           hands=tuple(runs), key=key,
-                           env_steps=jnp.zeros((), jnp.int32))
+        state = TrainState(
+            sac=self.sac.init(actor, critic),
+            agent=replay.init(example, c.buffer),
+            expert=replay.init(example, c.expert_buffer, tagged=c.expert_successes_only),
+            hands=tuple(runs),
+            key=key,
+            env_steps=jnp.zeros((), jnp.int32),
+        )
         # committed to the device, as the step's outputs are: a state of uncommitted arrays (or
         # a mix) is another signature to XLA, and the step would compile twice
         return jax.device_put(state, jax.devices()[0])
@@ -315,8 +350,11 @@ class Trainer:
             guided = expert | (run.env.steps < guide)
             action = jnp.where(guided[:, None], scripted, sampled)
         else:  # only the acting one runs (a cond, not both and a select)
-            action = jax.lax.cond(expert, lambda: scripted_expert(run.obs, shown, env.config.rewards),
-                                  lambda: self.sac.policy_sample(actor_params, tokens, key)[0])
+            action = jax.lax.cond(
+                expert,
+                lambda: scripted_expert(run.obs, shown, env.config.rewards),
+                lambda: self.sac.policy_sample(actor_params, tokens, key)[0],
+            )
         dj, displacements = None, None
         if name in self.adapters:
             displacements = keypoint_displacements(action, env)
@@ -327,14 +365,22 @@ class Trainer:
         """One env step of one hand: (new HandRun, rows (n_step E,) and their mask, adapter data)."""
         env = self.envs[name]
         k_act, k_reset = jax.random.split(key)
-        tokens, action, dj, displacements = self._act_hand(name, run, state.sac.actor, k_act, expert,
-                                                           self.guide_steps(state.env_steps))
+        tokens, action, dj, displacements = self._act_hand(
+            name, run, state.sac.actor, k_act, expert, self.guide_steps(state.env_steps)
+        )
         env_state, obs, rewards, flags = env.step(env.library, run.env, action, dj)
         next_tokens = tokens_from_obs(obs)
-        step_rows = Batch(obs=tokens, action=action, reward_g=rewards["grasp_step"], reward_c=rewards["reach"],
-                          done=jnp.zeros_like(rewards["grasp_step"]), next_obs=next_tokens)
-        rows, keep, pending, open_rows = transition_rows(step_rows, run.pending, run.open_rows, flags,
-                                                         rewards["grasp_terminal"], self.config.sac.gamma)
+        step_rows = Batch(
+            obs=tokens,
+            action=action,
+            reward_g=rewards["grasp_step"],
+            reward_c=rewards["reach"],
+            done=jnp.zeros_like(rewards["grasp_step"]),
+            next_obs=next_tokens,
+        )
+        rows, keep, pending, open_rows = transition_rows(
+            step_rows, run.pending, run.open_rows, flags, rewards["grasp_terminal"], self.config.sac.gamma
+        )
         lift_done, truncated = flags["lift_done"], flags["truncated"]
         unstable = flags["unstable"] & (run.env.phase != DONE)  # a waiting env is not counted again
         ended = lift_done | truncated | unstable
@@ -347,9 +393,16 @@ class Trainer:
         if episode_id is not None:  # a restarted env starts a new episode: a new id (stride: all hands' envs)
             stride = len(self.names) * self.config.envs
             episode_id = jnp.where(over & (env_state.phase != DONE), episode_id + stride, episode_id)
-        run = run.replace(env=env_state, obs=obs, pending=pending, open_rows=open_rows,
-                          episodes=run.episodes + jnp.sum(ended), episode_id=episode_id,
-                          successes=run.successes + lifted, unstable=run.unstable + jnp.sum(unstable))
+        run = run.replace(
+            env=env_state,
+            obs=obs,
+            pending=pending,
+            open_rows=open_rows,
+            episodes=run.episodes + jnp.sum(ended),
+            episode_id=episode_id,
+            successes=run.successes + lifted,
+            unstable=run.unstable + jnp.sum(unstable),
+        )
         return run, rows, keep, (displacements, flags["reaching"]), ended & ~ended_well
 
     def step(self, state: TrainState, expert=False, learn_policy=True):
@@ -396,8 +449,9 @@ class Trainer:
         metrics = metrics | adapter_metrics
         if self.config.guide_steps > 0:
             metrics = metrics | {"guide_steps": self.guide_steps(state.env_steps)}
-        new = state.replace(sac=sac_state, agent=agent, expert=expert_buf, hands=tuple(runs), key=key,
-                            env_steps=state.env_steps + 1)
+        new = state.replace(
+            sac=sac_state, agent=agent, expert=expert_buf, hands=tuple(runs), key=key, env_steps=state.env_steps + 1
+        )
         return new, metrics
 
     def _updates(self, sac_state: SacState, agent: replay.Replay, expert: replay.Replay, key):
@@ -423,13 +477,13 @@ class Trainer:
 
         def one(carry, _):
             params, opt_state = carry
-            grads, info = jax.grad(lambda p: adapter_loss(p, adapter, kin, joints, keypoints, displacements,
-                                                          reaching), has_aux=True)(params)
+            grads, info = jax.grad(
+                lambda p: adapter_loss(p, adapter, kin, joints, keypoints, displacements, reaching), has_aux=True
+            )(params)
             upd, opt_state = opt.update(grads, opt_state, params)
             return (optax.apply_updates(params, upd), opt_state), info
 
-        (params, opt_state), info = jax.lax.scan(one, (run.adapter, run.adapter_opt), None,
-                                                 length=self.config.updates)
+        (params, opt_state), info = jax.lax.scan(one, (run.adapter, run.adapter_opt), None, length=self.config.updates)
         # the loss terms before each update, averaged over the K (learn.adapter.adapter_loss)
         return run.replace(adapter=params, adapter_opt=opt_state), jax.tree.map(jnp.mean, info)
 
@@ -450,8 +504,9 @@ def validate(trainer: Trainer, state: TrainState, key: jax.Array, batch: int | N
     outcomes = {}
     for name, hand in zip(trainer.names, state.hands, strict=True):
         params = {"actor": state.sac.actor} | ({"adapter": hand.adapter} if name in trainer.adapters else {})
-        result = evaluate(trainer.envs[name], trainer.greedy[name], params, key, latitude=latitude,
-                          longitude=longitude, batch=batch)
+        result = evaluate(
+            trainer.envs[name], trainer.greedy[name], params, key, latitude=latitude, longitude=longitude, batch=batch
+        )
         outcomes[name] = result.success.ravel()
     every = np.concatenate(list(outcomes.values()))
     scores = {"validation/success": float(every.mean()), "validation/episodes": int(every.size)}
@@ -460,9 +515,22 @@ def validate(trainer: Trainer, state: TrainState, key: jax.Array, batch: int | N
     return scores
 
 
-def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int = 0, save_every: int = 500,
-        log_every: int = 10, progress: bool = True, actor=None, learn_policy: bool = True,
-        seconds: float | None = None, portable: bool = False, validate_every: int = 0):
+def fit(
+    trainer: Trainer,
+    folder,
+    run: dict,
+    steps: int,
+    warmup: int,
+    seed: int = 0,
+    save_every: int = 500,
+    log_every: int = 10,
+    progress: bool = True,
+    actor=None,
+    learn_policy: bool = True,
+    seconds: float | None = None,
+    portable: bool = False,
+    validate_every: int = 0,
+):
     """Runs `trainer` to `steps` env steps (the first `warmup` with the scripted expert), in the
     run folder `folder`: continues from its newest checkpoint when there is one (of this same
     `run`, learn.checkpoint.check_run), saves every `save_every` steps and at the end, and
@@ -506,8 +574,9 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
     state = trainer.init(jax.random.fold_in(key, int(last.name)) if refill else key, pretrain_adapters=last is None)
     if actor is not None:
         if checkpoint.param_shapes(actor) != checkpoint.param_shapes(state.sac.actor):
-            raise checkpoint.CheckpointError("the given policy parameters are not of this trainer's network "
-                                             f"({trainer.config.net})")
+            raise checkpoint.CheckpointError(
+                f"the given policy parameters are not of this trainer's network ({trainer.config.net})"
+            )
         # committed like the rest (loaded parameters are host arrays: another compile otherwise)
         state = jax.device_put(state.replace(sac=state.sac.replace(actor=actor)), jax.devices()[0])
     if last is None:
@@ -531,15 +600,23 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
             state, metrics = trainer.jit_step(state, k < expert_until, learn_policy)
             bar.update(task, advance=1, description="training" if k + 1 >= expert_until else "expert warm-up")
             if (k + 1) % log_every == 0 or k + 1 == steps:
-                line = {"env_steps": k + 1, "updates": int(state.sac.updates), "expert": k < expert_until,
-                        "call_seconds": round(time.monotonic() - start, 2),  # this call's, compile included
-                        "agent_rows": int(state.agent.size), "expert_rows": int(state.expert.size)}
+                line = {
+                    "env_steps": k + 1,
+                    "updates": int(state.sac.updates),
+                    "expert": k < expert_until,
+                    "call_seconds": round(time.monotonic() - start, 2),  # this call's, compile included
+                    "agent_rows": int(state.agent.size),
+                    "expert_rows": int(state.expert.size),
+                }
                 if validate_every:
                     line["validation_seconds"] = round(validating, 2)  # within call_seconds
                 line |= {m: float(v) for m, v in metrics.items()}
                 for name, hand in zip(trainer.names, state.hands, strict=True):
-                    line |= {f"{name}/episodes": int(hand.episodes), f"{name}/successes": int(hand.successes),
-                             f"{name}/unstable": int(hand.unstable)}
+                    line |= {
+                        f"{name}/episodes": int(hand.episodes),
+                        f"{name}/successes": int(hand.successes),
+                        f"{name}/unstable": int(hand.unstable),
+                    }
                 log.write(json.dumps(line) + "\n")
                 log.flush()
             if validate_every and (k + 1) % validate_every == 0:
@@ -548,8 +625,12 @@ def fit(trainer: Trainer, folder, run: dict, steps: int, warmup: int, seed: int 
                 scores = validate(trainer, state, validation_key)
                 took = time.monotonic() - began
                 validating += took
-                line = {"env_steps": k + 1, **scores, "validation/seconds": round(took, 2),
-                        "call_seconds": round(time.monotonic() - start, 2)}
+                line = {
+                    "env_steps": k + 1,
+                    **scores,
+                    "validation/seconds": round(took, 2),
+                    "call_seconds": round(time.monotonic() - start, 2),
+                }
                 log.write(json.dumps(line) + "\n")
                 log.flush()
             if (k + 1) % save_every == 0 and k + 1 < steps:
@@ -615,10 +696,19 @@ def save(trainer: Trainer, folder, state: TrainState, steps: int, portable_only:
     checkpoint.save(folder, portable_part(state) if portable_only else state, steps, portable=portable_only)
     adapters = {n: h.adapter for n, h in zip(trainer.names, state.hands, strict=True) if n in trainer.adapters}
     env_config = next(iter(trainer.envs.values())).config
-    checkpoint.save_policy(folder, trainer.config.net, state.sac.actor, adapters,
-                           {"env_steps": int(steps), "hands": list(trainer.names), "points": env_config.ibs.n_points,
-                            "physics": dataclasses.asdict(env_config.physics),  # what the policy trained under
-                            "adapter": dataclasses.asdict(trainer.config.adapter)})
+    checkpoint.save_policy(
+        folder,
+        trainer.config.net,
+        state.sac.actor,
+        adapters,
+        {
+            "env_steps": int(steps),
+            "hands": list(trainer.names),
+            "points": env_config.ibs.n_points,
+            "physics": dataclasses.asdict(env_config.physics),  # what the policy trained under
+            "adapter": dataclasses.asdict(trainer.config.adapter),
+        },
+    )
 
 
 # --- the training stages (issue 6) -----------------------------------------------------------
@@ -627,8 +717,14 @@ def save(trainer: Trainer, folder, state: TrainState, steps: int, portable_only:
 def run_identity(stage: str, hands, objects, env_config, config: TrainConfig, seed: int) -> dict:
     """What makes two calls the same run (learn.checkpoint.check_run refuses another): the
     stage, hand and object names, seed and configs; known before any env is built."""
-    return {"stage": stage, "hands": list(hands), "objects": list(objects), "seed": seed, "config": repr(config),
-            "env": repr(env_config)}
+    return {
+        "stage": stage,
+        "hands": list(hands),
+        "objects": list(objects),
+        "seed": seed,
+        "config": repr(config),
+        "env": repr(env_config),
+    }
 
 
 def _run_identity(stage: str, envs: dict[str, GraspEnv], config: TrainConfig, seed: int) -> dict:
@@ -649,8 +745,9 @@ def check_resume(folder, run: dict) -> None:
         checkpoint.verify(last)
 
 
-def train_joint(envs: dict[str, GraspEnv], config: TrainConfig, folder, steps: int, warmup: int, seed: int = 0,
-                **fit_args) -> tuple[Trainer, TrainState]:
+def train_joint(
+    envs: dict[str, GraspEnv], config: TrainConfig, folder, steps: int, warmup: int, seed: int = 0, **fit_args
+) -> tuple[Trainer, TrainState]:
     """Stage 1: one policy and critic trained over several hands' env batches (scripted-expert
     warm-up, then SAC). Continues `folder` when it holds a checkpoint of the same run."""
     trainer = Trainer(envs, config)
@@ -658,8 +755,17 @@ def train_joint(envs: dict[str, GraspEnv], config: TrainConfig, folder, steps: i
     return trainer, fit(trainer, folder, run, steps, warmup, seed, **fit_args)
 
 
-def train_transfer(actor, name: str, env: GraspEnv, config: TrainConfig, folder, steps: int, seed: int = 0,
-                   source: dict | None = None, **fit_args) -> tuple[Trainer, TrainState]:
+def train_transfer(
+    actor,
+    name: str,
+    env: GraspEnv,
+    config: TrainConfig,
+    folder,
+    steps: int,
+    seed: int = 0,
+    source: dict | None = None,
+    **fit_args,
+) -> tuple[Trainer, TrainState]:
     """Stage 2: a new hand under a trained policy `actor`, which stays frozen: only the hand's
     learned adapter trains, on the keypoint moves that the policy asks of it (docs/method.md §10.6).
     `source`: what identifies the policy (its run folder, env steps), part of the run's identity,
@@ -669,8 +775,7 @@ def train_transfer(actor, name: str, env: GraspEnv, config: TrainConfig, folder,
     config = dataclasses.replace(config, adapters=(name,), buffer=rows, expert_buffer=rows)
     trainer = Trainer({name: env}, config)
     run = _run_identity("transfer", {name: env}, config, seed) | {"source": source or {}}
-    return trainer, fit(trainer, folder, run, steps, warmup=0, seed=seed, actor=actor, learn_policy=False,
-                        **fit_args)
+    return trainer, fit(trainer, folder, run, steps, warmup=0, seed=seed, actor=actor, learn_policy=False, **fit_args)
 
 
 def greedy_policy(net: NetConfig, env: GraspEnv, adapter=None):
@@ -703,13 +808,16 @@ def trained_policy(saved, name: str, env: GraspEnv, adapter: str = "auto"):
     if adapter not in ("auto", "learned", "ik"):
         raise ValueError(f"adapter must be auto, learned or ik, got {adapter!r}")
     if adapter == "learned" and name not in adapters:
-        raise checkpoint.CheckpointError(f"{folder} has no learned adapter for {name} (it has: "
-                                         f"{', '.join(sorted(adapters)) or 'none'})")
+        raise checkpoint.CheckpointError(
+            f"{folder} has no learned adapter for {name} (it has: {', '.join(sorted(adapters)) or 'none'})"
+        )
     if adapter == "ik" or name not in adapters:
         return greedy_policy(net, env), {"actor": actor}
     learned = make_adapter(HandKinematics(env.hand), head["adapter"])
     want = jax.eval_shape(lambda: init_adapter(learned, jax.random.PRNGKey(0)))
     if checkpoint.param_shapes(adapters[name]) != checkpoint.param_shapes(want):
-        raise checkpoint.CheckpointError(f"the learned adapter of {name} in {folder} does not fit this hand "
-                                         f"({env.hand.name}: {learned.nu} actuators)")
+        raise checkpoint.CheckpointError(
+            f"the learned adapter of {name} in {folder} does not fit this hand "
+            f"({env.hand.name}: {learned.nu} actuators)"
+        )
     return greedy_policy(net, env, learned), {"actor": actor, "adapter": adapters[name]}

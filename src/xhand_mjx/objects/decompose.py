@@ -168,8 +168,11 @@ def stack_hulls(objects: list[Hulls]) -> Hulls:
     n = max(int(h.valid.sum()) for h in objects)
     if any(h.vertices.shape[0] < n for h in objects):
         raise ValueError("an object has fewer hull slots than the set needs: prepare with the same settings")
-    return Hulls(np.stack([h.vertices[:n] for h in objects]), np.stack([h.counts[:n] for h in objects]),
-                 np.stack([h.valid[:n] for h in objects]))
+    return Hulls(
+        np.stack([h.vertices[:n] for h in objects]),
+        np.stack([h.counts[:n] for h in objects]),
+        np.stack([h.valid[:n] for h in objects]),
+    )
 
 
 def deepest_point(mesh: trimesh.Trimesh, samples: int = 512, seed: int = 0) -> np.ndarray:
@@ -191,8 +194,7 @@ def fit_ok(fit: dict, margin: float = 0.0, coverage_margin: float = 0.0) -> bool
     """The fit the project asks of hulls: union within [0.9, 1.15] x the mesh volume and >= 99%
     of the surface within 2 mm of the union (`margin` narrows the volume range on both sides,
     `coverage_margin` raises the coverage asked)."""
-    return (0.9 + margin <= fit["volume_ratio"] <= 1.15 - margin
-            and fit["coverage_2mm"] >= 0.99 + coverage_margin)
+    return 0.9 + margin <= fit["volume_ratio"] <= 1.15 - margin and fit["coverage_2mm"] >= 0.99 + coverage_margin
 
 
 # The fit that decompose asks of its own checks (50,000 box points, 5,000 surface points), so that
@@ -237,13 +239,11 @@ def decompose(
             if not always and estimate["volume_ratio"] > 1.15:  # clearly too much: skip the fit
                 return False
             final = trim_covering(final, solid, settings.max_vertices, mesh, trimmed=trimmed)
-            checked.update(n=len(parts), hulls=final,
-                           fit=hull_fit(mesh, final, samples=50_000, surface_samples=5_000))
+            checked.update(n=len(parts), hulls=final, fit=hull_fit(mesh, final, samples=50_000, surface_samples=5_000))
             return fit_ok(checked["fit"], **_CHECK_MARGINS)
 
         if not good_enough(parts, always=True) and len(parts) < settings.max_hulls:
-            refined = refine(mesh, parts, settings.max_hulls, solid, seed=settings.seed,
-                             good_enough=good_enough)
+            refined = refine(mesh, parts, settings.max_hulls, solid, seed=settings.seed, good_enough=good_enough)
             if checked["n"] != len(refined):  # refine only adds parts: same count, same parts
                 good_enough(refined, always=True)
         if _fit_score(checked["fit"]) > _fit_score(fit):
@@ -256,8 +256,13 @@ def decompose(
 def _fit_score(fit: dict) -> tuple:
     """Orders fits: passing with the margins first, then passing, then covering the surface, then
     the volume ratio nearest 1."""
-    return (fit_ok(fit, **_CHECK_MARGINS), fit_ok(fit), fit["coverage_2mm"] >= 0.99,
-            -abs(np.log(fit["volume_ratio"])), fit["coverage_2mm"])
+    return (
+        fit_ok(fit, **_CHECK_MARGINS),
+        fit_ok(fit),
+        fit["coverage_2mm"] >= 0.99,
+        -abs(np.log(fit["volume_ratio"])),
+        fit["coverage_2mm"],
+    )
 
 
 class SolidSamples:
@@ -271,8 +276,16 @@ class SolidSamples:
     `inside_points`, the number expected inside the mesh, capped at `max_points` in all.
     """
 
-    def __init__(self, mesh: trimesh.Trimesh, distance=None, seed: int = 0, inside_points: int = 60_000,
-                 max_points: int = 2_000_000, pad: float = 2e-3, per_column: int = 16):
+    def __init__(
+        self,
+        mesh: trimesh.Trimesh,
+        distance=None,
+        seed: int = 0,
+        inside_points: int = 60_000,
+        max_points: int = 2_000_000,
+        pad: float = 2e-3,
+        per_column: int = 16,
+    ):
         rng = np.random.default_rng(seed)
         lo, hi = mesh.bounds[0] - pad, mesh.bounds[1] + pad
         self.box_volume = float(np.prod(hi - lo))
@@ -306,8 +319,9 @@ def _manifold(mesh: trimesh.Trimesh):
         import manifold3d as m3d
     except ImportError:
         return None
-    mesh64 = m3d.Mesh64(vert_properties=np.asarray(mesh.vertices, np.float64),
-                        tri_verts=np.asarray(mesh.faces, np.uint32))
+    mesh64 = m3d.Mesh64(
+        vert_properties=np.asarray(mesh.vertices, np.float64), tri_verts=np.asarray(mesh.faces, np.uint32)
+    )
     man = m3d.Manifold(mesh64)
     return man if man.status() == m3d.Error.NoError and man.volume() > 0 else None
 
@@ -320,8 +334,24 @@ def _mesh_distance(mesh: trimesh.Trimesh):
 
 # Split planes tried on a part besides its own principal axes and those of its phantom: the
 # coordinate axes, face and body diagonals (a box-like object's walls are cut along them).
-_FIXED_NORMALS = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [1, -1, 0], [1, 0, 1], [1, 0, -1],
-                           [0, 1, 1], [0, 1, -1], [1, 1, 1], [1, 1, -1], [1, -1, 1], [-1, 1, 1]], float)
+_FIXED_NORMALS = np.array(
+    [
+        [1, 0, 0],
+        [0, 1, 0],
+        [0, 0, 1],
+        [1, 1, 0],
+        [1, -1, 0],
+        [1, 0, 1],
+        [1, 0, -1],
+        [0, 1, 1],
+        [0, 1, -1],
+        [1, 1, 1],
+        [1, 1, -1],
+        [1, -1, 1],
+        [-1, 1, 1],
+    ],
+    float,
+)
 _FIXED_NORMALS /= np.linalg.norm(_FIXED_NORMALS, axis=1, keepdims=True)
 
 
@@ -424,8 +454,11 @@ def refine(
         _, halves, left = splits[worst]
         clusters[worst : worst + 1], covered[worst : worst + 1] = halves, left
         splits[worst : worst + 1] = [None, None]
-        if (good_enough is not None and (len(clusters) - len(parts)) % check_every == 0
-                and good_enough([pts[c] for c in clusters])):
+        if (
+            good_enough is not None
+            and (len(clusters) - len(parts)) % check_every == 0
+            and good_enough([pts[c] for c in clusters])
+        ):
             break
     return [pts[c] for c in clusters]
 
@@ -451,9 +484,17 @@ def clip_hull(points: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarr
     return kept[ConvexHull(kept).vertices]
 
 
-def trim_hulls(hulls: list[np.ndarray], solid: SolidSamples, max_vertices: int, max_depth: float = 1e-3,
-               min_gain: float = 2e-4, rounds: int = 2, max_cuts: int = 16,
-               keep: np.ndarray | None = None, stats: dict | None = None) -> list[np.ndarray]:
+def trim_hulls(
+    hulls: list[np.ndarray],
+    solid: SolidSamples,
+    max_vertices: int,
+    max_depth: float = 1e-3,
+    min_gain: float = 2e-4,
+    rounds: int = 2,
+    max_cuts: int = 16,
+    keep: np.ndarray | None = None,
+    stats: dict | None = None,
+) -> list[np.ndarray]:
     """Moves hull facets inward where the layer behind them holds more air than object.
 
     A hull of a curved wall piece spans the chord of its concave side; the chord is the hull's
@@ -524,9 +565,16 @@ def trim_hulls(hulls: list[np.ndarray], solid: SolidSamples, max_vertices: int, 
     return [reduce_hull(h, max_vertices) if len(h) > max_vertices else h for h in hulls]
 
 
-def trim_covering(hulls: list[np.ndarray], solid: SolidSamples, max_vertices: int, mesh: trimesh.Trimesh,
-                  surface_samples: int = 20_000, seed: int = 1, trimmed: list[np.ndarray] | None = None,
-                  **kwargs) -> list[np.ndarray]:
+def trim_covering(
+    hulls: list[np.ndarray],
+    solid: SolidSamples,
+    max_vertices: int,
+    mesh: trimesh.Trimesh,
+    surface_samples: int = 20_000,
+    seed: int = 1,
+    trimmed: list[np.ndarray] | None = None,
+    **kwargs,
+) -> list[np.ndarray]:
     """`trim_hulls` (or `trimmed`, its result), then again keeping the surface points the first
     trim left more than 1.5 mm from the union. A facet of a thin hull that is nearly parallel to
     its faces sweeps far when it moves a millimetre; a thin part can lose its surface."""
@@ -577,8 +625,11 @@ def hull_fit(
     union_volume = inside_union(hulls, pts).mean() * np.prod(hi - lo)
     surface = np.asarray(trimesh.sample.sample_surface(mesh, surface_samples, seed=seed)[0])
     near = union_distance(hulls, surface, within=3e-3)
-    return {"volume_ratio": float(union_volume / mesh.volume), "coverage_2mm": float((near <= 2e-3).mean()),
-            "coverage_3mm": float((near <= 3e-3).mean())}
+    return {
+        "volume_ratio": float(union_volume / mesh.volume),
+        "coverage_2mm": float((near <= 2e-3).mean()),
+        "coverage_3mm": float((near <= 3e-3).mean()),
+    }
 
 
 def union_distance(hulls: list[np.ndarray], points: np.ndarray, within: float = 2e-3) -> np.ndarray:

@@ -36,7 +36,9 @@ def object_figure(obj: PreparedObject, path: Path, slice_axis: int = 1) -> Path:
     fig = plt.figure(figsize=(12, 4.2))
     v, f = obj.vertices, obj.faces
     ax = fig.add_subplot(1, 3, 1, projection="3d")
-    ax.add_collection3d(Poly3DCollection(v[f], facecolor=(0.45, 0.6, 0.85), edgecolor=(0.2, 0.3, 0.5, 0.15), linewidth=0.2))
+    ax.add_collection3d(
+        Poly3DCollection(v[f], facecolor=(0.45, 0.6, 0.85), edgecolor=(0.2, 0.3, 0.5, 0.15), linewidth=0.2)
+    )
     _equal_axes(ax, v)
     ax.set_title(f"{obj.name}: {len(f)} faces, {obj.volume * 1e6:.1f} cm³")
 
@@ -48,11 +50,15 @@ def object_figure(obj: PreparedObject, path: Path, slice_axis: int = 1) -> Path:
             tri = ConvexHull(h).simplices
         except QhullError:
             continue
-        ax.add_collection3d(Poly3DCollection(h[tri], facecolor=colours[i % 10], edgecolor=(0, 0, 0, 0.2), linewidth=0.2, alpha=0.8))
+        ax.add_collection3d(
+            Poly3DCollection(h[tri], facecolor=colours[i % 10], edgecolor=(0, 0, 0, 0.2), linewidth=0.2, alpha=0.8)
+        )
     _equal_axes(ax, v)
     counts = obj.hulls.counts[obj.hulls.valid]
-    ax.set_title(f"{len(hulls)} hulls, {int(counts.max()) if len(counts) else 0} vertices max\n"
-                 f"union/mesh volume {obj.fit['volume_ratio']:.2f}, surface within 2 mm {obj.fit['coverage_2mm']:.1%}")
+    ax.set_title(
+        f"{len(hulls)} hulls, {int(counts.max()) if len(counts) else 0} vertices max\n"
+        f"union/mesh volume {obj.fit['volume_ratio']:.2f}, surface within 2 mm {obj.fit['coverage_2mm']:.1%}"
+    )
 
     ax = fig.add_subplot(1, 3, 3)
     u, w = [i for i in range(3) if i != slice_axis]

@@ -120,8 +120,10 @@ def repair(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, tuple[str, ...]]:
             done.append(f"not {label}: that would open the closed mesh")
             continue
         if len(trial.vertices) != len(mesh.vertices) or len(trial.faces) != len(mesh.faces):
-            done.append(f"{label}: {len(mesh.vertices)}->{len(trial.vertices)} vertices, "
-                        f"{len(mesh.faces)}->{len(trial.faces)} faces")
+            done.append(
+                f"{label}: {len(mesh.vertices)}->{len(trial.vertices)} vertices, "
+                f"{len(mesh.faces)}->{len(trial.faces)} faces"
+            )
         mesh = trial
     if not mesh.is_watertight and trimesh.repair.fill_holes(mesh):
         done.append("filled holes")
@@ -162,8 +164,10 @@ def load_mesh(path: Path, units: str = "auto", keep_large: bool = False) -> Load
         raise MeshError(f"too small for a hand: {sizes} (scale {scale} applied; --units if the file is not in metres)")
     keep_hint = f"; --keep {name} keeps it anyway"
     if extents.max() > MAX_EXTENT and not keep_large:
-        raise MeshError(f"too large for a hand: largest extent {extents.max():.2f} m (scale {scale} applied; "
-                        f"--units if the file is not in metres){keep_hint}")
+        raise MeshError(
+            f"too large for a hand: largest extent {extents.max():.2f} m (scale {scale} applied; "
+            f"--units if the file is not in metres){keep_hint}"
+        )
     if mesh.volume > MAX_VOLUME and not keep_large:
         raise MeshError(f"volume {mesh.volume * 1e3:.2f} dm^3 > 1.5 dm^3 (the paper's filter){keep_hint}")
     offset = np.asarray(mesh.center_mass, float)
@@ -183,7 +187,9 @@ def load_mesh(path: Path, units: str = "auto", keep_large: bool = False) -> Load
 # a piece of an object rather than an object: collision hulls and convex parts as datasets ship
 # them beside the main mesh (YCB's collision_vhacd_raw.stl, GRAB/ContactDB's contact3.stl,
 # LIBERO's *_col.obj, part2.stl, ...)
-PART_NAME = re.compile(r"^(collision|contact|convex|hull|part|piece)(s?\d*|[_-].*)$|vhacd|[_-](col|coll|collision|convex|hull\d*|part\d+)$")
+PART_NAME = re.compile(
+    r"^(collision|contact|convex|hull|part|piece)(s?\d*|[_-].*)$|vhacd|[_-](col|coll|collision|convex|hull\d*|part\d+)$"
+)
 MAIN_STEMS = ("mesh", "textured", "model")
 
 

@@ -103,10 +103,14 @@ def physics_hulls(hulls: list[np.ndarray], budget: HullBudget = HullBudget()) ->
     return [simplify_hull(h, budget.max_vertices) for h in merge_hulls(hulls, budget.max_hulls)]
 
 
-def physics_fit(mesh: trimesh.Trimesh, hulls: list[np.ndarray], samples: int = 100_000,
-                surface_samples: int = 10_000) -> dict:
+def physics_fit(
+    mesh: trimesh.Trimesh, hulls: list[np.ndarray], samples: int = 100_000, surface_samples: int = 10_000
+) -> dict:
     """How the physics hulls stand to the mesh: decompose.hull_fit (union/mesh volume, above 1
     where a cavity was filled; surface within 2 and 3 mm of the union) and the hulls' sizes."""
     fit = hull_fit(mesh, hulls, samples=samples, surface_samples=surface_samples)
-    return fit | {"hulls": len(hulls), "max_vertices": max(len(h) for h in hulls),
-                  "largest_face": max(largest_face(h) for h in hulls)}
+    return fit | {
+        "hulls": len(hulls),
+        "max_vertices": max(len(h) for h in hulls),
+        "largest_face": max(largest_face(h) for h in hulls),
+    }

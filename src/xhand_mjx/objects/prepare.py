@@ -90,8 +90,11 @@ def _save(path: Path, obj: PreparedObject) -> None:
         sdf_origin=np.asarray(obj.sdf.origin),
         sdf_spacing=np.asarray(obj.sdf.spacing),
         sdf_extent_max=np.asarray(obj.sdf.extent_max),
-        meta=np.array(json.dumps({"name": obj.name, "source": obj.source, "volume": obj.volume,
-                                  "fit": obj.fit, "seconds": obj.seconds})),
+        meta=np.array(
+            json.dumps(
+                {"name": obj.name, "source": obj.source, "volume": obj.volume, "fit": obj.fit, "seconds": obj.seconds}
+            )
+        ),
     )
     tmp.replace(path)  # atomic: an interrupted run never leaves a half-written entry
 
@@ -131,8 +134,9 @@ def prepare_mesh(
             path.unlink(missing_ok=True)
     start = time.perf_counter()
     sdf = build_sdf(mesh.vertices, mesh.faces, settings.sdf_resolution, settings.sdf_margin)
-    hulls = decompose(mesh.mesh, settings.decompose, interior_point=deepest_grid_point(sdf),
-                      distance=lambda p: sdf_distance(sdf, p))  # fast on big meshes
+    hulls = decompose(
+        mesh.mesh, settings.decompose, interior_point=deepest_grid_point(sdf), distance=lambda p: sdf_distance(sdf, p)
+    )  # fast on big meshes
     fit = hull_fit(mesh.mesh, hulls.hulls)
     obj = PreparedObject(
         name=mesh.name,
@@ -165,8 +169,14 @@ def _progress(items, label: str, enabled: bool):
         return
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    with Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  TextColumn("{task.fields[item]}"), transient=True) as bar:
+    with Progress(
+        TextColumn(label),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("{task.fields[item]}"),
+        transient=True,
+    ) as bar:
         task = bar.add_task(label, total=len(items), item="")
         for item in items:
             bar.update(task, item=getattr(item, "name", ""))
@@ -179,16 +189,24 @@ def prepare_loaded(meshes, settings, masses=None, frictions=None, progress=True)
     done, skipped = [], []
     for i, mesh in enumerate(_progress(list(meshes), "preparing objects", progress)):
         try:
-            done.append(prepare_mesh(mesh, settings,
-                                     masses[i] if masses else DEFAULT_MASS,
-                                     frictions[i] if frictions else DEFAULT_FRICTION))
+            done.append(
+                prepare_mesh(
+                    mesh,
+                    settings,
+                    masses[i] if masses else DEFAULT_MASS,
+                    frictions[i] if frictions else DEFAULT_FRICTION,
+                )
+            )
         except Exception as e:  # noqa: BLE001 (CoACD or the SDF failing on one odd mesh must not stop a set)
             skipped.append(Skipped(mesh.path, f"preparation failed ({type(e).__name__}: {e})"))
     return done, skipped
 
 
 def prepare_folder(
-    folder: Path, settings: PrepareSettings = PrepareSettings(), keep: tuple[str, ...] = (), progress: bool = True,
+    folder: Path,
+    settings: PrepareSettings = PrepareSettings(),
+    keep: tuple[str, ...] = (),
+    progress: bool = True,
     glob: str | None = None,
 ) -> tuple[list[PreparedObject], list[Skipped]]:
     """Loads and prepares every mesh under `folder` (see meshio for the rules; `glob`: exactly
@@ -206,16 +224,25 @@ def builtin_manifest(folder: Path = BUILTIN_DIR) -> list[dict]:
 
 
 def prepare_builtin(
-    split: str | None = None, settings: PrepareSettings = PrepareSettings(), folder: Path = BUILTIN_DIR,
-    names: tuple[str, ...] = (), progress: bool = True,
+    split: str | None = None,
+    settings: PrepareSettings = PrepareSettings(),
+    folder: Path = BUILTIN_DIR,
+    names: tuple[str, ...] = (),
+    progress: bool = True,
 ) -> list[PreparedObject]:
     """The built-in object set (train, test or both), prepared with the manifest's mass and friction."""
-    entries = [e for e in builtin_manifest(folder) if (split is None or e["split"] == split)
-               and (not names or e["name"] in names)]
+    entries = [
+        e
+        for e in builtin_manifest(folder)
+        if (split is None or e["split"] == split) and (not names or e["name"] in names)
+    ]
     meshes = [load_mesh(Path(folder) / e["file"], units="m") for e in entries]
     meshes = [dataclasses.replace(m, name=e["name"]) for m, e in zip(meshes, entries)]
-    done, skipped = prepare_loaded(meshes, settings, [e["mass"] for e in entries],
-                                   [e["friction"] for e in entries], progress)
+    done, skipped = prepare_loaded(
+        meshes, settings, [e["mass"] for e in entries], [e["friction"] for e in entries], progress
+    )
     if skipped:
-        raise MeshError("built-in objects failed to prepare: " + "; ".join(f"{s.path.name}: {s.reason}" for s in skipped))
+        raise MeshError(
+            "built-in objects failed to prepare: " + "; ".join(f"{s.path.name}: {s.reason}" for s in skipped)
+        )
     return done

@@ -472,9 +472,7 @@ def _union(*parts: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarra
 
     mans = []
     for v, f in parts:
-        mesh = m3d.Mesh(
-            vert_properties=np.asarray(v, np.float32), tri_verts=np.asarray(f, np.uint32)
-        )
+        mesh = m3d.Mesh(vert_properties=np.asarray(v, np.float32), tri_verts=np.asarray(f, np.uint32))
         man = m3d.Manifold(mesh)
         if man.status() != m3d.Error.NoError:
             raise ValueError(f"part is not a manifold: {man.status()}")
@@ -580,14 +578,8 @@ def f_capsule(radius, length):
     half = length / 2 - radius
     n = 8
     prof = [(0, -half - radius)]
-    prof += [
-        (radius * math.sin(a), -half - radius * math.cos(a))
-        for a in np.linspace(0, np.pi / 2, n + 1)[1:]
-    ]
-    prof += [
-        (radius * math.cos(a), half + radius * math.sin(a))
-        for a in np.linspace(0, np.pi / 2, n + 1)[:-1]
-    ]
+    prof += [(radius * math.sin(a), -half - radius * math.cos(a)) for a in np.linspace(0, np.pi / 2, n + 1)[1:]]
+    prof += [(radius * math.cos(a), half + radius * math.sin(a)) for a in np.linspace(0, np.pi / 2, n + 1)[:-1]]
     prof += [(0, half + radius)]
     return _revolve(_clean_profile(prof), 32)
 
@@ -727,10 +719,7 @@ def f_tapered_prism(base, top, height):
 def _bottle_profile(body_r, body_h, shoulder_h, neck_r, neck_h, cap_r, cap_h):
     c = min(0.005, 0.3 * body_r)
     prof = [(0, 0), (body_r - c, 0)]
-    prof += [
-        (body_r - c + c * math.sin(a), c - c * math.cos(a))
-        for a in np.linspace(0, np.pi / 2, 4)[1:]
-    ]
+    prof += [(body_r - c + c * math.sin(a), c - c * math.cos(a)) for a in np.linspace(0, np.pi / 2, 4)[1:]]
     prof.append((body_r, body_h))
     # shoulder: cosine blend from body_r to neck_r
     for i in range(1, 7):
@@ -777,17 +766,12 @@ def f_vessel(kind, radius, height, wall, taper=0.0):
         out = [(0, 0), (foot_r, 0), (foot_r, 0.004)]
         for i in range(1, n + 1):  # from (foot_r, 0.004) to (R, H)
             a = (math.pi / 2) * i / n
-            out.append(
-                (foot_r + (R - foot_r) * math.sin(a), 0.004 + (H - 0.004) * (1 - math.cos(a)))
-            )
+            out.append((foot_r + (R - foot_r) * math.sin(a), 0.004 + (H - 0.004) * (1 - math.cos(a))))
         inner = []
         for i in range(n, -1, -1):
             a = (math.pi / 2) * i / n
             inner.append(((R - t) * math.sin(a), 0.004 + t + (H - 0.004 - t) * (1 - math.cos(a))))
-        rim = [
-            (R - t / 2 + t / 2 * math.cos(a), H + t / 2 * math.sin(a))
-            for a in np.linspace(0, np.pi, 5)[1:-1]
-        ]
+        rim = [(R - t / 2 + t / 2 * math.cos(a), H + t / 2 * math.sin(a)) for a in np.linspace(0, np.pi, 5)[1:-1]]
         prof = out + rim + inner
         prof[-1] = (0, prof[-1][1])
         return _revolve(_clean_profile(prof), 32)
@@ -1102,9 +1086,7 @@ def load_manifest(directory: Path) -> list[dict]:
 # Contact sheet
 
 
-def render_contact_sheet(
-    directory: Path, out_png: Path, cell: int = 150, columns: int = 12
-) -> Path:
+def render_contact_sheet(directory: Path, out_png: Path, cell: int = 150, columns: int = 12) -> Path:
     """A picture of every object in directory (MuJoCo offscreen renderer), train then test.
 
     Each object is drawn at its own scale, labelled with its longest side in cm; train objects
@@ -1120,9 +1102,7 @@ def render_contact_sheet(
     for i, e in enumerate(entries):
         rgba = "0.35 0.55 0.85 1" if e["split"] == "train" else "0.95 0.55 0.2 1"
         assets.append(f'<mesh name="m{i}" file="{(directory / e["file"]).resolve()}"/>')
-        geoms.append(
-            f'<body pos="{i * spacing} 0 0"><geom type="mesh" mesh="m{i}" rgba="{rgba}"/></body>'
-        )
+        geoms.append(f'<body pos="{i * spacing} 0 0"><geom type="mesh" mesh="m{i}" rgba="{rgba}"/></body>')
     xml = f"""<mujoco>
   <compiler boundmass="0.001" boundinertia="1e-9"/>
   <statistic extent="1" center="0 0 0"/>

@@ -77,8 +77,10 @@ def rest_rotation(points: np.ndarray, min_tip: float = MIN_TIP) -> np.ndarray:
     docstring): the identity when the object rests on its own base."""
     facets = rest_facets(points)
     if not facets:
-        raise ValueError("no facet of the object's convex hull can hold it at rest: is the centre of mass "
-                         "at the origin of its frame?")
+        raise ValueError(
+            "no facet of the object's convex hull can hold it at rest: is the centre of mass "
+            "at the origin of its frame?"
+        )
     down = np.array([0.0, 0.0, -1.0])
     holding = [f for f in facets if f[1] >= min_tip]
     if holding:

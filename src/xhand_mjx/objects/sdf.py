@@ -62,10 +62,14 @@ def make_grid(values: np.ndarray, origin: np.ndarray, spacing: float) -> SdfGrid
     fallback /= np.maximum(np.linalg.norm(fallback, axis=-1, keepdims=True), 1e-12)
     unit = np.where(norm > 1e-3, grad / np.maximum(norm, 1e-12), fallback)
     closest = points - values[..., None] * unit
-    return SdfGrid(values=jnp.asarray(values), origin=jnp.asarray(origin, jnp.float32),
-                   spacing=jnp.asarray(spacing, jnp.float32),
-                   extent_max=jnp.asarray(origin + (shape - 1) * spacing, jnp.float32),
-                   closest=jnp.asarray(closest, jnp.float32), row0=jnp.asarray(0, jnp.int32))
+    return SdfGrid(
+        values=jnp.asarray(values),
+        origin=jnp.asarray(origin, jnp.float32),
+        spacing=jnp.asarray(spacing, jnp.float32),
+        extent_max=jnp.asarray(origin + (shape - 1) * spacing, jnp.float32),
+        closest=jnp.asarray(closest, jnp.float32),
+        row0=jnp.asarray(0, jnp.int32),
+    )
 
 
 def _triangle_data(vertices: np.ndarray, faces: np.ndarray) -> dict:
@@ -116,8 +120,7 @@ def _winding_terms(d) -> jax.Array:
     a, b, c = d
     la, lb, lc = (jnp.sqrt(_dot(x, x)) for x in d)
     # The formula takes corner - p = -d: det(-a, -b, -c) = det(a, c, b).
-    det = a[0] * (c[1] * b[2] - c[2] * b[1]) + a[1] * (c[2] * b[0] - c[0] * b[2]) \
-        + a[2] * (c[0] * b[1] - c[1] * b[0])
+    det = a[0] * (c[1] * b[2] - c[2] * b[1]) + a[1] * (c[2] * b[0] - c[0] * b[2]) + a[2] * (c[0] * b[1] - c[1] * b[0])
     denom = la * lb * lc + _dot(a, b) * lc + _dot(a, c) * lb + _dot(b, c) * la
     return jnp.arctan2(det, denom) / (2.0 * math.pi)
 
@@ -152,7 +155,7 @@ def _chunked(fn, pairs_per_item: int, *arrays):
     chunk = max(1, min(_PAIRS_PER_CHUNK // pairs_per_item, 1 << max(n - 1, 0).bit_length()))
     pad = -n % chunk
     arrays = [np.concatenate([a, np.repeat(a[-1:], pad, axis=0)]) for a in arrays]
-    outs = [fn(*(a[i:i + chunk] for a in arrays)) for i in range(0, n + pad, chunk)]
+    outs = [fn(*(a[i : i + chunk] for a in arrays)) for i in range(0, n + pad, chunk)]
     return jax.tree.map(lambda *o: np.concatenate(o)[:n], *outs)
 
 
@@ -196,8 +199,7 @@ def mesh_sdf(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.
     return np.where(wind > 0.5, -dist, dist)
 
 
-def build_sdf(vertices: np.ndarray, faces: np.ndarray, resolution: int = 64,
-              margin: float = 0.02) -> SdfGrid:
+def build_sdf(vertices: np.ndarray, faces: np.ndarray, resolution: int = 64, margin: float = 0.02) -> SdfGrid:
     """Samples a mesh's exact signed distance (as `mesh_sdf`) on a cubic-cell grid around it.
 
     The grid covers the mesh's axis-aligned box grown by `margin` on every side; `resolution`
@@ -272,14 +274,17 @@ def stack_grids(grids: list[SdfGrid]) -> SdfGrid:
       extent_max (B, 3).
     """
     shape = np.max([g.values.shape for g in grids], axis=0)
-    pad = lambda a: np.pad(np.asarray(a), [(0, s - n) for s, n in zip(shape, a.shape)] + [(0, 0)] * (a.ndim - 3),
-                           mode="edge")
-    return SdfGrid(values=jnp.asarray(np.stack([pad(g.values) for g in grids])),
-                   origin=jnp.stack([g.origin for g in grids]),
-                   spacing=jnp.stack([g.spacing for g in grids]),
-                   extent_max=jnp.stack([g.extent_max for g in grids]),
-                   closest=jnp.asarray(np.stack([pad(g.closest) for g in grids])),
-                   row0=jnp.zeros(len(grids), jnp.int32))
+    pad = lambda a: np.pad(
+        np.asarray(a), [(0, s - n) for s, n in zip(shape, a.shape)] + [(0, 0)] * (a.ndim - 3), mode="edge"
+    )
+    return SdfGrid(
+        values=jnp.asarray(np.stack([pad(g.values) for g in grids])),
+        origin=jnp.stack([g.origin for g in grids]),
+        spacing=jnp.stack([g.spacing for g in grids]),
+        extent_max=jnp.stack([g.extent_max for g in grids]),
+        closest=jnp.asarray(np.stack([pad(g.closest) for g in grids])),
+        row0=jnp.zeros(len(grids), jnp.int32),
+    )
 
 
 def grid_library(grids: list[SdfGrid]) -> SdfGrid:
@@ -289,15 +294,21 @@ def grid_library(grids: list[SdfGrid]) -> SdfGrid:
     with a per-env object index, the big arrays are shared, not copied per env."""
     stacked = stack_grids(grids)
     b, nx = stacked.values.shape[:2]
-    return stacked.replace(values=stacked.values.reshape(b * nx, *stacked.values.shape[2:]),
-                           closest=stacked.closest.reshape(b * nx, *stacked.closest.shape[2:]),
-                           row0=jnp.arange(b, dtype=jnp.int32) * nx)
+    return stacked.replace(
+        values=stacked.values.reshape(b * nx, *stacked.values.shape[2:]),
+        closest=stacked.closest.reshape(b * nx, *stacked.closest.shape[2:]),
+        row0=jnp.arange(b, dtype=jnp.int32) * nx,
+    )
 
 
 def library_grid(library: SdfGrid, index: jax.Array) -> SdfGrid:
     """Object `index`'s grid from a `grid_library`: the same queries as that object's own grid."""
-    return library.replace(origin=library.origin[index], spacing=library.spacing[index],
-                           extent_max=library.extent_max[index], row0=library.row0[index])
+    return library.replace(
+        origin=library.origin[index],
+        spacing=library.spacing[index],
+        extent_max=library.extent_max[index],
+        row0=library.row0[index],
+    )
 
 
 def _unit(v: jax.Array, fallback: jax.Array, eps: float) -> jax.Array:
