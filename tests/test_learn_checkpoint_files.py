@@ -96,3 +96,19 @@ def test_train_refuses_a_damaged_checkpoint_or_another_run_before_the_env_build(
         f.truncate(1)
     line = refused("train", "--out", folder, "--hands", "shadow", "--objects", "cube_5")
     assert "is damaged" in line and str(big.name) in line
+
+
+def test_a_run_or_policy_of_another_format_version_is_refused_before_the_env_build(run_folder, no_slow_work,  # noqa: F811
+                                                                                   monkeypatch):
+    folder, run = run_folder
+    record = json.loads((folder / "run.json").read_text())
+    (folder / "run.json").write_text(json.dumps(record | {"format": checkpoint.FORMAT + 1}))
+    with pytest.raises(checkpoint.CheckpointError, match="checkpoint format"):
+        check_resume(folder, run)
+    monkeypatch.setattr(cli, "_objects", lambda objects: [Prepared(n) for n in objects.split(",")])
+    assert "checkpoint format" in refused("train", "--out", folder, "--hands", "shadow", "--objects", "cube_5")
+    policy = folder / "policy"
+    policy.mkdir()
+    (policy / "policy.msgpack").write_bytes(b"")
+    (policy / "policy.json").write_text(json.dumps({"format": checkpoint.POLICY_FORMAT + 1}))
+    assert "policy format" in refused("evaluate", "--run", policy, "--hand", "shadow", "--objects", "cube_5")
