@@ -40,6 +40,8 @@ $(TORCH_STAMP): $(STAMP)
 	touch $(TORCH_STAMP)
 
 test: $(STAMP) $(TORCH_STAMP) sysdeps
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 	$(PY) -m pytest -n 2 --dist loadfile --durations=15 -m "not slow"
 
 clean:

@@ -5,8 +5,8 @@ from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
-import jax  # noqa: E402
-import pytest  # noqa: E402
+import jax
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 # JAX_COMPILATION_CACHE_DIR, when set, picks another cache (a fresh folder measures a cold run)
@@ -15,10 +15,10 @@ os.environ["JAX_COMPILATION_CACHE_DIR"] = CACHE  # the `xhand` commands the test
 jax.config.update("jax_compilation_cache_dir", CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
-from xhand_mjx import hands  # noqa: E402
-from xhand_mjx.hands.external import load_mjx_shadow  # noqa: E402
+from urdf_hand import write_urdf_hand
 
-from urdf_hand import write_urdf_hand  # noqa: E402
+from xhand_mjx import hands
+from xhand_mjx.hands.external import load_mjx_shadow
 
 # The paper's Table 1: independent finger DoF, pinky -> thumb.
 TABLE1 = {
@@ -52,8 +52,16 @@ HAND_NAMES = list(TABLE1) + ["mjx_shadow", "urdf_hand"]
 # fixtures are built once, not once per worker. The files that compile the most go first: in
 # collection order the longest (the train step, ~540 s cold) started last while the other worker
 # idled (cold, 2 cores: 1310 s). A file missing here just runs after these.
-SLOW_FIRST = ("test_learn_train.py", "test_env_core.py", "test_hands_sim.py", "test_env_scene.py",
-              "test_learn_adapter.py", "test_env_step.py", "test_env_lift.py", "test_cli.py")
+SLOW_FIRST = (
+    "test_learn_train.py",
+    "test_env_core.py",
+    "test_hands_sim.py",
+    "test_env_scene.py",
+    "test_learn_adapter.py",
+    "test_env_step.py",
+    "test_env_lift.py",
+    "test_cli.py",
+)
 
 
 def pytest_collection_modifyitems(items):

@@ -5,15 +5,14 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
-
 from conftest import REPO, TABLE1
+from PIL import Image
 
 
 def xhand(*args, check=True):
     exe = Path(sys.executable).parent / "xhand"
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "xhand_mjx.cli"]
-    result = subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, timeout=300)
+    result = subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, timeout=300, check=False)
     if check:
         assert result.returncode == 0, result.stderr
     return result
@@ -65,19 +64,23 @@ def test_bad_input_is_a_clear_error_not_a_traceback(tmp_path, urdf_hand_files):
     assert r.returncode == 2 and "error: unknown hand 'nope'" in r.stderr and "Traceback" not in r.stderr
     urdf, _ = urdf_hand_files
     bad_map = tmp_path / "map.toml"
-    bad_map.write_text('name = "x"\npalm_body = "base_link"\n[palm]\ncentre = [0, 0, 0]\nnormal = [0, 0, 1]\nthumb = [0, 1, 0]\n'
-                       '[[fingers]]\ntype = "thumb"\njoints = ["thumb_j0"]\nmiddle = { body = "nowhere" }\ntip = { body = "thumb_l1" }\n')
+    bad_map.write_text(
+        'name = "x"\npalm_body = "base_link"\n[palm]\ncentre = [0, 0, 0]\nnormal = [0, 0, 1]\nthumb = [0, 1, 0]\n'
+        '[[fingers]]\ntype = "thumb"\njoints = ["thumb_j0"]\nmiddle = { body = "nowhere" }\ntip = { body = "thumb_l1" }\n'
+    )
     r = xhand("hands", "show", urdf, "--mapping", bad_map, check=False)
     assert r.returncode == 2 and "names body 'nowhere'" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_train_refuses_bad_input_before_any_slow_work(tmp_path):
     out = tmp_path / "run"
-    for args, message in [(("--hands", "nope"), "unknown hand 'nope'"),
-                          (("--hands", "shadow,shadow"), "distinct hand names"),
-                          (("--objects", "mug,no_such_thing"), "unknown objects ['no_such_thing']"),
-                          (("--hands", "shadow", "--learned-adapters", "allegro"), "not in --hands"),
-                          (("--steps", "0"), "must be >= 1")]:
+    for args, message in [
+        (("--hands", "nope"), "unknown hand 'nope'"),
+        (("--hands", "shadow,shadow"), "distinct hand names"),
+        (("--objects", "mug,no_such_thing"), "unknown objects ['no_such_thing']"),
+        (("--hands", "shadow", "--learned-adapters", "allegro"), "not in --hands"),
+        (("--steps", "0"), "must be >= 1"),
+    ]:
         r = xhand("train", "--out", out, *args, check=False)
         assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
     assert not out.exists()
@@ -124,7 +127,9 @@ def test_objects_prepare_folder_and_show(tmp_path):
     env = dict(os.environ, XHAND_CACHE=str(tmp_path / "cache"))
     exe = Path(sys.executable).parent / "xhand"
     small = ["--max-hulls", "4", "--max-vertices", "16", "--sdf-resolution", "20"]
-    run = lambda *a: subprocess.run([str(exe), *map(str, a)], capture_output=True, text=True, env=env, timeout=300)  # noqa: E731
+    run = lambda *a: subprocess.run(
+        [str(exe), *map(str, a)], capture_output=True, text=True, env=env, timeout=300, check=False
+    )
     r = run("objects", "prepare", folder, *small)
     assert r.returncode == 1, r.stderr  # partial: one file skipped
     assert "prepared 1, skipped 1" in r.stdout and "empty.obj: empty file" in r.stdout
@@ -153,11 +158,13 @@ def test_env_show_draws_hand_object_and_ibs(tmp_path):
 
 def test_evaluate_poses_and_film_refuse_bad_input_before_any_slow_work(tmp_path):
     base = ("evaluate", "--expert", "--hand", "shadow", "--out", tmp_path / "t")
-    for args, message in [(("--poses", "24"), "--poses must be all or comma-separated indices 0..23"),
-                          (("--poses", "x"), "--poses must be"),
-                          (("--film-every", "0"), "--film-every must be >= 1"),
-                          (("--film", tmp_path / "a.mp4"), "unknown image extension"),
-                          (("--objects", "box_7x7x3", "--film", tmp_path / "a.gif"), "in one batch")]:
+    for args, message in [
+        (("--poses", "24"), "--poses must be all or comma-separated indices 0..23"),
+        (("--poses", "x"), "--poses must be"),
+        (("--film-every", "0"), "--film-every must be >= 1"),
+        (("--film", tmp_path / "a.mp4"), "unknown image extension"),
+        (("--objects", "box_7x7x3", "--film", tmp_path / "a.gif"), "in one batch"),
+    ]:
         r = xhand(*base, *args, check=False)
         assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
     assert not (tmp_path / "a.gif").exists()

@@ -23,6 +23,7 @@ class SlowWorkStarted(AssertionError):
 @pytest.fixture
 def no_slow_work(monkeypatch):
     """Object preparation and env builds raise: a bad input must be refused before them."""
+
     def started(*args, **kwargs):
         raise SlowWorkStarted("slow work started before the bad input was refused")
 
@@ -49,17 +50,20 @@ def a_file(tmp_path):
     return path
 
 
-@pytest.mark.parametrize("args, named", [
-    (("--points", 0), "--points must be >= 1, got 0"),
-    (("--points", -5), "--points must be >= 1, got -5"),
-    (("--buffer", 0), "--buffer must be >= 1"),
-    (("--buffer", 8, "--envs", 16), "--buffer must be >= --envs"),
-    (("--save-every", 0), "--save-every must be >= 1"),
-    (("--envs", 0), "--envs must be >= 1"),
-    (("--warmup", -1), "--warmup must be >= 0"),
-    (("--n-step", 0), "--n-step must be >= 1"),
-    (("--length-scale", 0), "--length-scale must be > 0"),
-])
+@pytest.mark.parametrize(
+    "args, named",
+    [
+        (("--points", 0), "--points must be >= 1, got 0"),
+        (("--points", -5), "--points must be >= 1, got -5"),
+        (("--buffer", 0), "--buffer must be >= 1"),
+        (("--buffer", 8, "--envs", 16), "--buffer must be >= --envs"),
+        (("--save-every", 0), "--save-every must be >= 1"),
+        (("--envs", 0), "--envs must be >= 1"),
+        (("--warmup", -1), "--warmup must be >= 0"),
+        (("--n-step", 0), "--n-step must be >= 1"),
+        (("--length-scale", 0), "--length-scale must be > 0"),
+    ],
+)
 def test_train_refuses_bad_numbers_naming_the_option(tmp_path, no_slow_work, args, named):
     out = tmp_path / "run"
     assert named in refused("train", "--out", out, "--hands", "shadow", *args)
@@ -69,7 +73,8 @@ def test_train_refuses_bad_numbers_naming_the_option(tmp_path, no_slow_work, arg
 def test_output_folders_under_a_regular_file_are_refused_before_the_work(a_file, no_slow_work):
     under = a_file / "sub"
     assert "--out" in refused("train", "--out", under, "--hands", "shadow") and str(under) in refused(
-        "train", "--out", under, "--hands", "shadow")
+        "train", "--out", under, "--hands", "shadow"
+    )
     assert "--out" in refused("evaluate", "--expert", "--hand", "shadow", "--out", under)
     assert "--out" in refused("train", "--out", a_file, "--hands", "shadow")  # the file itself
     assert "--out" in refused("hands", "build", "--out", under)
@@ -81,17 +86,21 @@ def test_evaluate_refuses_bad_numbers_and_makes_its_folder_first(tmp_path, no_sl
     assert "--batch must be >= 0" in refused("evaluate", "--expert", "--hand", "shadow", "--batch", -1)
     # a good command makes the table's folder before the (here: refused) slow work
     out = tmp_path / "deep" / "expert"
-    result = CliRunner().invoke(cli.app, ["evaluate", "--expert", "--hand", "shadow", "--objects", "mug",
-                                          "--out", str(out)])
+    result = CliRunner().invoke(
+        cli.app, ["evaluate", "--expert", "--hand", "shadow", "--objects", "mug", "--out", str(out)]
+    )
     assert isinstance(result.exception, SlowWorkStarted) and out.is_dir()
 
 
-@pytest.mark.parametrize("args, named", [
-    (("--sdf-resolution", 0), "--sdf-resolution must be >= 2, got 0"),
-    (("--max-hulls", 0), "--max-hulls must be >= 1, got 0"),
-    (("--max-vertices", 0), "--max-vertices must be >= 4, got 0"),
-    (("--units", "furlong"), "--units must be auto, m, cm, mm, got 'furlong'"),
-])
+@pytest.mark.parametrize(
+    "args, named",
+    [
+        (("--sdf-resolution", 0), "--sdf-resolution must be >= 2, got 0"),
+        (("--max-hulls", 0), "--max-hulls must be >= 1, got 0"),
+        (("--max-vertices", 0), "--max-vertices must be >= 4, got 0"),
+        (("--units", "furlong"), "--units must be auto, m, cm, mm, got 'furlong'"),
+    ],
+)
 def test_objects_prepare_refuses_bad_settings_naming_the_option(tmp_path, no_slow_work, args, named):
     assert named in refused("objects", "prepare", tmp_path, *args)
     assert named in refused("objects", "prepare", *args)  # the built-in set
@@ -101,8 +110,9 @@ def test_objects_show_refuses_a_bad_out_before_preparing(tmp_path, a_file, no_sl
     line = refused("objects", "show", "mug", "--out", tmp_path / "mug.xyz")
     assert "--out" in line and "unknown image extension '.xyz'" in line
     assert "--out's folder" in refused("objects", "show", "mug", "--out", a_file / "mug.png")
-    assert "--sdf-resolution must be >= 2" in refused("objects", "show", "mug", "--out", tmp_path / "m.png",
-                                                      "--sdf-resolution", 1)
+    assert "--sdf-resolution must be >= 2" in refused(
+        "objects", "show", "mug", "--out", tmp_path / "m.png", "--sdf-resolution", 1
+    )
 
 
 def test_image_commands_refuse_a_bad_out(tmp_path, a_file, no_slow_work):
@@ -121,16 +131,19 @@ def write_policy_json(run, **fields):
     (run / "policy.json").write_text(json.dumps(head | fields))
 
 
-@pytest.mark.parametrize("fields, named", [
-    ({"points": -5}, "points must be a whole number >= 1, got -5"),
-    ({"points": "many"}, "points must be a whole number >= 1, got 'many'"),
-    ({"env_steps": 1.5}, "env_steps must be a whole number >= 0"),
-    ({"learned_adapters": "shadow"}, "learned_adapters must be a list of hand names"),
-    ({"net": {"width": "wide"}}, "NetConfig.width = 'wide' has the wrong type"),
-    ({"net": {"point_mlp": [16, "x"]}}, "NetConfig.point_mlp"),
-    ({"adapter": {"lr": "fast"}}, "AdapterConfig.lr = 'fast'"),
-    ({"physics": {"substeps": "nine"}}, "physics: PhysicsConfig.substeps = 'nine'"),
-])
+@pytest.mark.parametrize(
+    "fields, named",
+    [
+        ({"points": -5}, "points must be a whole number >= 1, got -5"),
+        ({"points": "many"}, "points must be a whole number >= 1, got 'many'"),
+        ({"env_steps": 1.5}, "env_steps must be a whole number >= 0"),
+        ({"learned_adapters": "shadow"}, "learned_adapters must be a list of hand names"),
+        ({"net": {"width": "wide"}}, "NetConfig.width = 'wide' has the wrong type"),
+        ({"net": {"point_mlp": [16, "x"]}}, "NetConfig.point_mlp"),
+        ({"adapter": {"lr": "fast"}}, "AdapterConfig.lr = 'fast'"),
+        ({"physics": {"substeps": "nine"}}, "physics: PhysicsConfig.substeps = 'nine'"),
+    ],
+)
 def test_policy_json_fields_of_the_wrong_type_or_range_are_named(tmp_path, no_slow_work, fields, named):
     run = tmp_path / "run"
     write_policy_json(run, **fields)
@@ -142,12 +155,15 @@ def test_policy_json_fields_of_the_wrong_type_or_range_are_named(tmp_path, no_sl
 MAPPING_TEXT = (MAPPING_DIR / "mjx_shadow.toml").read_text()
 
 
-@pytest.mark.parametrize("old, new, named", [
-    ("ratio = 0.8", 'ratio = "fast"', "couplings[0].ratio: expected a number, got 'fast'"),
-    ("normal = [0.0, -1.0, 0.0]", "normal = [0, 0, 0]", "palm_normal [0.0, 0.0, 0.0] has no direction"),
-    ("normal = [0.0, -1.0, 0.0]", 'normal = "010"', "palm.normal: expected 3 numbers, got '010'"),
-    ("centre = [0.0, -0.012, 0.05]", 'centre = [0.0, "a", 0.05]', "palm.centre: expected 3 numbers"),
-])
+@pytest.mark.parametrize(
+    "old, new, named",
+    [
+        ("ratio = 0.8", 'ratio = "fast"', "couplings[0].ratio: expected a number, got 'fast'"),
+        ("normal = [0.0, -1.0, 0.0]", "normal = [0, 0, 0]", "palm_normal [0.0, 0.0, 0.0] has no direction"),
+        ("normal = [0.0, -1.0, 0.0]", 'normal = "010"', "palm.normal: expected 3 numbers, got '010'"),
+        ("centre = [0.0, -0.012, 0.05]", 'centre = [0.0, "a", 0.05]', "palm.centre: expected 3 numbers"),
+    ],
+)
 def test_mappings_with_a_wrong_value_are_one_line_naming_the_key(tmp_path, old, new, named):
     assert old in MAPPING_TEXT
     mapping = tmp_path / "mapping.toml"
@@ -198,7 +214,7 @@ def test_no_failed_to_import_warp_lines():
     import sys
 
     code = "import xhand_mjx.env.core, xhand_mjx.learn.train, xhand_mjx.env.scene; print('imported')"
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False)
     assert r.returncode == 0 and "imported" in r.stdout, r.stderr
     assert "Failed to import" not in r.stdout + r.stderr
 
@@ -209,13 +225,15 @@ def test_objects_may_be_a_folder_of_meshes(tmp_path, monkeypatch):
     import trimesh
 
     monkeypatch.setattr(core, "GraspEnv", lambda *a, **k: (_ for _ in ()).throw(SlowWorkStarted("env build")))
-    assert "no such folder" in refused("evaluate", "--expert", "--hand", "shadow", "--objects", tmp_path / "nope",
-                                       "--out", tmp_path / "t")
+    assert "no such folder" in refused(
+        "evaluate", "--expert", "--hand", "shadow", "--objects", tmp_path / "nope", "--out", tmp_path / "t"
+    )
     empty = tmp_path / "empty"
     empty.mkdir()
     (empty / "notes.obj").write_text("not a mesh")
-    assert "no usable mesh" in refused("evaluate", "--expert", "--hand", "shadow", "--objects", empty,
-                                       "--out", tmp_path / "t")
+    assert "no usable mesh" in refused(
+        "evaluate", "--expert", "--hand", "shadow", "--objects", empty, "--out", tmp_path / "t"
+    )
     meshes = tmp_path / "meshes"
     (meshes / "crate").mkdir(parents=True)
     trimesh.creation.box(extents=(0.05, 0.04, 0.03)).export(meshes / "crate" / "mesh.obj")

@@ -11,8 +11,13 @@ import pytest
 
 from xhand_mjx import compile_cache
 
-CACHE_VARIABLES = ("XHAND_JAX_CACHE", "XHAND_CACHE", "JAX_COMPILATION_CACHE_DIR", "JAX_ENABLE_COMPILATION_CACHE",
-                   "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")
+CACHE_VARIABLES = (
+    "XHAND_JAX_CACHE",
+    "XHAND_CACHE",
+    "JAX_COMPILATION_CACHE_DIR",
+    "JAX_ENABLE_COMPILATION_CACHE",
+    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
+)
 
 # enable() before or after jax is imported (two ways of setting JAX's config), then one
 # program compiled under reporting(); prints what JAX's config became and what was said.
@@ -39,8 +44,9 @@ print(json.dumps({"enabled": jax.config.jax_enable_compilation_cache,
 def run_program(order: str, **variables) -> dict:
     """PROGRAM in a fresh process whose cache variables are only `variables`."""
     env = {k: v for k, v in os.environ.items() if k not in CACHE_VARIABLES} | variables
-    done = subprocess.run([sys.executable, "-c", PROGRAM, order], env=env, capture_output=True, text=True,
-                          timeout=120, check=False)
+    done = subprocess.run(
+        [sys.executable, "-c", PROGRAM, order], env=env, capture_output=True, text=True, timeout=120, check=False
+    )
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -59,8 +65,9 @@ def test_second_process_loads_what_the_first_compiled(tmp_path, order):
     assert any(line.startswith("compiled jit(sine_square) in ") for line in first["said"]), first["said"]
     second = run_program(order, XHAND_JAX_CACHE=str(folder))
     assert entries(folder) == stored  # the same keys: nothing new written
-    assert any(line.startswith("jit(sine_square) from the compilation cache in ") for line in second["said"]), \
-        second["said"]
+    assert any(line.startswith("jit(sine_square) from the compilation cache in ") for line in second["said"]), second[
+        "said"
+    ]
 
 
 def test_off_turns_the_cache_off_even_where_jax_has_a_folder(tmp_path):

@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import trimesh
+from conftest import TABLE1
 
 from xhand_mjx.env import poses
 from xhand_mjx.env.core import EnvConfig, GraspEnv, mat_to_quat, quat_to_mat, rotvec_to_mat
@@ -19,23 +20,32 @@ from xhand_mjx.objects.decompose import pad_hulls
 from xhand_mjx.objects.prepare import PreparedObject
 from xhand_mjx.objects.sdf import build_sdf
 
-from conftest import TABLE1
-
 
 def made_object(name, mesh: trimesh.Trimesh) -> PreparedObject:
     mesh.apply_translation(-mesh.center_mass)
     v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
     hull = np.asarray(mesh.convex_hull.vertices)
-    return PreparedObject(name=name, source="test", vertices=v, faces=f,
-                          hulls=pad_hulls([hull], 1, max(len(hull), 8), np.zeros(3)),
-                          sdf=build_sdf(v, f, 24, 0.02), volume=float(mesh.volume), mass=0.1, friction=1.0,
-                          fit={}, seconds=0.0)
+    return PreparedObject(
+        name=name,
+        source="test",
+        vertices=v,
+        faces=f,
+        hulls=pad_hulls([hull], 1, max(len(hull), 8), np.zeros(3)),
+        sdf=build_sdf(v, f, 24, 0.02),
+        volume=float(mesh.volume),
+        mass=0.1,
+        friction=1.0,
+        fit={},
+        seconds=0.0,
+    )
 
 
 @pytest.fixture(scope="module")
 def objects():
-    return [made_object("box", trimesh.creation.box((0.06, 0.04, 0.05))),
-            made_object("cyl", trimesh.creation.cylinder(0.03, 0.08, sections=16))]
+    return [
+        made_object("box", trimesh.creation.box((0.06, 0.04, 0.05))),
+        made_object("cyl", trimesh.creation.cylinder(0.03, 0.08, sections=16)),
+    ]
 
 
 def test_rotation_helpers_round_trip():
@@ -78,8 +88,10 @@ def test_grid_poses_face_the_object_thumb_up(all_hands, objects, hand_name):
     dist = np.linalg.norm(target - centre, axis=-1)
     facing = np.einsum("ei,ei->e", rot[:, :, 0], (centre - target) / dist[:, None])
     thumb_up = rot[:, 2, 1]  # z component of the thumb axis
-    print(f"\n{hand_name}: |palm - centre| {dist.min():.4f}..{dist.max():.4f} m, min facing {facing.min():.4f}, "
-          f"min thumb-up {thumb_up.min():.3f}, raised {int((lift > 0).sum())} of 24 (max {lift.max() * 100:.1f} cm)")
+    print(
+        f"\n{hand_name}: |palm - centre| {dist.min():.4f}..{dist.max():.4f} m, min facing {facing.min():.4f}, "
+        f"min thumb-up {thumb_up.min():.3f}, raised {int((lift > 0).sum())} of 24 (max {lift.max() * 100:.1f} cm)"
+    )
     np.testing.assert_allclose(dist, poses.RADIUS, atol=2e-3)  # the weld holds the palm within 2 mm
     assert facing.min() > 0.999
     assert thumb_up.min() >= -1e-3  # thumb as high as facing allows (>= 0; 0 only at the pole)
@@ -94,7 +106,8 @@ def test_actions_move_the_palm_in_its_own_frame_and_the_adapter_moves_keypoints(
     not re-trace after the first call."""
     env = GraspEnv(all_hands["allegro"], objects, EnvConfig())
     data, _ = jax.jit(lambda lib, key, o: env.reset(lib, key, o, 0.6, 0.3, joint_noise=False))(
-        env.library, jax.random.PRNGKey(1), jnp.array([0, 1]))
+        env.library, jax.random.PRNGKey(1), jnp.array([0, 1])
+    )
     traces = []
 
     def act(lib, obj, d, a):
@@ -185,7 +198,8 @@ def test_ik_adapter_reaches_reachable_keypoint_targets(all_hands, objects, hand_
 
     env = GraspEnv(all_hands[hand_name], objects, EnvConfig())
     data, _ = jax.jit(lambda lib, key: env.reset(lib, key, jnp.array([0]), 0.5, 0.0, joint_noise=True))(
-        env.library, jax.random.PRNGKey(2))
+        env.library, jax.random.PRNGKey(2)
+    )
     data = jax.tree.map(lambda x: x[0], data)
     model = env_model(env.library.model, env.scene.per_object, 0)
     sites = env.kp_sites[2:]
@@ -199,7 +213,7 @@ def test_ik_adapter_reaches_reachable_keypoint_targets(all_hands, objects, hand_
 
     # arguments committed to the device (as jit outputs are): JAX compiles anew for uncommitted
     # arrays made outside jit, so one compile serves the zero change, dj and the adapter's dq
-    keypoints_after = lambda c, d: _keypoints_after(*jax.device_put((c, d), jax.devices()[0]))  # noqa: E731
+    keypoints_after = lambda c, d: _keypoints_after(*jax.device_put((c, d), jax.devices()[0]))
 
     base, data = keypoints_after(jnp.zeros(model.nu), data)
     rot = data.xmat[env.palm_body].reshape(3, 3)
@@ -231,7 +245,8 @@ def test_grasp_quality_poses_contact_points_like_c_mujoco(all_hands, objects):
 
     env = GraspEnv(all_hands["allegro"], objects, EnvConfig())
     data, _ = jax.jit(lambda lib, key: env.reset(lib, key, jnp.array([0]), 0.7, 0.4, joint_noise=True))(
-        env.library, jax.random.PRNGKey(0))
+        env.library, jax.random.PRNGKey(0)
+    )
     data = jax.tree.map(lambda x: x[0], data)
     m = env.scene.mj_model
     d = mujoco.MjData(m)
@@ -239,8 +254,10 @@ def test_grasp_quality_poses_contact_points_like_c_mujoco(all_hands, objects):
     d.mocap_pos[:], d.mocap_quat[:] = np.asarray(data.mocap_pos), np.asarray(data.mocap_quat)
     mujoco.mj_kinematics(m, d)
     want = d.xpos[env.cp_body] + np.einsum("kij,kj->ki", d.xmat[env.cp_body].reshape(-1, 3, 3), env.cp_pos)
-    got = np.asarray(data.xpos[env.cp_body] + jnp.einsum("kij,kj->ki", data.xmat[env.cp_body].reshape(-1, 3, 3),
-                                                           jnp.asarray(env.cp_pos)))
+    got = np.asarray(
+        data.xpos[env.cp_body]
+        + jnp.einsum("kij,kj->ki", data.xmat[env.cp_body].reshape(-1, 3, 3), jnp.asarray(env.cp_pos))
+    )
     np.testing.assert_allclose(got, want, atol=1e-5)
     q = jax.jit(lambda lib, d: env.grasp_quality(lib, jnp.int32(0), d))(env.library, data)
     assert float(q) == 0.0

@@ -36,10 +36,14 @@ def test_the_recorder_keeps_every_kth_step_and_the_end_and_cuts_each_episode_at_
 
     def batch(step, phases):
         e = len(phases)
-        data = SimpleNamespace(qpos=jnp.full((e, 3), float(step)), mocap_pos=jnp.zeros((e, 1, 3)),
-                               mocap_quat=jnp.zeros((e, 1, 4)))
-        obs = SimpleNamespace(ibs=SimpleNamespace(points=jnp.zeros((e, 5, 3)), valid=jnp.ones((e, 5), bool),
-                                                  slot=jnp.zeros((e, 5), jnp.int32)))
+        data = SimpleNamespace(
+            qpos=jnp.full((e, 3), float(step)), mocap_pos=jnp.zeros((e, 1, 3)), mocap_quat=jnp.zeros((e, 1, 4))
+        )
+        obs = SimpleNamespace(
+            ibs=SimpleNamespace(
+                points=jnp.zeros((e, 5, 3)), valid=jnp.ones((e, 5), bool), slot=jnp.zeros((e, 5), jnp.int32)
+            )
+        )
         return SimpleNamespace(data=data, obj=jnp.arange(e), phase=jnp.asarray(phases)), obs
 
     recorder = Recorder(every=3)

@@ -36,15 +36,21 @@ from xhand_mjx.env.scene import DECISION_DT, ObjectBody, compile_scene
 from xhand_mjx.geometry.ibs import Ibs, IbsConfig
 
 E = 3  # envs in every batch here: one compile of init and step serves all tests
-CFG = EnvConfig(ibs=IbsConfig(n_points=128, max_cells=1024), rewards=RewardConfig(max_steps=4),
-                lift=lift.LiftConfig(q1_capacity=1, close_seconds=0.125, squeeze_seconds=0.125, lift_seconds=0.25,
-                                     hold_seconds=0.125))
+CFG = EnvConfig(
+    ibs=IbsConfig(n_points=128, max_cells=1024),
+    rewards=RewardConfig(max_steps=4),
+    lift=lift.LiftConfig(
+        q1_capacity=1, close_seconds=0.125, squeeze_seconds=0.125, lift_seconds=0.25, hold_seconds=0.125
+    ),
+)
 
 
 @pytest.fixture(scope="module")
 def env(all_hands):
-    objects = [made_object("cube2", trimesh.creation.box((0.02, 0.02, 0.02))),
-               made_object("box", trimesh.creation.box((0.06, 0.04, 0.05)))]
+    objects = [
+        made_object("cube2", trimesh.creation.box((0.02, 0.02, 0.02))),
+        made_object("box", trimesh.creation.box((0.06, 0.04, 0.05))),
+    ]
     return GraspEnv(all_hands["urdf_hand"], objects, CFG)
 
 
@@ -61,8 +67,13 @@ def step(env):
 def init(env):
     """The env's compiled init, always called with (E,) latitudes and longitudes (one compile)."""
     return lambda lib, key, obj, lat, lon, joint_noise: env.jit_init(
-        lib, key, obj, jnp.broadcast_to(jnp.asarray(lat, jnp.float32), (E,)),
-        jnp.broadcast_to(jnp.asarray(lon, jnp.float32), (E,)), joint_noise=joint_noise)
+        lib,
+        key,
+        obj,
+        jnp.broadcast_to(jnp.asarray(lat, jnp.float32), (E,)),
+        jnp.broadcast_to(jnp.asarray(lon, jnp.float32), (E,)),
+        joint_noise=joint_noise,
+    )
 
 
 def _cube_scene(hand):
@@ -128,11 +139,12 @@ def _hand_at(env, palm, rot, obj: int):
     from xhand_mjx.env.scene import env_model
 
     model = env_model(env.library.model, env.scene.per_object, jnp.int32(obj))
-    qpos = model.qpos0.at[env.obj_qadr:env.obj_qadr + 7].set(env.library.settled_qpos[obj])
+    qpos = model.qpos0.at[env.obj_qadr : env.obj_qadr + 7].set(env.library.settled_qpos[obj])
     qpos = env._set_fingers(qpos, jnp.asarray(env.rest_ctrl))
     qpos, mp, mq = env.place_hand(qpos, jnp.asarray(palm, jnp.float32), jnp.asarray(rot, jnp.float32))
-    data = mjx.make_data(model, impl="jax").replace(qpos=qpos, ctrl=jnp.asarray(env.rest_ctrl), mocap_pos=mp,
-                                                    mocap_quat=mq)
+    data = mjx.make_data(model, impl="jax").replace(
+        qpos=qpos, ctrl=jnp.asarray(env.rest_ctrl), mocap_pos=mp, mocap_quat=mq
+    )
     return mjx.com_pos(model, mjx.kinematics(model, data))
 
 
@@ -157,8 +169,9 @@ def test_a_touching_finger_stops_and_holds_while_the_others_close(env, step, ini
     palm = target - lowest
     data = jax.tree.map(lambda x: jnp.stack([x] * E), _hand_at(env, palm, rot, 0))  # E copies
     state, _ = init(env.library, jax.random.PRNGKey(0), jnp.zeros(E, jnp.int32), 0.0, 0.0, joint_noise=False)
-    state = state.replace(data=data, phase=jnp.full(E, lift.CLOSE, jnp.int32),
-                          obj_start=data.qpos[:, env.obj_qadr:env.obj_qadr + 3])
+    state = state.replace(
+        data=data, phase=jnp.full(E, lift.CLOSE, jnp.int32), obj_start=data.qpos[:, env.obj_qadr : env.obj_qadr + 3]
+    )
     ctrl0 = np.asarray(data.ctrl[0])
     state, _, _, flags = step(env.library, state, jnp.zeros((E, ACTION_DIM)))
     name = {m.actuator(a).name: a for a in range(m.nu)}
@@ -183,8 +196,11 @@ def test_a_touching_finger_stops_and_holds_while_the_others_close(env, step, ini
     # a squeezed target past the joint range keeps pressing through the lift (no clip back)
     a = name["act_index_j2"]
     past = float(env.act_hi[a]) + 0.3
-    lifting = state.replace(data=state.data.replace(ctrl=state.data.ctrl.at[:, a].set(past)),
-                            phase=jnp.full(E, lift.LIFT, jnp.int32), phase_steps=jnp.zeros(E, jnp.int32))
+    lifting = state.replace(
+        data=state.data.replace(ctrl=state.data.ctrl.at[:, a].set(past)),
+        phase=jnp.full(E, lift.LIFT, jnp.int32),
+        phase_steps=jnp.zeros(E, jnp.int32),
+    )
     lifted, _, _, _ = step(env.library, jax.device_put(lifting), jnp.zeros((E, ACTION_DIM)))
     assert float(lifted.data.ctrl[0, a]) == pytest.approx(past, abs=1e-6)
 
@@ -193,14 +209,20 @@ def test_lift_test_of_an_open_hand_far_away(env, step, init):
     """Three envs stop at once with Q1 capacity 1: one Q1 per step, lowest index first, none
     dropped; then close, squeeze, lift (0.6 m) and hold take their decision steps; the hand, 20 cm from the object, lifts nothing (S = 0) and the
     terminal reward is 1200 Q1."""
-    state, _ = init(env.library, jax.random.PRNGKey(1), jnp.array([0, 1, 0]), jnp.radians(45.0),
-                        jnp.radians(jnp.array([0.0, 90.0, 180.0])), joint_noise=False)
+    state, _ = init(
+        env.library,
+        jax.random.PRNGKey(1),
+        jnp.array([0, 1, 0]),
+        jnp.radians(45.0),
+        jnp.radians(jnp.array([0.0, 90.0, 180.0])),
+        joint_noise=False,
+    )
     state = state.replace(phase=jnp.full(E, lift.WAIT_Q1, jnp.int32))  # int32, not weak: no recompile
     lc = env.config.lift
     zero = jnp.zeros((3, ACTION_DIM))
     phases, done, terminal = [], [], []
     mocap0 = np.asarray(state.data.mocap_pos[:, 0])
-    obj0 = np.asarray(state.data.qpos[:, env.obj_qadr:env.obj_qadr + 3])
+    obj0 = np.asarray(state.data.qpos[:, env.obj_qadr : env.obj_qadr + 3])
     ctrl0 = np.asarray(state.data.ctrl)
     for _ in range(lc.post_steps + 3):
         state, _, rewards, flags = step(env.library, state, zero)
@@ -212,31 +234,45 @@ def test_lift_test_of_an_open_hand_far_away(env, step, init):
     np.testing.assert_array_equal(phases[0], [lift.CLOSE, lift.WAIT_Q1, lift.WAIT_Q1])
     np.testing.assert_array_equal(phases[1], [lift.CLOSE, lift.CLOSE, lift.WAIT_Q1])
     np.testing.assert_array_equal(phases[2], [lift.CLOSE, lift.CLOSE, lift.CLOSE])
-    n = {p: lc.steps(s) for p, s in ((lift.CLOSE, lc.close_seconds), (lift.SQUEEZE, lc.squeeze_seconds),
-                                      (lift.LIFT, lc.lift_seconds), (lift.HOLD, lc.hold_seconds))}
+    n = {
+        p: lc.steps(s)
+        for p, s in (
+            (lift.CLOSE, lc.close_seconds),
+            (lift.SQUEEZE, lc.squeeze_seconds),
+            (lift.LIFT, lc.lift_seconds),
+            (lift.HOLD, lc.hold_seconds),
+        )
+    }
     for e in range(3):
         for p, steps in n.items():
             assert int(np.sum(phases[:, e] == p)) == steps, (e, p)
     done = np.array(done)
     assert done.sum(axis=0).tolist() == [1, 1, 1]
     assert np.all(np.asarray(state.phase) == lift.DONE)
-    np.testing.assert_allclose(np.asarray(state.data.mocap_pos[:, 0]) - mocap0, [[0, 0, lc.lift_height]] * 3,
-                               atol=1e-5)
+    np.testing.assert_allclose(np.asarray(state.data.mocap_pos[:, 0]) - mocap0, [[0, 0, lc.lift_height]] * 3, atol=1e-5)
     assert not np.asarray(state.success).any()
-    np.testing.assert_allclose(np.asarray(state.data.qpos[:, env.obj_qadr:env.obj_qadr + 3]), obj0, atol=0.005)
+    np.testing.assert_allclose(np.asarray(state.data.qpos[:, env.obj_qadr : env.obj_qadr + 3]), obj0, atol=0.005)
     q1 = np.asarray(state.q1)
     assert np.all(np.isfinite(q1)) and np.all(q1 >= 0)
     np.testing.assert_allclose(np.array(terminal).sum(axis=0), 1200.0 * q1, rtol=1e-6)
     # nothing touched: the flexion targets closed by speed x 0.5 s (clipped to their range)
     closed = (np.asarray(state.data.ctrl) - ctrl0) * env.closing.sign
-    want = np.clip(ctrl0 + env.closing.sign * env.closing.speed * n[lift.CLOSE] * DECISION_DT, env.act_lo,
-                   env.act_hi) - ctrl0
+    want = (
+        np.clip(ctrl0 + env.closing.sign * env.closing.speed * n[lift.CLOSE] * DECISION_DT, env.act_lo, env.act_hi)
+        - ctrl0
+    )
     np.testing.assert_allclose(closed, want * env.closing.sign, atol=1e-4)
 
 
 def test_a_hand_that_never_stops_times_out(env, step, init):
-    state, _ = init(env.library, jax.random.PRNGKey(2), jnp.array([1, 1, 0]), jnp.radians(45.0),
-                        jnp.radians(jnp.array([0.0, 180.0, 90.0])), joint_noise=False)
+    state, _ = init(
+        env.library,
+        jax.random.PRNGKey(2),
+        jnp.array([1, 1, 0]),
+        jnp.radians(45.0),
+        jnp.radians(jnp.array([0.0, 180.0, 90.0])),
+        joint_noise=False,
+    )
     never = jnp.zeros((E, ACTION_DIM)).at[:, -1].set(-1.0)
     for k in range(env.config.rewards.max_steps):
         state, _, rewards, flags = step(env.library, state, never)
@@ -253,13 +289,25 @@ def _obs(near, gap_hand_dist, n=1):
     hand distance `gap_hand_dist`, keypoints of an open hand (fingers along +z)."""
     f = jnp.zeros((n, 4, 18)).at[:, 0, 9].set(gap_hand_dist).at[:, 0, 12].set(1.0)
     f = f.at[:, 0, 0].set(0.03).at[:, 0, 6].set(1.0).at[:, 0, 10].set(gap_hand_dist)
-    ibs = Ibs(features=f, points=jnp.zeros((n, 4, 3)), valid=jnp.zeros((n, 4), bool).at[:, 0].set(True),
-              slot=jnp.zeros((n, 4), jnp.int32), near_object=jnp.asarray(near, jnp.int32).reshape(n, 6),
-              penetrating=jnp.zeros((n, 6), jnp.int32), n_cells=jnp.zeros(n, jnp.int32),
-              n_projected=jnp.zeros(n, jnp.int32), n_blocks=jnp.zeros(n, jnp.int32))
+    ibs = Ibs(
+        features=f,
+        points=jnp.zeros((n, 4, 3)),
+        valid=jnp.zeros((n, 4), bool).at[:, 0].set(True),
+        slot=jnp.zeros((n, 4), jnp.int32),
+        near_object=jnp.asarray(near, jnp.int32).reshape(n, 6),
+        penetrating=jnp.zeros((n, 6), jnp.int32),
+        n_cells=jnp.zeros(n, jnp.int32),
+        n_projected=jnp.zeros(n, jnp.int32),
+        n_blocks=jnp.zeros(n, jnp.int32),
+    )
     kp = jnp.zeros((n, 12, 3)).at[:, 2:, 2].set(jnp.tile(jnp.array([0.06, 0.1]), 5))
-    return Obs(ibs=ibs, keypoints=kp, keypoint_mask=jnp.ones((n, 12), bool).at[:, 2:4].set(False),
-               joints=jnp.zeros((n, 18)), up=jnp.zeros((n, 3)))
+    return Obs(
+        ibs=ibs,
+        keypoints=kp,
+        keypoint_mask=jnp.ones((n, 12), bool).at[:, 2:4].set(False),
+        joints=jnp.zeros((n, 18)),
+        up=jnp.zeros((n, 3)),
+    )
 
 
 def test_scripted_expert_approaches_closes_and_stops():
@@ -298,8 +346,11 @@ def test_expert_stop_gap_counts_fingers_by_their_gap():
     obs = _obs([10, 0, 4, 3, 0, 5], 0.01)  # three fingers close by the counts ...
     f = obs.ibs.features.at[:, 1:4, 12].set(1.0)  # ... and IBS points of ring, middle, thumb
     f = f.at[:, 1, 9].set(0.001).at[:, 2, 9].set(0.002).at[:, 3, 9].set(0.004)  # gaps 2, 4, 8 mm
-    obs = obs.replace(ibs=obs.ibs.replace(features=f, valid=obs.ibs.valid.at[:, 1:4].set(True),
-                                          slot=obs.ibs.slot.at[:, 1:4].set(jnp.array([2, 3, 5]))))
+    obs = obs.replace(
+        ibs=obs.ibs.replace(
+            features=f, valid=obs.ibs.valid.at[:, 1:4].set(True), slot=obs.ibs.slot.at[:, 1:4].set(jnp.array([2, 3, 5]))
+        )
+    )
     np.testing.assert_allclose(np.asarray(finger_gaps(obs))[0], [np.inf, 0.002, 0.004, np.inf, 0.008])
     stop_at = lambda gap, fingers: float(scripted_expert(obs, ExpertConfig(stop_gap=gap, stop_fingers=fingers))[0, -1])
     assert stop_at(0.005, 2) == 1.0 and stop_at(0.005, 3) == -1.0 and stop_at(0.009, 3) == 1.0
@@ -318,8 +369,16 @@ def test_evaluate_runs_every_pose_to_its_end(env):
     from xhand_mjx.env.film import Recorder
 
     recorder = Recorder(every=1)  # a watch changes nothing of the run (the outcomes below are compared with it)
-    res = evaluate(env, expert_policy(), None, jax.random.PRNGKey(0), objects=["box"],
-                   latitude=np.radians([45.0, 89.1, 0.0]), longitude=np.radians([0.0, 90.0, 180.0]), watch=recorder)
+    res = evaluate(
+        env,
+        expert_policy(),
+        None,
+        jax.random.PRNGKey(0),
+        objects=["box"],
+        latitude=np.radians([45.0, 89.1, 0.0]),
+        longitude=np.radians([0.0, 90.0, 180.0]),
+        watch=recorder,
+    )
     assert res.success.shape == (1, E)
     # the watch saw the start and every step until all episodes were over
     assert recorder.steps == list(range(res.decision_steps + 1)) and recorder.frames[-1]["qpos"].shape[0] == E
@@ -333,8 +392,16 @@ def test_evaluate_runs_every_pose_to_its_end(env):
     assert "box" in table and "mean" in table
     # split into runs of E envs (the CPU default's form): a fourth pose makes a second run, padded
     # to E; the first run is the unsplit one above, outcome for outcome
-    split = evaluate(env, expert_policy(), None, jax.random.PRNGKey(0), objects=["box"], batch=E,
-                     latitude=np.radians([45.0, 89.1, 0.0, 45.0]), longitude=np.radians([0.0, 90.0, 180.0, 270.0]))
+    split = evaluate(
+        env,
+        expert_policy(),
+        None,
+        jax.random.PRNGKey(0),
+        objects=["box"],
+        batch=E,
+        latitude=np.radians([45.0, 89.1, 0.0, 45.0]),
+        longitude=np.radians([0.0, 90.0, 180.0, 270.0]),
+    )
     assert split.success.shape == (1, E + 1)
     for name in ("success", "q1", "length", "stopped", "truncated", "unstable", "raised"):
         np.testing.assert_array_equal(getattr(split, name)[:, :E], getattr(res, name), err_msg=name)
@@ -353,8 +420,9 @@ def test_expert_shaping_knobs_aim_the_tips():
     deep = np.asarray(scripted_expert(near, ExpertConfig(tip_depth=0.05))[0, 6:36]).reshape(5, 2, 3)
     # tips at x = 0, z = 0.1 toward (0.04, 0, 0) vs (0.09, 0, 0): a larger palm-normal share
     unit = lambda v: v / np.linalg.norm(v)
-    np.testing.assert_allclose((deep[1:, 0] + deep[1:, 1])[:, [0, 2]],
-                               np.tile(unit(np.array([0.09, -0.1])), (4, 1)), rtol=1e-5)
+    np.testing.assert_allclose(
+        (deep[1:, 0] + deep[1:, 1])[:, [0, 2]], np.tile(unit(np.array([0.09, -0.1])), (4, 1)), rtol=1e-5
+    )
     assert np.all(deep[1:, 1, 0] > flat[1:, 1, 0])
     aside = near.replace(keypoints=near.keypoints.at[:, 11].set(jnp.array([0.0, 0.08, 0.02])))  # thumb tip
     thumb = np.asarray(scripted_expert(aside, ExpertConfig(thumb_to_fingers=True))[0, 6:36]).reshape(5, 2, 3)
@@ -403,7 +471,9 @@ def test_expert_claw_waits_for_its_shape_and_brings_the_near_face_to_the_thumb()
     far = _obs([0] * 6, 0.05)
     far = far.replace(keypoints=far.keypoints.at[:, 11].set(jnp.array([0.0, 0.08, 0.02])))  # thumb aside
     assert float(scripted_expert(far, cfg)[0, 0]) == pytest.approx(0.25 * cfg.approach)
-    shaped = far.replace(keypoints=far.keypoints.at[:, 3::2, 0].set(0.05).at[:, 11].set(jnp.array([0.045, 0.005, 0.03])))
+    shaped = far.replace(
+        keypoints=far.keypoints.at[:, 3::2, 0].set(0.05).at[:, 11].set(jnp.array([0.045, 0.005, 0.03]))
+    )
     assert float(scripted_expert(shaped, cfg)[0, 0]) == pytest.approx(cfg.approach)
     thumb_off = shaped.replace(keypoints=shaped.keypoints.at[:, 11, 1].set(0.03))  # 2.5 cm off target
     assert float(scripted_expert(thumb_off, cfg)[0, 0]) == pytest.approx(0.25 * cfg.approach)
@@ -435,13 +505,16 @@ def test_expert_alignment_rolls_the_long_axis_onto_the_finger_row():
     no sign: 120 degrees is -60); points not seen on the object do not count; a round patch,
     or too few points, asks for none. The roll, applied as the env applies it, turns the axis
     toward palm y."""
+
     def patch(angle_deg, long=0.03, short=0.005, distractors=0):
         """8 seen object points along angle_deg, then `distractors` rows of a long line at
         angle_deg + 90: half invalid, half valid but on the floor (channel 12 = 0)."""
+
         def line(a_deg, ln, sh):
             a = np.radians(a_deg)
             u, v = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
             return [s * ln * u + t * sh * v for s in (-1, -0.5, 0.5, 1) for t in (-1, 1)]
+
         yz = line(angle_deg, long, short) + line(angle_deg + 90, 0.1, 0.0)[:distractors]
         pts = np.array([[0.04, y, z] for y, z in yz], np.float32)
         n = len(pts)
@@ -450,10 +523,13 @@ def test_expert_alignment_rolls_the_long_axis_onto_the_finger_row():
         f = jnp.zeros((1, n, 18)).at[0, :, 0:3].set(pts).at[0, :, 12].set(on_obj.astype(np.float32))
         f = f.at[:, :, 9].set(0.05)
         valid = (np.arange(n) < 8) | (np.arange(n) >= 8 + distractors // 2)
-        return obs.replace(ibs=obs.ibs.replace(features=f, valid=jnp.asarray(valid)[None],
-                                               slot=jnp.zeros((1, n), jnp.int32))), pts[:8]
+        return obs.replace(
+            ibs=obs.ibs.replace(features=f, valid=jnp.asarray(valid)[None], slot=jnp.zeros((1, n), jnp.int32))
+        ), pts[:8]
+
     def _align(obs, cfg):  # as scripted_expert calls it: about the seen points' mean
         return alignment(obs, grasp_centre(obs, cfg.grasp_depth), cfg)[0]
+
     cfg = ExpertConfig(align_gain=0.02)
     per_rad = cfg.align_gain / ActionConfig.rotation
     for angle, want in ((30.0, 30.0), (-60.0, -60.0), (120.0, -60.0), (0.0, 0.0)):
@@ -497,10 +573,12 @@ def test_expert_overhead_turns_the_palm_down_and_hovers_before_descending():
     ahead and 3 cm below, moves to where its lowest finger tip is `overhead` above the top
     instead of along the palm normal; a palm facing down with the object right below descends
     as without it."""
+
     def seen_at(obs, point, up):
         f = jnp.zeros((1, 1, 18)).at[0, 0, 0:3].set(jnp.asarray(point)).at[0, 0, 12].set(1.0).at[0, 0, 9].set(0.05)
         ibs = obs.ibs.replace(features=f, valid=jnp.ones((1, 1), bool), slot=jnp.zeros((1, 1), jnp.int32))
         return obs.replace(ibs=ibs, up=jnp.asarray(up, jnp.float32)[None])
+
     cfg = ExpertConfig(overhead=0.06)
     side = seen_at(_obs([0] * 6, 0.05), [0.2, -0.03, 0.0], [0.0, 1.0, 0.0])
     # the point: 0.2 ahead (palm x, horizontal here), up (palm y) by the top's -0.03, plus 0.06,
@@ -529,7 +607,9 @@ def test_expert_overhead_descent_waits_for_the_claw_and_wait_thumb_drops_the_thu
     speed); with wait_thumb=False it descends at shape_wait x approach."""
     obs = _obs([0] * 6, 0.05)
     f = jnp.zeros((1, 1, 18)).at[0, 0, 0:3].set(jnp.array([0.05, 0.0, 0.03])).at[0, 0, 12].set(1.0)
-    ibs = obs.ibs.replace(features=f.at[0, 0, 9].set(0.05), valid=jnp.ones((1, 1), bool), slot=jnp.zeros((1, 1), jnp.int32))
+    ibs = obs.ibs.replace(
+        features=f.at[0, 0, 9].set(0.05), valid=jnp.ones((1, 1), bool), slot=jnp.zeros((1, 1), jnp.int32)
+    )
     kp = obs.keypoints.at[:, 3::2, 0].set(0.05).at[:, 11].set(jnp.array([0.05, 0.05, 0.03]))
     obs = obs.replace(ibs=ibs, keypoints=kp, up=jnp.array([[-1.0, 0.0, 0.0]]))
     cfg = ExpertConfig(preshape_depth=0.04, centre_fraction=0.5, shape_wait=0.25, overhead=0.015)

@@ -74,7 +74,7 @@ def rollout(step, model, d, kick):
     def body_fn(d, t):
         d = d.replace(qvel=jnp.where(t == SETTLE, d.qvel + kick, d.qvel))
         d = step(model, d)
-        return d, d.qpos[..., nq - 7:nq - 4]
+        return d, d.qpos[..., nq - 7 : nq - 4]
 
     return jax.lax.scan(body_fn, d, jnp.arange(SETTLE + PUSH))[1]
 
@@ -84,8 +84,15 @@ def test_library_shapes(scene):
     leaves = jax.tree_util.tree_leaves(scene.model)
     batched = [leaf for leaf, b in zip(leaves, scene.per_object) if b]
     assert batched and all(leaf.shape[0] == 3 for leaf in batched)
-    one_slot = ObjectBody("one", OBJECTS[0].hull_vertices[:1], OBJECTS[0].hull_counts[:1],
-                          OBJECTS[0].hull_valid[:1], 0.1, 1.0, np.eye(3) * 1e-5)
+    one_slot = ObjectBody(
+        "one",
+        OBJECTS[0].hull_vertices[:1],
+        OBJECTS[0].hull_counts[:1],
+        OBJECTS[0].hull_valid[:1],
+        0.1,
+        1.0,
+        np.eye(3) * 1e-5,
+    )
     with pytest.raises(ValueError, match="hull-slot"):
         build_scene(scene.hand, [OBJECTS[0], one_slot])
 
@@ -93,7 +100,7 @@ def test_library_shapes(scene):
 def test_objects_start_in_their_rest_orientation(scene):
     """The box starts turned onto its side (its 2 cm half-width now vertical), on the floor."""
     m = compile_scene(scene.hand, OBJECTS[0])
-    q = m.qpos0[m.joint("object_free").qposadr[0]:][:7]
+    q = m.qpos0[m.joint("object_free").qposadr[0] :][:7]
     rot = np.zeros(9)
     mujoco.mju_quat2Mat(rot, q[3:])
     np.testing.assert_allclose(rot.reshape(3, 3), ON_ITS_SIDE, atol=1e-9)
@@ -102,8 +109,7 @@ def test_objects_start_in_their_rest_orientation(scene):
 
 def test_physics_knobs_reach_the_model(scene):
     """PhysicsConfig's solver fields land in the compiled C model (and so in MJX's)."""
-    knobs = PhysicsConfig(substeps=6, iterations=3, ls_iterations=5, impratio=10.0, object_condim=4,
-                          cone="elliptic")
+    knobs = PhysicsConfig(substeps=6, iterations=3, ls_iterations=5, impratio=10.0, object_condim=4, cone="elliptic")
     m = compile_scene(scene.hand, OBJECTS[0], knobs)
     assert (m.opt.iterations, m.opt.ls_iterations, m.opt.impratio) == (3, 5, 10.0)
     assert m.opt.timestep == pytest.approx(knobs.timestep)
@@ -125,13 +131,15 @@ def test_batched_objects_follow_their_own_models(scene):
         m_i = compile_scene(scene.hand, obj)
         d_i = mjx.put_data(m_i, start_data(m_i)[0], impl="jax")  # each object at its own rest height
         starts.append(d_i)
-        own.append(np.asarray(jax.jit(lambda m, d, k: rollout(mjx.step, m, d, k))(
-            mjx.put_model(m_i, impl="jax"), d_i, KICK)))
+        own.append(
+            np.asarray(jax.jit(lambda m, d, k: rollout(mjx.step, m, d, k))(mjx.put_model(m_i, impl="jax"), d_i, KICK))
+        )
     batch = jax.tree.map(lambda *x: jnp.stack(x), *starts)
     ids = jnp.arange(3)
     step_batched = jax.vmap(mjx.step, in_axes=(scene.model_axes, 0))
     traj = jax.jit(lambda m, d, k: rollout(step_batched, env_model(m, scene.per_object, ids), d, k))(
-        scene.model, batch, KICK)
+        scene.model, batch, KICK
+    )
     traj = np.asarray(traj)  # (T, 3 envs, 3)
     for i in range(3):
         dev = np.max(np.abs(traj[:, i] - own[i]))
@@ -149,12 +157,16 @@ def test_settled_pose_matches_c_mujoco(scene):
         m_c = compile_scene(scene.hand, obj)
         d_c, adr = start_data(m_c)
         model_i = env_model(scene.model, scene.per_object, i)
-        q_mjx = np.asarray(step(model_i, mjx.put_data(m_c, d_c, impl="jax")).qpos[adr:adr + 7])
+        q_mjx = np.asarray(step(model_i, mjx.put_data(m_c, d_c, impl="jax")).qpos[adr : adr + 7])
         for _ in range(SETTLE):
             mujoco.mj_step(m_c, d_c)
-        q_c = d_c.qpos[adr:adr + 7]
-        up = [np.array([2 * (q[1] * q[3] + q[0] * q[2]), 2 * (q[2] * q[3] - q[0] * q[1]),
-                        1 - 2 * (q[1] ** 2 + q[2] ** 2)]) for q in (q_mjx[3:], q_c[3:])]
+        q_c = d_c.qpos[adr : adr + 7]
+        up = [
+            np.array(
+                [2 * (q[1] * q[3] + q[0] * q[2]), 2 * (q[2] * q[3] - q[0] * q[1]), 1 - 2 * (q[1] ** 2 + q[2] ** 2)]
+            )
+            for q in (q_mjx[3:], q_c[3:])
+        ]
         angle = np.degrees(np.arccos(np.clip(np.dot(*up) / np.prod([np.linalg.norm(u) for u in up]), -1, 1)))
         print(f"{obj.name}: z mjx {q_mjx[2]:.4f} C {q_c[2]:.4f}, up-axis angle {angle:.2f} deg")
         assert abs(q_mjx[2] - q_c[2]) < 1e-3

@@ -7,11 +7,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_env_core import objects  # noqa: F401  (the fixture)
 
 from xhand_mjx.env.core import ACTION_DIM, EnvConfig, GraspEnv
 from xhand_mjx.geometry.ibs import IbsConfig
-
-from test_env_core import objects  # noqa: F401  (the fixture)
 
 CFG = EnvConfig(ibs=IbsConfig(n_points=256, max_cells=1024))
 E = 3
@@ -30,7 +29,9 @@ def stepper(env):
         traces.append(1)
         return env.step(lib, state, action)
 
-    init = jax.jit(lambda lib, key, obj: env.init(lib, key, obj, jnp.array([0.3, 0.8, 1.2]), jnp.array([0.0, 1.0, 2.0])))
+    init = jax.jit(
+        lambda lib, key, obj: env.init(lib, key, obj, jnp.array([0.3, 0.8, 1.2]), jnp.array([0.0, 1.0, 2.0]))
+    )
     return init, jax.jit(step), jax.jit(env.reset_where), traces
 
 
@@ -43,7 +44,7 @@ def rollout(stepper, env, seed, steps=3):
     state, obs = init(env.library, jax.random.PRNGKey(seed), jnp.array([0, 1, 0]))
     out = []
     for k in range(steps):
-        state, obs, rewards, flags = step(env.library, state, actions(k))
+        state, obs, rewards, _flags = step(env.library, state, actions(k))
         out.append((np.asarray(state.data.qpos), np.asarray(obs.ibs.features), np.asarray(rewards["reach"])))
     return state, obs, out
 
@@ -68,7 +69,7 @@ def test_same_seed_same_rollout(stepper, env):
 
 def test_a_nan_env_is_flagged_reset_and_leaves_the_others_bit_identical(stepper, env):
     init, step, reset_where, _ = stepper
-    state, obs = init(env.library, jax.random.PRNGKey(3), jnp.array([0, 1, 0]))
+    state, _obs = init(env.library, jax.random.PRNGKey(3), jnp.array([0, 1, 0]))
     clean, clean_obs, _, clean_flags = step(env.library, state, actions(0))
     broken = state.replace(data=state.data.replace(qpos=state.data.qpos.at[1, 0].set(jnp.nan)))
     faulty, faulty_obs, _, flags = step(env.library, broken, actions(0))

@@ -129,9 +129,7 @@ def test_the_torch_actor_gives_the_jax_actor_outputs_on_every_builtin_hand(run, 
     assert t_mean.dtype == t_log_std.dtype == torch.float32
     assert diff <= TOLERANCE
     np.testing.assert_array_equal(t_mask.numpy(), np.asarray(action_mask(tokens.present)))
-    assert (
-        float(np.abs(np.asarray(mean)).max()) > 1e-2
-    )  # outputs of substance, not near-zero agreement
+    assert float(np.abs(np.asarray(mean)).max()) > 1e-2  # outputs of substance, not near-zero agreement
 
 
 def test_absent_fingers_are_masked_and_their_inputs_change_nothing(run):
@@ -165,30 +163,18 @@ def test_the_export_files_hold_the_parameters_and_the_config_the_run(run):
     ]
     config = json.loads((export / "config.json").read_text())
     assert config["format"] == torch_policy.SUPPORTED_FORMAT
-    assert (
-        NetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["net"].items()})
-        == NET
-    )
-    assert (
-        config["hands"] == ["shadow", LEARNED]
-        and config["points"] == 96
-        and config["env_steps"] == 5
-    )
+    assert NetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["net"].items()}) == NET
+    assert config["hands"] == ["shadow", LEARNED] and config["points"] == 96 and config["env_steps"] == 5
     assert list(config["learned_adapters"]) == [LEARNED]
     assert config["action"]["dim"] == 37 and config["action"]["fingers"]["thumb"] == [30, 36]
     reference = jax_adapter(LEARNED)
     entry = config["learned_adapters"][LEARNED]
-    assert (
-        entry["nu"] == reference.nu
-        and tuple(entry["lo"]) == reference.lo
-        and tuple(entry["hi"]) == reference.hi
-    )
+    assert entry["nu"] == reference.nu and tuple(entry["lo"]) == reference.lo and tuple(entry["hi"]) == reference.hi
     # every leaf of the parameter trees, bit for bit, under its "/"-joined Flax path
     for tree, file in ((run["actor"], "actor.safetensors"), (run["adapter"], entry["file"])):
         saved = safetensors_numpy.load_file(str(export / file))
         leaves = {
-            "/".join(k.key for k in path): np.asarray(x)
-            for path, x in jax.tree_util.tree_flatten_with_path(tree)[0]
+            "/".join(k.key for k in path): np.asarray(x) for path, x in jax.tree_util.tree_flatten_with_path(tree)[0]
         }
         assert sorted(saved) == sorted(leaves)
         for name, x in leaves.items():
@@ -206,9 +192,7 @@ def test_the_torch_adapter_gives_the_jax_adapter_joint_changes(run):
     displacements = ADAPTER.keypoint * jax.random.normal(k3, (5, 5, 2, 3))
     want = np.asarray(reference.apply(run["adapter"], joints, keypoints, displacements))
     with torch.no_grad():
-        got = adapter(
-            *(torch.from_numpy(np.array(x)) for x in (joints, keypoints, displacements))
-        ).numpy()
+        got = adapter(*(torch.from_numpy(np.array(x)) for x in (joints, keypoints, displacements))).numpy()
     assert np.abs(want).max() > 1e-4  # the small initial matrix still moves the joints
     assert np.abs(got - want).max() <= TOLERANCE * ADAPTER.joint_step
     with pytest.raises(torch_policy.ExportError, match="no learned adapter for shadow"):
@@ -251,9 +235,7 @@ def test_xhand_export_writes_the_folder_and_refuses_a_missing_run(run, tmp_path)
     for p in run["written"]:  # the same files as export_run's
         assert (tmp_path / "exported" / p.name).read_bytes() == p.read_bytes(), p.name
     r = xhand("export", "--run", tmp_path / "none", check=False)
-    assert (
-        r.returncode == 2 and "holds no trained policy" in r.stderr and "Traceback" not in r.stderr
-    ), r.stderr
+    assert r.returncode == 2 and "holds no trained policy" in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
 def test_torch_and_jax_stay_apart():

@@ -2,19 +2,25 @@
 
 import dataclasses
 
+import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-import jax
-import jax.numpy as jnp
-
 from xhand_mjx import hands
 from xhand_mjx.geometry import ibs as ibs_module
-from xhand_mjx.geometry.hand_distance import (BOX, CAPSULE, SPHERE, HandPrimitives, hand_distance,
-                                              hand_sdf, make_hand_primitives)
+from xhand_mjx.geometry.hand_distance import (
+    BOX,
+    CAPSULE,
+    SPHERE,
+    HandPrimitives,
+    hand_distance,
+    hand_sdf,
+    make_hand_primitives,
+)
 from xhand_mjx.geometry.ibs import HandPose, IbsConfig, sample_ibs
 from xhand_mjx.geometry.scene_distance import ScenePose
 from xhand_mjx.hands.primitives import signed_distance_local
@@ -26,18 +32,25 @@ _cells = jax.jit(ibs_module.ibs_cells, static_argnums=0)
 
 
 def one_primitive(kind, size, pos, rot=np.eye(3)):
-    prims = HandPrimitives(kind=jnp.array([kind]), size=jnp.array([size], jnp.float32),
-                           geom_id=jnp.array([0]), slot=jnp.array([1]), palmar=jnp.array([[1.0, 0, 0]]))
+    prims = HandPrimitives(
+        kind=jnp.array([kind]),
+        size=jnp.array([size], jnp.float32),
+        geom_id=jnp.array([0]),
+        slot=jnp.array([1]),
+        palmar=jnp.array([[1.0, 0, 0]]),
+    )
     return prims, jnp.array([pos], jnp.float32), jnp.array([rot], jnp.float32)
 
 
 def scene_of(mesh, pos=(0, 0, 0), floor_z=-1.0, resolution=64):
     sdf = build_sdf(mesh.vertices, mesh.faces, resolution, 0.02)
-    return ScenePose(sdf=sdf, obj_pos=jnp.array(pos, jnp.float32), obj_rot=jnp.eye(3),
-                     floor_z=jnp.array(floor_z, jnp.float32))
+    return ScenePose(
+        sdf=sdf, obj_pos=jnp.array(pos, jnp.float32), obj_rot=jnp.eye(3), floor_z=jnp.array(floor_z, jnp.float32)
+    )
 
 
 # --- closed-form distances of the analytic scenes ------------------------------------------
+
 
 def d_capsule(p, a, b, r):
     t = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
@@ -52,8 +65,9 @@ def d_box(p, centre, half):
 def d_bowl(p, inner, outer):
     """The lower half (z <= 0) of a spherical shell inner <= |p| <= outer about the origin."""
     rho = np.linalg.norm(p, axis=1)
-    below = np.where(rho < inner, inner - rho, np.where(rho > outer, rho - outer,
-                                                         -np.minimum(rho - inner, outer - rho)))
+    below = np.where(
+        rho < inner, inner - rho, np.where(rho > outer, rho - outer, -np.minimum(rho - inner, outer - rho))
+    )
     r_xy = np.linalg.norm(p[:, :2], axis=1)
     above = np.hypot(r_xy - np.clip(r_xy, inner, outer), p[:, 2])  # to the rim annulus at z = 0
     return np.where(p[:, 2] <= 0, below, above)
@@ -68,27 +82,36 @@ def make_bowl(inner=0.06, outer=0.068):
 
 SCENES = {
     # name: (hand primitive, scene mesh and floor, palm centre, closed-form d_hand, d_scene)
-    "sphere_capsule": dict(
-        prim=(CAPSULE, [0.01, 0.03, 0.0], [0.10, 0.0, 0.0], [[1, 0, 0], [0, 0, -1], [0, 1, 0]]),
-        mesh=lambda: trimesh.creation.icosphere(4, 0.04), floor=-1.0, palm=[0.08, 0.0, 0.0],
-        d_hand=lambda p: d_capsule(p, np.array([0.1, -0.03, 0]), np.array([0.1, 0.03, 0]), 0.01),
-        d_scene=lambda p: np.linalg.norm(p, axis=1) - 0.04),
-    "plane_box": dict(  # the object is 5 m away: the scene near the hand is the floor alone
-        prim=(BOX, [0.03, 0.02, 0.01], [0.0, 0.0, 0.04], np.eye(3)),
-        mesh=lambda: trimesh.creation.icosphere(2, 0.02), obj_pos=(5.0, 5.0, 5.0), floor=0.0,
-        palm=[0.0, 0.0, 0.04],
-        d_hand=lambda p: d_box(p, np.array([0, 0, 0.04]), np.array([0.03, 0.02, 0.01])),
-        d_scene=lambda p: p[:, 2]),
-    "sphere_in_bowl": dict(
-        prim=(SPHERE, [0.015, 0, 0], [0.0, 0.0, -0.03], np.eye(3)),
-        mesh=make_bowl, floor=-1.0, palm=[0.0, 0.0, -0.03],
-        d_hand=lambda p: np.linalg.norm(p - np.array([0, 0, -0.03]), axis=1) - 0.015,
-        d_scene=lambda p: d_bowl(p, 0.06, 0.068),
+    "sphere_capsule": {
+        "prim": (CAPSULE, [0.01, 0.03, 0.0], [0.10, 0.0, 0.0], [[1, 0, 0], [0, 0, -1], [0, 1, 0]]),
+        "mesh": lambda: trimesh.creation.icosphere(4, 0.04),
+        "floor": -1.0,
+        "palm": [0.08, 0.0, 0.0],
+        "d_hand": lambda p: d_capsule(p, np.array([0.1, -0.03, 0]), np.array([0.1, 0.03, 0]), 0.01),
+        "d_scene": lambda p: np.linalg.norm(p, axis=1) - 0.04,
+    },
+    "plane_box": {  # the object is 5 m away: the scene near the hand is the floor alone
+        "prim": (BOX, [0.03, 0.02, 0.01], [0.0, 0.0, 0.04], np.eye(3)),
+        "mesh": lambda: trimesh.creation.icosphere(2, 0.02),
+        "obj_pos": (5.0, 5.0, 5.0),
+        "floor": 0.0,
+        "palm": [0.0, 0.0, 0.04],
+        "d_hand": lambda p: d_box(p, np.array([0, 0, 0.04]), np.array([0.03, 0.02, 0.01])),
+        "d_scene": lambda p: p[:, 2],
+    },
+    "sphere_in_bowl": {
+        "prim": (SPHERE, [0.015, 0, 0], [0.0, 0.0, -0.03], np.eye(3)),
+        "mesh": make_bowl,
+        "floor": -1.0,
+        "palm": [0.0, 0.0, -0.03],
+        "d_hand": lambda p: np.linalg.norm(p - np.array([0, 0, -0.03]), axis=1) - 0.015,
+        "d_scene": lambda p: d_bowl(p, 0.06, 0.068),
         # The patch: the bisector inside the bowl and a little above its rim. Higher, on the
         # bowl's axis, every rim point is equally near: the grid's far-field bound (objects.sdf
         # .query) has no gradient to follow there and overestimates the distance, so the top of
         # the bisector dome (z ~ 9 cm, 1 cm wide) is found ~2 cm low. Known, stated in the note.
-        patch=lambda p: p[:, 2] < 0.03),
+        "patch": lambda p: p[:, 2] < 0.03,
+    },
 }
 
 
@@ -134,7 +157,7 @@ def test_ibs_points_are_on_the_closed_form_bisector(analytic):
     assert np.all(np.linalg.norm(x - centre, axis=1) <= CFG.radius + 1e-6)
     feats = np.asarray(out.features)
     for lo in (3, 6):  # direction channels
-        np.testing.assert_allclose(np.linalg.norm(feats[valid, lo:lo + 3], axis=1), 1.0, atol=1e-4)
+        np.testing.assert_allclose(np.linalg.norm(feats[valid, lo : lo + 3], axis=1), 1.0, atol=1e-4)
     assert np.all(feats[~valid] == 0)
     # the channels' distances are the closed-form ones (palm frame = world here)
     np.testing.assert_allclose(feats[valid, 9], s["d_hand"](x), atol=1e-3)
@@ -151,6 +174,7 @@ def test_ibs_covers_the_true_bisector(analytic):
 
 
 # --- a real hand -----------------------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def shadow():
@@ -181,9 +205,12 @@ def test_hand_distance_matches_dense_surface_samples(shadow):
     lo, hi = surface.min(axis=0) - 0.03, surface.max(axis=0) + 0.03
     points = rng.uniform(lo, hi, (3000, 3))
     # sign from the numpy primitive distances of hands.primitives (an independent code path)
-    local = [signed_distance_local(model.geom_type[g], model.geom_size[g],
-                                   (points - data.geom_xpos[g]) @ data.geom_xmat[g].reshape(3, 3))
-             for g in np.asarray(prims.geom_id)]
+    local = [
+        signed_distance_local(
+            model.geom_type[g], model.geom_size[g], (points - data.geom_xpos[g]) @ data.geom_xmat[g].reshape(3, 3)
+        )
+        for g in np.asarray(prims.geom_id)
+    ]
     inside = np.min(local, axis=0) < 0
     dist_brute, nearest = cKDTree(surface).query(points)
     out = hand_distance(prims, pos, rot, jnp.asarray(points, jnp.float32))
@@ -228,8 +255,9 @@ def test_first_cells_match_a_numpy_ranking():
         mask[ball] = rng.uniform(size=len(ball)) < fill
         first = mask & (rng.uniform(size=s**3) < 0.3)
         want = np.concatenate([np.flatnonzero(first), np.flatnonzero(mask & ~first)])[: cfg.max_cells]
-        got = np.asarray(ibs_module._first_cells(cfg, jnp.asarray(mask.reshape(s, s, s)),
-                                                 jnp.asarray(first.reshape(s, s, s))))
+        got = np.asarray(
+            ibs_module._first_cells(cfg, jnp.asarray(mask.reshape(s, s, s)), jnp.asarray(first.reshape(s, s, s)))
+        )
         np.testing.assert_array_equal(got[: len(want)], want)
 
 
@@ -241,8 +269,12 @@ def _shadow_scene(shadow, offset):
     palm_rot = data.xmat[hand.model.body(hand.sidecar["palm_frame_body"]).id].reshape(3, 3)
     ball = trimesh.creation.icosphere(3, 0.04)
     scene = scene_of(ball, centre + palm_rot[:, 0] * offset, floor_z=-1.0, resolution=32)
-    pose = HandPose(prim_pos=pos, prim_rot=rot, palm_centre=jnp.asarray(centre, jnp.float32),
-                    palm_rot=jnp.asarray(palm_rot, jnp.float32))
+    pose = HandPose(
+        prim_pos=pos,
+        prim_rot=rot,
+        palm_centre=jnp.asarray(centre, jnp.float32),
+        palm_rot=jnp.asarray(palm_rot, jnp.float32),
+    )
     return prims, pose, scene
 
 

@@ -66,8 +66,9 @@ def reference_q1(points_m, dist_m, normals, tangents=None, edges=CONE_EDGES, out
     t1, t2 = tangent_frames(normals) if tangents is None else tangents
     angle = 2.0 * np.pi * np.arange(edges) / edges
     radius = MU / np.cos(np.pi / edges) if outer else MU
-    rim = normals[:, None] + radius * (np.cos(angle)[None, :, None] * t1[:, None]
-                                   + np.sin(angle)[None, :, None] * t2[:, None])
+    rim = normals[:, None] + radius * (
+        np.cos(angle)[None, :, None] * t1[:, None] + np.sin(angle)[None, :, None] * t2[:, None]
+    )
     rim *= np.exp(-ALPHA_PER_DM * np.abs(dist))[:, None, None]
     wrenches = np.concatenate([rim, np.cross(points[:, None], rim)], axis=-1).reshape(-1, 6)
     # The hull is taken of the unscaled wrenches G f (forces and torques of similar size; qhull
@@ -104,8 +105,7 @@ def random_grasp(rng, shape):
         normals[np.arange(k), axis] = sign
     else:  # "cap": normals within 20 deg of +z, so every cone force has f.z > 0
         polar, azimuth = rng.uniform(0.0, np.radians(20.0), k), rng.uniform(0.0, 2 * np.pi, k)
-        normals = np.stack([np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth),
-                            np.cos(polar)], axis=1)
+        normals = np.stack([np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth), np.cos(polar)], axis=1)
         surface = rng.uniform(0.02, 0.05) * normals
     dist = rng.uniform(-0.003, 0.003, size=k)
     points = surface + dist[:, None] * normals + rng.uniform(-0.1, 0.1, size=3)  # off-centre
@@ -131,8 +131,7 @@ def rigid_motion(points, normals, valid, rotations, shifts):
     count = np.maximum(valid.sum(1), 1)[:, None, None]
     centre = (points * valid[..., None]).sum(1, keepdims=True) / count
     moved = np.einsum("bij,bkj->bki", rotations, points - centre) + centre + shifts[:, None]
-    return moved.astype(np.float32), np.einsum("bij,bkj->bki", rotations, normals).astype(
-        np.float32)
+    return moved.astype(np.float32), np.einsum("bij,bkj->bki", rotations, normals).astype(np.float32)
 
 
 @pytest.fixture(scope="module")
@@ -143,8 +142,7 @@ def grasps():
     enclosing, reference, hulls = [], [], 0
     with ThreadPoolExecutor(2) as pool:  # qhull releases the GIL
         while len(enclosing) < N_ENCLOSING:
-            candidates = [random_grasp(rng, ("box", "sphere")[j % 2])
-                          for j in range(N_ENCLOSING - len(enclosing))]
+            candidates = [random_grasp(rng, ("box", "sphere")[j % 2]) for j in range(N_ENCLOSING - len(enclosing))]
             for grasp, ref in zip(candidates, pool.map(lambda g: reference_q1(*g), candidates)):
                 if ref > 1e-6:  # clearly enclosing (Q1 here ~1e-5 to 3e-4); ~0 is ill-posed
                     enclosing.append(grasp)
@@ -152,8 +150,10 @@ def grasps():
             hulls += len(candidates)
         outside = [random_grasp(rng, "cap") for _ in range(N_OUTSIDE)]
         reference += list(pool.map(lambda g: reference_q1(*g), outside))
-    print(f"\nreference hulls: {hulls + N_OUTSIDE} in {time.perf_counter() - start:.1f} s "
-          f"({hulls - N_ENCLOSING} rejected)")
+    print(
+        f"\nreference hulls: {hulls + N_OUTSIDE} in {time.perf_counter() - start:.1f} s "
+        f"({hulls - N_ENCLOSING} rejected)"
+    )
     single = random_grasp(rng, "sphere")
     every = enclosing + outside + [None, tuple(a[:1] for a in single)]  # None: no contact
     reference += [0.0, 0.0]
@@ -196,9 +196,11 @@ def test_exact_matches_hull_reference(grasps, exact):
     worst = int(np.argmax(rel))
     ref_fine = reference_q1(*grasps["raw"][worst], edges=2 * CONE_EDGES)
     rel_fine = exact[worst] / ref_fine - 1.0
-    print(f"\nexact vs 32-edge reference, relative: max {rel.max():+.4%}, "
-          f"mean {rel.mean():+.4%}, min {rel.min():+.4%}; worst grasp vs 64 edges "
-          f"{rel_fine:+.4%}")
+    print(
+        f"\nexact vs 32-edge reference, relative: max {rel.max():+.4%}, "
+        f"mean {rel.mean():+.4%}, min {rel.min():+.4%}; worst grasp vs 64 edges "
+        f"{rel_fine:+.4%}"
+    )
     # exact is H at a unit direction, so >= the round-cone Q1 >= the polyhedral reference.
     assert np.all(rel >= -1e-4)
     assert np.all(rel <= 0.03)  # the 32-edge reference's own gap (module docstring)
@@ -214,8 +216,9 @@ def test_exact_with_polyhedral_cones_matches_the_hull_within_2pct(grasps):
     got = np.asarray(fn(*arrays))
     ref = grasps["reference"][ENCLOSING]
     rel = got[ENCLOSING] / ref - 1.0
-    print(f"\nexact over 32-edge cones vs the 32-edge hull: max |rel| {np.max(np.abs(rel)):.4%}, "
-          f"mean {rel.mean():+.4%}")
+    print(
+        f"\nexact over 32-edge cones vs the 32-edge hull: max |rel| {np.max(np.abs(rel)):.4%}, mean {rel.mean():+.4%}"
+    )
     assert np.all(np.abs(rel) <= 0.02)
     np.testing.assert_allclose(got[OUTSIDE], 0.0, atol=1e-9)
 
@@ -229,8 +232,10 @@ def test_exact_is_bracketed_by_inner_and_outer_cones(grasps, exact):
         outer = np.array(list(pool.map(lambda g: reference_q1(*g, outer=True), raw)))
     inner = grasps["reference"][ENCLOSING]
     within_2pct = np.mean(np.abs(exact[ENCLOSING] / inner - 1.0) <= 0.02)
-    print(f"\nouter/inner 32-edge gap: max {np.max(outer / inner - 1):+.3%}; exact within 2% "
-          f"of the inner hull on {within_2pct:.0%} of the grasps")
+    print(
+        f"\nouter/inner 32-edge gap: max {np.max(outer / inner - 1):+.3%}; exact within 2% "
+        f"of the inner hull on {within_2pct:.0%} of the grasps"
+    )
     assert np.all(outer >= inner * (1 - 1e-9))
     assert np.all(exact[ENCLOSING] <= outer * (1 + 1e-4))
 
@@ -249,8 +254,7 @@ def test_no_or_one_contact_is_zero(exact, fast):
 def test_fast_bounds_exact(exact, fast):
     assert np.all(fast >= exact - 1e-7)
     ratio = fast[ENCLOSING] / exact[ENCLOSING]
-    print(f"\nfast / exact on enclosing grasps: mean {ratio.mean():.0f}, "
-          f"min {ratio.min():.0f}, max {ratio.max():.0f}")
+    print(f"\nfast / exact on enclosing grasps: mean {ratio.mean():.0f}, min {ratio.min():.0f}, max {ratio.max():.0f}")
     assert np.all(ratio >= 1.0 - 1e-6)
 
 
@@ -263,10 +267,8 @@ def test_masked_contacts_are_ignored(grasps, exact, fast):
     normals[padding] = rng.uniform(-1e3, 1e3, size=(padding.sum(), 3))
     rows, slots = np.nonzero(padding)
     normals[rows[::3], slots[::3]] = 0.0  # zero "normals" too
-    np.testing.assert_allclose(batched_q1(points, dist, normals, valid, mode="exact"), exact,
-                               rtol=1e-6, atol=1e-12)
-    np.testing.assert_allclose(batched_q1(points, dist, normals, valid, mode="fast"), fast,
-                               rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(batched_q1(points, dist, normals, valid, mode="exact"), exact, rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(batched_q1(points, dist, normals, valid, mode="fast"), fast, rtol=1e-6, atol=1e-12)
 
 
 def test_support_is_invariant_under_rigid_motion(grasps):
@@ -283,8 +285,10 @@ def test_support_is_invariant_under_rigid_motion(grasps):
     identity = np.broadcast_to(np.eye(3), (4, 3, 3))
     for rotations in (identity, Rotation.random(4, random_state=3).as_matrix()):
         moved, turned = rigid_motion(points, normals, valid, rotations, np.full((4, 3), 0.37))
-        s_moved = np.concatenate([np.einsum("bij,bdj->bdi", rotations, s[..., :3]),
-                                  np.einsum("bij,bdj->bdi", rotations, s[..., 3:])], axis=-1)
+        s_moved = np.concatenate(
+            [np.einsum("bij,bdj->bdi", rotations, s[..., :3]), np.einsum("bij,bdj->bdi", rotations, s[..., 3:])],
+            axis=-1,
+        )
         after = jax.vmap(h)(s_moved.astype(np.float32), moved, dist, turned, valid)
         np.testing.assert_allclose(after, before, rtol=1e-5)
 
@@ -312,11 +316,10 @@ def test_q1_is_invariant_under_rigid_motion(grasps, exact):
     moved, turned = rigid_motion(points, normals, valid, rotations, shifts)
     after = np.asarray(batched_q1(moved, dist, turned, valid, mode="exact"))
     rel = np.abs(after[ENCLOSING] / exact[ENCLOSING] - 1.0)
-    print(f"\nrigid motion: exact relative change max {rel.max():.2e}, "
-          f"median {np.median(rel):.2e}")
+    print(f"\nrigid motion: exact relative change max {rel.max():.2e}, median {np.median(rel):.2e}")
     assert np.median(rel) <= 1e-5
     assert np.all(rel <= 1e-3)
-    assert np.all(np.abs(after[N_ENCLOSING:SINGLE + 1]) <= 1e-9)  # outside, empty, single
+    assert np.all(np.abs(after[N_ENCLOSING : SINGLE + 1]) <= 1e-9)  # outside, empty, single
 
 
 def test_jit_does_not_retrace(grasps, exact):

@@ -6,7 +6,7 @@ import pytest
 
 from xhand_mjx import hands
 from xhand_mjx.hands import HandError
-from xhand_mjx.hands.external import mjx_shadow_hand_path, MAPPING_DIR
+from xhand_mjx.hands.external import MAPPING_DIR, mjx_shadow_hand_path
 
 SHADOW_MAP = MAPPING_DIR / "mjx_shadow.toml"
 
@@ -61,7 +61,9 @@ def test_malformed_mapping(tmp_path):
 
 def test_mapping_names_unknown_body(tmp_path):
     path = edited_mapping(tmp_path, 'body = "rh_ffmiddle"', 'body = "rh_ffmidle"')
-    msg = expect_error("names body 'rh_ffmidle', which does not exist", hands.load_external, mjx_shadow_hand_path(), path)
+    msg = expect_error(
+        "names body 'rh_ffmidle', which does not exist", hands.load_external, mjx_shadow_hand_path(), path
+    )
     assert "rh_ffmiddle" in msg  # the list of real bodies helps spot the typo
 
 
@@ -82,21 +84,32 @@ def test_finger_joint_not_in_model(tmp_path):
 
 def test_coupling_to_unknown_joint(tmp_path):
     path = edited_mapping(tmp_path, 'leader = "rh_LFJ2"', 'leader = "rh_LFJ7"')
-    expect_error("coupling leader 'rh_LFJ7' is not a joint of any finger", hands.load_external, mjx_shadow_hand_path(), path)
+    expect_error(
+        "coupling leader 'rh_LFJ7' is not a joint of any finger", hands.load_external, mjx_shadow_hand_path(), path
+    )
 
 
 def test_coupling_of_joint_in_no_finger(tmp_path):
     path = edited_mapping(tmp_path, 'joint = "rh_LFJ1"', 'joint = "rh_WRJ1"')
-    expect_error("coupling joint 'rh_WRJ1' is not a joint of any finger", hands.load_external, mjx_shadow_hand_path(), path)
+    expect_error(
+        "coupling joint 'rh_WRJ1' is not a joint of any finger", hands.load_external, mjx_shadow_hand_path(), path
+    )
 
 
 def test_joint_left_out_of_every_finger(tmp_path):
     path = edited_mapping(tmp_path, '"rh_THJ5", "rh_THJ4", ', '"rh_THJ4", ')
-    expect_error(r"joints \['rh_THJ5'\] are below the palm but in no finger", hands.load_external, mjx_shadow_hand_path(), path)
+    expect_error(
+        r"joints \['rh_THJ5'\] are below the palm but in no finger", hands.load_external, mjx_shadow_hand_path(), path
+    )
 
 
 def test_fingers_out_of_order(tmp_path):
-    text = SHADOW_MAP.read_text().replace('type = "pinky"', 'type = "tmp"').replace('type = "ring"', 'type = "pinky"').replace('type = "tmp"', 'type = "ring"')
+    text = (
+        SHADOW_MAP.read_text()
+        .replace('type = "pinky"', 'type = "tmp"')
+        .replace('type = "ring"', 'type = "pinky"')
+        .replace('type = "tmp"', 'type = "ring"')
+    )
     path = tmp_path / "m.toml"
     path.write_text(text)
     expect_error("list fingers pinky -> thumb", hands.load_external, mjx_shadow_hand_path(), path)

@@ -7,9 +7,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from mujoco import mjx
-
 from conftest import HAND_NAMES
+from mujoco import mjx
 
 
 def random_finger_qpos(hand, rng, n):
@@ -69,7 +68,10 @@ def test_reaches_commanded_targets(all_hands, name):
     lo, hi = m.actuator_ctrlrange.T
     act_adr = m.jnt_qposadr[hand.actuated_joint_ids]
     act_of = {m.joint(j).name: a for a, j in enumerate(hand.actuated_joint_ids)}
-    coupled = [(m.jnt_qposadr[m.joint(c["joint"]).id], m.jnt_qposadr[m.joint(c["leader"]).id], c) for c in hand.sidecar["couplings"]]
+    coupled = [
+        (m.jnt_qposadr[m.joint(c["joint"]).id], m.jnt_qposadr[m.joint(c["leader"]).id], c)
+        for c in hand.sidecar["couplings"]
+    ]
     rng = np.random.default_rng(0)
     for f in hand.fingers:
         d = hand.rest_data()

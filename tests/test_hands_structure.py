@@ -5,8 +5,8 @@ import json
 import mujoco
 import numpy as np
 import pytest
-
 from conftest import HAND_NAMES, REPO, TABLE1
+
 from xhand_mjx import hands
 from xhand_mjx.hands.mapping import FINGER_TYPES
 
@@ -79,7 +79,7 @@ def test_sidecar_structure(all_hands, name):
     assert len(side["keypoint_sites"]) == 2 + 2 * len(types)
     for s in side["keypoint_sites"]:
         hand.model.site(s)  # exists
-    for body, axis in side["palmar_axis"].items():
+    for axis in side["palmar_axis"].values():
         assert np.linalg.norm(axis) == pytest.approx(1.0, abs=1e-6)
     # contact points: on the palm and on every finger
     comps = {cp["component"] for cp in side["contact_points"]}
@@ -161,12 +161,7 @@ def test_fingers_collide_adjacent_links_do_not(all_hands, name):
 
     assert tuple(sorted((a, b))) in contacts_after_moving(a, b)
     # a child link moved onto its parent link: no contact (MuJoCo's parent-child filter)
-    pairs = [
-        (g, h)
-        for g in by_comp[1]
-        for h in by_comp[1]
-        if m.body_parentid[m.geom_bodyid[g]] == m.geom_bodyid[h]
-    ]
+    pairs = [(g, h) for g in by_comp[1] for h in by_comp[1] if m.body_parentid[m.geom_bodyid[g]] == m.geom_bodyid[h]]
     assert pairs, "the first finger has no parent-child pair of geoms"
     child_geom, parent_geom = pairs[0]
     assert tuple(sorted((child_geom, parent_geom))) not in contacts_after_moving(child_geom, parent_geom)

@@ -22,14 +22,17 @@ ARGS = ["train", "--preset", "cpu-smoke", "--steps", "24", "--save-every", "4"]
 
 def xhand(*args, **kwargs):
     exe = Path(sys.executable).parent / "xhand"
-    return subprocess.Popen([str(exe), *map(str, args)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True, **kwargs)
+    return subprocess.Popen(
+        [str(exe), *map(str, args)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, **kwargs
+    )
 
 
 def log_lines(folder: Path) -> list[dict]:
     drop = ("call_seconds", "validation_seconds")
-    return [{k: v for k, v in json.loads(line).items() if k not in drop}
-            for line in (folder / "log.jsonl").read_text().splitlines()]
+    return [
+        {k: v for k, v in json.loads(line).items() if k not in drop}
+        for line in (folder / "log.jsonl").read_text().splitlines()
+    ]
 
 
 def test_kill_9_then_the_same_command_continues_as_if_uninterrupted(tmp_path):

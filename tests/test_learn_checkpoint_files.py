@@ -86,8 +86,11 @@ def test_check_resume_passes_the_same_run_and_refuses_another(run_folder, tmp_pa
         check_resume(folder, run | {"seed": 1})
 
 
-def test_train_refuses_a_damaged_checkpoint_or_another_run_before_the_env_build(run_folder, no_slow_work,  # noqa: F811
-                                                                                 monkeypatch):
+def test_train_refuses_a_damaged_checkpoint_or_another_run_before_the_env_build(
+    run_folder,
+    no_slow_work,  # noqa: F811
+    monkeypatch,
+):
     folder, _ = run_folder
     monkeypatch.setattr(cli, "_objects", lambda objects: [Prepared(n) for n in objects.split(",")])
     assert "seed" in refused("train", "--out", folder, "--hands", "shadow", "--objects", "cube_5", "--seed", "3")
@@ -98,8 +101,11 @@ def test_train_refuses_a_damaged_checkpoint_or_another_run_before_the_env_build(
     assert "is damaged" in line and str(big.name) in line
 
 
-def test_a_run_or_policy_of_another_format_version_is_refused_before_the_env_build(run_folder, no_slow_work,  # noqa: F811
-                                                                                   monkeypatch):
+def test_a_run_or_policy_of_another_format_version_is_refused_before_the_env_build(
+    run_folder,
+    no_slow_work,  # noqa: F811
+    monkeypatch,
+):
     folder, run = run_folder
     record = json.loads((folder / "run.json").read_text())
     (folder / "run.json").write_text(json.dumps(record | {"format": checkpoint.FORMAT + 1}))

@@ -13,8 +13,17 @@ def write_log(path, rows):
 
 
 def row(step, updates, a_ep, a_ok, b_ep, b_ok, loss=1.0):
-    return {"env_steps": step, "updates": updates, "critic_loss": loss, "actor_loss": -loss, "alpha": 0.02,
-            "a/episodes": a_ep, "a/successes": a_ok, "b/episodes": b_ep, "b/successes": b_ok}
+    return {
+        "env_steps": step,
+        "updates": updates,
+        "critic_loss": loss,
+        "actor_loss": -loss,
+        "alpha": 0.02,
+        "a/episodes": a_ep,
+        "a/successes": a_ok,
+        "b/episodes": b_ep,
+        "b/successes": b_ok,
+    }
 
 
 def test_window_rates_come_from_the_episodes_that_ended_in_each_window(tmp_path):
@@ -58,10 +67,24 @@ def test_validation_lines_are_drawn_beside_the_training_success_only_when_logged
     assert labels(plain) == ["a", "b"] and read_validation(log) == []
     plt.close(plain)
     # validation lines share their step with a training line: each kind keeps its own
-    checks = [{"env_steps": 20, "validation/success": 0.5, "validation/a/success": 0.25, "validation/b/success": 0.75,
-               "validation/episodes": 12, "validation/seconds": 3.0},
-              {"env_steps": 30, "validation/success": 0.5, "validation/a/success": 0.5, "validation/b/success": 0.5,
-               "validation/episodes": 12, "validation/seconds": 1.0}]
+    checks = [
+        {
+            "env_steps": 20,
+            "validation/success": 0.5,
+            "validation/a/success": 0.25,
+            "validation/b/success": 0.75,
+            "validation/episodes": 12,
+            "validation/seconds": 3.0,
+        },
+        {
+            "env_steps": 30,
+            "validation/success": 0.5,
+            "validation/a/success": 0.5,
+            "validation/b/success": 0.5,
+            "validation/episodes": 12,
+            "validation/seconds": 1.0,
+        },
+    ]
     write_log(log, training[:2] + checks[:1] + training[2:] + checks[1:])
     assert read_log(log) == training and read_validation(log) == checks
     fig = curve_figure(log)

@@ -38,9 +38,13 @@ def random_tokens(key, b=3, n=64, present=None):
     # no point belongs to an absent component (the IBS only has points on the hand's own parts)
     slot = jnp.where(jnp.take_along_axis(present, jnp.maximum(slot, 0), axis=1), slot, -1)
     up = jax.random.normal(k4, (b, 3))
-    return Tokens(points=jax.random.normal(k1, (b, n, POINT_CHANNELS)), point_slot=slot.astype(jnp.int32),
-                  keypoints=jax.random.normal(k3, (b, N_COMPONENTS, 2, 3)) * 0.05, present=present,
-                  up=up / jnp.linalg.norm(up, axis=-1, keepdims=True))
+    return Tokens(
+        points=jax.random.normal(k1, (b, n, POINT_CHANNELS)),
+        point_slot=slot.astype(jnp.int32),
+        keypoints=jax.random.normal(k3, (b, N_COMPONENTS, 2, 3)) * 0.05,
+        present=present,
+        up=up / jnp.linalg.norm(up, axis=-1, keepdims=True),
+    )
 
 
 def test_policy_and_critic_shapes_and_the_absent_finger_entries():
@@ -82,15 +86,23 @@ def test_padding_and_masked_points_leave_every_output_unchanged():
         points=jnp.where(invalid[..., None], jax.random.normal(k1, inp.points.shape) * 10.0, inp.points),
         point_slot=inp.point_slot,
         keypoints=inp.keypoints.at[:, 1].set(jax.random.normal(k2, (2, 2, 3))),
-        present=present, up=inp.up)
+        present=present,
+        up=inp.up,
+    )
     poked = action.at[:, 6:12].set(jax.random.uniform(k3, (2, 6), minval=-1, maxval=1))
     for a, b in zip(policy.apply(p_params, inp), policy.apply(p_params, perturbed), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    np.testing.assert_array_equal(np.asarray(critic.apply(c_params, inp, action)),
-                                  np.asarray(critic.apply(c_params, perturbed, poked)))
+    np.testing.assert_array_equal(
+        np.asarray(critic.apply(c_params, inp, action)), np.asarray(critic.apply(c_params, perturbed, poked))
+    )
     # and the check can fail: a valid point moved does change the outputs
-    moved = Tokens(points=inp.points.at[:, :, 0].add(jnp.where(invalid, 0.0, 1.0)), point_slot=inp.point_slot,
-                   keypoints=inp.keypoints, present=present, up=inp.up)
+    moved = Tokens(
+        points=inp.points.at[:, :, 0].add(jnp.where(invalid, 0.0, 1.0)),
+        point_slot=inp.point_slot,
+        keypoints=inp.keypoints,
+        present=present,
+        up=inp.up,
+    )
     assert not np.allclose(np.asarray(policy.apply(p_params, inp)[0]), np.asarray(policy.apply(p_params, moved)[0]))
 
 
@@ -157,14 +169,17 @@ def test_the_speed_knobs_keep_the_outputs():
     loss = lambda cfg: lambda p: jnp.sum(Policy(cfg).apply(p, inp)[0] ** 2)
     assert SMALL.pool_grad == "one_pass"  # the default
     autodiff = dataclasses.replace(SMALL, pool_grad="autodiff")
-    np.testing.assert_array_equal(np.asarray(Policy(autodiff).apply(params, inp)[0]),
-                                  np.asarray(Policy(SMALL).apply(params, inp)[0]))
-    for a, b in zip(jax.tree.leaves(jax.grad(loss(autodiff))(params)), jax.tree.leaves(jax.grad(loss(SMALL))(params)),
-                    strict=True):
+    np.testing.assert_array_equal(
+        np.asarray(Policy(autodiff).apply(params, inp)[0]), np.asarray(Policy(SMALL).apply(params, inp)[0])
+    )
+    for a, b in zip(
+        jax.tree.leaves(jax.grad(loss(autodiff))(params)), jax.tree.leaves(jax.grad(loss(SMALL))(params)), strict=True
+    ):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-7)
     segment = dataclasses.replace(SMALL, pool_fwd="segment")
-    np.testing.assert_array_equal(np.asarray(Policy(segment).apply(params, inp)[0]),
-                                  np.asarray(Policy(SMALL).apply(params, inp)[0]))
+    np.testing.assert_array_equal(
+        np.asarray(Policy(segment).apply(params, inp)[0]), np.asarray(Policy(SMALL).apply(params, inp)[0])
+    )
     half = dataclasses.replace(SMALL, point_dtype="bfloat16")
     assert jax.tree.map(jnp.shape, Policy(half).init(key, inp)) == jax.tree.map(jnp.shape, params)
     mean16, mean32 = Policy(half).apply(params, inp)[0], Policy(SMALL).apply(params, inp)[0]
@@ -177,8 +192,9 @@ def test_critic_layer_norm_adds_norms_to_the_critic_decoders_only_and_stays_fini
     inp = random_tokens(key, b=4)
     action = jnp.tanh(jax.random.normal(key, (4, ACTION_DIM)))
     normed = dataclasses.replace(SMALL, critic_layer_norm=True)
-    paths = lambda init, *args: {jax.tree_util.keystr(p) for p, _ in
-                                 jax.tree_util.tree_flatten_with_path(jax.eval_shape(init, *args))[0]}
+    paths = lambda init, *args: {
+        jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(jax.eval_shape(init, *args))[0]
+    }
     plain_paths, normed_paths = (paths(CriticEnsemble(c).init, key, inp, action) for c in (SMALL, normed))
     added = normed_paths - plain_paths
     # one LayerNorm (scale and bias) per hidden layer of each of the two decoders (Q_g and Q_c)
@@ -188,15 +204,18 @@ def test_critic_layer_norm_adds_norms_to_the_critic_decoders_only_and_stays_fini
     assert paths(Policy(normed).init, key, inp) == paths(Policy(SMALL).init, key, inp)
     # finite at any input scale (the norm sees the features, not their size), and not a no-op
     params = jax.jit(CriticEnsemble(normed).init)(key, inp, action)
-    apply = jax.jit(lambda params, points, cfg: CriticEnsemble(cfg).apply(params, dataclasses.replace(inp, points=points),
-                                                                           action), static_argnums=2)
+    apply = jax.jit(
+        lambda params, points, cfg: CriticEnsemble(cfg).apply(params, dataclasses.replace(inp, points=points), action),
+        static_argnums=2,
+    )
     for size in (1.0, 1e3):
         q = apply(params, inp.points * size, normed)
         assert q.shape == (SMALL.ensemble, 4, 1 + N_COMPONENTS) and np.all(np.isfinite(np.asarray(q)))
     # the same weights without the decoders' norms: another function
     flat = flax.traverse_util.flatten_dict(params)
-    plain = flax.traverse_util.unflatten_dict({k: v for k, v in flat.items() if not (k[2].startswith("MLP")
-                                                                                    and "LayerNorm" in k[3])})
+    plain = flax.traverse_util.unflatten_dict(
+        {k: v for k, v in flat.items() if not (k[2].startswith("MLP") and "LayerNorm" in k[3])}
+    )
     assert not np.allclose(np.asarray(apply(params, inp.points, normed)), np.asarray(apply(plain, inp.points, SMALL)))
 
 
@@ -214,10 +233,16 @@ def test_length_scale_divides_the_length_inputs_only():
     for a, b in zip(Policy(scaled).apply(params, inp), Policy(SMALL).apply(params, divided), strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
     c_params = CriticEnsemble(SMALL).init(key, inp, action)
-    np.testing.assert_allclose(np.asarray(CriticEnsemble(scaled).apply(c_params, inp, action)),
-                               np.asarray(CriticEnsemble(SMALL).apply(c_params, divided, action)), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(CriticEnsemble(scaled).apply(c_params, inp, action)),
+        np.asarray(CriticEnsemble(SMALL).apply(c_params, divided, action)),
+        rtol=1e-5,
+        atol=1e-5,
+    )
     # and it is not a no-op
-    assert not np.allclose(np.asarray(Policy(scaled).apply(params, inp)[0]), np.asarray(Policy(SMALL).apply(params, inp)[0]))
+    assert not np.allclose(
+        np.asarray(Policy(scaled).apply(params, inp)[0]), np.asarray(Policy(SMALL).apply(params, inp)[0])
+    )
 
 
 def test_a_shared_point_encoder_gives_the_outputs_of_tied_own_encoders():
@@ -234,23 +259,35 @@ def test_a_shared_point_encoder_gives_the_outputs_of_tied_own_encoders():
     shared_params = CriticEnsemble(shared).init(jax.random.PRNGKey(10), inp, action)
     members = dict(own_params["VmapCritic_0"])
     own_encoders = members["TokenEncoder_0"].pop("MLP_0")
-    assert flax.traverse_util.flatten_dict(jax.tree.map(jnp.shape, shared_params["params"])) == \
-        flax.traverse_util.flatten_dict(jax.tree.map(jnp.shape, {"points": {"MLP_0": jax.tree.map(
-            lambda x: x[0], own_encoders)}, "VmapCritic_0": members}))
+    assert flax.traverse_util.flatten_dict(
+        jax.tree.map(jnp.shape, shared_params["params"])
+    ) == flax.traverse_util.flatten_dict(
+        jax.tree.map(
+            jnp.shape, {"points": {"MLP_0": jax.tree.map(lambda x: x[0], own_encoders)}, "VmapCritic_0": members}
+        )
+    )
     # the own ensemble with each member's PointNet set to the shared one
-    tied = jax.tree.map(lambda s, o: jnp.broadcast_to(s, o.shape), shared_params["params"]["points"]["MLP_0"],
-                        own_encoders)
-    own_tied = {"params": {"VmapCritic_0": {**shared_params["params"]["VmapCritic_0"],
-                                            "TokenEncoder_0": {**shared_params["params"]["VmapCritic_0"]["TokenEncoder_0"],
-                                                               "MLP_0": tied}}}}
+    tied = jax.tree.map(
+        lambda s, o: jnp.broadcast_to(s, o.shape), shared_params["params"]["points"]["MLP_0"], own_encoders
+    )
+    own_tied = {
+        "params": {
+            "VmapCritic_0": {
+                **shared_params["params"]["VmapCritic_0"],
+                "TokenEncoder_0": {**shared_params["params"]["VmapCritic_0"]["TokenEncoder_0"], "MLP_0": tied},
+            }
+        }
+    }
     q_shared = CriticEnsemble(shared).apply(shared_params, inp, action)
-    np.testing.assert_allclose(np.asarray(q_shared), np.asarray(CriticEnsemble(SMALL).apply(own_tied, inp, action)),
-                               rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(q_shared), np.asarray(CriticEnsemble(SMALL).apply(own_tied, inp, action)), rtol=1e-5, atol=1e-6
+    )
     nets = sac_networks(Policy(shared), CriticEnsemble(shared))
     features = nets["encode"](shared_params, inp)
     assert features.shape == (3, N_COMPONENTS, SMALL.point_mlp[-1])
-    np.testing.assert_array_equal(np.asarray(CriticEnsemble(shared).apply(shared_params, inp, action, features)),
-                                  np.asarray(q_shared))
+    np.testing.assert_array_equal(
+        np.asarray(CriticEnsemble(shared).apply(shared_params, inp, action, features)), np.asarray(q_shared)
+    )
     # the policy: its own tree in every mode; with the critic's PointNet tied in, reading the
     # critic's features equals running its own PointNet
     actor_params = Policy(shared).init(key, inp)
@@ -264,11 +301,15 @@ def test_a_shared_point_encoder_gives_the_outputs_of_tied_own_encoders():
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
     np.testing.assert_array_equal(np.asarray(actor_head(Policy(SMALL))(tied_actor, inp)[0]), np.asarray(by_itself[0]))
     # "critic": the policy keeps its own PointNet and ignores the features
-    critic_only = sac_networks(Policy(dataclasses.replace(SMALL, point_sharing="critic")),
-                               CriticEnsemble(dataclasses.replace(SMALL, point_sharing="critic")))
-    np.testing.assert_array_equal(np.asarray(critic_only["actor"](actor_params, inp, features)[0]),
-                                  np.asarray(alone[0]))
+    critic_only = sac_networks(
+        Policy(dataclasses.replace(SMALL, point_sharing="critic")),
+        CriticEnsemble(dataclasses.replace(SMALL, point_sharing="critic")),
+    )
+    np.testing.assert_array_equal(
+        np.asarray(critic_only["actor"](actor_params, inp, features)[0]), np.asarray(alone[0])
+    )
     assert critic_only["tie"](actor_params, shared_params) is actor_params
     assert set(sac_networks(Policy(SMALL), CriticEnsemble(SMALL))) == {"actor", "critic"}  # "own": today's path
-    assert jax.tree.map(jnp.shape, PointEncoder(SMALL).init(key, inp)["params"]["MLP_0"]) == \
-        jax.tree.map(lambda x: x.shape[1:], own_encoders)
+    assert jax.tree.map(jnp.shape, PointEncoder(SMALL).init(key, inp)["params"]["MLP_0"]) == jax.tree.map(
+        lambda x: x.shape[1:], own_encoders
+    )

@@ -32,9 +32,13 @@ def step_reward(env, t):
 
 def flags_at(t):
     ev = np.array([s[t] for s in SCRIPT])
-    return {"reaching": jnp.asarray(np.isin(ev, list("rsTU"))), "terminate": jnp.asarray(ev == "s"),
-            "truncated": jnp.asarray(ev == "T"), "lift_done": jnp.asarray(ev == "L"),
-            "unstable": jnp.asarray(np.isin(ev, list("Uu")))}
+    return {
+        "reaching": jnp.asarray(np.isin(ev, list("rsTU"))),
+        "terminate": jnp.asarray(ev == "s"),
+        "truncated": jnp.asarray(ev == "T"),
+        "lift_done": jnp.asarray(ev == "L"),
+        "unstable": jnp.asarray(np.isin(ev, list("Uu"))),
+    }
 
 
 def step_rows_at(t):
@@ -44,9 +48,14 @@ def step_rows_at(t):
     ev = np.array([s[t] for s in SCRIPT])
     s = (100.0 * env + t)[:, None]
     r_g = np.where(np.isin(ev, list("rTU")), step_reward(env, t), 0.0)
-    return Batch(obs=jnp.asarray(s, jnp.float32), action=jnp.asarray(s / 1000.0, jnp.float32),
-                 reward_g=jnp.asarray(r_g, jnp.float32), reward_c=jnp.full((len(SCRIPT), 6), 0.1 * t, jnp.float32),
-                 done=jnp.zeros(len(SCRIPT), jnp.float32), next_obs=jnp.asarray(s + 1.0, jnp.float32))
+    return Batch(
+        obs=jnp.asarray(s, jnp.float32),
+        action=jnp.asarray(s / 1000.0, jnp.float32),
+        reward_g=jnp.asarray(r_g, jnp.float32),
+        reward_c=jnp.full((len(SCRIPT), 6), 0.1 * t, jnp.float32),
+        done=jnp.zeros(len(SCRIPT), jnp.float32),
+        next_obs=jnp.asarray(s + 1.0, jnp.float32),
+    )
 
 
 def run_script(n):
@@ -56,8 +65,9 @@ def run_script(n):
     open_rows = None
     if n > 1:
         slot = lambda x: jnp.zeros((e, n - 1) + x.shape[1:], x.dtype)
-        open_rows = OpenRows(rows=jax.tree.map(slot, step_rows_at(0).replace(done=None, next_obs=None)),
-                             count=jnp.zeros(e, jnp.int32))
+        open_rows = OpenRows(
+            rows=jax.tree.map(slot, step_rows_at(0).replace(done=None, next_obs=None)), count=jnp.zeros(e, jnp.int32)
+        )
     step = jax.jit(transition_rows, static_argnums=5)
     kept, raw = [], []
     for t in range(STEPS):
@@ -67,8 +77,18 @@ def run_script(n):
         raw.append((rows, keep))
         horizon = np.ones(n * e) if rows.horizon is None else np.asarray(rows.horizon)
         for k in np.flatnonzero(np.asarray(keep)):
-            kept.append((t, float(rows.obs[k, 0]), float(rows.reward_g[k]), float(horizon[k]), float(rows.done[k]),
-                         float(rows.next_obs[k, 0]), float(rows.reward_c[k, 0]), float(rows.action[k, 0])))
+            kept.append(
+                (
+                    t,
+                    float(rows.obs[k, 0]),
+                    float(rows.reward_g[k]),
+                    float(horizon[k]),
+                    float(rows.done[k]),
+                    float(rows.next_obs[k, 0]),
+                    float(rows.reward_c[k, 0]),
+                    float(rows.action[k, 0]),
+                )
+            )
     return kept, raw
 
 
@@ -132,9 +152,13 @@ def test_n_step_rows_by_hand():
     # env 1: truncated at step 2 (rows 0, 1, 2 kept then, bootstrapped from s' = 3); then
     # reaches at 3, 4 and faults at 5: rows 3 and 4 end at the last state before the fault (5)
     rows = [r[:6] for r in run_script(3)[0] if 100 <= r[1] < 200]
-    assert rows[:5] == [(2, 100.0, -11 - 12 / 2 - 13 / 4, 3.0, 0.0, 103.0), (2, 101.0, -12 - 13 / 2, 2.0, 0.0, 103.0),
-                        (2, 102.0, -13.0, 1.0, 0.0, 103.0), (5, 103.0, -14 - 15 / 2, 2.0, 0.0, 105.0),
-                        (5, 104.0, -15.0, 1.0, 0.0, 105.0)]
+    assert rows[:5] == [
+        (2, 100.0, -11 - 12 / 2 - 13 / 4, 3.0, 0.0, 103.0),
+        (2, 101.0, -12 - 13 / 2, 2.0, 0.0, 103.0),
+        (2, 102.0, -13.0, 1.0, 0.0, 103.0),
+        (5, 103.0, -14 - 15 / 2, 2.0, 0.0, 105.0),
+        (5, 104.0, -15.0, 1.0, 0.0, 105.0),
+    ]
     # env 2: its second stop (step 4) faults in the lift test (5): the reach before it (3) is
     # kept as truncated at the stop's s (204); the stop itself is dropped
     rows = [r[:6] for r in run_script(3)[0] if 200 <= r[1] < 300]
@@ -157,8 +181,9 @@ def test_one_step_rows_are_the_one_step_rule_exactly():
     pending = jax.tree.map(jnp.zeros_like, step_rows_at(0))
     for t, (rows, keep) in enumerate(raw):
         flags = flags_at(t)
-        want, want_keep, pending = one_step_rule(step_rows_at(t), pending, flags,
-                                                 jnp.where(flags["lift_done"], TERMINAL, 0.0))
+        want, want_keep, pending = one_step_rule(
+            step_rows_at(t), pending, flags, jnp.where(flags["lift_done"], TERMINAL, 0.0)
+        )
         np.testing.assert_array_equal(np.asarray(keep), np.asarray(want_keep))
         assert rows.horizon is None
         for a, b in zip(jax.tree.leaves(rows), jax.tree.leaves(want), strict=True):

@@ -64,8 +64,9 @@ def test_weights_changed_after_the_save_are_refused(tmp_path, actor):
         checkpoint.load_policy(run)
 
 
-@pytest.mark.parametrize("value, named", [(np.nan, "holds NaN or inf"), (np.inf, "holds NaN or inf"),
-                                          (1e38, "> 1e+06")])
+@pytest.mark.parametrize(
+    "value, named", [(np.nan, "holds NaN or inf"), (np.inf, "holds NaN or inf"), (1e38, "> 1e+06")]
+)
 def test_non_finite_or_absurd_weights_are_refused_naming_the_file(tmp_path, actor, value, named):
     run = saved(tmp_path / "run", with_first_weight(actor, value))  # checksum of the bad weights
     with pytest.raises(checkpoint.CheckpointError, match=r"policy\.msgpack is damaged: parameter .*") as info:
@@ -109,5 +110,7 @@ def test_physics_values_out_of_range_in_policy_json_are_refused(tmp_path, actor,
 
     for field, value in (("substeps", 0), ("iterations", -2), ("impratio", 0.0), ("max_contact_points", 0)):
         folder = tmp_path / field
-        checkpoint.save_policy(folder, SMALL, actor, {}, META | {"physics": dc.asdict(PhysicsConfig()) | {field: value}})
+        checkpoint.save_policy(
+            folder, SMALL, actor, {}, META | {"physics": dc.asdict(PhysicsConfig()) | {field: value}}
+        )
         assert field in refused("evaluate", "--run", folder, "--hand", "shadow", "--objects", "mug")

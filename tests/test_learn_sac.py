@@ -53,9 +53,14 @@ def test_multi_head_targets_and_actor_loss_equal_a_hand_computation():
     state = sac.init(actor, critic).replace(target=target)
     obs = jnp.array([[0.2], [-0.5], [0.9]])
     next_obs = jnp.array([[0.1], [0.4], [-0.3]])
-    batch = Batch(obs=obs, action=jnp.array([[0.3], [-0.6], [0.1]]), reward_g=jnp.array([1.0, -3.0, 0.5]),
-                  reward_c=jnp.array([[0.2, -1.0], [0.0, 0.5], [1.0, 1.0]]), done=jnp.array([0.0, 0.0, 1.0]),
-                  next_obs=next_obs)
+    batch = Batch(
+        obs=obs,
+        action=jnp.array([[0.3], [-0.6], [0.1]]),
+        reward_g=jnp.array([1.0, -3.0, 0.5]),
+        reward_c=jnp.array([[0.2, -1.0], [0.0, 0.5], [1.0, 1.0]]),
+        done=jnp.array([0.0, 0.0, 1.0]),
+        next_obs=next_obs,
+    )
     key = jax.random.PRNGKey(4)
     eps = np.asarray(jax.random.normal(key, (3, 1)))
     # y_g = R_g + gamma (1 - d) (min_e Q'_g(s', a') - alpha log pi(a'|s'))
@@ -106,9 +111,15 @@ def test_n_step_rows_discount_by_their_horizon_and_the_reward_scale_multiplies_e
     target = {"k": jnp.array([[0.9, 0.4, -0.3], [1.1, 0.2, 0.1]])}
     next_obs = jnp.array([[0.1], [0.4], [-0.3]])
     reward_g = np.array([1.0, -3.0, 0.5])
-    batch = Batch(obs=jnp.array([[0.2], [-0.5], [0.9]]), action=jnp.array([[0.3], [-0.6], [0.1]]),
-                  reward_g=jnp.asarray(reward_g), reward_c=jnp.array([[0.2, -1.0], [0.0, 0.5], [1.0, 1.0]]),
-                  done=jnp.array([0.0, 0.0, 1.0]), next_obs=next_obs, horizon=jnp.array([1.0, 3.0, 2.0]))
+    batch = Batch(
+        obs=jnp.array([[0.2], [-0.5], [0.9]]),
+        action=jnp.array([[0.3], [-0.6], [0.1]]),
+        reward_g=jnp.asarray(reward_g),
+        reward_c=jnp.array([[0.2, -1.0], [0.0, 0.5], [1.0, 1.0]]),
+        done=jnp.array([0.0, 0.0, 1.0]),
+        next_obs=next_obs,
+        horizon=jnp.array([1.0, 3.0, 2.0]),
+    )
     key = jax.random.PRNGKey(4)
     eps = np.asarray(jax.random.normal(key, (3, 1)))
     a2, logp2 = tanh_gauss(0.7 * np.asarray(next_obs), -0.3, eps)
@@ -123,8 +134,10 @@ def test_n_step_rows_discount_by_their_horizon_and_the_reward_scale_multiplies_e
         np.testing.assert_allclose(targets[scale], want, rtol=1e-5)
         # the reaching heads' targets are the scaled immediate rewards
         q = np.asarray(linear_critic(critic, batch.obs, batch.action))
-        want_loss = sum(np.mean((q[e, :, 0] - want) ** 2 + np.sum((q[e, :, 1:] - scale * np.asarray(batch.reward_c)) ** 2,
-                                                                   axis=-1)) for e in range(2))
+        want_loss = sum(
+            np.mean((q[e, :, 0] - want) ** 2 + np.sum((q[e, :, 1:] - scale * np.asarray(batch.reward_c)) ** 2, axis=-1))
+            for e in range(2)
+        )
         got, _ = sac.critic_loss(critic, batch, jnp.asarray(want))
         np.testing.assert_allclose(float(got), want_loss, rtol=1e-5)
     # scale 2 doubles the reward part of the target and leaves the bootstrap as it was
@@ -133,7 +146,9 @@ def test_n_step_rows_discount_by_their_horizon_and_the_reward_scale_multiplies_e
     plain = Sac(linear_actor, linear_critic, SacConfig(gamma=0.9, init_alpha=0.5))
     state = plain.init(actor, critic).replace(target=target)
     one = np.asarray(plain.critic_targets(state, batch.replace(horizon=jnp.ones(3)), key))
-    np.testing.assert_allclose(one, np.asarray(plain.critic_targets(state, batch.replace(horizon=None), key)), rtol=1e-6)
+    np.testing.assert_allclose(
+        one, np.asarray(plain.critic_targets(state, batch.replace(horizon=None), key)), rtol=1e-6
+    )
 
 
 def test_imitation_skips_absent_entries_and_its_scale_carries_no_gradient():
@@ -185,8 +200,14 @@ def test_imitation_skips_absent_entries_and_its_scale_carries_no_gradient():
 def test_update_moves_the_targets_by_tau_and_counts():
     sac = Sac(linear_actor, linear_critic, SacConfig(tau=0.1))
     state = sac.init({"w": jnp.array(0.1), "b": jnp.array(-1.0)}, {"k": jnp.ones((2, 3))})
-    batch = Batch(obs=jnp.ones((4, 1)), action=jnp.zeros((4, 1)), reward_g=jnp.ones(4),
-                  reward_c=jnp.zeros((4, 2)), done=jnp.zeros(4), next_obs=jnp.ones((4, 1)))
+    batch = Batch(
+        obs=jnp.ones((4, 1)),
+        action=jnp.zeros((4, 1)),
+        reward_g=jnp.ones(4),
+        reward_c=jnp.zeros((4, 2)),
+        done=jnp.zeros(4),
+        next_obs=jnp.ones((4, 1)),
+    )
     new, info = jax.jit(sac.update)(state, batch, jax.random.PRNGKey(0))
     np.testing.assert_allclose(np.asarray(new.target["k"]), 0.9 * 1.0 + 0.1 * np.asarray(new.critic["k"]), rtol=1e-6)
     assert int(new.updates) == 1 and not np.allclose(np.asarray(new.critic["k"]), 1.0)
@@ -208,8 +229,9 @@ def test_replay_ring_wraps_and_samples_only_written_rows():
 
 def test_a_tagged_ring_draws_only_rows_whose_tags_were_not_dropped():
     buf = replay.init({"i": jnp.zeros((), jnp.int32)}, capacity=6, tagged=True)
-    buf = replay.add_masked(buf, {"i": jnp.arange(4)}, jnp.array([True, True, True, False]),
-                            tags=jnp.array([7, 8, 7, 9]))
+    buf = replay.add_masked(
+        buf, {"i": jnp.arange(4)}, jnp.array([True, True, True, False]), tags=jnp.array([7, 8, 7, 9])
+    )
     np.testing.assert_array_equal(np.asarray(buf.tag[:3]), [7, 8, 7])
     assert int(replay.drawable(buf)) == 3
     buf = replay.drop(buf, jnp.array([7, 9]), jnp.array([True, False]))  # episode 7 failed; 9 not asked
@@ -246,8 +268,9 @@ class ProbeActor(nn.Module):
 class ProbeCritic(nn.Module):
     @nn.compact
     def __call__(self, obs, action):
-        twin = nn.vmap(MLP, variable_axes={"params": 0}, split_rngs={"params": True}, in_axes=None,
-                       out_axes=0, axis_size=2)
+        twin = nn.vmap(
+            MLP, variable_axes={"params": 0}, split_rngs={"params": True}, in_axes=None, out_axes=0, axis_size=2
+        )
         return twin((64, 64, 2), final_activation=False)(jnp.concatenate([obs, action], axis=-1))
 
 
@@ -262,8 +285,14 @@ def train_probe(key, iterations: int, batch: int):
     k_a, k_c, k_x, key = jax.random.split(key, 4)
     obs0 = probe_obs(jnp.zeros(ENVS), jnp.zeros(ENVS))
     state = sac.init(actor.init(k_a, obs0), critic.init(k_c, obs0, jnp.zeros((ENVS, 1))))
-    row = Batch(obs=jnp.zeros(2), action=jnp.zeros(1), reward_g=jnp.zeros(()), reward_c=jnp.zeros(1),
-                done=jnp.zeros(()), next_obs=jnp.zeros(2))
+    row = Batch(
+        obs=jnp.zeros(2),
+        action=jnp.zeros(1),
+        reward_g=jnp.zeros(()),
+        reward_c=jnp.zeros(1),
+        done=jnp.zeros(()),
+        next_obs=jnp.zeros(2),
+    )
     buf = replay.init(row, 20_000)
     x = jax.random.uniform(k_x, (ENVS,), minval=-1, maxval=1)
     t = jnp.zeros(ENVS)
@@ -276,8 +305,17 @@ def train_probe(key, iterations: int, batch: int):
         x2 = x + SPEED * action[:, 0]
         r = 1.0 - jnp.abs(x2)
         done = t + 1 >= T
-        buf = replay.add(buf, Batch(obs=obs, action=action, reward_g=r, reward_c=0.1 * r[:, None],
-                                    done=done.astype(jnp.float32), next_obs=probe_obs(x2, t + 1)))
+        buf = replay.add(
+            buf,
+            Batch(
+                obs=obs,
+                action=action,
+                reward_g=r,
+                reward_c=0.1 * r[:, None],
+                done=done.astype(jnp.float32),
+                next_obs=probe_obs(x2, t + 1),
+            ),
+        )
         state, _ = sac.update(state, replay.sample(buf, k_sample, batch), k_update)
         x = jnp.where(done, jax.random.uniform(k_reset, (ENVS,), minval=-1, maxval=1), x2)
         return (state, buf, x, jnp.where(done, 0.0, t + 1)), None
@@ -332,8 +370,14 @@ def shared_encoder_sac(sharing: str):
     k = jax.random.split(jax.random.PRNGKey(20), 6)
     obs, next_obs = random_tokens(k[0], b=4, n=32), random_tokens(k[1], b=4, n=32)
     action = jnp.tanh(jax.random.normal(k[2], (4, ACTION_DIM))) * action_mask(obs.present)
-    batch = Batch(obs=obs, action=action, reward_g=jax.random.normal(k[3], (4,)),
-                  reward_c=jax.random.normal(k[4], (4, N_COMPONENTS)), done=jnp.zeros(4), next_obs=next_obs)
+    batch = Batch(
+        obs=obs,
+        action=action,
+        reward_g=jax.random.normal(k[3], (4,)),
+        reward_c=jax.random.normal(k[4], (4, N_COMPONENTS)),
+        done=jnp.zeros(4),
+        next_obs=next_obs,
+    )
     state = sac.init(policy.init(k[5], obs), critic.init(jax.random.fold_in(k[5], 1), obs, action))
     return sac, policy, state, batch
 
@@ -343,8 +387,10 @@ def direction_on(tree, key, part: str):
     `part`."""
     leaves, treedef = jax.tree_util.tree_flatten_with_path(tree)
     keys = jax.random.split(key, len(leaves))
-    d = [jax.random.normal(kk, x.shape) if part in jax.tree_util.keystr(path) else jnp.zeros_like(x)
-         for kk, (path, x) in zip(keys, leaves, strict=True)]
+    d = [
+        jax.random.normal(kk, x.shape) if part in jax.tree_util.keystr(path) else jnp.zeros_like(x)
+        for kk, (path, x) in zip(keys, leaves, strict=True)
+    ]
     norm = jnp.sqrt(sum(jnp.sum(x**2) for x in d))
     return jax.tree.unflatten(treedef, [x / norm for x in d])
 
@@ -383,8 +429,11 @@ def test_the_critic_loss_trains_the_shared_encoder_and_the_actor_loss_none_of_it
     d_encoder = direction_on(state.critic, jax.random.PRNGKey(24), ENCODER)
     grad, fd = directional(of_critic, state.critic, d_encoder)
     assert abs(fd) > 1e-3 and grad == 0.0  # read, not trained
-    assert all(np.all(np.asarray(g) == 0.0) for path, g in jax.tree_util.tree_leaves_with_path(
-        jax.grad(of_critic)(state.critic)) if ENCODER in jax.tree_util.keystr(path))
+    assert all(
+        np.all(np.asarray(g) == 0.0)
+        for path, g in jax.tree_util.tree_leaves_with_path(jax.grad(of_critic)(state.critic))
+        if ENCODER in jax.tree_util.keystr(path)
+    )
     of_actor = jax.jit(lambda a: actor_loss(a, state.critic))
     actor_grad = jax.grad(of_actor)(state.actor)
     for path, g in jax.tree_util.tree_leaves_with_path(actor_grad):
@@ -412,23 +461,32 @@ def test_updates_with_a_shared_encoder_are_finite_and_keep_the_actor_tied(sharin
         old_target, state_before = state.target, state
         state, info = update(state, batch, jax.random.PRNGKey(30 + i))
         assert all(np.isfinite(float(v)) for v in info.values())
-        for t, t0, p in zip(jax.tree.leaves(state.target["params"]["points"]),
-                            jax.tree.leaves(old_target["params"]["points"]),
-                            jax.tree.leaves(state.critic["params"]["points"]), strict=True):
-            np.testing.assert_allclose(np.asarray(t), 0.995 * np.asarray(t0) + 0.005 * np.asarray(p), rtol=1e-5,
-                                       atol=1e-7)
-        assert not all(np.array_equal(a, b) for a, b in zip(
-            jax.tree.leaves(state.critic["params"]["points"]), jax.tree.leaves(state_before.critic["params"]["points"]),
-            strict=True))
+        for t, t0, p in zip(
+            jax.tree.leaves(state.target["params"]["points"]),
+            jax.tree.leaves(old_target["params"]["points"]),
+            jax.tree.leaves(state.critic["params"]["points"]),
+            strict=True,
+        ):
+            np.testing.assert_allclose(
+                np.asarray(t), 0.995 * np.asarray(t0) + 0.005 * np.asarray(p), rtol=1e-5, atol=1e-7
+            )
+        assert not all(
+            np.array_equal(a, b)
+            for a, b in zip(
+                jax.tree.leaves(state.critic["params"]["points"]),
+                jax.tree.leaves(state_before.critic["params"]["points"]),
+                strict=True,
+            )
+        )
     copy = state.actor["params"]["TokenEncoder_0"]["MLP_0"]
     alone = policy.apply(state.actor, batch.obs)
     if sharing == "all":
-        for a, b in zip(jax.tree.leaves(copy), jax.tree.leaves(state.critic["params"]["points"]["MLP_0"]),
-                        strict=True):
+        for a, b in zip(jax.tree.leaves(copy), jax.tree.leaves(state.critic["params"]["points"]["MLP_0"]), strict=True):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
         read = policy.apply(state.actor, batch.obs, sac.encode(state.critic, batch.obs))
         np.testing.assert_allclose(np.asarray(alone[0]), np.asarray(read[0]), rtol=1e-5, atol=1e-6)
     else:
         first_copy = first.actor["params"]["TokenEncoder_0"]["MLP_0"]
-        assert not all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(copy), jax.tree.leaves(first_copy),
-                                                             strict=True))
+        assert not all(
+            np.array_equal(a, b) for a, b in zip(jax.tree.leaves(copy), jax.tree.leaves(first_copy), strict=True)
+        )

@@ -38,8 +38,18 @@ pytestmark = pytest.mark.xdist_group("train_step")
 SMALL = NetConfig(point_mlp=(16, 32), keypoint_mlp=(16,), width=32, layers=1, heads=2, ffn=32, decoder=(32,))
 # expert_successes_only: the module's one program carries the tagged expert ring (learn.replay),
 # so its tests run through that path; without it the step is the same less the tags
-CONFIG = TrainConfig(envs=4, batch=16, updates=2, buffer=256, expert_buffer=64, adapters=("b",), adapter_pretrain=0,
-                     reset_capacity=2, net=SMALL, expert_successes_only=True)
+CONFIG = TrainConfig(
+    envs=4,
+    batch=16,
+    updates=2,
+    buffer=256,
+    expert_buffer=64,
+    adapters=("b",),
+    adapter_pretrain=0,
+    reset_capacity=2,
+    net=SMALL,
+    expert_successes_only=True,
+)
 
 
 @pytest.fixture(scope="module")
@@ -69,8 +79,10 @@ class CountingTrainer(Trainer):
 
 
 def leaves_equal(a, b) -> bool:
-    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b),
-                                                                              strict=True))
+    return all(
+        np.array_equal(np.asarray(x), np.asarray(y))
+        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+    )
 
 
 def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(trainer):
@@ -114,14 +126,24 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(traine
 
 def test_a_stop_waits_for_its_lift_test_and_is_stored_with_the_terminal_reward():
     e = 4
-    rows = Batch(obs=jnp.arange(e, dtype=jnp.float32)[:, None], action=jnp.ones((e, 2)), reward_g=jnp.full(e, -3.0),
-                 reward_c=jnp.full((e, 6), 0.5), done=jnp.zeros(e), next_obs=jnp.zeros((e, 1)))
+    rows = Batch(
+        obs=jnp.arange(e, dtype=jnp.float32)[:, None],
+        action=jnp.ones((e, 2)),
+        reward_g=jnp.full(e, -3.0),
+        reward_c=jnp.full((e, 6), 0.5),
+        done=jnp.zeros(e),
+        next_obs=jnp.zeros((e, 1)),
+    )
     pending = rows.replace(obs=jnp.full((e, 1), 9.0), reward_c=jnp.full((e, 6), 7.0))
     no = jnp.zeros(e, bool)
     # env 0 reaches on, env 1 stops now, env 2's earlier stop finishes its lift test, env 3 is unstable
-    flags = {"reaching": jnp.array([True, True, False, True]), "terminate": jnp.array([False, True, False, False]),
-             "lift_done": jnp.array([False, False, True, False]), "unstable": jnp.array([False, False, False, True]),
-             "truncated": no}
+    flags = {
+        "reaching": jnp.array([True, True, False, True]),
+        "terminate": jnp.array([False, True, False, False]),
+        "lift_done": jnp.array([False, False, True, False]),
+        "unstable": jnp.array([False, False, False, True]),
+        "truncated": no,
+    }
     out, keep, pend, still_open = transition_rows(rows, pending, None, flags, jnp.array([0.0, 0.0, 200.0, 0.0]), 0.99)
     assert still_open is None and out.horizon is None  # one-step rows: no open rows, no horizon
     np.testing.assert_array_equal(np.asarray(keep), [True, False, True, False])
@@ -182,7 +204,9 @@ def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tm
     fresh = trainer.init(jax.random.PRNGKey(9))
     restored = completed(checkpoint.restore(path, portable_part(fresh)), fresh)
     assert leaves_equal(portable_part(restored), portable_part(port))
-    assert leaves_equal(restored.sac.target, port.sac.critic) and leaves_equal(restored.hands[0].env, fresh.hands[0].env)
+    assert leaves_equal(restored.sac.target, port.sac.critic) and leaves_equal(
+        restored.hands[0].env, fresh.hands[0].env
+    )
     assert int(restored.agent.size) == 0 and int(restored.expert.size) == 0
     again = fit(trainer, tmp_path / "portable", run, steps=5, warmup=2, seed=3, progress=False, portable=True)
     assert int(again.env_steps) == 5 and int(again.sac.updates) == int(port.sac.updates)  # 3, 4: the expert's
@@ -194,16 +218,32 @@ def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tm
     on = fit(trainer, tmp_path / "portable", run, steps=8, warmup=2, seed=3, progress=False, portable=True)
     assert int(on.sac.updates) == int(port.sac.updates) + CONFIG.updates and int(on.agent.size) > 0
     # transfer's form: a given policy, frozen; only the learned adapter trains (same program)
-    frozen = fit(trainer, tmp_path / "transfer", run, steps=2, warmup=0, seed=4, progress=False,
-                 actor=jax.device_get(more.sac.actor), learn_policy=False)
+    frozen = fit(
+        trainer,
+        tmp_path / "transfer",
+        run,
+        steps=2,
+        warmup=0,
+        seed=4,
+        progress=False,
+        actor=jax.device_get(more.sac.actor),
+        learn_policy=False,
+    )
     assert leaves_equal(frozen.sac.actor, more.sac.actor) and int(frozen.sac.updates) == 0
     assert int(frozen.agent.size) == 0
     fresh = trainer.init(jax.random.PRNGKey(4))
     assert not leaves_equal(frozen.hands[1].adapter, fresh.hands[1].adapter)
     assert trainer.compiles() == 1  # fresh, restored, loaded and stepped states: one program
     with pytest.raises(checkpoint.CheckpointError, match="not of this trainer's network"):
-        fit(trainer, tmp_path / "other", run, steps=1, warmup=0, progress=False,
-            actor=jax.tree.map(lambda x: x[..., :1], more.sac.actor))
+        fit(
+            trainer,
+            tmp_path / "other",
+            run,
+            steps=1,
+            warmup=0,
+            progress=False,
+            actor=jax.tree.map(lambda x: x[..., :1], more.sac.actor),
+        )
     with pytest.raises(checkpoint.CheckpointError, match="another run"):
         fit(trainer, tmp_path, run | {"hands": ["b"]}, steps=5, warmup=2, progress=False)
 
@@ -223,25 +263,37 @@ def test_validation_is_logged_apart_compiles_once_and_leaves_training_as_it_was(
     plain = fit(trainer, tmp_path / "plain", run, steps=4, warmup=2, seed=3, log_every=1, progress=False)
     policies = evaluation.jit_policy.cache_info().misses
     env_steps = {name: env.jit_step._cache_size() for name, env in trainer.envs.items()}
-    checked = fit(trainer, tmp_path / "checked", run, steps=4, warmup=2, seed=3, log_every=1, progress=False,
-                  validate_every=2)
+    checked = fit(
+        trainer, tmp_path / "checked", run, steps=4, warmup=2, seed=3, log_every=1, progress=False, validate_every=2
+    )
     assert leaves_equal(checked, plain)  # the key, the envs, the rings, the networks: untouched
-    untimed = lambda rows: [{k: v for k, v in r.items() if k not in ("call_seconds", "validation_seconds")}
-                            for r in rows]
+    untimed = lambda rows: [
+        {k: v for k, v in r.items() if k not in ("call_seconds", "validation_seconds")} for r in rows
+    ]
     trained = read_log(tmp_path / "checked" / "log.jsonl")
     assert untimed(trained) == untimed(read_log(tmp_path / "plain" / "log.jsonl"))
-    kinds = ["validation" if "validation/success" in json.loads(line) else "train"
-             for line in (tmp_path / "checked" / "log.jsonl").read_text().splitlines()]
+    kinds = [
+        "validation" if "validation/success" in json.loads(line) else "train"
+        for line in (tmp_path / "checked" / "log.jsonl").read_text().splitlines()
+    ]
     assert kinds == ["train", "train", "validation", "train", "train", "validation"]
     checks = read_validation(tmp_path / "checked" / "log.jsonl")
     assert [c["env_steps"] for c in checks] == [2, 4]
     for check in checks:
-        assert set(check) == {"env_steps", "validation/success", "validation/a/success", "validation/b/success",
-                              "validation/episodes", "validation/seconds", "call_seconds"}
+        assert set(check) == {
+            "env_steps",
+            "validation/success",
+            "validation/a/success",
+            "validation/b/success",
+            "validation/episodes",
+            "validation/seconds",
+            "call_seconds",
+        }
         assert check["validation/episodes"] == 2 * len(objects) * 3
         assert 0.0 <= check["validation/a/success"] <= 1.0 and 0.0 <= check["validation/b/success"] <= 1.0
-        np.testing.assert_allclose(check["validation/success"],
-                                   (check["validation/a/success"] + check["validation/b/success"]) / 2)
+        np.testing.assert_allclose(
+            check["validation/success"], (check["validation/a/success"] + check["validation/b/success"]) / 2
+        )
     # validation time is counted apart: the training lines after a validation hold it, within
     # their call_seconds
     first = checks[0]["validation/seconds"]
@@ -255,8 +307,15 @@ def test_validation_is_logged_apart_compiles_once_and_leaves_training_as_it_was(
     assert trainer.compiles() == 1
     # the scores are env.evaluate's for the policy of that step on the validation poses
     latitude, longitude = poses.validation_angles()
-    result = evaluate(trainer.envs["a"], trainer.greedy["a"], {"actor": checked.sac.actor}, jax.random.PRNGKey(3),
-                      latitude=latitude, longitude=longitude, batch=evaluation.default_batch())
+    result = evaluate(
+        trainer.envs["a"],
+        trainer.greedy["a"],
+        {"actor": checked.sac.actor},
+        jax.random.PRNGKey(3),
+        latitude=latitude,
+        longitude=longitude,
+        batch=evaluation.default_batch(),
+    )
     assert result.success.shape == (len(objects), 3)
     assert checks[1]["validation/a/success"] == float(result.success.mean())
     with pytest.raises(ValueError, match="validate_every"):
@@ -314,9 +373,11 @@ def test_n_step_open_rows_live_in_the_state_save_restore_and_refuse_a_one_step_c
     checkpoint.save(tmp_path / "three", state, 0)
     restored = checkpoint.restore(checkpoint.latest(tmp_path / "three"), jax.tree.map(jnp.zeros_like, state))
     assert leaves_equal(restored, state)
-    one_step = state.replace(hands=tuple(h.replace(open_rows=None) for h in state.hands),
-                             agent=state.agent.replace(data=state.agent.data.replace(horizon=None)),
-                             expert=state.expert.replace(data=state.expert.data.replace(horizon=None)))
+    one_step = state.replace(
+        hands=tuple(h.replace(open_rows=None) for h in state.hands),
+        agent=state.agent.replace(data=state.agent.data.replace(horizon=None)),
+        expert=state.expert.replace(data=state.expert.data.replace(horizon=None)),
+    )
     checkpoint.save(tmp_path / "one", one_step, 0)
     with pytest.raises(checkpoint.CheckpointError):
         checkpoint.restore(checkpoint.latest(tmp_path / "one"), state)
@@ -332,7 +393,16 @@ def test_guided_starts_give_the_first_k_steps_of_each_episode_to_the_expert(trai
     from xhand_mjx.env.expert import expert_for, scripted_expert
 
     guided = Trainer(trainer.envs, dataclasses.replace(CONFIG, guide_steps=3, guide_anneal=100))
-    assert [int(guided.guide_steps(jnp.asarray(s))) for s in (0, 1, 34, 50, 67, 99, 100, 500)] == [3, 3, 2, 2, 1, 1, 0, 0]
+    assert [int(guided.guide_steps(jnp.asarray(s))) for s in (0, 1, 34, 50, 67, 99, 100, 500)] == [
+        3,
+        3,
+        2,
+        2,
+        1,
+        1,
+        0,
+        0,
+    ]
     assert int(Trainer(trainer.envs, dataclasses.replace(CONFIG, guide_steps=3)).guide_steps(jnp.asarray(10**6))) == 3
     state = trainer.init(jax.random.PRNGKey(4))
     name, run = trainer.names[0], state.hands[0]
@@ -342,6 +412,7 @@ def test_guided_starts_give_the_first_k_steps_of_each_episode_to_the_expert(trai
     env = trainer.envs[name]
     scripted = scripted_expert(run.obs, expert_for(env.hand.name), env.config.rewards)
     from xhand_mjx.learn.networks import tokens_from_obs
+
     sampled = trainer.sac.policy_sample(state.sac.actor, tokens_from_obs(run.obs), key)[0]
     np.testing.assert_array_equal(action[:2], scripted[:2])  # steps 0 and 2 < k = 3: the expert's
     np.testing.assert_array_equal(action[2:], sampled[2:])  # steps 3 and 7: the policy's own sample
@@ -396,8 +467,9 @@ def test_a_run_killed_mid_save_continues_from_its_last_whole_checkpoint(trainer,
     assert [line["env_steps"] for line in lines] == [1, 2, 3, 4]
     want = [json.loads(line) for line in (tmp_path / "straight" / "log.jsonl").read_text().splitlines()]
     for got, ref in zip(lines, want, strict=True):
-        assert {k: v for k, v in got.items() if k != "call_seconds"} == \
-            {k: v for k, v in ref.items() if k != "call_seconds"}
+        assert {k: v for k, v in got.items() if k != "call_seconds"} == {
+            k: v for k, v in ref.items() if k != "call_seconds"
+        }
     assert checkpoint.latest(folder).name == "4"
 
 

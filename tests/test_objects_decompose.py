@@ -19,8 +19,12 @@ def _solid(*parts) -> trimesh.Trimesh:
     """The union of trimesh solids, through manifold3d (a closed manifold, as real meshes are)."""
     import manifold3d as m3d
 
-    mans = [m3d.Manifold(m3d.Mesh(vert_properties=np.asarray(p.vertices, np.float32),
-                                  tri_verts=np.asarray(p.faces, np.uint32))) for p in parts]
+    mans = [
+        m3d.Manifold(
+            m3d.Mesh(vert_properties=np.asarray(p.vertices, np.float32), tri_verts=np.asarray(p.faces, np.uint32))
+        )
+        for p in parts
+    ]
     out = m3d.Manifold.batch_boolean(mans, m3d.OpType.Add).to_mesh()
     return trimesh.Trimesh(np.asarray(out.vert_properties, float)[:, :3], np.asarray(out.tri_verts))
 
@@ -31,7 +35,9 @@ def _wall_piece(angle: float) -> trimesh.Trimesh:
 
     ring = m3d.Manifold.cylinder(0.02, 0.040, 0.040, 256) - m3d.Manifold.cylinder(0.02, 0.037, 0.037, 256)
     half = angle / 2
-    piece = ring.trim_by_plane((np.sin(half), np.cos(half), 0.0), 0.0).trim_by_plane((np.sin(half), -np.cos(half), 0.0), 0.0)
+    piece = ring.trim_by_plane((np.sin(half), np.cos(half), 0.0), 0.0).trim_by_plane(
+        (np.sin(half), -np.cos(half), 0.0), 0.0
+    )
     mesh = piece.to_mesh()
     return trimesh.Trimesh(np.asarray(mesh.vert_properties, float)[:, :3], np.asarray(mesh.tri_verts))
 

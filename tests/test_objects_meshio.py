@@ -24,7 +24,9 @@ def mesh_folder(tmp_path_factory):
     holed = trimesh.creation.icosphere(subdivisions=3, radius=0.04)
     holed.update_faces(np.arange(len(holed.faces)) >= 40)  # a big hole: not fillable
     write(holed, d / "open_sphere.stl")
-    flat = trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], [[0, 1, 2], [1, 3, 2], [2, 1, 0], [2, 3, 1]])
+    flat = trimesh.Trimesh(
+        [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], [[0, 1, 2], [1, 3, 2], [2, 1, 0], [2, 3, 1]]
+    )
     write(flat, d / "flat.stl")
     write(trimesh.creation.box(extents=(2.0, 0.5, 0.5)), d / "two_metre.stl")
     # duplicated vertices and flipped winding: repairable
@@ -98,8 +100,9 @@ def test_repair_keeps_a_watertight_mesh_that_a_step_would_open(tmp_path):
     # two closed boxes touching along an edge: merging their vertices would make it non-manifold
     one = trimesh.creation.box(extents=(0.04, 0.04, 0.04))
     two = one.copy().apply_translation((0.04, 0.04, 0.0))
-    pair = trimesh.Trimesh(np.vstack([one.vertices, two.vertices]), np.vstack([one.faces, two.faces + 8]),
-                           process=False)
+    pair = trimesh.Trimesh(
+        np.vstack([one.vertices, two.vertices]), np.vstack([one.faces, two.faces + 8]), process=False
+    )
     assert pair.is_watertight
     loaded = load_mesh(write(pair, tmp_path / "pair.obj"))
     assert loaded.mesh.is_watertight and loaded.volume == pytest.approx(2 * 0.04**3, rel=1e-6)
@@ -133,18 +136,34 @@ def test_dataset_layouts_give_one_object_per_folder_and_ignore_collision_parts(t
     from xhand_mjx.objects.meshio import find_mesh_files
 
     box = trimesh.creation.box(extents=(0.04, 0.03, 0.02))
-    layout = ["ycb_can/mesh.obj", "ycb_can/collision_vhacd_raw.stl", "ycb_can/textured.obj",
-              "bunny/bunny.stl", *[f"bunny/contact{i}.stl" for i in range(6)],
-              "pudding/mesh.obj", "pudding/pudding_col.obj",
-              "boxes/small.stl", "boxes/large.stl", "boxes/part1.stl",
-              "loose.stl", "loose_collision.stl", "hull_3.stl"]
+    layout = [
+        "ycb_can/mesh.obj",
+        "ycb_can/collision_vhacd_raw.stl",
+        "ycb_can/textured.obj",
+        "bunny/bunny.stl",
+        *[f"bunny/contact{i}.stl" for i in range(6)],
+        "pudding/mesh.obj",
+        "pudding/pudding_col.obj",
+        "boxes/small.stl",
+        "boxes/large.stl",
+        "boxes/part1.stl",
+        "loose.stl",
+        "loose_collision.stl",
+        "hull_3.stl",
+    ]
     for rel in layout:
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
         write(box, tmp_path / rel)
     (tmp_path / "pudding" / "pudding.xml").write_text("<mujoco/>")
     found = sorted(str(p.relative_to(tmp_path)) for p in find_mesh_files(tmp_path))
-    assert found == ["boxes/large.stl", "boxes/small.stl", "bunny/bunny.stl", "loose.stl", "pudding/mesh.obj",
-                     "ycb_can/mesh.obj"]
+    assert found == [
+        "boxes/large.stl",
+        "boxes/small.stl",
+        "bunny/bunny.stl",
+        "loose.stl",
+        "pudding/mesh.obj",
+        "ycb_can/mesh.obj",
+    ]
     loaded, skipped = load_folder(tmp_path)
     assert sorted(m.name for m in loaded) == ["bunny", "large", "loose", "pudding", "small", "ycb_can"] and not skipped
     # --glob replaces the rule: exactly what it matches

@@ -115,17 +115,29 @@ def _object(name: str, hulls: list[np.ndarray]) -> PreparedObject:
     padded = np.zeros((len(hulls), max(len(h) for h in hulls), 3))
     counts = np.array([len(h) for h in hulls])
     for k, h in enumerate(hulls):
-        padded[k, : len(h)], padded[k, len(h):] = h, h[0]
-    return PreparedObject(name, "", v, f, Hulls(padded, counts, np.ones(len(hulls), bool)),
-                          build_sdf(v, f, 16, 0.01), float(mesh.volume), 0.1, 1.0, {}, 0.0)
+        padded[k, : len(h)], padded[k, len(h) :] = h, h[0]
+    return PreparedObject(
+        name,
+        "",
+        v,
+        f,
+        Hulls(padded, counts, np.ones(len(hulls), bool)),
+        build_sdf(v, f, 16, 0.01),
+        float(mesh.volume),
+        0.1,
+        1.0,
+        {},
+        0.0,
+    )
 
 
 def test_a_large_set_gets_the_bounded_slot_count(all_hands):
     """Eight objects of up to 20 hulls: every body within the budget, the scene built with the
     budget's slot count and vertex arrays no larger than it allows."""
     rng = np.random.default_rng(0)
-    objects = [_object(f"o{i}", [cube(0.005, rng.uniform(-0.02, 0.02, 3)) for _ in range(1 + i * 19 // 7)])
-               for i in range(8)]
+    objects = [
+        _object(f"o{i}", [cube(0.005, rng.uniform(-0.02, 0.02, 3)) for _ in range(1 + i * 19 // 7)]) for i in range(8)
+    ]
     physics = PhysicsConfig(max_hulls=4, max_hull_vertices=16)
     bodies = object_bodies(objects, physics.hull_budget)
     assert {len(b.hull_valid) for b in bodies} == {4}

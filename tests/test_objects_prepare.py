@@ -1,6 +1,7 @@
 """Object preparation: decomposition into fixed-shape hulls, their fit, the cache."""
 
 import dataclasses
+import itertools
 
 import numpy as np
 import pytest
@@ -29,7 +30,7 @@ def test_reduce_hull_keeps_inside_and_is_monotone():
         assert len(sub) <= v
         assert all(any(np.allclose(s, p) for p in pts) for s in sub[:5])  # chosen from the input
         vols.append(ConvexHull(sub).volume)
-    assert all(a < b for a, b in zip(vols, vols[1:]))
+    assert all(a < b for a, b in itertools.pairwise(vols))
     assert vols[-1] / full > 0.88 and vols[0] / full > 0.3  # a sphere is the hardest case
 
 
@@ -71,8 +72,9 @@ def test_cache_makes_the_second_run_instant_and_identical(cache):
     # every field bit for bit, the derived ones too: an env built from fresh objects and one built
     # from cached ones must be the same program (else results differ and JAX's cache misses)
     for field in dataclasses.fields(first.sdf):
-        np.testing.assert_array_equal(np.asarray(getattr(first.sdf, field.name)),
-                                      np.asarray(getattr(again.sdf, field.name)), err_msg=field.name)
+        np.testing.assert_array_equal(
+            np.asarray(getattr(first.sdf, field.name)), np.asarray(getattr(again.sdf, field.name)), err_msg=field.name
+        )
     other = dataclasses.replace(FAST, sdf_resolution=20)
     assert cache_key("abc", FAST) != cache_key("abc", other)
     for f in cache.rglob("*.npz"):  # a corrupt entry is rebuilt, not trusted

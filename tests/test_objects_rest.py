@@ -35,7 +35,7 @@ def drop_in_c_mujoco(points: np.ndarray, rot: np.ndarray, seconds: float = 1.0):
     xml = f"""<mujoco><option timestep="0.002"/>
       <asset><mesh name="hull" vertex="{verts}"/></asset>
       <worldbody><geom type="plane" size="1 1 0.1"/>
-        <body pos="0 0 {0.001 - placed[:, 2].min():.6f}" quat="{' '.join(map(str, quat))}"><freejoint/>
+        <body pos="0 0 {0.001 - placed[:, 2].min():.6f}" quat="{" ".join(map(str, quat))}"><freejoint/>
           <inertial pos="0 0 0" mass="0.1" diaginertia="2e-5 2e-5 2e-5"/>
           <geom type="mesh" mesh="hull"/></body></worldbody></mujoco>"""
     m = mujoco.MjModel.from_xml_string(xml)
@@ -54,8 +54,10 @@ def test_an_object_on_its_base_is_left_as_it_is():
     np.testing.assert_allclose(rest_rotation(cuboid(0.03, 0.02, 0.015)), np.eye(3), atol=1e-12)
     # the hull's facets: the six faces, each tipping where the centre passes its nearest edge
     tips = sorted(np.degrees(t) for _, t, _ in rest_facets(cuboid(0.03, 0.02, 0.015)))
-    want = sorted(np.degrees(np.arctan2(min(a, b), h)) for a, b, h in
-                  [(0.03, 0.02, 0.015)] * 2 + [(0.03, 0.015, 0.02)] * 2 + [(0.02, 0.015, 0.03)] * 2)
+    want = sorted(
+        np.degrees(np.arctan2(min(a, b), h))
+        for a, b, h in [(0.03, 0.02, 0.015)] * 2 + [(0.03, 0.015, 0.02)] * 2 + [(0.02, 0.015, 0.03)] * 2
+    )
     np.testing.assert_allclose(tips, want, atol=1e-9)
 
 

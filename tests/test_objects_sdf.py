@@ -64,8 +64,7 @@ def in_box(grid, n, seed=0):
 
 
 def grid_points(grid):
-    axes = [float(grid.origin[i]) + float(grid.spacing) * np.arange(grid.values.shape[i])
-            for i in range(3)]
+    axes = [float(grid.origin[i]) + float(grid.spacing) * np.arange(grid.values.shape[i]) for i in range(3)]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
 
 
@@ -76,9 +75,9 @@ def test_grid_layout(case):
     assert shape.max() == RES and shape[np.argmax(size)] == RES
     assert np.all((shape - 1) * h >= size - 1e-6) and np.all((shape - 2) * h < size)
     np.testing.assert_allclose(grid.extent_max, grid.origin + (shape - 1) * h, atol=1e-6)
-    np.testing.assert_allclose(0.5 * (grid.origin + grid.extent_max),
-                               0.5 * (mesh.vertices.min(axis=0) + mesh.vertices.max(axis=0)),
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        0.5 * (grid.origin + grid.extent_max), 0.5 * (mesh.vertices.min(axis=0) + mesh.vertices.max(axis=0)), atol=1e-6
+    )
 
 
 def test_values_are_exact_mesh_distances(case):
@@ -161,8 +160,7 @@ def test_gradient_is_unit_and_points_along_the_exact_gradient(case):
     _, g = query(grid, jnp.asarray(np.concatenate([p, far]), jnp.float32))
     g = np.asarray(g)
     np.testing.assert_allclose(np.linalg.norm(g, axis=-1), 1.0, atol=1e-5)
-    exact_grad = p / np.linalg.norm(p, axis=-1, keepdims=True) if name == "sphere" \
-        else box_exact_grad(p)
+    exact_grad = p / np.linalg.norm(p, axis=-1, keepdims=True) if name == "sphere" else box_exact_grad(p)
     assert np.min(np.sum(g[: len(p)] * exact_grad, axis=-1)) > 0.97  # measured >= 0.985
 
 
@@ -236,6 +234,6 @@ def test_library_grid_is_each_grid_alone(sphere, box):
 
 
 def test_query_distance_is_query_without_the_gradient(box):
-    mesh, grid = box
+    _mesh, grid = box
     p = jnp.asarray(np.random.default_rng(9).uniform(-0.2, 0.2, size=(3000, 3)), jnp.float32)
     np.testing.assert_allclose(np.asarray(sdf.query_distance(grid, p)), np.asarray(query(grid, p)[0]), atol=1e-6)

@@ -17,10 +17,19 @@ def roots():
 
 
 def test_values_are_read_as_the_fields_types_and_nested_fields_replaced():
-    out = overrides.apply_all(roots(), ["train.sac.bc_weight=0.2", "train.net.point_mlp=64,128",
-                                        "train.net.critic_layer_norm=yes", "train.envs=512",
-                                        "train.sac.bc_balanced=none", "train.adapters=rutgers,allegro",
-                                        "env.physics.impratio=10", "train.net.point_sharing=all"])
+    out = overrides.apply_all(
+        roots(),
+        [
+            "train.sac.bc_weight=0.2",
+            "train.net.point_mlp=64,128",
+            "train.net.critic_layer_norm=yes",
+            "train.envs=512",
+            "train.sac.bc_balanced=none",
+            "train.adapters=rutgers,allegro",
+            "env.physics.impratio=10",
+            "train.net.point_sharing=all",
+        ],
+    )
     t, e = out["train"], out["env"]
     assert t.sac.bc_weight == 0.2 and isinstance(t.sac.bc_weight, float)
     assert t.net.point_mlp == (64, 128) and all(type(x) is int for x in t.net.point_mlp)
@@ -33,29 +42,41 @@ def test_values_are_read_as_the_fields_types_and_nested_fields_replaced():
 
 
 def test_a_later_override_wins_and_changed_inverts_apply():
-    out = overrides.apply_all(roots(), ["train.batch=64", "train.batch=128", "train.net.decoder=32,16",
-                                        "train.sac.bc_balanced=none", "train.net.critic_layer_norm=true"])
+    out = overrides.apply_all(
+        roots(),
+        [
+            "train.batch=64",
+            "train.batch=128",
+            "train.net.decoder=32,16",
+            "train.sac.bc_balanced=none",
+            "train.net.critic_layer_norm=true",
+        ],
+    )
     assert out["train"].batch == 128
     diff = overrides.changed(out["train"], TrainConfig())
-    assert sorted(diff) == sorted(["batch=128", "net.decoder=32,16", "net.critic_layer_norm=true",
-                                   "sac.bc_balanced=none"])
+    assert sorted(diff) == sorted(
+        ["batch=128", "net.decoder=32,16", "net.critic_layer_norm=true", "sac.bc_balanced=none"]
+    )
     again = overrides.apply_all({"train": TrainConfig()}, [f"train.{d}" for d in diff])
     assert again["train"] == out["train"]
     assert overrides.changed(TrainConfig(), TrainConfig()) == []
 
 
-@pytest.mark.parametrize("item, named", [
-    ("train.sac.bc_wieght=0.2", "bc_wieght"),  # a misspelt field: the fields there are listed
-    ("train.envs=0.5", "train.envs"),  # an int field
-    ("train.net.critic_layer_norm=maybe", "not a truth value"),
-    ("model.envs=4", "unknown root"),
-    ("train.sac=3", "group of settings"),
-    ("train.envs", "key=value"),
-    ("train", "key=value"),
-    ("train.envs.x=1", "not a group"),
-    ("train.envs=none", "cannot be none"),
-    ("train.batch=x", "train.batch"),
-])
+@pytest.mark.parametrize(
+    "item, named",
+    [
+        ("train.sac.bc_wieght=0.2", "bc_wieght"),  # a misspelt field: the fields there are listed
+        ("train.envs=0.5", "train.envs"),  # an int field
+        ("train.net.critic_layer_norm=maybe", "not a truth value"),
+        ("model.envs=4", "unknown root"),
+        ("train.sac=3", "group of settings"),
+        ("train.envs", "key=value"),
+        ("train", "key=value"),
+        ("train.envs.x=1", "not a group"),
+        ("train.envs=none", "cannot be none"),
+        ("train.batch=x", "train.batch"),
+    ],
+)
 def test_bad_overrides_are_refused_naming_the_key(item, named):
     with pytest.raises(overrides.OverrideError, match=named):
         overrides.apply(roots(), item)
@@ -67,11 +88,14 @@ def test_a_misspelt_field_lists_the_fields_there():
     assert "bc_weight" in str(e.value) and "reward_scale" in str(e.value)
 
 
-@pytest.mark.parametrize("item, named", [
-    ("train.sac.bc_wieght=0.2", "bc_wieght"),
-    ("env.ibs.blocks=4", "env.physics"),  # only the physics is recorded in policy.json
-    ("train.buffer=8", "train.buffer"),  # below train.envs (256 by default)
-])
+@pytest.mark.parametrize(
+    "item, named",
+    [
+        ("train.sac.bc_wieght=0.2", "bc_wieght"),
+        ("env.ibs.blocks=4", "env.physics"),  # only the physics is recorded in policy.json
+        ("train.buffer=8", "train.buffer"),  # below train.envs (256 by default)
+    ],
+)
 def test_the_cli_refuses_a_bad_set_before_slow_work(tmp_path, no_slow_work, item, named):  # noqa: F811
     out = tmp_path / "run"
     assert named in refused("train", "--out", out, "--hands", "shadow", "--set", item)
@@ -105,10 +129,28 @@ def test_train_hands_its_set_and_validate_every_to_the_run(tmp_path, monkeypatch
     named = type("Prepared", (), {"name": "cube_5"})
     monkeypatch.setattr(cli, "_objects", lambda objects: [named()])  # no object preparation
     monkeypatch.setattr(train, "train_joint", joint)
-    result = CliRunner().invoke(cli.app, ["train", "--out", str(tmp_path / "run"), "--hands", "shadow",
-                                          "--objects", "cube_5", "--imitation", "0.3", "--validate-every", "50",
-                                          "--set", "train.net.point_sharing=all", "--set", "train.sac.bc_weight=0.1",
-                                          "--set", "env.physics.iterations=3"])
+    result = CliRunner().invoke(
+        cli.app,
+        [
+            "train",
+            "--out",
+            str(tmp_path / "run"),
+            "--hands",
+            "shadow",
+            "--objects",
+            "cube_5",
+            "--imitation",
+            "0.3",
+            "--validate-every",
+            "50",
+            "--set",
+            "train.net.point_sharing=all",
+            "--set",
+            "train.sac.bc_weight=0.1",
+            "--set",
+            "env.physics.iterations=3",
+        ],
+    )
     assert isinstance(result.exception, Stop), result.output
     assert seen["train"].net.point_sharing == "all" and seen["train"].sac.bc_weight == 0.1  # --set after --imitation
     assert seen["env"].physics.iterations == 3 and seen["fit"]["validate_every"] == 50
@@ -142,8 +184,20 @@ def test_a_preset_fills_the_options_left_at_their_defaults_and_its_sets_come_fir
     monkeypatch.setattr(core, "GraspEnv", lambda hand, objects, config: seen.setdefault("env", config))
     monkeypatch.setattr(train, "train_joint", joint)
     monkeypatch.setattr(cli, "_objects", lambda objects: [type("P", (), {"name": n})() for n in objects.split(",")])
-    result = CliRunner().invoke(cli.app, ["train", "--preset", "cpu-smoke", "--out", str(tmp_path / "r"),
-                                          "--envs", "2", "--set", "train.net.point_sharing=critic"])
+    result = CliRunner().invoke(
+        cli.app,
+        [
+            "train",
+            "--preset",
+            "cpu-smoke",
+            "--out",
+            str(tmp_path / "r"),
+            "--envs",
+            "2",
+            "--set",
+            "train.net.point_sharing=critic",
+        ],
+    )
     assert isinstance(result.exception, Stop), result.output
     smoke = presets.PRESETS["cpu-smoke"]
     assert seen["train"].envs == 2  # given on the command line: not the preset's 4

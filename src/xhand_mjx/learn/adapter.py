@@ -74,8 +74,9 @@ class HandKinematics:
         self.cap_geom = jnp.asarray(np.asarray(prims.geom_id)[caps])
         self.cap_radius = jnp.asarray(np.asarray(prims.size)[caps, 0])
         self.cap_half = jnp.asarray(np.asarray(prims.size)[caps, 1])
-        pairs = np.array([(a, b) for a, b in itertools.combinations(range(len(caps)), 2)
-                          if slot[caps[a]] != slot[caps[b]]], np.int32).reshape(-1, 2)
+        pairs = np.array(
+            [(a, b) for a, b in itertools.combinations(range(len(caps)), 2) if slot[caps[a]] != slot[caps[b]]], np.int32
+        ).reshape(-1, 2)
         self.pairs = jnp.asarray(pairs)
         rest = np.asarray(self._overlaps(self._data(jnp.asarray(self.rest_joints()))))
         self.pairs = jnp.asarray(pairs[rest <= 0.0])  # built overlapping: not a collision
@@ -130,8 +131,9 @@ def segment_distance(p0, p1, q0, q1, samples: int = 9) -> jax.Array:
 
     along_p = p0[None] + t * (p1 - p0)[None]
     along_q = q0[None] + t * (q1 - q0)[None]
-    return jnp.minimum(jnp.min(to_segment(along_p, q0[None], q1[None]), 0),
-                       jnp.min(to_segment(along_q, p0[None], p1[None]), 0))
+    return jnp.minimum(
+        jnp.min(to_segment(along_p, q0[None], q1[None]), 0), jnp.min(to_segment(along_q, p0[None], p1[None]), 0)
+    )
 
 
 class Adapter(nn.Module):
@@ -157,14 +159,16 @@ class Adapter(nn.Module):
         b = joints.shape[0]
         dp = displacements.reshape(b, -1) / c.keypoint  # (B, 30)
         h = MLP(c.hidden)(jnp.concatenate([j, keypoints.reshape(b, -1) / LENGTH], -1))
-        w = nn.Dense(self.nu * dp.shape[-1], kernel_init=nn.initializers.variance_scaling(
-            0.01, "fan_in", "uniform"))(h).reshape(b, self.nu, dp.shape[-1])
+        w = nn.Dense(self.nu * dp.shape[-1], kernel_init=nn.initializers.variance_scaling(0.01, "fan_in", "uniform"))(
+            h
+        ).reshape(b, self.nu, dp.shape[-1])
         return c.joint_step * jnp.tanh(jnp.einsum("bud,bd->bu", w, dp))
 
 
 def make_adapter(kin: HandKinematics, config: AdapterConfig = AdapterConfig()) -> Adapter:
-    return Adapter(nu=kin.nu, lo=tuple(np.asarray(kin.lo).tolist()), hi=tuple(np.asarray(kin.hi).tolist()),
-                   config=config)
+    return Adapter(
+        nu=kin.nu, lo=tuple(np.asarray(kin.lo).tolist()), hi=tuple(np.asarray(kin.hi).tolist()), config=config
+    )
 
 
 def keypoint_targets(keypoints: jax.Array, displacements: jax.Array) -> jax.Array:
@@ -223,8 +227,9 @@ def train_adapter(params, adapter: Adapter, kin: HandKinematics, key: jax.Array,
     def body(carry, k):
         params, opt_state = carry
         joints, keypoints, displacements, _ = random_targets(kin, k, batch, adapter.config.joint_step)
-        (loss, _), grads = jax.value_and_grad(adapter_loss, has_aux=True)(params, adapter, kin, joints, keypoints,
-                                                                          displacements)
+        (loss, _), grads = jax.value_and_grad(adapter_loss, has_aux=True)(
+            params, adapter, kin, joints, keypoints, displacements
+        )
         upd, opt_state = opt.update(grads, opt_state, params)
         return (optax.apply_updates(params, upd), opt_state), loss
 
@@ -234,5 +239,6 @@ def train_adapter(params, adapter: Adapter, kin: HandKinematics, key: jax.Array,
 
 def init_adapter(adapter: Adapter, key: jax.Array):
     nu = adapter.nu
-    return adapter.init(key, jnp.zeros((1, nu)), jnp.zeros((1, 2 + 2 * len(FINGER_SLOTS), 3)),
-                        jnp.zeros((1, len(FINGER_SLOTS), 2, 3)))
+    return adapter.init(
+        key, jnp.zeros((1, nu)), jnp.zeros((1, 2 + 2 * len(FINGER_SLOTS), 3)), jnp.zeros((1, len(FINGER_SLOTS), 2, 3))
+    )
