@@ -207,3 +207,25 @@ def test_a_preset_fills_the_options_left_at_their_defaults_and_its_sets_come_fir
     assert seen["train"].net.point_sharing == "critic"  # the command line's --set after the preset's
     assert seen["fit"]["validate_every"] == 0 and seen["fit"]["save_every"] == smoke.options["save_every"]
     assert "preset cpu-smoke" in result.output
+
+
+def test_a_preset_keeps_typers_converted_values_not_clicks_raw_ones():
+    """Some typer versions leave click's raw values in ctx.params (a str where the option is a
+    Path): the parameters handed on are the converted ones given, with or without a preset."""
+    from pathlib import Path
+
+    from xhand_mjx import cli
+
+    class RawContext:  # what such a typer hands the command: raw strings, sources by name
+        def __init__(self):
+            self.params = {"out": "runs/x", "envs": "4", "sets": []}
+
+        def get_parameter_source(self, key):
+            return type("Source", (), {"name": "DEFAULT"})()
+
+    given = {"out": Path("runs/x"), "envs": 4, "batch": 16, "steps": 10, "points": 256, "sets": []}
+    given |= {k: None for k in ("save_every", "warmup", "updates", "buffer", "hand_names", "objects", "n_step")}
+    for name in (None, "cpu-smoke"):
+        params = cli._with_preset(RawContext(), name, given)
+        assert isinstance(params["out"], Path), name
+    assert params["envs"] != "4" and given["out"] == Path("runs/x")  # the preset's value; `given` untouched

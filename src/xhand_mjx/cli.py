@@ -561,15 +561,17 @@ def train(
     sets: list[str] = SET_OPT,
 ):
     """Joint training of one policy over several hands (SAC, expert warm-up); resumable."""
-    _train(**_with_preset(ctx, preset))
+    params = {k: v for k, v in locals().items() if k not in ("ctx", "preset")}  # as typer converted them
+    _train(**_with_preset(ctx, preset, params))
 
 
-def _with_preset(ctx: typer.Context, name: str | None) -> dict:
-    """The command's parameters with the preset `name` applied: its options where the command
-    line left them at their defaults, its --set items before the command line's."""
+def _with_preset(ctx: typer.Context, name: str | None, params: dict) -> dict:
+    """The command's parameters `params` (typer's converted values: ctx.params holds click's raw
+    ones, e.g. str for a Path on some typer versions) with the preset `name` applied: its options
+    where the command line left them at their defaults, its --set items before the command line's."""
     from xhand_mjx.learn.presets import preset
 
-    params = {k: v for k, v in ctx.params.items() if k != "preset"}
+    params = dict(params)
     if name is None:
         return params
     try:
