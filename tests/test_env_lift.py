@@ -8,6 +8,7 @@ of the built-in hands (Shadow's contact maps included) are read off their C mode
 """
 
 import dataclasses
+import json
 
 import jax
 import jax.numpy as jnp
@@ -20,7 +21,7 @@ from test_env_core import made_object
 
 from xhand_mjx.env import lift
 from xhand_mjx.env.core import ACTION_DIM, ActionConfig, EnvConfig, GraspEnv, Obs, rotvec_to_mat
-from xhand_mjx.env.evaluate import evaluate, step_budget
+from xhand_mjx.env.evaluate import LIFTED, OUTCOMES, evaluate, step_budget
 from xhand_mjx.env.expert import (
     ExpertConfig,
     alignment,
@@ -390,6 +391,12 @@ def test_evaluate_runs_every_pose_to_its_end(env):
     assert not res.success[~res.stopped].any()
     table = res.table()
     assert "box" in table and "mean" in table
+    # one outcome per episode, the same in the json record (xhand evaluate's file beside the table)
+    counts = res.outcome_counts()
+    assert counts.sum() == E and counts[0, LIFTED] == res.success.sum()
+    record = json.loads(json.dumps(res.record()))["objects"][0]
+    assert record["name"] == "box" and sum(record["outcomes"].values()) == record["episodes"] == E
+    assert record["poses"]["outcome"] == [OUTCOMES[k] for k in res.outcome()[0]]
     # split into runs of E envs (the CPU default's form): a fourth pose makes a second run, padded
     # to E; the first run is the unsplit one above, outcome for outcome
     split = evaluate(

@@ -836,6 +836,7 @@ def evaluate_run(
     _at_least(0, batch=batch)
     _at_least(1, film_every=film_every)
     latitude, longitude = grid_angles()
+    picked = list(range(len(latitude)))
     if poses != "all":
         try:
             picked = [int(p) for p in poses.split(",") if p.strip()]
@@ -880,8 +881,11 @@ def evaluate_run(
     tag = _objects_tag(objects)
     path = folder / f"eval_{hand_name}_{label}_{tag}{'' if poses == 'all' else '_poses'}.md"
     path.write_text(table + "\n")  # written first: the result of minutes of work is never lost
+    record = {"hand": hand_name, "label": label, "object_set": objects, "object_set_tag": tag, "poses": picked}
+    record |= {"seed": seed, "title": title, "points": env.config.ibs.n_points, **result.record()}
+    path.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")  # what xhand report reads
     typer.echo(table)
-    typer.echo(f"written to {path}")
+    typer.echo(f"written to {path} and {path.with_suffix('.json').name} beside it")
     if recorder is not None:
         lifted = result.success.ravel()
         index = int(lifted.argmax()) if lifted.any() else 0  # env i: object i // P, pose i % P

@@ -15,6 +15,11 @@ argument of the compiled policy, so new parameters do not recompile it.
 `batch` splits the B x 24 envs into runs of at most that many (the last one padded, so one
 compile serves all): on a CPU, jax 0.10.2 can hang for good stepping 32 or more envs at once
 (README, Tests), so the CPU default is `CPU_BATCH`; on a GPU all envs run in one batch.
+
+Each episode ends in one of `OUTCOMES` (`EvalResult.outcome`), from the flags the batch already
+tracks: lifted, never stopped (the step limit ended it), stopped but dropped (the lift test ran
+and failed) or unstable. `EvalResult.record` is the result as JSON data, per object and per pose,
+which `xhand evaluate` writes beside its table and `xhand report` reads.
 """
 
 from __future__ import annotations
@@ -31,6 +36,11 @@ from xhand_mjx.env.core import GraspEnv
 from xhand_mjx.env.lift import DONE
 
 CPU_BATCH = 16  # envs per run on a CPU (default_batch)
+
+# How an episode ended, one each (EvalResult.outcome): the index is the outcome's code.
+OUTCOMES = ("lifted", "never_stopped", "dropped", "unstable")
+LIFTED, NEVER_STOPPED, DROPPED, UNSTABLE = range(len(OUTCOMES))
+RECORD_FORMAT = 1  # version of EvalResult.record's layout; a reader refuses another
 
 
 @dataclasses.dataclass
@@ -49,26 +59,72 @@ class EvalResult:
     raised: np.ndarray  # bool: the start pose was raised clear of the scene
     decision_steps: int  # steps the batch ran
 
+    def per_object_row(self, i: int) -> dict:
+        """Object i's {"success": rate, "q1": mean over its stopped episodes (0 if none), "length": mean}."""
+        stopped = self.stopped[i]
+        return {
+            "success": float(self.success[i].mean()),
+            "q1": float(self.q1[i][stopped].mean()) if stopped.any() else 0.0,
+            "length": float(self.length[i].mean()),
+        }
+
     def per_object(self) -> dict:
-        """name -> {"success": rate, "q1": mean over stopped episodes, "length": mean}."""
-        out = {}
+        """name -> `per_object_row` of that object."""
+        return {name: self.per_object_row(i) for i, name in enumerate(self.names)}
+
+    def outcome(self) -> np.ndarray:
+        """(B, P) int: the code in `OUTCOMES` of each episode's end. Lifted first; then unstable,
+        at any step, lift test or not (the success test counts it a failure); then dropped: the
+        policy stopped, the lift test ran and the object did not rise; else never stopped: the
+        step limit ended the episode. One outcome per episode, so their counts sum to B x P."""
+        return np.select([self.success, self.unstable, self.stopped], [LIFTED, UNSTABLE, DROPPED], NEVER_STOPPED)
+
+    def outcome_counts(self) -> np.ndarray:
+        """(B, len(OUTCOMES)) int: per object, its episodes of each outcome."""
+        code = self.outcome()
+        return np.stack([(code == k).sum(axis=1) for k in range(len(OUTCOMES))], axis=1)
+
+    def record(self) -> dict:
+        """The result as JSON data: the poses in degrees, and per object (a list, in the
+        evaluation's order) its `per_object` summary, the episodes, stopped, truncated and raised
+        counts, the outcome counts, and per pose every episode's flags, Q1, length and outcome, so
+        that a reader can recompute any mean without a second run."""
+        counts, code = self.outcome_counts(), self.outcome()
+        objects = []
         for i, name in enumerate(self.names):
-            stopped = self.stopped[i]
-            out[name] = {
-                "success": float(self.success[i].mean()),
-                "q1": float(self.q1[i][stopped].mean()) if stopped.any() else 0.0,
-                "length": float(self.length[i].mean()),
-            }
-        return out
+            flags = ("success", "stopped", "truncated", "unstable", "raised")
+            per_pose = {k: getattr(self, k)[i].astype(bool).tolist() for k in flags}
+            per_pose["q1"] = self.q1[i].astype(float).tolist()
+            per_pose["length"] = self.length[i].astype(int).tolist()
+            per_pose["outcome"] = [OUTCOMES[k] for k in code[i]]
+            objects.append(
+                {
+                    "name": name,
+                    **self.per_object_row(i),
+                    "episodes": int(self.success.shape[1]),
+                    "stopped": int(self.stopped[i].sum()),
+                    "truncated": int(self.truncated[i].sum()),
+                    "raised": int(self.raised[i].sum()),
+                    "outcomes": {k: int(counts[i, j]) for j, k in enumerate(OUTCOMES)},
+                    "poses": per_pose,
+                }
+            )
+        return {
+            "format": RECORD_FORMAT,
+            "latitude_deg": np.degrees(self.latitude).astype(float).tolist(),
+            "longitude_deg": np.degrees(self.longitude).astype(float).tolist(),
+            "decision_steps": int(self.decision_steps),
+            "objects": objects,
+        }
 
     def table(self, title: str = "") -> str:
         """A markdown table like the paper's: success per object, then the mean."""
-        rows = self.per_object()
         lines = ([f"{title}", ""] if title else []) + [
             "| object | success | Q1 (stopped) | length | stopped | truncated | unstable | raised |",
             "|---|---|---|---|---|---|---|---|",
         ]
-        for i, (name, r) in enumerate(rows.items()):
+        for i, name in enumerate(self.names):
+            r = self.per_object_row(i)
             lines.append(
                 f"| {name} | {r['success']:.1%} | {r['q1']:.3f} | {r['length']:.0f} "
                 f"| {int(self.stopped[i].sum())} | {int(self.truncated[i].sum())} "
