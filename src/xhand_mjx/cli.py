@@ -898,6 +898,32 @@ def evaluate_run(
         typer.echo(f"filmed {result.names[o]} from pose {p} of these ({outcome}): {film} and {strip}")
 
 
+@app.command("report")
+def report(
+    run: Path = typer.Option(..., "--run", "-r", help="Run folder holding the eval_*.json of xhand evaluate."),
+    out: Path | None = typer.Option(
+        None, "--out", "-o", help="Markdown page to write (default: RUN/report.md); the PNG chart beside it (.png)."
+    ),
+):
+    """A run's evaluations on one markdown page and a PNG bar chart beside the paper's numbers:
+    per-object and mean success per hand, Q1, episode length, failure modes. No simulation."""
+    from xhand_mjx.report import ReportError, load_evaluations, write_report
+
+    if out is not None:
+        if out.suffix.lower() != ".md":
+            _fail(f"--out {out}: the page is markdown, give a .md file (the chart goes beside it as .png)")
+        if out.is_dir():
+            _fail(f"--out {out}: is a folder, give a file name")
+    try:
+        evaluations = load_evaluations(run)  # a bad folder or file is refused before anything is made
+    except ReportError as e:
+        _fail(str(e))
+    if out is not None:
+        _out_folder("--out's folder", out.parent)
+    page, chart = write_report(run, evaluations, out)
+    typer.echo(f"wrote {page} and {chart}")
+
+
 @app.command("export")
 def export(
     run: Path = typer.Option(
