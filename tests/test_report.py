@@ -192,3 +192,22 @@ def test_report_refuses_a_folder_without_evaluations_naming_the_command(tmp_path
     broken.write_text(json.dumps({"format": evaluation.RECORD_FORMAT, "hand": "shadow"}))
     assert "lacks label" in refused("report", "--run", empty)
     assert ".md file" in refused("report", "--run", empty, "--out", tmp_path / "page.txt")
+
+
+def test_the_papers_per_object_rows_give_its_printed_means_and_a_column_on_ycb_objects(tmp_path):
+    """The per-object YCB rows average to the means the paper prints (71.7 / 65.2 / 65.2 / 54.8 /
+    54.9), and an object table of YCB names gets the paper's column for that hand."""
+    printed = {"shadow": 0.717, "schunk": 0.652, "mano": 0.652, "rutgers": 0.548, "allegro": 0.549}
+    assert len(report.PAPER_YCB_PER_OBJECT) == 25
+    for hand, mean in printed.items():
+        assert report.PAPER_YCB_SUCCESS[hand] == pytest.approx(mean, abs=5e-4), hand
+    names = ("037_scissors", "061_foam_brick", "cube_5")  # two of the paper's, one not
+    record = {"hand": "allegro", "label": "expert", "object_set_tag": "x", "poses": POSES}
+    record |= made_result(names).record()
+    lines = report.object_table(report.Evaluation(tmp_path / "eval.json", record))
+    assert "paper" in lines[0]
+    assert lines[2].startswith("| 037_scissors |") and " 12.0% |" in lines[2]  # Allegro's scissors
+    assert " – |" in lines[4]  # cube_5: not in the paper
+    assert f" {(0.12 + 0.79) / 2:.1%} |" in lines[-1]  # the mean over the paper's objects only
+    plain = made_result(("cube_5", "mug")).record() | {k: record[k] for k in ("hand", "label", "object_set_tag")}
+    assert "paper" not in report.object_table(report.Evaluation(tmp_path / "e.json", plain | {"poses": POSES}))[0]

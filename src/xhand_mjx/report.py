@@ -20,11 +20,52 @@ from pathlib import Path
 
 from xhand_mjx.env.evaluate import OUTCOMES, RECORD_FORMAT
 
-# Mean success per hand on the 25 YCB test objects x 24 poses; the policy trained on Shadow, the
-# other hands by transfer. She et al., "Learning Cross-hand Policies of High-DOF Reaching and
-# Grasping", ECCV 2024, supplementary Table 2 (the means of its per-object rows; SPEC.md §8.2).
-PAPER_YCB_SUCCESS = {"shadow": 0.717, "schunk": 0.652, "mano": 0.652, "rutgers": 0.548, "allegro": 0.549}
+# Success per YCB test object (24 poses each) and hand, in the order of PAPER_HANDS; the policy
+# trained on Shadow, the other hands by transfer. She et al., "Learning Cross-hand Policies of
+# High-DOF Reaching and Grasping", ECCV 2024, supplementary Table 2 (docs/method.md §12.3). The
+# keys are the objects' names here (the YCB ids without the paper's "ycb_" prefix).
+PAPER_HANDS = ("shadow", "schunk", "mano", "rutgers", "allegro")
+PAPER_YCB_PER_OBJECT = {
+    "002_master_chef_can": (0.67, 0.69, 0.77, 0.73, 0.81),
+    "004_sugar_box": (0.77, 0.75, 0.79, 0.58, 0.58),
+    "008_pudding_box": (0.88, 0.62, 0.67, 0.69, 0.67),
+    "010_potted_meat_can": (0.73, 0.83, 0.79, 0.83, 0.85),
+    "011_banana": (0.77, 0.67, 0.67, 0.56, 0.60),
+    "013_apple": (0.88, 0.83, 0.73, 0.73, 0.65),
+    "014_lemon": (0.83, 0.83, 0.77, 0.44, 0.44),
+    "021_bleach_cleanser": (0.71, 0.46, 0.38, 0.60, 0.58),
+    "033_spatula": (0.65, 0.62, 0.46, 0.46, 0.40),
+    "037_scissors": (0.46, 0.42, 0.48, 0.31, 0.12),
+    "038_padlock": (0.58, 0.50, 0.71, 0.42, 0.52),
+    "044_flat_screwdriver": (0.48, 0.50, 0.50, 0.29, 0.56),
+    "048_hammer": (0.77, 0.60, 0.67, 0.50, 0.67),
+    "050_medium_clamp": (0.69, 0.46, 0.69, 0.29, 0.27),
+    "052_extra_large_clamp": (0.46, 0.52, 0.60, 0.50, 0.44),
+    "056_tennis_ball": (0.79, 0.85, 0.75, 0.52, 0.62),
+    "061_foam_brick": (0.96, 0.85, 0.71, 0.81, 0.79),
+    "063-a_marbles": (0.85, 0.83, 0.79, 0.67, 0.62),
+    "065-f_cups": (0.96, 0.88, 0.98, 0.73, 0.60),
+    "070-a_colored_wood_blocks": (0.62, 0.48, 0.29, 0.33, 0.54),
+    "072-b_toy_airplane": (0.62, 0.67, 0.73, 0.46, 0.69),
+    "073-b_lego_duplo": (0.67, 0.62, 0.48, 0.46, 0.17),
+    "073-c_lego_duplo": (0.58, 0.33, 0.52, 0.44, 0.31),
+    "073-g_lego_duplo": (0.69, 0.67, 0.54, 0.67, 0.60),
+    "077_rubiks_cube": (0.85, 0.81, 0.83, 0.69, 0.62),
+}
+# The paper's mean success per hand over those 25 objects (its Table 2's means, within 0.4 points
+# of its main table: 71.3 / 65.3 / 65.2 / 54.8 / 55.0).
+PAPER_YCB_SUCCESS = {
+    hand: round(sum(row[i] for row in PAPER_YCB_PER_OBJECT.values()) / len(PAPER_YCB_PER_OBJECT), 3)
+    for i, hand in enumerate(PAPER_HANDS)
+}
 PAPER_SOURCE = "She et al., ECCV 2024, supplementary Table 2: YCB, 25 test objects x 24 poses"
+
+
+def paper_object_success(hand: str, name: str) -> float | None:
+    """The paper's success of `hand` on the YCB object `name` (None: not one of the paper's)."""
+    row = PAPER_YCB_PER_OBJECT.get(name)
+    return None if row is None or hand not in PAPER_HANDS else row[PAPER_HANDS.index(hand)]
+
 
 # The failure modes of the page, in its column order: (EvalResult.outcome's name, heading).
 FAILURES = (("never_stopped", "never stopped"), ("dropped", "stopped but dropped"), ("unstable", "unstable"))
@@ -174,14 +215,23 @@ def summary_table(evaluations: list[Evaluation]) -> list[str]:
 def object_table(evaluation: Evaluation) -> list[str]:
     """Markdown lines: the evaluation's success, Q1, length and failure modes per object, then the means."""
     failures = " | ".join(title for _, title in FAILURES)
-    lines = [f"| object | success | Q1 (stopped) | length | {failures} |", "|---" * (4 + len(FAILURES)) + "|"]
-    for o in evaluation.objects:
+    paper = [paper_object_success(evaluation.hand, o["name"]) for o in evaluation.objects]
+    with_paper = any(p is not None for p in paper)  # a paper column only where it has the objects
+    lines = [
+        f"| object | success |{' paper |' if with_paper else ''} Q1 (stopped) | length | {failures} |",
+        "|---" * (4 + with_paper + len(FAILURES)) + "|",
+    ]
+    for o, p in zip(evaluation.objects, paper, strict=True):
         counts = " | ".join(str(o["outcomes"][k]) for k, _ in FAILURES)
         q1 = o["q1"] if o["stopped"] else None
-        lines.append(f"| {o['name']} | {_percent(o['success'])} | {_q1(q1)} | {o['length']:.0f} | {counts} |")
+        cell = f" {_percent(p)} |" if with_paper else ""
+        lines.append(f"| {o['name']} | {_percent(o['success'])} |{cell} {_q1(q1)} | {o['length']:.0f} | {counts} |")
     counts = " | ".join(f"**{evaluation.outcome_total(k)}**" for k, _ in FAILURES)
+    known = [q for q in paper if q is not None]
+    cell = f" {_percent(sum(known) / len(known))} |" if with_paper else ""  # over the objects it has
     lines.append(
-        f"| **mean** | **{_percent(evaluation.success)}** | {_q1(evaluation.q1)} | {evaluation.length:.0f} | {counts} |"
+        f"| **mean** | **{_percent(evaluation.success)}** |{cell} {_q1(evaluation.q1)} | {evaluation.length:.0f} "
+        f"| {counts} |"
     )
     return lines
 
