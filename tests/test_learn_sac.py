@@ -197,6 +197,31 @@ def test_imitation_skips_absent_entries_and_its_scale_carries_no_gradient():
     np.testing.assert_allclose(grad, fd(1) + 0.3 * scale * fd(2), rtol=2e-3)
 
 
+def test_labelled_rows_are_all_imitated_toward_their_labels_and_the_critic_ignores_them():
+    """Rows with the expert's label (DAgger relabelling): the imitation term is the mean over every
+    row of ||tanh(mean) - label||^2, whatever `demo` says; the critic learns from the action taken."""
+    sac = Sac(linear_actor, linear_critic, SacConfig(bc_weight=0.5))
+    state = sac.init({"w": jnp.array(0.4), "b": jnp.array(-1.0)}, {"k": jnp.ones((2, 3))})
+    obs = jnp.array([[0.2], [-0.5], [0.9], [0.3]])
+    plain = Batch(
+        obs=obs,
+        action=jnp.array([[0.5], [-0.2], [0.1], [0.0]]),
+        reward_g=jnp.array([1.0, 0.0, -1.0, 2.0]),
+        reward_c=jnp.zeros((4, 2)),
+        done=jnp.zeros(4),
+        next_obs=obs * 0.5,
+    )
+    label = jnp.array([[-0.3], [0.8], [0.2], [-0.9]])
+    key, demo = jax.random.PRNGKey(3), jnp.array([1.0, 0.0, 0.0, 0.0])  # demo is overruled by the labels
+    labelled, info = sac.update(state, plain.replace(label=label), key, demo=demo)
+    unlabelled, info_plain = sac.update(state, plain, key, demo=demo)
+    want = np.mean((np.tanh(0.4 * np.asarray(obs)) - np.asarray(label)) ** 2)
+    np.testing.assert_allclose(float(info["imitation"]), want, rtol=1e-5)
+    # without labels: the demo row alone, toward the action it took
+    np.testing.assert_allclose(float(info_plain["imitation"]), (np.tanh(0.4 * 0.2) - 0.5) ** 2, rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(labelled.critic["k"]), np.asarray(unlabelled.critic["k"]), rtol=1e-6)
+
+
 def test_update_moves_the_targets_by_tau_and_counts():
     sac = Sac(linear_actor, linear_critic, SacConfig(tau=0.1))
     state = sac.init({"w": jnp.array(0.1), "b": jnp.array(-1.0)}, {"k": jnp.ones((2, 3))})

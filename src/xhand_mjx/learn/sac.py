@@ -26,6 +26,9 @@ the reward scale:
 
 It is a mean over the batch's expert rows, so it does not fade as agent rows grow in the mix
 (only a batch without expert rows drops it); lower bc_weight to lean on the critic more.
+Rows that carry a `label` (the expert's action at s, whoever acted: DAgger's relabelling, Ross
+et al. 2011) are all imitation rows, with the label as the target: the policy then learns the
+expert's answer on the states it visits itself, not only on the expert's own.
 With `bc_balanced` = i, entry i's error is class-balanced: the expert rows where a_i > 0 weigh
 n_expert / (2 n_positive) and the others n_expert / (2 n_negative) (a class absent from the batch
 leaves the other at 1/2). For the stop value: the expert stops in about one reaching row of 100
@@ -98,6 +101,9 @@ class Batch:
     # (B,) float: steps from s to s', the rewards summed in reward_g (n-step rows); None: 1.
     # One-step runs store none, so their replay rows and checkpoints keep their layout.
     horizon: jax.Array | None = None
+    # (B, D) the scripted expert's action at s, whoever acted (expert labels, learn.train's
+    # TrainConfig.expert_labels): the imitation term's target on every row; None: none stored
+    label: jax.Array | None = None
 
 
 @flax.struct.dataclass
@@ -210,8 +216,11 @@ class Sac:
     def update(self, state: SacState, batch: Batch, key, demo=None) -> tuple[SacState, dict]:
         """One gradient update of critic, actor and temperature, then the target critics.
         `demo` (B,) float: 1 on the batch's scripted-expert rows (the imitation term's, when
-        bc_weight > 0)."""
+        bc_weight > 0). A batch with labels imitates them on every row (module docstring)."""
         c = self.config
+        demo_action = batch.action
+        if batch.label is not None:
+            demo, demo_action = jnp.ones_like(batch.reward_g), batch.label
         a_opt, c_opt, al_opt = self.optimizers()
         k_target, k_actor = jax.random.split(key)
         next_features = None if self.encode is None else self.encode(state.target, batch.next_obs)
@@ -220,7 +229,7 @@ class Sac:
         upd, critic_opt = c_opt.update(grads, state.critic_opt, state.critic)
         critic = optax.apply_updates(state.critic, upd)
         (a_loss, (logp, mask, imitation)), grads = jax.value_and_grad(self.actor_loss, has_aux=True)(
-            state.actor, critic, state.log_alpha, batch.obs, k_actor, demo, batch.action, features
+            state.actor, critic, state.log_alpha, batch.obs, k_actor, demo, demo_action, features
         )
         upd, actor_opt = a_opt.update(grads, state.actor_opt, state.actor)
         actor = optax.apply_updates(state.actor, upd)
