@@ -188,3 +188,27 @@ def test_one_step_rows_are_the_one_step_rule_exactly():
         assert rows.horizon is None
         for a, b in zip(jax.tree.leaves(rows), jax.tree.leaves(want), strict=True):
             np.testing.assert_array_equal(np.asarray(a)[np.asarray(keep)], np.asarray(b)[np.asarray(keep)])
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_an_expert_label_stays_with_the_row_of_its_own_state(n):
+    """Rows with the expert's label (TrainConfig.expert_labels): each kept row, a stop's delayed
+    one and the n-step sums' included, holds the label of its own s (label = -s / 500, unlike a)."""
+    e = len(SCRIPT)
+    labelled = lambda t: step_rows_at(t).replace(label=-step_rows_at(t).obs / 500.0)
+    pending = jax.tree.map(jnp.zeros_like, labelled(0))
+    open_rows = None
+    if n > 1:
+        slot = lambda x: jnp.zeros((e, n - 1) + x.shape[1:], x.dtype)
+        open_rows = OpenRows(
+            rows=jax.tree.map(slot, labelled(0).replace(done=None, next_obs=None)), count=jnp.zeros(e, jnp.int32)
+        )
+    kept = 0
+    for t in range(STEPS):
+        flags = flags_at(t)
+        terminal = jnp.where(flags["lift_done"], TERMINAL, 0.0)
+        rows, keep, pending, open_rows = transition_rows(labelled(t), pending, open_rows, flags, terminal, GAMMA)
+        k = np.flatnonzero(np.asarray(keep))
+        np.testing.assert_allclose(np.asarray(rows.label)[k], -np.asarray(rows.obs)[k] / 500.0, rtol=1e-6)
+        kept += len(k)
+    assert kept == len(expected_rows(n))  # every row of the stream was checked

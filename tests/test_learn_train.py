@@ -408,7 +408,7 @@ def test_guided_starts_give_the_first_k_steps_of_each_episode_to_the_expert(trai
     name, run = trainer.names[0], state.hands[0]
     run = run.replace(env=run.env.replace(steps=jnp.array([0, 2, 3, 7], jnp.int32)))
     key = jax.random.PRNGKey(5)
-    _, action, _, _ = guided._act_hand(name, run, state.sac.actor, key, jnp.asarray(False), jnp.asarray(3))
+    _, action, _, _, _ = guided._act_hand(name, run, state.sac.actor, key, jnp.asarray(False), jnp.asarray(3))
     env = trainer.envs[name]
     scripted = scripted_expert(run.obs, expert_for(env.hand.name), env.config.rewards)
     from xhand_mjx.learn.networks import tokens_from_obs
@@ -417,8 +417,13 @@ def test_guided_starts_give_the_first_k_steps_of_each_episode_to_the_expert(trai
     np.testing.assert_array_equal(action[:2], scripted[:2])  # steps 0 and 2 < k = 3: the expert's
     np.testing.assert_array_equal(action[2:], sampled[2:])  # steps 3 and 7: the policy's own sample
     assert not np.allclose(scripted[2:], sampled[2:])  # (the two differ, so the check can fail)
-    _, warm, _, _ = guided._act_hand(name, run, state.sac.actor, key, jnp.asarray(True), jnp.asarray(0))
+    _, warm, _, _, _ = guided._act_hand(name, run, state.sac.actor, key, jnp.asarray(True), jnp.asarray(0))
     np.testing.assert_array_equal(warm, scripted)  # the warm-up: every env the expert's
+    # expert labels (DAgger): the policy acts, and every env's label is the expert's action
+    labelled = Trainer(trainer.envs, dataclasses.replace(CONFIG, expert_labels=True))
+    _, acted, _, _, label = labelled._act_hand(name, run, state.sac.actor, key, jnp.asarray(False), jnp.asarray(0))
+    np.testing.assert_array_equal(acted, sampled)
+    np.testing.assert_array_equal(label, scripted)
 
 
 def test_an_env_gone_non_finite_is_reset_and_counted_and_poisons_nothing(trainer):

@@ -90,6 +90,10 @@ class TrainConfig:
     # when an expert episode ends without a lift (a failed lift test, the step limit, an unstable
     # state) its rows leave the draw (learn.replay's tagged ring). False: every expert row stays.
     expert_successes_only: bool = False
+    # expert labels (DAgger, Ross et al. 2011): every stored row also holds the scripted
+    # expert's action at its s, whoever acted, and the actor's imitation term (sac.bc_weight)
+    # pulls toward it on every row, the policy's own states included (learn.sac)
+    expert_labels: bool = False
 
 
 @flax.struct.dataclass
@@ -279,6 +283,7 @@ class Trainer:
                     done=jnp.zeros(()),
                     next_obs=row,
                     horizon=None if c.n_step == 1 else jnp.zeros(()),
+                    label=jnp.zeros(ACTION_DIM) if c.expert_labels else None,
                 )
             ad_params, ad_opt = {}, {}
             if name in self.adapters:
@@ -344,7 +349,8 @@ class Trainer:
         env = self.envs[name]
         tokens = tokens_from_obs(run.obs)
         shown = self.config.expert or expert_for(env.hand.name)
-        if self.config.guide_steps > 0:  # per env: both act, the expert's action where it still guides
+        scripted = None
+        if self.config.guide_steps > 0 or self.config.expert_labels:  # per env: both act (and label)
             scripted = scripted_expert(run.obs, shown, env.config.rewards)
             sampled = self.sac.policy_sample(actor_params, tokens, key)[0]
             guided = expert | (run.env.steps < guide)
@@ -359,13 +365,13 @@ class Trainer:
         if name in self.adapters:
             displacements = keypoint_displacements(action, env)
             dj = self.adapters[name].apply(run.adapter, run.obs.joints, run.obs.keypoints, displacements)
-        return tokens, action, dj, displacements
+        return tokens, action, dj, displacements, scripted
 
     def _hand_step(self, name: str, run: HandRun, state: TrainState, key, expert: jax.Array):
         """One env step of one hand: (new HandRun, rows (n_step E,) and their mask, adapter data)."""
         env = self.envs[name]
         k_act, k_reset = jax.random.split(key)
-        tokens, action, dj, displacements = self._act_hand(
+        tokens, action, dj, displacements, scripted = self._act_hand(
             name, run, state.sac.actor, k_act, expert, self.guide_steps(state.env_steps)
         )
         env_state, obs, rewards, flags = env.step(env.library, run.env, action, dj)
@@ -377,6 +383,7 @@ class Trainer:
             reward_c=rewards["reach"],
             done=jnp.zeros_like(rewards["grasp_step"]),
             next_obs=next_tokens,
+            label=scripted if self.config.expert_labels else None,
         )
         rows, keep, pending, open_rows = transition_rows(
             step_rows, run.pending, run.open_rows, flags, rewards["grasp_terminal"], self.config.sac.gamma
