@@ -58,16 +58,23 @@ def step_rows_at(t):
     )
 
 
+def empty_state(n, example):
+    """No stop pending and (n > 1) no row open, in the layout of `example` (rows of every env)."""
+    e = example.reward_g.shape[0]
+    pending = jax.tree.map(jnp.zeros_like, example)
+    if n == 1:
+        return pending, None
+    slot = lambda x: jnp.zeros((e, n - 1) + x.shape[1:], x.dtype)
+    open_rows = OpenRows(
+        rows=jax.tree.map(slot, example.replace(done=None, next_obs=None)), count=jnp.zeros(e, jnp.int32)
+    )
+    return pending, open_rows
+
+
 def run_script(n):
     """Every kept row as (step emitted, s, R_g, m, done, s', R_c[0], a), and the rows as arrays."""
     e = len(SCRIPT)
-    pending = jax.tree.map(jnp.zeros_like, step_rows_at(0))
-    open_rows = None
-    if n > 1:
-        slot = lambda x: jnp.zeros((e, n - 1) + x.shape[1:], x.dtype)
-        open_rows = OpenRows(
-            rows=jax.tree.map(slot, step_rows_at(0).replace(done=None, next_obs=None)), count=jnp.zeros(e, jnp.int32)
-        )
+    pending, open_rows = empty_state(n, step_rows_at(0))
     step = jax.jit(transition_rows, static_argnums=5)
     kept, raw = [], []
     for t in range(STEPS):
@@ -194,15 +201,8 @@ def test_one_step_rows_are_the_one_step_rule_exactly():
 def test_an_expert_label_stays_with_the_row_of_its_own_state(n):
     """Rows with the expert's label (TrainConfig.expert_labels): each kept row, a stop's delayed
     one and the n-step sums' included, holds the label of its own s (label = -s / 500, unlike a)."""
-    e = len(SCRIPT)
     labelled = lambda t: step_rows_at(t).replace(label=-step_rows_at(t).obs / 500.0)
-    pending = jax.tree.map(jnp.zeros_like, labelled(0))
-    open_rows = None
-    if n > 1:
-        slot = lambda x: jnp.zeros((e, n - 1) + x.shape[1:], x.dtype)
-        open_rows = OpenRows(
-            rows=jax.tree.map(slot, labelled(0).replace(done=None, next_obs=None)), count=jnp.zeros(e, jnp.int32)
-        )
+    pending, open_rows = empty_state(n, labelled(0))
     kept = 0
     for t in range(STEPS):
         flags = flags_at(t)
