@@ -6,7 +6,7 @@
 # Phase 1 starts every `xhand train --out RUN $COMMON ARGS --minutes $MINUTES` at once (they share
 # the card: compare recipes at equal wall time, not their absolute speeds). Phase 2 scores each
 # run's policy with `xhand evaluate --run RUN --hand $EVAL_HAND --objects $EVAL_OBJECTS`, all at
-# once. Back in $OUT/results.tgz, per run: train.log, log.jsonl, curve.png, the evaluation table
+# once. Back in $OUT/results.tgz, per run: train.log, log.jsonl, curve.png, the policy files, the evaluation table
 # and its log; a summary line per run is printed (last training line, evaluated mean success).
 # Only for the team's lent-GPU calls: carry .whl and gpu_carry/cache (see gpu_setup.sh).
 set -o pipefail
@@ -36,7 +36,8 @@ fi
 for cfg in "$@"; do
   IFS='|' read -r name args <<< "$cfg"
   mkdir -p $RES/$name
-  cp $WORK/$name/log.jsonl $WORK/$name/curve.png $WORK/$name/eval_*.md $WORK/$name/policy.json $RES/$name/ 2>/dev/null
+  cp $WORK/$name/log.jsonl $WORK/$name/curve.png $WORK/$name/eval_*.md $WORK/$name/eval_*.json $WORK/$name/policy.json \
+    $WORK/$name/policy.msgpack $RES/$name/ 2>/dev/null
   echo "== $name: $args"
   grep -E "settings that differ|episodes|updates;|stopped at|error|Error" $RES/train_$name.log | tail -5
   tail -1 $WORK/$name/log.jsonl 2>/dev/null | cut -c1-600
