@@ -1,6 +1,6 @@
 """What a portable continuation costs the critic: from one training state (Shadow, 2 cubes, 4 envs,
 N 128, IK adapters; 20 expert steps, then 20 of training), 40 more steps (i) straight on,
-(ii) as a portable continuation (learn.train.completed(portable_part(...)): fresh envs, empty
+(ii) as a portable continuation (learn.fitting.completed(portable_part(...)): fresh envs, empty
 rings refilled by 20 expert steps, fresh Adam, target := critic), and (iii) with one of those
 changes alone. Prints the mean critic loss and policy entropy per 10 steps of each.
   python experiments/continuation_probe.py   (CPU: some 6 minutes, the train step's compile included)
@@ -11,13 +11,15 @@ import dataclasses
 import jax
 import numpy as np
 
-from xhand_mjx import cli
+from xhand_mjx.cli import loaders
 from xhand_mjx.env.core import GraspEnv
 from xhand_mjx.learn.train import TrainConfig, Trainer, completed, portable_part
 
 
 def main() -> None:
-    env = GraspEnv(cli._load("shadow", None), cli._objects("cube_3,cube_5"), cli._env_config(128))
+    env = GraspEnv(
+        loaders.load_hand("shadow", None), loaders.prepared_objects("cube_3,cube_5"), loaders.run_env_config(128)
+    )
     cfg = TrainConfig(envs=4, batch=16, updates=1, buffer=1000, adapters=())
     cfg = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, bc_weight=0.0))  # `xhand train`'s, --imitation 0
     trainer = Trainer({"shadow": env}, cfg)

@@ -239,8 +239,8 @@ def test_objects_may_be_a_folder_of_meshes(tmp_path, monkeypatch):
     trimesh.creation.box(extents=(0.05, 0.04, 0.03)).export(meshes / "crate" / "mesh.obj")
     trimesh.creation.box(extents=(0.01, 0.01, 0.01)).export(meshes / "crate" / "collision_0.stl")  # a part: left out
     monkeypatch.setenv("XHAND_CACHE", str(tmp_path / "cache"))
-    assert [o.name for o in cli._objects(str(meshes))] == ["crate"]
-    assert cli._objects_tag(str(meshes)) == "meshes" and cli._objects_tag("test") == "test"
+    assert [o.name for o in cli.loaders.prepared_objects(str(meshes))] == ["crate"]
+    assert cli.loaders.objects_tag(str(meshes)) == "meshes" and cli.loaders.objects_tag("test") == "test"
 
 
 def test_a_hand_file_without_sidecar_or_mapping_and_a_latitude_out_of_range_are_named(tmp_path, no_slow_work):

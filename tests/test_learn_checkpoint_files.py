@@ -92,7 +92,7 @@ def test_train_refuses_a_damaged_checkpoint_or_another_run_before_the_env_build(
     monkeypatch,
 ):
     folder, _ = run_folder
-    monkeypatch.setattr(cli, "_objects", lambda objects: [Prepared(n) for n in objects.split(",")])
+    monkeypatch.setattr(cli.loaders, "prepared_objects", lambda objects: [Prepared(n) for n in objects.split(",")])
     assert "seed" in refused("train", "--out", folder, "--hands", "shadow", "--objects", "cube_5", "--seed", "3")
     big = largest_file(folder / "checkpoints" / "100")
     with big.open("r+b") as f:
@@ -111,7 +111,7 @@ def test_a_run_or_policy_of_another_format_version_is_refused_before_the_env_bui
     (folder / "run.json").write_text(json.dumps(record | {"format": checkpoint.FORMAT + 1}))
     with pytest.raises(checkpoint.CheckpointError, match="checkpoint format"):
         check_resume(folder, run)
-    monkeypatch.setattr(cli, "_objects", lambda objects: [Prepared(n) for n in objects.split(",")])
+    monkeypatch.setattr(cli.loaders, "prepared_objects", lambda objects: [Prepared(n) for n in objects.split(",")])
     assert "checkpoint format" in refused("train", "--out", folder, "--hands", "shadow", "--objects", "cube_5")
     policy = folder / "policy"
     policy.mkdir()

@@ -1,4 +1,4 @@
-"""n-step rows (learn.train.transition_rows): a scripted stream of steps of four envs, whose
+"""n-step rows (learn.rows.transition_rows): a scripted stream of steps of four envs, whose
 rows are checked against an independent per-episode computation of the n-step returns and
 against numbers worked by hand: a stop whose lift test ends steps later, a truncation by the
 step limit, faults while reaching and during a lift test; and n 1 against the one-step rule."""

@@ -46,7 +46,7 @@ def test_save_records_the_weights_checksum_and_load_returns_the_weights(tmp_path
     run = saved(tmp_path / "run", actor)
     head = json.loads((run / "policy.json").read_text())
     assert head["weights_sha256"] == hashlib.sha256((run / "policy.msgpack").read_bytes()).hexdigest()
-    _, loaded, _, _ = checkpoint.load_policy(run)
+    loaded = checkpoint.load_policy(run).actor
     for a, b in zip(jax.tree.leaves(loaded), jax.tree.leaves(actor), strict=True):
         np.testing.assert_array_equal(a, b)
 

@@ -325,15 +325,15 @@ def test_validation_is_logged_apart_compiles_once_and_leaves_training_as_it_was(
 def test_the_saved_policy_loads_checks_and_evaluates(trainer, tmp_path):
     state = trainer.init(jax.random.PRNGKey(2))
     save(trainer, tmp_path, state, 7)
-    net, actor, adapters, head = checkpoint.load_policy(tmp_path)
-    assert net == CONFIG.net and head["env_steps"] == 7 and head["points"] == 64
+    saved = checkpoint.load_policy(tmp_path)
+    assert saved.net == CONFIG.net and saved.env_steps == 7 and saved.points == 64
+    assert saved.hands == ("a", "b") and saved.folder == tmp_path and saved.adapter_config == CONFIG.adapter
     from xhand_mjx.env.scene import PhysicsConfig
 
-    assert PhysicsConfig(**head["physics"]) == trainer.envs["a"].config.physics  # what it trained under
-    assert leaves_equal(actor, state.sac.actor) and list(adapters) == ["b"]
-    assert leaves_equal(adapters["b"], state.hands[1].adapter)
+    assert PhysicsConfig(**saved.physics) == trainer.envs["a"].config.physics  # what it trained under
+    assert leaves_equal(saved.actor, state.sac.actor) and list(saved.adapters) == ["b"]
+    assert leaves_equal(saved.adapters["b"], state.hands[1].adapter)
     env = trainer.envs["b"]
-    saved = checkpoint.load_policy(tmp_path)
     policy, params = trained_policy(saved, "b", env)  # auto: hand b has a learned adapter
     assert set(params) == {"actor", "adapter"}
     assert set(trained_policy(saved, "b", env, "ik")[1]) == {"actor"}  # zero-shot form
@@ -361,7 +361,7 @@ def test_n_step_open_rows_live_in_the_state_save_restore_and_refuse_a_one_step_c
     """n_step 3: every hand's open rows (2 slots per env) and the replay rows' horizon are part
     of the train state; they save and restore; a checkpoint of the one-step layout (no open
     rows, no horizon: what n_step 1 and older code write) does not restore into it but fails
-    with a CheckpointError. (The step itself: learn.train.transition_rows' tests.)"""
+    with a CheckpointError. (The step itself: learn.rows.transition_rows' tests.)"""
     import dataclasses
 
     three = Trainer(trainer.envs, dataclasses.replace(CONFIG, n_step=3))

@@ -126,4 +126,4 @@ def test_cli_defaults_are_the_library_defaults():
     from xhand_mjx import cli
     from xhand_mjx.objects.decompose import DEFAULT_MAX_HULLS, DEFAULT_MAX_VERTICES
 
-    assert (cli._DEFAULT_HULLS, cli._DEFAULT_VERTICES) == (DEFAULT_MAX_HULLS, DEFAULT_MAX_VERTICES)
+    assert (cli.objects.DEFAULT_HULLS, cli.objects.DEFAULT_VERTICES) == (DEFAULT_MAX_HULLS, DEFAULT_MAX_VERTICES)

@@ -127,7 +127,7 @@ def test_train_hands_its_set_and_validate_every_to_the_run(tmp_path, monkeypatch
 
     monkeypatch.setattr(core, "GraspEnv", env)
     named = type("Prepared", (), {"name": "cube_5"})
-    monkeypatch.setattr(cli, "_objects", lambda objects: [named()])  # no object preparation
+    monkeypatch.setattr(cli.loaders, "prepared_objects", lambda objects: [named()])  # no object preparation
     monkeypatch.setattr(train, "train_joint", joint)
     result = CliRunner().invoke(
         cli.app,
@@ -168,7 +168,7 @@ def test_a_preset_fills_the_options_left_at_their_defaults_and_its_sets_come_fir
     from xhand_mjx.env import core
     from xhand_mjx.learn import presets, train
 
-    options = set(inspect.signature(cli._train).parameters)
+    options = set(inspect.signature(cli.training.train_from_options).parameters)
     for name, p in presets.PRESETS.items():
         assert set(p.options) <= options, name
         overrides.apply_all(roots(), p.sets)  # its sets are valid overrides
@@ -183,7 +183,9 @@ def test_a_preset_fills_the_options_left_at_their_defaults_and_its_sets_come_fir
 
     monkeypatch.setattr(core, "GraspEnv", lambda hand, objects, config: seen.setdefault("env", config))
     monkeypatch.setattr(train, "train_joint", joint)
-    monkeypatch.setattr(cli, "_objects", lambda objects: [type("P", (), {"name": n})() for n in objects.split(",")])
+    monkeypatch.setattr(
+        cli.loaders, "prepared_objects", lambda objects: [type("P", (), {"name": n})() for n in objects.split(",")]
+    )
     result = CliRunner().invoke(
         cli.app,
         [
@@ -226,6 +228,6 @@ def test_a_preset_keeps_typers_converted_values_not_clicks_raw_ones():
     given = {"out": Path("runs/x"), "envs": 4, "batch": 16, "steps": 10, "points": 256, "sets": []}
     given |= {k: None for k in ("save_every", "warmup", "updates", "buffer", "hand_names", "objects", "n_step")}
     for name in (None, "cpu-smoke"):
-        params = cli._with_preset(RawContext(), name, given)
+        params = cli.training.with_preset(RawContext(), name, given)
         assert isinstance(params["out"], Path), name
     assert params["envs"] != "4" and given["out"] == Path("runs/x")  # the preset's value; `given` untouched

@@ -104,7 +104,9 @@ def evaluated(tmp_path, monkeypatch):
 
         monkeypatch.setattr(evaluation, "evaluate", batch)
         monkeypatch.setattr(core, "GraspEnv", lambda hand, objects, config: types.SimpleNamespace(config=config))
-        monkeypatch.setattr(cli, "_objects", lambda objects: [types.SimpleNamespace(name=n) for n in result.names])
+        monkeypatch.setattr(
+            cli.loaders, "prepared_objects", lambda objects: [types.SimpleNamespace(name=n) for n in result.names]
+        )
         poses = ",".join(map(str, POSES))
         args = ["evaluate", "--expert", "--hand", hand, "--out", str(run), "--poses", poses, "--seed", str(seed)]
         outcome = CliRunner().invoke(cli.app, [*args, "--points", "64"])

@@ -1,6 +1,6 @@
 """Save and restore a training state with orbax, so that one run continues across processes.
 
-A run folder holds `checkpoints/<env steps>/` (the TrainState pytree, or with learn.train.fit's
+A run folder holds `checkpoints/<env steps>/` (the TrainState pytree, or with learn.fitting.fit's
 `portable` only its portable part, in orbax's standard format; `checkpoints/<env steps>.json`
 says which) and `run.json` (what the run is: format version, hands, objects, configs as text). A restore
 checks run.json against the run asking for it, so a checkpoint of another run or another
@@ -14,10 +14,15 @@ import hashlib
 import json
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import jax
 import numpy as np
 import orbax.checkpoint as ocp
+
+if TYPE_CHECKING:
+    from xhand_mjx.learn.adapter import AdapterConfig
+    from xhand_mjx.learn.networks import NetConfig
 
 FORMAT = 1  # bump when TrainState's layout changes
 
@@ -73,7 +78,7 @@ def _leaves(state) -> dict:
 
 def save(folder: Path, state, steps: int, keep: int = 2, portable: bool = False) -> Path:
     """Writes the state as checkpoints/<steps>/ and keeps the newest `keep` checkpoints.
-    `portable`: the state is a part of the training state (learn.train.portable_part); marked so."""
+    `portable`: the state is a part of the training state (learn.fitting.portable_part); marked so."""
     path = (Path(folder) / "checkpoints" / str(int(steps))).absolute()
     leaves = _leaves(jax.device_get(state))
     # what it holds, written first: a save cut short leaves no checkpoints/<steps>/ (orbax
@@ -183,9 +188,24 @@ def save_policy(folder: Path, net, actor, adapters: dict, meta: dict) -> Path:
     return folder / "policy.msgpack"
 
 
-def load_policy(folder: Path):
-    """(NetConfig, actor parameters, {hand: adapter parameters}, policy.json with its adapter
-    config as an AdapterConfig and the folder) of a run folder;
+@dataclasses.dataclass(frozen=True)
+class PolicyBundle:
+    """A run's trained policy as load_policy reads it from policy.json and policy.msgpack."""
+
+    net: NetConfig  # the policy (and critic) network's config
+    actor: dict  # the actor's parameters
+    adapters: dict  # {hand name: its learned adapter's parameters}; hands without one use IK
+    adapter_config: AdapterConfig  # the config every learned adapter of the run was made with
+    env_steps: int  # decision steps per hand the run had trained when the policy was saved
+    points: int  # N, the IBS points per observation the policy was trained with
+    physics: dict | None  # env.scene.PhysicsConfig's fields it trained under (None: written before they were saved)
+    hands: tuple[str, ...]  # the hands the run trained, in its order
+    folder: Path  # the run folder it came from
+    meta: dict  # all of policy.json as written (formats, checksum, the fields above in JSON form)
+
+
+def load_policy(folder: Path) -> PolicyBundle:
+    """The PolicyBundle of a run folder;
     CheckpointError when it holds none, another format, a field of the wrong type or range,
     weights that do not match policy.json's checksum, parameters that are not finite or absurdly
     large, or parameters that do not fit the network its policy.json describes. A policy.json
@@ -214,11 +234,10 @@ def load_policy(folder: Path):
         if missing:
             raise KeyError(sorted(missing))
         net = _config(NetConfig, head["net"])
-        head["adapter"] = _config(AdapterConfig, head["adapter"])
+        adapter_config = _config(AdapterConfig, head["adapter"])
     except (KeyError, TypeError, AttributeError) as e:
         raise CheckpointError(f"{head_path} lacks what this code reads ({e!r})") from None
     _check_fields(head, head_path, PhysicsConfig)
-    head["folder"] = str(folder)
     body = body_path.read_bytes()
     try:
         params = serialization.msgpack_restore(body)
@@ -249,7 +268,18 @@ def load_policy(folder: Path):
             f"{head_path} recorded when it was saved"
         )
     _check_finite(params, body_path)
-    return net, params["actor"], params.get("adapters", {}), head
+    return PolicyBundle(
+        net=net,
+        actor=params["actor"],
+        adapters=params.get("adapters", {}),
+        adapter_config=adapter_config,
+        env_steps=head["env_steps"],
+        points=head["points"],
+        physics=head.get("physics"),
+        hands=tuple(head.get("hands", ())),
+        folder=folder,
+        meta=head,
+    )
 
 
 def _config(cls, fields: dict):

@@ -1,9 +1,9 @@
-"""The learning curve of a run, from its log.jsonl (learn.train.fit): a PNG for people.
+"""The learning curve of a run, from its log.jsonl (learn.fitting.fit): a PNG for people.
 
 Each log line holds, per hand, the episodes ended and the lifts so far (cumulative counts). The
 success rate between two lines is (lifts added) / (episodes added): the rate of the episodes
 that ended in that window, which is what the policy did then, not an average since step 0.
-Windows with no ended episode are left out. Beside it, when the run validated (learn.train.fit's
+Windows with no ended episode are left out. Beside it, when the run validated (learn.fitting.fit's
 `validate_every`), the greedy success on the validation grid, from the log's validation lines.
 Below: the losses and the temperature.
 """
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-VALIDATION = "validation/success"  # the key that marks a validation line (learn.train.validate)
+VALIDATION = "validation/success"  # the key that marks a validation line (learn.fitting.validate)
 
 
 def _lines(path: Path, validation: bool) -> list[dict]:
@@ -38,7 +38,7 @@ def read_log(path: Path) -> list[dict]:
 
 
 def read_validation(path: Path) -> list[dict]:
-    """The log's validation lines (learn.train.fit's `validate_every`) in order of env steps, a
+    """The log's validation lines (learn.fitting.fit's `validate_every`) in order of env steps, a
     step validated twice keeping its last line: [] for a run that did not validate."""
     return _lines(path, validation=True)
 

@@ -148,9 +148,9 @@ def export_run(run_folder: Path, out_folder: Path, load_hand=None) -> list[Path]
     from xhand_mjx import hands
 
     load_hand = load_hand or hands.load
-    net, actor, adapters, head = load_policy(run_folder)
+    saved = load_policy(run_folder)
     ranges = {}
-    for name, params in adapters.items():
+    for name, params in saved.adapters.items():
         try:
             hand = load_hand(name)
         except (hands.HandError, OSError) as e:
@@ -163,7 +163,7 @@ def export_run(run_folder: Path, out_folder: Path, load_hand=None) -> list[Path]
             nu=hand.model.nu,
             lo=tuple(ranges[name][0]),
             hi=tuple(ranges[name][1]),
-            config=head["adapter"],
+            config=saved.adapter_config,
         )
         want = jax.eval_shape(lambda a=shaped: adapter_module.init_adapter(a, jax.random.PRNGKey(0)))
         if param_shapes(params) != param_shapes(want):
@@ -171,9 +171,9 @@ def export_run(run_folder: Path, out_folder: Path, load_hand=None) -> list[Path]
                 f"the learned adapter of {name} in {run_folder} does not fit that hand ({hand.model.nu} actuators)"
             )
     meta = {
-        "hands": head.get("hands", []),
-        "points": head["points"],
-        "env_steps": head["env_steps"],
+        "hands": list(saved.hands),
+        "points": saved.points,
+        "env_steps": saved.env_steps,
         "source": str(Path(run_folder).resolve()),
     }
-    return export_policy(out_folder, net, actor, adapters, head["adapter"], ranges, meta)
+    return export_policy(out_folder, saved.net, saved.actor, saved.adapters, saved.adapter_config, ranges, meta)

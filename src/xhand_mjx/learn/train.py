@@ -15,15 +15,20 @@ once:
             1200 Q1 and done = 1 (the delayed terminal transition, docs/method.md §7.1);
           - a truncation (step limit): stored with done = 0 (the last state is bootstrapped);
           - an unstable env: nothing; it is reset like every env whose episode ended;
-          - with `n_step` n > 1, rows of n-step returns instead (`transition_rows`).
+          - with `n_step` n > 1, rows of n-step returns instead (learn.rows.transition_rows).
     K updates of the shared policy and critic (learn.sac) on batches that mix expert and agent
     rows, with the expert's share n_expert / (n_expert + n_agent) (docs/method.md §10.3) or a fixed
     `expert_fraction`; and K updates of each learned adapter on this step's (j, p, dp) of its
     reaching envs (in the warm-up too; each learned adapter is first pretrained on random
     targets, `adapter_pretrain`).
 
-`fit` runs the steps in a run folder (checkpoints, log.jsonl) and, every `validate_every` env
-steps, `validate`: the greedy policy's success on a fixed validation grid, apart from training.
+The training stages, `train_joint` (stage 1) and `train_transfer` (stage 2), build a Trainer
+and run it with learn.fitting.fit in a run folder (checkpoints, log.jsonl, and every
+`validate_every` env steps learn.fitting.validate: the greedy policy's success on a fixed
+validation grid, apart from training). The trained policy as env.evaluate reads it is
+learn.policies' (stage 3, zero-shot on a new hand, is its IK form). This module re-exports the
+names of those modules (and learn.train_state's TrainConfig and TrainState) that were once
+defined here, so `from xhand_mjx.learn.train import fit` keeps working.
 
 Replay rows hold observations as network input (Tokens, float32): with N = 1024 IBS points a row
 is about 115 kB (s and s'), so 100k rows are 11.5 GB, which fits an 80 GB card.
@@ -33,196 +38,55 @@ from __future__ import annotations
 
 import dataclasses
 
-import flax.struct
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 
 from xhand_mjx.env import poses
-from xhand_mjx.env.core import ACTION_DIM, EnvState, GraspEnv, Obs
-from xhand_mjx.env.expert import ExpertConfig, expert_for, scripted_expert
+from xhand_mjx.env.core import ACTION_DIM, GraspEnv
+from xhand_mjx.env.expert import expert_for, scripted_expert
 from xhand_mjx.env.lift import DONE
 from xhand_mjx.learn import replay
-from xhand_mjx.learn.adapter import (
-    AdapterConfig,
-    HandKinematics,
-    adapter_loss,
-    init_adapter,
-    make_adapter,
-    train_adapter,
+from xhand_mjx.learn.adapter import HandKinematics, adapter_loss, init_adapter, make_adapter, train_adapter
+from xhand_mjx.learn.fitting import (
+    check_resume,
+    completed,
+    fit,
+    portable_part,
+    run_identity,
+    save,
+    trim_log,
+    validate,
 )
-from xhand_mjx.learn.networks import (
-    STOP,
-    CriticEnsemble,
-    NetConfig,
-    Policy,
-    actor_head,
-    sac_networks,
-    tokens_from_obs,
-)
-from xhand_mjx.learn.sac import Batch, Sac, SacConfig, SacState
+from xhand_mjx.learn.networks import CriticEnsemble, Policy, sac_networks, tokens_from_obs
+from xhand_mjx.learn.policies import greedy_policy, keypoint_displacements, trained_policy
+from xhand_mjx.learn.rows import OpenRows, empty_rows, transition_rows, where_rows
+from xhand_mjx.learn.sac import Batch, Sac, SacState
+from xhand_mjx.learn.train_state import HandRun, TrainConfig, TrainState
 
-
-@dataclasses.dataclass(frozen=True)
-class TrainConfig:
-    envs: int = 256  # env batch per hand
-    batch: int = 256  # rows per gradient update
-    updates: int = 1  # K gradient updates per env step
-    buffer: int = 100_000  # agent rows (all hands together)
-    expert_buffer: int = 50_000  # rows of the scripted expert (docs/method.md §10.3: 50k)
-    expert_fraction: float = -1.0  # < 0: n_expert / (n_expert + n_agent) (docs/method.md §10.3); else fixed
-    adapters: tuple[str, ...] = ()  # hands that use the learned adapter (the others: IK)
-    adapter_pretrain: int = 2000  # updates of each learned adapter on random targets before step 0
-    reset_capacity: int = 32  # envs per hand reset in a step at most (the others wait a step)
-    expert: ExpertConfig | None = None  # the warm-up's scripted expert; None: each hand's (expert_for)
-    net: NetConfig = NetConfig()
-    sac: SacConfig = SacConfig(bc_balanced=STOP)  # (bc_weight 0: no imitation, the paper's SAC)
-    adapter: AdapterConfig = AdapterConfig()
-    n_step: int = 1  # rows of n-step returns of the grasp reward (transition_rows); 1: one-step rows
-    # guided starts (jump-start RL, Uchendu et al. 2023): after the warm-up the scripted expert
-    # still drives the first k decision steps of every episode, the policy the rest; k falls
-    # linearly from guide_steps at env step 0 to 0 at guide_anneal (0: k stays guide_steps).
-    # The rows go to the agent ring like the policy's. 0: off (the policy acts from the start).
-    guide_steps: int = 0
-    guide_anneal: int = 0
-    # the expert ring keeps only episodes that lifted: each row is tagged with its episode, and
-    # when an expert episode ends without a lift (a failed lift test, the step limit, an unstable
-    # state) its rows leave the draw (learn.replay's tagged ring). False: every expert row stays.
-    expert_successes_only: bool = False
-    # expert labels (DAgger, Ross et al. 2011): every stored row also holds the scripted
-    # expert's action at its s, whoever acted, and the actor's imitation term (sac.bc_weight)
-    # pulls toward it on every row, the policy's own states included (learn.sac)
-    expert_labels: bool = False
-
-
-@flax.struct.dataclass
-class OpenRows:
-    """Per env, the learning rows of the current episode whose n-step sums are still open: at
-    most n - 1, right-aligned (the newest in the last slot). Each holds its own step's (s, a,
-    R_g, R_c); they all share one s', the newest one's, which is the env's current observation
-    (or, while a stop waits for its lift test, the stop's s), so none is stored."""
-
-    rows: Batch  # (E, n - 1, ...); done and next_obs None
-    count: jax.Array  # (E,) int32 rows open, in the last `count` slots
-
-
-@flax.struct.dataclass
-class HandRun:
-    """One hand's envs between steps, and the stop transitions waiting for their lift tests."""
-
-    env: EnvState
-    obs: Obs
-    pending: Batch  # per env: the stop's (s, a, R_c) (valid while its lift test runs)
-    adapter: dict  # learned adapter params ({} for the IK adapter)
-    adapter_opt: dict
-    episodes: jax.Array  # () int32 finished episodes (lift test ended, truncated or unstable)
-    successes: jax.Array  # () int32 of them lifted
-    unstable: jax.Array  # () int32 of them reset as unstable
-    # the rows before the newest whose n-step sums are open; None with n_step 1 (none are: the
-    # state then has the one-step layout, and its checkpoints restore as before)
-    open_rows: OpenRows | None = None
-    # (E,) int32 each env's current episode, unique over hands and episodes: the expert ring's
-    # tags (TrainConfig.expert_successes_only; None without it)
-    episode_id: jax.Array | None = None
-
-
-@flax.struct.dataclass
-class TrainState:
-    sac: SacState
-    agent: replay.Replay
-    expert: replay.Replay
-    hands: tuple  # HandRun per configured hand, in Trainer.names order
-    key: jax.Array
-    env_steps: jax.Array  # () int32 decision steps per hand so far
-
-
-def keypoint_displacements(action: jax.Array, env: GraspEnv) -> jax.Array:
-    """(E, 5, 2, 3) m: the keypoint moves an action asks (entries 6-35, pinky .. thumb; middle,
-    tip), what a learned adapter reads."""
-    return action[:, 6:36].reshape(-1, 5, 2, 3) * env.config.actions.keypoint
-
-
-def _empty_rows(example: Batch, n: int) -> Batch:
-    return jax.tree.map(lambda x: jnp.zeros((n,) + x.shape, x.dtype), example)
-
-
-def _where_rows(mask: jax.Array, a: Batch, b: Batch) -> Batch:
-    return jax.tree.map(lambda x, y: jnp.where(mask.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), a, b)
-
-
-def transition_rows(
-    step_rows: Batch, pending: Batch, open_rows: OpenRows | None, flags: dict, grasp_terminal: jax.Array, gamma: float
-):
-    """This step's learning rows and which to keep, the stops still waiting, and the open rows.
-
-    `step_rows` are (s, a, R_g = the step's, R_c, done = 0, s') of every env (E,). With
-    `open_rows` None (n_step 1): a reaching step that did not stop is kept as it is (a
-    truncation too: done stays 0, s' is bootstrapped). A stop is not kept now: its row waits in
-    `pending` until its lift test ends ("lift_done"), when it is kept with R_g = `grasp_terminal`
-    (180 S + 1200 Q1) and done = 1. An unstable env keeps nothing.
-
-    With n > 1 (`open_rows` of n - 1 slots) a row is the n-step return from its s: R_g = sum_{k<m}
-    gamma^k R_g(t+k), s' the state m steps later, `horizon` m, R_c its own step's. Per env the
-    episode's rows wait in `open_rows` until their sums close:
-      - a reaching step's row joins; the oldest open row, once it holds n rewards, is kept with
-        m = n and done = 0;
-      - a stop is the last row of every sum that reaches it, and its R_g is known only when its
-        lift test ends: the stop waits in `pending` and the open rows (the n - 1 before it at
-        most) wait with it; when the lift test ends, the stop and all of them are kept with
-        their sums up to the stop's R_g = `grasp_terminal` and done = 1 (m counts the stop);
-      - a truncation (step limit) keeps the step's row and all open rows with done = 0 and s'
-        the last real state (each m the steps to it);
-      - an unstable env keeps its open rows as truncated at the last state before the fault
-        (the step's own row and a waiting stop are dropped, as with n 1).
-    Every episode end thus empties the open rows. n 1 is the same rule with no open rows, and
-    gives the rows above exactly (with no `horizon`: one-step rows keep their layout).
-
-    Returns rows (n E,) (slot-major: for n 1, env order), keep (n E,), pending and open_rows."""
-    terminate, lift_done, unstable = flags["terminate"], flags["lift_done"], flags["unstable"]
-    e = step_rows.reward_g.shape[0]
-    pending = _where_rows(terminate, step_rows, pending)
-    if open_rows is None:  # n 1: no rows open before the newest
-        opened = jax.tree.map(
-            lambda x: jnp.zeros((e, 0) + x.shape[1:], x.dtype), step_rows.replace(done=None, next_obs=None)
-        )
-        open_rows = OpenRows(rows=opened, count=jnp.zeros(e, jnp.int32))
-    n = open_rows.rows.reward_g.shape[1] + 1
-    joins = flags["reaching"] & ~unstable  # this step's row enters (a stop's waits in pending)
-    ended = lift_done | (joins & flags["truncated"]) | unstable  # every open sum closes
-    newest = _where_rows(lift_done, pending.replace(reward_g=grasp_terminal), step_rows)
-    newest_valid = (joins & ~terminate) | lift_done
-    # the window: the open rows then the newest, (E, n); valid slots are contiguous, ending at
-    # the newest (or, without it, at the last open row)
-    window = jax.tree.map(
-        lambda o, x: jnp.concatenate([o, x[:, None]], axis=1), open_rows.rows, newest.replace(done=None, next_obs=None)
-    )
-    slot = jnp.arange(n)
-    valid = jnp.concatenate([slot[None, :-1] >= n - 1 - open_rows.count[:, None], newest_valid[:, None]], axis=1)
-    later = (slot[None, :] >= slot[:, None])[None] & valid[:, None, :]  # (E, i, j): reward j is in row i's sum
-    powers = gamma ** jnp.maximum(slot[None, :] - slot[:, None], 0).astype(jnp.float32)  # gamma^(j - i)
-    reward_g = jnp.sum(jnp.where(later, powers[None] * window.reward_g[:, None, :], 0.0), axis=-1)
-    horizon = jnp.sum(later, axis=-1).astype(jnp.float32)
-    # s' of the closed sums: the newest row's, or without it the last state before this step
-    last = _where_rows(flags["reaching"], step_rows.obs, pending.obs)
-    next_obs = _where_rows(newest_valid, newest.next_obs, last)
-    regular = joins & ~terminate & ~flags["truncated"]
-    keep = valid & (ended[:, None] | (regular[:, None] & (slot == 0)[None]))
-    done = jnp.broadcast_to(lift_done[:, None], (e, n)).astype(step_rows.done.dtype)
-    rows = window.replace(
-        reward_g=reward_g,
-        done=done,
-        horizon=None if n == 1 else horizon,
-        next_obs=jax.tree.map(lambda x: jnp.broadcast_to(x[:, None], (e, n) + x.shape[1:]), next_obs),
-    )
-    slot_major = lambda x: jnp.swapaxes(x, 0, 1).reshape((n * e,) + x.shape[2:])
-    rows, keep = jax.tree.map(slot_major, rows), slot_major(keep)
-    # what stays open: after a row joins, the window less its oldest slot; after an episode end,
-    # nothing; otherwise (a stop waiting, a lift test, an env waiting for its reset) as it was
-    shifted = OpenRows(rows=jax.tree.map(lambda x: x[:, 1:], window), count=jnp.minimum(open_rows.count + 1, n - 1))
-    kept = _where_rows(regular, shifted, open_rows)
-    kept = kept.replace(count=jnp.where(ended, 0, kept.count))
-    return rows, keep, pending, (None if n == 1 else kept)
+# the Trainer and the stages are this module's; the rest is re-exported from the modules that
+# took it over, so that the imports of before keep working
+__all__ = [
+    "HandRun",
+    "OpenRows",
+    "TrainConfig",
+    "TrainState",
+    "Trainer",
+    "check_resume",
+    "completed",
+    "fit",
+    "greedy_policy",
+    "keypoint_displacements",
+    "portable_part",
+    "run_identity",
+    "save",
+    "train_joint",
+    "train_transfer",
+    "trained_policy",
+    "transition_rows",
+    "trim_log",
+    "validate",
+]
 
 
 class Trainer:
@@ -303,14 +167,14 @@ class Trainer:
             zero = jnp.zeros((), jnp.int32)
             open_rows = None
             if c.n_step > 1:
-                slots = _empty_rows(example.replace(done=None, next_obs=None, horizon=None), c.n_step - 1)
-                open_rows = OpenRows(rows=_empty_rows(slots, c.envs), count=jnp.zeros(c.envs, jnp.int32))
+                slots = empty_rows(example.replace(done=None, next_obs=None, horizon=None), c.n_step - 1)
+                open_rows = OpenRows(rows=empty_rows(slots, c.envs), count=jnp.zeros(c.envs, jnp.int32))
             episode_id = (i * c.envs + jnp.arange(c.envs, dtype=jnp.int32)) if c.expert_successes_only else None
             runs.append(
                 HandRun(
                     env=env_state,
                     obs=obs,
-                    pending=_empty_rows(example.replace(horizon=None), c.envs),
+                    pending=empty_rows(example.replace(horizon=None), c.envs),
                     adapter=ad_params,
                     adapter_opt=ad_opt,
                     episodes=zero,
@@ -471,7 +335,7 @@ class Trainer:
             k_a, k_e, k_mix, k_u = jax.random.split(k, 4)
             from_expert = jax.random.uniform(k_mix, (c.batch,)) < share
             a_rows, e_rows = replay.sample(agent, k_a, c.batch), replay.sample(expert, k_e, c.batch)
-            batch = _where_rows(from_expert, e_rows, a_rows)
+            batch = where_rows(from_expert, e_rows, a_rows)
             return self.sac.update(sac_state, batch, k_u, demo=from_expert.astype(jnp.float32))
 
         sac_state, metrics = jax.lax.scan(one, sac_state, jax.random.split(key, c.updates))
@@ -495,261 +359,12 @@ class Trainer:
         return run.replace(adapter=params, adapter_opt=opt_state), jax.tree.map(jnp.mean, info)
 
 
-def validate(trainer: Trainer, state: TrainState, key: jax.Array, batch: int | None = None) -> dict:
-    """Greedy success of the current policy on the validation grid: every train object (each
-    hand's env library) from the 3 poses of `poses.validation_angles`, through
-    env.evaluate.evaluate, the code path of `xhand evaluate` (`batch`: its envs per run; None:
-    env.evaluate.default_batch). Each hand acts through its own adapter, the learned one where it
-    has one. The evaluation has envs of its own and its own `key`; of `state` it reads only the
-    policy's and the learned adapters' parameters, so training goes on as if it had not run.
-    Returns "validation/success" over all hands' episodes, "validation/<hand>/success" per hand
-    when there are several, and "validation/episodes"."""
-    from xhand_mjx.env.evaluate import default_batch, evaluate
-
-    latitude, longitude = poses.validation_angles()
-    batch = default_batch() if batch is None else batch
-    outcomes = {}
-    for name, hand in zip(trainer.names, state.hands, strict=True):
-        params = {"actor": state.sac.actor} | ({"adapter": hand.adapter} if name in trainer.adapters else {})
-        result = evaluate(
-            trainer.envs[name], trainer.greedy[name], params, key, latitude=latitude, longitude=longitude, batch=batch
-        )
-        outcomes[name] = result.success.ravel()
-    every = np.concatenate(list(outcomes.values()))
-    scores = {"validation/success": float(every.mean()), "validation/episodes": int(every.size)}
-    if len(outcomes) > 1:
-        scores |= {f"validation/{name}/success": float(s.mean()) for name, s in outcomes.items()}
-    return scores
-
-
-def fit(
-    trainer: Trainer,
-    folder,
-    run: dict,
-    steps: int,
-    warmup: int,
-    seed: int = 0,
-    save_every: int = 500,
-    log_every: int = 10,
-    progress: bool = True,
-    actor=None,
-    learn_policy: bool = True,
-    seconds: float | None = None,
-    portable: bool = False,
-    validate_every: int = 0,
-):
-    """Runs `trainer` to `steps` env steps (the first `warmup` with the scripted expert), in the
-    run folder `folder`: continues from its newest checkpoint when there is one (of this same
-    `run`, learn.checkpoint.check_run), saves every `save_every` steps and at the end, and
-    appends a JSON line of metrics every `log_every` steps to log.jsonl. `actor`: policy
-    parameters to start from instead of fresh ones; with `learn_policy` False they stay frozen
-    and only the learned adapters train (transfer). `seconds`: a wall-clock budget (compile
-    and init included, the final save not); when it runs out the run stops early, saved, and
-    continues on the next call. `portable`: checkpoints of `portable_part(state)` only (a few MB
-    at any size, so that a run moves between machines); continuing from one restarts the envs
-    and the replay, and the first `warmup` steps after it are the expert's again, refilling its
-    ring (they count as env steps; a full checkpoint saved during such a refill continues
-    without the rest of it).
-    `validate_every` > 0: every that many env steps (counted from step 0, warm-up included), the
-    greedy success on the validation grid (`validate`, with a key of `seed`: the same episodes'
-    starts each time) goes into log.jsonl as a line of its own: env_steps, its scores,
-    "validation/seconds" (this validation's, the first one's compile included) and
-    call_seconds. The training lines then also hold "validation_seconds", the part of their
-    call_seconds spent validating, so that call_seconds - validation_seconds is training time.
-    Validation time counts toward `seconds`, and is not part of the run's identity: a run
-    continues with it on or off. 0 (the default): no validation.
-    Returns the state."""
-    import json
-    import time
-    from pathlib import Path
-
-    from rich.progress import Progress
-
-    from xhand_mjx.learn import checkpoint
-
-    if validate_every < 0:
-        raise ValueError(f"validate_every must be >= 0 (0: no validation), got {validate_every}")
-    folder = Path(folder)
-    start = time.monotonic()  # the budget's clock: init and restore count too
-    last = checkpoint.latest(folder)
-    if last is not None:
-        checkpoint.check_run(folder, run)
-    refill = last is not None and checkpoint.is_portable(last)
-    # after a portable checkpoint the envs restart, from poses of their own (not step 0's again)
-    key = jax.random.PRNGKey(seed)
-    # (a restore brings the adapters' own parameters: no pretraining for them to overwrite)
-    state = trainer.init(jax.random.fold_in(key, int(last.name)) if refill else key, pretrain_adapters=last is None)
-    if actor is not None:
-        if checkpoint.param_shapes(actor) != checkpoint.param_shapes(state.sac.actor):
-            raise checkpoint.CheckpointError(
-                f"the given policy parameters are not of this trainer's network ({trainer.config.net})"
-            )
-        # committed like the rest (loaded parameters are host arrays: another compile otherwise)
-        state = jax.device_put(state.replace(sac=state.sac.replace(actor=actor)), jax.devices()[0])
-    if last is None:
-        checkpoint.write_run(folder, run)
-    elif refill:
-        state = completed(checkpoint.restore(last, portable_part(state)), state)
-    else:
-        state = checkpoint.restore(last, state)
-    done = int(state.env_steps)
-    if last is not None:
-        trim_log(folder / "log.jsonl", done)
-    expert_until = done + warmup if refill else warmup
-    end = steps
-    validation_key, validating = jax.random.PRNGKey(seed), 0.0  # seconds of this call spent validating
-    with (folder / "log.jsonl").open("a") as log, Progress(disable=not progress, transient=False) as bar:
-        task = bar.add_task("training" if done >= expert_until else "expert warm-up", total=steps, completed=done)
-        for k in range(done, steps):
-            if seconds is not None and time.monotonic() - start >= seconds:
-                end = k  # out of time: saved below, continued next time
-                break
-            state, metrics = trainer.jit_step(state, k < expert_until, learn_policy)
-            bar.update(task, advance=1, description="training" if k + 1 >= expert_until else "expert warm-up")
-            if (k + 1) % log_every == 0 or k + 1 == steps:
-                line = {
-                    "env_steps": k + 1,
-                    "updates": int(state.sac.updates),
-                    "expert": k < expert_until,
-                    "call_seconds": round(time.monotonic() - start, 2),  # this call's, compile included
-                    "agent_rows": int(state.agent.size),
-                    "expert_rows": int(state.expert.size),
-                }
-                if validate_every:
-                    line["validation_seconds"] = round(validating, 2)  # within call_seconds
-                line |= {m: float(v) for m, v in metrics.items()}
-                for name, hand in zip(trainer.names, state.hands, strict=True):
-                    line |= {
-                        f"{name}/episodes": int(hand.episodes),
-                        f"{name}/successes": int(hand.successes),
-                        f"{name}/unstable": int(hand.unstable),
-                    }
-                log.write(json.dumps(line) + "\n")
-                log.flush()
-            if validate_every and (k + 1) % validate_every == 0:
-                bar.update(task, description="validating")
-                began = time.monotonic()
-                scores = validate(trainer, state, validation_key)
-                took = time.monotonic() - began
-                validating += took
-                line = {
-                    "env_steps": k + 1,
-                    **scores,
-                    "validation/seconds": round(took, 2),
-                    "call_seconds": round(time.monotonic() - start, 2),
-                }
-                log.write(json.dumps(line) + "\n")
-                log.flush()
-            if (k + 1) % save_every == 0 and k + 1 < steps:
-                save(trainer, folder, state, k + 1, portable)
-    if end > done or last is None:
-        save(trainer, folder, state, max(end, done), portable)
-    return state
-
-
-def trim_log(path, steps: int) -> int:
-    """Keeps of a run's log.jsonl the lines of env steps <= `steps` (the checkpoint it continues
-    from): lines a killed or stopped run wrote after its newest checkpoint describe steps that
-    the continuation runs again, and a line cut off mid-write is no JSON. Returns the lines
-    dropped."""
-    import json
-    from pathlib import Path
-
-    path = Path(path)
-    if not path.is_file():
-        return 0
-    kept, dropped = [], 0
-    for line in path.read_text().splitlines():
-        try:
-            ok = int(json.loads(line)["env_steps"]) <= steps
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-            ok = False
-        if ok:
-            kept.append(line)
-        else:
-            dropped += 1
-    if dropped:
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text("".join(line + "\n" for line in kept))
-        tmp.replace(path)  # atomic: a kill now leaves the old log or the new one
-    return dropped
-
-
-def portable_part(state: TrainState) -> TrainState:
-    """What a portable checkpoint keeps of a training state: the policy, the critic, the
-    temperature and its optimizer, every hand's adapter and counters, the key and the step
-    count. The rest is None (an empty pytree: orbax never sees it): the replay rings, the env
-    states, pending stops and open n-step rows, which grow with the envs, N and the buffer (GBs at the defaults),
-    and the target critic and Adam's moments of the policy and critic (another 18 MB at the
-    default network; this keeps about 7)."""
-    sac = state.sac.replace(target=None, actor_opt=None, critic_opt=None)
-    hands = tuple(h.replace(env=None, obs=None, pending=None, open_rows=None) for h in state.hands)
-    return state.replace(sac=sac, agent=None, expert=None, hands=hands)
-
-
-def completed(part: TrainState, fresh: TrainState) -> TrainState:
-    """A portable state `part` completed from a freshly initialised one: fresh envs, empty
-    rings and Adam moments; the target critic restarts as the critic."""
-    state = jax.tree.map(lambda p, f: f if p is None else p, part, fresh, is_leaf=lambda x: x is None)
-    state = state.replace(sac=state.sac.replace(target=state.sac.critic))
-    return jax.device_put(state, jax.devices()[0])  # committed like a step's outputs: no recompile
-
-
-def save(trainer: Trainer, folder, state: TrainState, steps: int, portable_only: bool = False) -> None:
-    """A checkpoint of the training state (`portable_only`: of `portable_part(state)`), and the
-    policy alone beside it (learn.checkpoint)."""
-    from xhand_mjx.learn import checkpoint
-
-    checkpoint.save(folder, portable_part(state) if portable_only else state, steps, portable=portable_only)
-    adapters = {n: h.adapter for n, h in zip(trainer.names, state.hands, strict=True) if n in trainer.adapters}
-    env_config = next(iter(trainer.envs.values())).config
-    checkpoint.save_policy(
-        folder,
-        trainer.config.net,
-        state.sac.actor,
-        adapters,
-        {
-            "env_steps": int(steps),
-            "hands": list(trainer.names),
-            "points": env_config.ibs.n_points,
-            "physics": dataclasses.asdict(env_config.physics),  # what the policy trained under
-            "adapter": dataclasses.asdict(trainer.config.adapter),
-        },
-    )
-
-
 # --- the training stages (issue 6) -----------------------------------------------------------
-
-
-def run_identity(stage: str, hands, objects, env_config, config: TrainConfig, seed: int) -> dict:
-    """What makes two calls the same run (learn.checkpoint.check_run refuses another): the
-    stage, hand and object names, seed and configs; known before any env is built."""
-    return {
-        "stage": stage,
-        "hands": list(hands),
-        "objects": list(objects),
-        "seed": seed,
-        "config": repr(config),
-        "env": repr(env_config),
-    }
 
 
 def _run_identity(stage: str, envs: dict[str, GraspEnv], config: TrainConfig, seed: int) -> dict:
     env = next(iter(envs.values()))
     return run_identity(stage, envs, env.names, env.config, config, seed)
-
-
-def check_resume(folder, run: dict) -> None:
-    """What `fit` checks of a run folder before it continues it, without building anything: if
-    the folder holds a checkpoint, its run.json must describe `run` (run_identity) and the
-    newest checkpoint's files must be intact (learn.checkpoint.verify); else CheckpointError.
-    A folder without a checkpoint passes (a new run starts there)."""
-    from xhand_mjx.learn import checkpoint
-
-    last = checkpoint.latest(folder)
-    if last is not None:
-        checkpoint.check_run(folder, run)
-        checkpoint.verify(last)
 
 
 def train_joint(
@@ -783,48 +398,3 @@ def train_transfer(
     trainer = Trainer({name: env}, config)
     run = _run_identity("transfer", {name: env}, config, seed) | {"source": source or {}}
     return trainer, fit(trainer, folder, run, steps, warmup=0, seed=seed, actor=actor, learn_policy=False, **fit_args)
-
-
-def greedy_policy(net: NetConfig, env: GraspEnv, adapter=None):
-    """The trained policy as env.evaluate reads it: `policy(params, obs, key)` acting with the
-    tanh of its mean (no exploration). params: {"actor": ...} and, with a learned `adapter`
-    (learn.adapter.Adapter), {"adapter": ...}, whose joint changes replace the env's IK adapter.
-    Stage 3, zero-shot on a new hand, is this policy with adapter=None on that hand's env."""
-    actor = actor_head(Policy(net))
-
-    def act(params, obs, key):
-        del key  # greedy
-        mean, _, mask = actor(params["actor"], tokens_from_obs(obs))
-        action = jnp.where(mask, jnp.tanh(mean), 0.0)
-        if adapter is None:
-            return action
-        return action, adapter.apply(params["adapter"], obs.joints, obs.keypoints, keypoint_displacements(action, env))
-
-    return act
-
-
-def trained_policy(saved, name: str, env: GraspEnv, adapter: str = "auto"):
-    """(policy, params) for env.evaluate.evaluate from a run's saved policy (what
-    learn.checkpoint.load_policy returned), acting on hand `name` through `env`. adapter:
-    "learned" (the run's learned adapter of this hand), "ik" (the env's IK adapter: zero-shot
-    on a hand the run never saw), or "auto" (learned when the run has one, else IK)."""
-    from xhand_mjx.learn import checkpoint
-
-    net, actor, adapters, head = saved
-    folder = head.get("folder", "the run")
-    if adapter not in ("auto", "learned", "ik"):
-        raise ValueError(f"adapter must be auto, learned or ik, got {adapter!r}")
-    if adapter == "learned" and name not in adapters:
-        raise checkpoint.CheckpointError(
-            f"{folder} has no learned adapter for {name} (it has: {', '.join(sorted(adapters)) or 'none'})"
-        )
-    if adapter == "ik" or name not in adapters:
-        return greedy_policy(net, env), {"actor": actor}
-    learned = make_adapter(HandKinematics(env.hand), head["adapter"])
-    want = jax.eval_shape(lambda: init_adapter(learned, jax.random.PRNGKey(0)))
-    if checkpoint.param_shapes(adapters[name]) != checkpoint.param_shapes(want):
-        raise checkpoint.CheckpointError(
-            f"the learned adapter of {name} in {folder} does not fit this hand "
-            f"({env.hand.name}: {learned.nu} actuators)"
-        )
-    return greedy_policy(net, env, learned), {"actor": actor, "adapter": adapters[name]}

@@ -1,0 +1,186 @@
+"""`xhand evaluate`: a run's policy or a scripted expert over the grid of start poses, its
+table and JSON record in a folder, and optionally one episode filmed."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from xhand_mjx import compile_cache
+from xhand_mjx.cli import loaders
+from xhand_mjx.cli.checks import at_least, fail, out_folder, out_image
+from xhand_mjx.cli.loaders import OBJECTS_HELP, SET_OPT
+
+
+def _run_or_expert(run: Path | None, expert: bool, hand_name: str, adapter: str, points: int):
+    """(saved policy (a PolicyBundle) or None, N points, physics record or None) of a command that acts with a
+    run's policy or (--expert) the scripted expert; bad choices fail here, before slow work."""
+    if adapter not in ("auto", "learned", "ik"):
+        fail(f"--adapter must be auto, learned or ik, got {adapter!r}")
+    at_least(1, points=points)
+    if run is None and not expert:
+        fail("give --run (a training run's folder) or --expert (the scripted expert)")
+    if expert and run is None:
+        return None, points, None  # the CLI's LIFT_PHYSICS
+    saved = loaders.load_run_policy(run)
+    if not expert and adapter == "learned" and hand_name not in saved.adapters:
+        fail(f"{run} has no learned adapter for {hand_name} (it has: {', '.join(sorted(saved.adapters)) or 'none'})")
+    return saved, saved.points, saved.physics  # what the run trained under
+
+
+def _acting(saved, expert: bool, hand_name: str, env, adapter: str, run: Path | None):
+    """(policy, params, label, title) of the run's policy on `env` or of the hand's expert."""
+    from xhand_mjx.env.expert import expert_for, expert_policy
+    from xhand_mjx.learn.checkpoint import CheckpointError
+    from xhand_mjx.learn.train import trained_policy
+
+    if expert:
+        title = f"{hand_name}, scripted expert (env.expert.expert_for), N = {env.config.ibs.n_points}"
+        return expert_policy(expert_for(hand_name)), None, "expert", title
+    try:
+        policy, params = trained_policy(saved, hand_name, env, adapter)
+    except CheckpointError as e:
+        fail(str(e))
+    label = "learned" if "adapter" in params else "ik"
+    return policy, params, label, f"{hand_name}, {run.name} at {saved.env_steps} env steps ({label} adapter)"
+
+
+def evaluate_run(
+    run: Path | None = typer.Option(
+        None,
+        "--run",
+        "-r",
+        help="Run folder of xhand train (its policy.json / policy.msgpack); the table is written there.",
+    ),
+    hand_name: str = typer.Option(..., "--hand", help="Hand to evaluate (one the run trained, or a new one)."),
+    objects: str = typer.Option(
+        "test",
+        help=OBJECTS_HELP,
+    ),
+    adapter: str = typer.Option("auto", help="learned, ik (zero-shot), or auto (learned if the run has one)."),
+    expert: bool = typer.Option(
+        False,
+        "--expert",
+        help="Evaluate the hand's scripted expert instead of a run's "
+        "policy (the baseline; with --run, at that run's N and physics, table there).",
+    ),
+    points: int = typer.Option(1024, help="IBS points with --expert and no --run (a run's policy uses its own)."),
+    out: Path = typer.Option(
+        Path("runs/expert"), "--out", "-o", help="Folder of the table with --expert and no --run."
+    ),
+    seed: int = typer.Option(0),
+    batch: int = typer.Option(
+        0, help="Envs stepped at once (0: all on a GPU, 16 on a CPU, where jax 0.10.2 can hang at 32 or more)."
+    ),
+    poses: str = typer.Option(
+        "all",
+        help="Start poses: all 24 of the 8 x 3 grid, or comma-separated indices "
+        "0..23 into it (latitude-major), e.g. 0,9,20.",
+    ),
+    film: Path | None = typer.Option(
+        None,
+        help="Also film one episode (the first that lifted, else the first) "
+        "as this GIF, with a filmstrip PNG beside it (NAME_strip.png).",
+    ),
+    film_every: int = typer.Option(2, help="With --film: a frame every this many decision steps."),
+    sets: list[str] = SET_OPT,
+):
+    """A policy over the 8 x 3 grid of start poses: lift success per object (greedy)."""
+    import jax
+
+    from xhand_mjx.env import film as filming
+    from xhand_mjx.env.core import GraspEnv
+    from xhand_mjx.env.evaluate import default_batch, evaluate
+
+    at_least(0, batch=batch)
+    at_least(1, film_every=film_every)
+    picked, latitude, longitude = _start_poses(poses)
+    if film is not None:
+        out_image("--film", film, (".gif",))
+    saved, points, physics = _run_or_expert(run, expert, hand_name, adapter, points)
+    folder = out if run is None else run
+    hand = loaders.load_hand(hand_name, None)
+    env_config = loaders.run_env_config(points, physics)  # a bad physics record fails here, before the slow work
+    (env_config,) = loaders.overridden(
+        sets, env=env_config
+    )  # --set env.physics.*: e.g. the experts under other physics
+    out_folder("--run" if run is not None else "--out", folder)  # the table goes there
+    prepared = loaders.prepared_objects(objects)
+    n = len(prepared) * len(latitude)
+    batch = batch or default_batch()
+    if film is not None and batch is not None and batch < n:  # before the env build
+        fail(
+            f"--film watches all {n} episodes in one batch: give --batch {n} or fewer objects or --poses "
+            f"(on a CPU at most 16 envs run safely)"
+        )
+    env = GraspEnv(hand, prepared, env_config)
+    policy, params, label, title = _acting(saved, expert, hand_name, env, adapter, run)
+    typer.echo(f"{len(prepared)} objects x {len(latitude)} poses: {title}; compiling ...")
+    recorder = filming.Recorder(film_every) if film is not None else None
+    with compile_cache.reporting():
+        result = evaluate(
+            env,
+            policy,
+            params,
+            key=jax.random.PRNGKey(seed),
+            latitude=latitude,
+            longitude=longitude,
+            progress=True,
+            batch=batch,
+            watch=recorder,
+        )
+    table = result.table(title)
+    tag = loaders.objects_tag(objects)
+    record = {"hand": hand_name, "label": label, "object_set": objects, "object_set_tag": tag, "poses": picked}
+    record |= {"seed": seed, "title": title, "points": env.config.ibs.n_points, **result.record()}
+    path = _write_results(folder, table, record, every_pose=poses == "all")
+    typer.echo(table)
+    typer.echo(f"written to {path} and {path.with_suffix('.json').name} beside it")
+    if recorder is not None:
+        _film_episode(env, result, recorder, film, len(latitude))
+
+
+def _start_poses(poses: str):
+    """(indices into the 8 x 3 grid, their latitudes, their longitudes) of a --poses value."""
+    from xhand_mjx.env.poses import grid_angles
+
+    latitude, longitude = grid_angles()
+    picked = list(range(len(latitude)))
+    if poses != "all":
+        try:
+            picked = [int(p) for p in poses.split(",") if p.strip()]
+        except ValueError:
+            fail(f"--poses must be all or comma-separated indices 0..23, got {poses!r}")
+        if not picked or not all(0 <= p < len(latitude) for p in picked):
+            fail(f"--poses must be all or comma-separated indices 0..{len(latitude) - 1}, got {poses!r}")
+        latitude, longitude = latitude[picked], longitude[picked]
+    return picked, latitude, longitude
+
+
+def _write_results(folder: Path, table: str, record: dict, every_pose: bool) -> Path:
+    """Writes the evaluation's table (eval_<hand>_<label>_<object set tag>[_poses].md) to
+    `folder` and its JSON `record` beside it (what xhand report reads); returns the table's path."""
+    name = f"eval_{record['hand']}_{record['label']}_{record['object_set_tag']}{'' if every_pose else '_poses'}.md"
+    path = folder / name
+    path.write_text(table + "\n")  # written first: the result of minutes of work is never lost
+    path.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
+    return path
+
+
+def _film_episode(env, result, recorder, film: Path, poses: int) -> None:
+    """Renders one recorded episode, the first that lifted (else the first), as the GIF `film`
+    and a filmstrip PNG beside it (NAME_strip.png); `poses` start poses per object."""
+    from xhand_mjx.env import film as filming
+    from xhand_mjx.hands.render import save_png
+
+    lifted = result.success.ravel()
+    index = int(lifted.argmax()) if lifted.any() else 0  # env i: object i // P, pose i % P
+    images = filming.render_frames(env, *recorder.episode(index))
+    strip = film.with_name(f"{film.stem}_strip.png")
+    filming.save_gif(images, film)
+    save_png(filming.filmstrip(images), strip)
+    o, p = divmod(index, poses)
+    outcome = "lifted" if lifted[index] else "not lifted"
+    typer.echo(f"filmed {result.names[o]} from pose {p} of these ({outcome}): {film} and {strip}")

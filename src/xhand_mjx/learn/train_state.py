@@ -1,0 +1,80 @@
+"""The train step's settings (`TrainConfig`) and the pytree it carries from step to step
+(`TrainState`: the networks' state, the replay rings and every hand's `HandRun`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import flax.struct
+import jax
+
+from xhand_mjx.env.core import EnvState, Obs
+from xhand_mjx.env.expert import ExpertConfig
+from xhand_mjx.learn import replay
+from xhand_mjx.learn.adapter import AdapterConfig
+from xhand_mjx.learn.networks import STOP, NetConfig
+from xhand_mjx.learn.rows import OpenRows
+from xhand_mjx.learn.sac import Batch, SacConfig, SacState
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    envs: int = 256  # env batch per hand
+    batch: int = 256  # rows per gradient update
+    updates: int = 1  # K gradient updates per env step
+    buffer: int = 100_000  # agent rows (all hands together)
+    expert_buffer: int = 50_000  # rows of the scripted expert (docs/method.md §10.3: 50k)
+    expert_fraction: float = -1.0  # < 0: n_expert / (n_expert + n_agent) (docs/method.md §10.3); else fixed
+    adapters: tuple[str, ...] = ()  # hands that use the learned adapter (the others: IK)
+    adapter_pretrain: int = 2000  # updates of each learned adapter on random targets before step 0
+    reset_capacity: int = 32  # envs per hand reset in a step at most (the others wait a step)
+    expert: ExpertConfig | None = None  # the warm-up's scripted expert; None: each hand's (expert_for)
+    net: NetConfig = NetConfig()
+    sac: SacConfig = SacConfig(bc_balanced=STOP)  # (bc_weight 0: no imitation, the paper's SAC)
+    adapter: AdapterConfig = AdapterConfig()
+    n_step: int = 1  # rows of n-step returns of the grasp reward (transition_rows); 1: one-step rows
+    # guided starts (jump-start RL, Uchendu et al. 2023): after the warm-up the scripted expert
+    # still drives the first k decision steps of every episode, the policy the rest; k falls
+    # linearly from guide_steps at env step 0 to 0 at guide_anneal (0: k stays guide_steps).
+    # The rows go to the agent ring like the policy's. 0: off (the policy acts from the start).
+    guide_steps: int = 0
+    guide_anneal: int = 0
+    # the expert ring keeps only episodes that lifted: each row is tagged with its episode, and
+    # when an expert episode ends without a lift (a failed lift test, the step limit, an unstable
+    # state) its rows leave the draw (learn.replay's tagged ring). False: every expert row stays.
+    expert_successes_only: bool = False
+    # expert labels (DAgger, Ross et al. 2011): every stored row also holds the scripted
+    # expert's action at its s, whoever acted, and the actor's imitation term (sac.bc_weight)
+    # pulls toward it on every row, the policy's own states included (learn.sac)
+    expert_labels: bool = False
+
+
+@flax.struct.dataclass
+class HandRun:
+    """One hand's envs between steps, and the stop transitions waiting for their lift tests."""
+
+    env: EnvState
+    obs: Obs
+    pending: Batch  # per env: the stop's (s, a, R_c) (valid while its lift test runs)
+    adapter: dict  # learned adapter params ({} for the IK adapter)
+    adapter_opt: dict
+    episodes: jax.Array  # () int32 finished episodes (lift test ended, truncated or unstable)
+    successes: jax.Array  # () int32 of them lifted
+    unstable: jax.Array  # () int32 of them reset as unstable
+    # the rows before the newest whose n-step sums are open; None with n_step 1 (none are: the
+    # state then has the one-step layout, and its checkpoints restore as before)
+    open_rows: OpenRows | None = None
+    # (E,) int32 each env's current episode, unique over hands and episodes: the expert ring's
+    # tags (TrainConfig.expert_successes_only; None without it)
+    episode_id: jax.Array | None = None
+
+
+@flax.struct.dataclass
+class TrainState:
+    sac: SacState
+    agent: replay.Replay
+    expert: replay.Replay
+    hands: tuple  # HandRun per configured hand, in Trainer.names order
+    key: jax.Array
+    env_steps: jax.Array  # () int32 decision steps per hand so far
