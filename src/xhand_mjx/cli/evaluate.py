@@ -103,9 +103,7 @@ def evaluate_run(
     folder = out if run is None else run
     hand = loaders.load_hand(hand_name, None)
     env_config = loaders.run_env_config(points, physics)  # a bad physics record fails here, before the slow work
-    (env_config,) = loaders.overridden(
-        sets, env=env_config
-    )  # --set env.physics.*: e.g. the experts under other physics
+    (env_config,) = loaders.overridden(sets, env=env_config)  # --set env.physics.*: e.g. other physics
     out_folder("--run" if run is not None else "--out", folder)  # the table goes there
     prepared = loaders.prepared_objects(objects)
     n = len(prepared) * len(latitude)
@@ -120,16 +118,9 @@ def evaluate_run(
     typer.echo(f"{len(prepared)} objects x {len(latitude)} poses: {title}; compiling ...")
     recorder = filming.Recorder(film_every) if film is not None else None
     with compile_cache.reporting():
+        key = jax.random.PRNGKey(seed)
         result = evaluate(
-            env,
-            policy,
-            params,
-            key=jax.random.PRNGKey(seed),
-            latitude=latitude,
-            longitude=longitude,
-            progress=True,
-            batch=batch,
-            watch=recorder,
+            env, policy, params, key, latitude=latitude, longitude=longitude, progress=True, batch=batch, watch=recorder
         )
     table = result.table(title)
     tag = loaders.objects_tag(objects)

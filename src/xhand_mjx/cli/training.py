@@ -149,12 +149,7 @@ def train_from_options(
         sac=dataclasses.replace(config.sac, bc_weight=imitation, reward_scale=reward_scale),
         net=dataclasses.replace(config.net, length_scale=length_scale, critic_layer_norm=critic_layer_norm),
     )
-    config, env_config = loaders.overridden(sets, TrainConfig(), train=config, env=loaders.run_env_config(points))
-    if config.buffer < config.envs:
-        fail(
-            f"train.buffer must be >= train.envs: one env step writes a row per env, got "
-            f"{config.buffer} < {config.envs}"
-        )
+    config, env_config = _overridden_configs(config, points, sets)
     out_folder("--out", out)
     prepared = loaders.prepared_objects(objects)
     try:  # a run folder of another run, or a damaged checkpoint, is refused before the env build
@@ -181,6 +176,20 @@ def train_from_options(
     except CheckpointError as e:
         fail(str(e))
     _print_training(list(hands), state, out, steps, warmup)
+
+
+def _overridden_configs(config, points: int, sets: list[str]):
+    """(TrainConfig, EnvConfig) of the options with the `--set` items applied (cli.loaders.
+    overridden); a buffer the overrides leave below the envs fails here."""
+    from xhand_mjx.learn.train import TrainConfig
+
+    config, env_config = loaders.overridden(sets, TrainConfig(), train=config, env=loaders.run_env_config(points))
+    if config.buffer < config.envs:
+        fail(
+            f"train.buffer must be >= train.envs: one env step writes a row per env, got "
+            f"{config.buffer} < {config.envs}"
+        )
+    return config, env_config
 
 
 def _trained_hands(hand_names: str, learned_adapters: str) -> tuple[dict, tuple[str, ...]]:
