@@ -14,8 +14,11 @@ import trimesh
 from conftest import TABLE1
 
 from xhand_mjx.env import poses
-from xhand_mjx.env.core import EnvConfig, GraspEnv, mat_to_quat, quat_to_mat, rotvec_to_mat
+from xhand_mjx.env.actions import ACTION_DIM, KEYPOINTS, WRIST_TRANSLATION
+from xhand_mjx.env.core import GraspEnv
+from xhand_mjx.env.rotations import mat_to_quat, quat_to_mat, rotvec_to_mat
 from xhand_mjx.env.scene import env_model
+from xhand_mjx.env.state import EnvConfig
 from xhand_mjx.objects.decompose import pad_hulls
 from xhand_mjx.objects.prepare import PreparedObject
 from xhand_mjx.objects.sdf import build_sdf
@@ -116,11 +119,11 @@ def test_actions_move_the_palm_in_its_own_frame_and_the_adapter_moves_keypoints(
 
     act = jax.jit(act)
     obj = jnp.array([0, 1])
-    push = jnp.zeros((2, 37)).at[:, 0].set(1.0)  # +2.5 cm along the palm normal
+    push = jnp.zeros((2, ACTION_DIM)).at[:, 0].set(1.0)  # +2.5 cm along the palm normal
     palm0 = np.asarray(data.site_xpos[:, env.palm_site])
     normal = np.asarray(data.xmat[:, env.palm_body]).reshape(-1, 3, 3)[:, :, 0]
     d1 = act(env.library, obj, data, push)
-    d2 = act(env.library, obj, d1, jnp.zeros((2, 37)))  # hold: the weld catches up
+    d2 = act(env.library, obj, d1, jnp.zeros((2, ACTION_DIM)))  # hold: the weld catches up
     moved = np.asarray(d2.site_xpos[:, env.palm_site]) - palm0
     along = np.einsum("ei,ei->e", moved, normal)
     print(f"\npalm moved {along} m along its normal, {np.linalg.norm(moved, axis=-1)} in all")
@@ -128,11 +131,11 @@ def test_actions_move_the_palm_in_its_own_frame_and_the_adapter_moves_keypoints(
     assert len(traces) == 1
     # fingertips: ask every tip to move 4 mm along the palm normal (the palmar side: closing;
     # the rest pose is open at the joint limits, so the other way is blocked)
-    close = jnp.zeros((2, 37)).at[:, 6:36].set(jnp.tile(jnp.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0]), 5))
+    close = jnp.zeros((2, ACTION_DIM)).at[:, KEYPOINTS].set(jnp.tile(jnp.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0]), 5))
     tips = env.kp_sites[3::2][env.kp_mask[3::2]]
     before = np.asarray(d2.site_xpos[:, tips])
     d3 = act(env.library, obj, d2, close)
-    after = np.asarray(act(env.library, obj, d3, jnp.zeros((2, 37))).site_xpos[:, tips])
+    after = np.asarray(act(env.library, obj, d3, jnp.zeros((2, ACTION_DIM))).site_xpos[:, tips])
     rot = np.asarray(d2.xmat[:, env.palm_body]).reshape(-1, 3, 3)
     along_x = np.einsum("eki,ei->ek", after - before, rot[:, :, 0])
     print(f"tips moved along the palm normal (asked +4 mm): {along_x}")
@@ -145,7 +148,9 @@ def test_actions_move_the_palm_in_its_own_frame_and_the_adapter_moves_keypoints(
     c = env.config.actions
     for _ in range(16):
         down_palm = np.einsum("eij,i->ej", np.asarray(d.xmat[:, env.palm_body]).reshape(-1, 3, 3), [0, 0, -1.0])
-        d = act(env.library, obj, d, jnp.zeros((2, 37)).at[:, 0:3].set(jnp.asarray(down_palm) * 1.7))
+        d = act(
+            env.library, obj, d, jnp.zeros((2, ACTION_DIM)).at[:, WRIST_TRANSLATION].set(jnp.asarray(down_palm) * 1.7)
+        )
     target, palm = np.asarray(d.mocap_pos[:, 0]), np.asarray(d.xpos[:, env.palm_body])
     print(f"after pushing down: target z {target[:, 2]}, palm z {palm[:, 2]}, max |qvel| {np.abs(d.qvel).max()}")
     assert np.all(target[:, 2] >= c.min_palm_z - 1e-6)
@@ -159,8 +164,6 @@ def test_the_wrist_target_leads_the_palm_by_a_bounded_distance_and_angle(all_han
     max_lead and max_lead_rotation along the same direction and axis; one within both stays
     exactly where it was."""
     from types import SimpleNamespace
-
-    from xhand_mjx.env.core import rotvec_to_mat
 
     env = GraspEnv(all_hands["allegro"], objects, EnvConfig())
     c = env.config.actions

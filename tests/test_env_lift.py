@@ -20,7 +20,16 @@ from conftest import TABLE1
 from test_env_core import made_object
 
 from xhand_mjx.env import lift
-from xhand_mjx.env.core import ACTION_DIM, ActionConfig, EnvConfig, GraspEnv, Obs, rotvec_to_mat
+from xhand_mjx.env.actions import (
+    ACTION_DIM,
+    KEYPOINTS,
+    STOP,
+    WRIST_ROTATION,
+    WRIST_TRANSLATION,
+    ActionConfig,
+    keypoint_entries,
+)
+from xhand_mjx.env.core import GraspEnv
 from xhand_mjx.env.evaluate import LIFTED, OUTCOMES, evaluate, step_budget
 from xhand_mjx.env.expert import (
     ExpertConfig,
@@ -33,7 +42,9 @@ from xhand_mjx.env.expert import (
     witness_points,
 )
 from xhand_mjx.env.rewards import RewardConfig
+from xhand_mjx.env.rotations import rotvec_to_mat
 from xhand_mjx.env.scene import DECISION_DT, ObjectBody, compile_scene
+from xhand_mjx.env.state import EnvConfig, Obs
 from xhand_mjx.geometry.ibs import Ibs, IbsConfig
 
 E = 3  # envs in every batch here: one compile of init and step serves all tests
@@ -274,7 +285,7 @@ def test_a_hand_that_never_stops_times_out(env, step, init):
         jnp.radians(jnp.array([0.0, 180.0, 90.0])),
         joint_noise=False,
     )
-    never = jnp.zeros((E, ACTION_DIM)).at[:, -1].set(-1.0)
+    never = jnp.zeros((E, ACTION_DIM)).at[:, STOP].set(-1.0)
     for k in range(env.config.rewards.max_steps):
         state, _, rewards, flags = step(env.library, state, never)
         last = k == env.config.rewards.max_steps - 1
@@ -315,16 +326,16 @@ def test_scripted_expert_approaches_closes_and_stops():
     cfg = ExpertConfig()
     far = scripted_expert(_obs([0] * 6, 0.05))
     assert float(far[0, 0]) == pytest.approx(cfg.approach) and float(far[0, -1]) == -1.0
-    assert np.all(np.asarray(far[0, 1:36]) == 0)  # by default only the approach moves
+    assert np.all(np.asarray(far[0, WRIST_TRANSLATION.start + 1 : STOP]) == 0)  # by default only the approach moves
     # the pre-shaping options: approaching, only the thumb moves (its tip is in the palm plane:
     # it opposes), palmar; an opposed thumb stays
     shaping = ExpertConfig(centre_fraction=0.3, oppose_thumb=True)
     far = scripted_expert(_obs([0] * 6, 0.05), shaping)
-    far_kp = np.asarray(far[0, 6:36]).reshape(5, 2, 3)
+    far_kp = keypoint_entries(np.asarray(far[0]))
     assert np.all(far_kp[:4] == 0) and far_kp[4, 0, 0] > 0.9
     opposed = _obs([0] * 6, 0.05)
     opposed = opposed.replace(keypoints=opposed.keypoints.at[:, 11, 0].set(shaping.thumb_depth + 0.01))
-    assert np.all(np.asarray(scripted_expert(opposed, shaping)[0, 6:36]) == 0)
+    assert np.all(np.asarray(scripted_expert(opposed, shaping)[0, KEYPOINTS]) == 0)
     # centring: the object point seen at (0.03, 0, 0) lies short of its target z = 0.3 x 0.06 m
     # (the mean middle keypoint); the wrist moves -z, by the gain x the error over the range
     assert float(far[0, 1]) == pytest.approx(0.0, abs=1e-6)
@@ -332,7 +343,7 @@ def test_scripted_expert_approaches_closes_and_stops():
     near = scripted_expert(_obs([10, 0, 0, 0, 0, 0], 0.01))  # palm 2 cm off: close the fingers
     a = np.asarray(near[0])
     assert a[0] == 0 and a[-1] == -1.0
-    kp = a[6:36].reshape(5, 2, 3)
+    kp = keypoint_entries(a)
     assert np.all(kp[0] == 0)  # the absent pinky asks for nothing
     assert np.all(kp[1:, 0, 0] > 0.9)  # middle keypoints along the palm normal
     tip = kp[1:, 0] + kp[1:, 1]  # the tip moves toward the object points (x 0.03 + 0.01 ahead)
@@ -423,8 +434,8 @@ def test_expert_shaping_knobs_aim_the_tips():
     fingers while approaching (tip keypoints only) and sends the thumb toward the point in
     front of the palm where centre_fraction puts the object, until each tip is deep enough."""
     near = _obs([10, 0, 0, 0, 0, 0], 0.01)  # closing: the IBS point (0.03, 0, 0) sees the object at x 0.04
-    flat = np.asarray(scripted_expert(near)[0, 6:36]).reshape(5, 2, 3)
-    deep = np.asarray(scripted_expert(near, ExpertConfig(tip_depth=0.05))[0, 6:36]).reshape(5, 2, 3)
+    flat = keypoint_entries(np.asarray(scripted_expert(near)[0]))
+    deep = keypoint_entries(np.asarray(scripted_expert(near, ExpertConfig(tip_depth=0.05))[0]))
     # tips at x = 0, z = 0.1 toward (0.04, 0, 0) vs (0.09, 0, 0): a larger palm-normal share
     unit = lambda v: v / np.linalg.norm(v)
     np.testing.assert_allclose(
@@ -432,14 +443,14 @@ def test_expert_shaping_knobs_aim_the_tips():
     )
     assert np.all(deep[1:, 1, 0] > flat[1:, 1, 0])
     aside = near.replace(keypoints=near.keypoints.at[:, 11].set(jnp.array([0.0, 0.08, 0.02])))  # thumb tip
-    thumb = np.asarray(scripted_expert(aside, ExpertConfig(thumb_to_fingers=True))[0, 6:36]).reshape(5, 2, 3)
+    thumb = keypoint_entries(np.asarray(scripted_expert(aside, ExpertConfig(thumb_to_fingers=True))[0]))
     np.testing.assert_array_equal(thumb[:4], flat[:4])  # the other fingers are unchanged
     # the thumb's tip aims at the others' mean tip (0, 0, 0.1)
     np.testing.assert_allclose(thumb[4, 0] + thumb[4, 1], unit(np.array([0.0, -0.08, 0.08])), atol=1e-6)
     far = _obs([0] * 6, 0.05)
     far = far.replace(keypoints=far.keypoints.at[:, 11].set(jnp.array([0.0, 0.08, 0.02])))  # thumb aside
     cfg = ExpertConfig(preshape_depth=0.04, centre_fraction=0.5)
-    shaped = np.asarray(scripted_expert(far, cfg)[0, 6:36]).reshape(5, 2, 3)
+    shaped = keypoint_entries(np.asarray(scripted_expert(far, cfg)[0]))
     assert float(scripted_expert(far, cfg)[0, 0]) == pytest.approx(cfg.approach)  # still approaching
     np.testing.assert_array_equal(shaped[0], 0.0)  # the absent pinky asks for nothing
     np.testing.assert_array_equal(shaped[1:4, 0], 0.0)  # the fingers hook: middle keypoints stay ...
@@ -453,20 +464,20 @@ def test_expert_shaping_knobs_aim_the_tips():
     f = f.at[0, :, 9].set(0.05).at[0, :, 12].set(jnp.array([1.0, 1.0, 1.0, 0.0]))
     seen = far.replace(ibs=far.ibs.replace(features=f, valid=jnp.array([[True, True, False, True]])))
     gap_cfg = dataclasses.replace(cfg, thumb_gap=0.01)
-    gap = np.asarray(scripted_expert(seen, gap_cfg)[0, 6:36]).reshape(5, 2, 3)
+    gap = keypoint_entries(np.asarray(scripted_expert(seen, gap_cfg)[0]))
     np.testing.assert_allclose(gap[4, 0] + gap[4, 1], unit(np.array([0.04, -0.08, -0.01])), rtol=1e-5)
     np.testing.assert_array_equal(gap[:4], shaped[:4])
     unseen = far.replace(ibs=far.ibs.replace(valid=jnp.zeros((1, 4), bool)))
-    fallback = np.asarray(scripted_expert(unseen, gap_cfg)[0, 6:36]).reshape(5, 2, 3)
+    fallback = keypoint_entries(np.asarray(scripted_expert(unseen, gap_cfg)[0]))
     np.testing.assert_allclose(fallback[4, 0] + fallback[4, 1], unit(np.array([0.04, -0.08, 0.01])), rtol=1e-5)
     # the fingers stop hooking once their tips are deep enough; the thumb shapes on until its tip
     # is within THUMB_REACHED of its target, then nothing moves
     deep_tips = far.replace(keypoints=far.keypoints.at[:, 3::2, 0].set(0.05))
-    deep = np.asarray(scripted_expert(deep_tips, cfg)[0, 6:36]).reshape(5, 2, 3)
+    deep = keypoint_entries(np.asarray(scripted_expert(deep_tips, cfg)[0]))
     np.testing.assert_array_equal(deep[:4], 0.0)
     assert np.abs(deep[4]).max() > 0.5
     at_target = deep_tips.replace(keypoints=deep_tips.keypoints.at[:, 11].set(jnp.array([0.045, 0.005, 0.03])))
-    np.testing.assert_array_equal(np.asarray(scripted_expert(at_target, cfg)[0, 6:36]), 0.0)
+    np.testing.assert_array_equal(np.asarray(scripted_expert(at_target, cfg)[0, KEYPOINTS]), 0.0)
 
 
 def test_expert_claw_waits_for_its_shape_and_brings_the_near_face_to_the_thumb():
@@ -487,7 +498,7 @@ def test_expert_claw_waits_for_its_shape_and_brings_the_near_face_to_the_thumb()
     shallow = shaped.replace(keypoints=shaped.keypoints.at[:, 11, 0].set(0.03))  # 1 cm short of the depth
     shallow_act = np.asarray(scripted_expert(shallow, cfg)[0])
     assert shallow_act[0] == pytest.approx(0.25 * cfg.approach)
-    assert np.abs(shallow_act[30:36]).max() > 0.5  # ... and the thumb keeps shaping (it does not freeze)
+    assert np.abs(keypoint_entries(shallow_act)[-1]).max() > 0.5  # ... and the thumb keeps shaping (it does not freeze)
     deeper = shaped.replace(keypoints=shaped.keypoints.at[:, 11, 0].set(0.09))  # past the depth: shaped
     assert float(scripted_expert(deeper, cfg)[0, 0]) == pytest.approx(cfg.approach)
     assert float(scripted_expert(far, dataclasses.replace(cfg, shape_wait=1.0))[0, 0]) == pytest.approx(cfg.approach)
@@ -553,8 +564,8 @@ def test_expert_alignment_rolls_the_long_axis_onto_the_finger_row():
     gain, angle = 0.5, 0.5
     obs, pts = patch(angle)
     act = scripted_expert(obs, ExpertConfig(align_gain=gain))
-    assert abs(float(act[0, 3])) < 1.0 and np.all(np.asarray(act[0, 4:6]) == 0)  # unclipped, roll only
-    r = np.asarray(rotvec_to_mat(act[0, 3:6] * ActionConfig.rotation))
+    assert abs(float(act[0, 3])) < 1.0 and np.all(np.asarray(act[0, WRIST_ROTATION][1:]) == 0)  # unclipped, roll only
+    r = np.asarray(rotvec_to_mat(act[0, WRIST_ROTATION] * ActionConfig.rotation))
     new = pts @ r  # palm coordinates after the roll: R^T p for each point p
     w, v = np.linalg.eigh(np.cov(new[:, 1:3].T))
     major = v[:, np.argmax(w)]
@@ -593,13 +604,19 @@ def test_expert_overhead_turns_the_palm_down_and_hovers_before_descending():
     # thumb's, moved to y -0.03): 0.5 x offset / range
     low_thumb = side.replace(keypoints=side.keypoints.at[:, 11, 1].set(-0.03))
     a = np.asarray(scripted_expert(low_thumb, cfg)[0])
-    np.testing.assert_allclose(a[0:3], np.clip(0.5 * np.array([0.2, 0.06, 0.0]) / 0.025, -1, 1), atol=1e-6)
+    np.testing.assert_allclose(
+        a[WRIST_TRANSLATION], np.clip(0.5 * np.array([0.2, 0.06, 0.0]) / 0.025, -1, 1), atol=1e-6
+    )
     absent = low_thumb.replace(keypoint_mask=low_thumb.keypoint_mask.at[:, 10:].set(False))  # no thumb
     np.testing.assert_allclose(np.asarray(scripted_expert(absent, cfg)[0, 1]), 0.5 * 0.03 / 0.025, atol=1e-6)
     a = np.asarray(scripted_expert(side, cfg)[0])
-    np.testing.assert_allclose(a[0:3], np.clip(0.5 * np.array([0.2, 0.03, 0.0]) / 0.025, -1, 1), atol=1e-6)
+    np.testing.assert_allclose(
+        a[WRIST_TRANSLATION], np.clip(0.5 * np.array([0.2, 0.03, 0.0]) / 0.025, -1, 1), atol=1e-6
+    )
     assert a[3] == 0.0 and a[5] == pytest.approx(-1.0)  # a 90-degree tilt about palm -z, clipped
-    turned = np.asarray(rotvec_to_mat(jnp.asarray(a[3:6]) * ActionConfig.rotation)) @ np.array([1.0, 0.0, 0.0])
+    turned = np.asarray(rotvec_to_mat(jnp.asarray(a[WRIST_ROTATION]) * ActionConfig.rotation)) @ np.array(
+        [1.0, 0.0, 0.0]
+    )
     assert turned @ np.array([0.0, -1.0, 0.0]) > 0.02  # the palm normal turns toward world down
     below = seen_at(_obs([0] * 6, 0.05), [0.05, 0.0, 0.0], [-1.0, 0.0, 0.0])
     plain = np.asarray(scripted_expert(below, ExpertConfig())[0])
@@ -623,7 +640,7 @@ def test_expert_overhead_descent_waits_for_the_claw_and_wait_thumb_drops_the_thu
     waiting = np.asarray(scripted_expert(obs, cfg)[0])
     hover, move, _ = overhead(obs, grasp_centre(obs, cfg.grasp_depth), cfg)
     assert not bool(hover[0])  # facing down, over the object: only the claw's shape holds it
-    np.testing.assert_allclose(waiting[0:3], np.asarray(move[0]), atol=1e-6)
+    np.testing.assert_allclose(waiting[WRIST_TRANSLATION], np.asarray(move[0]), atol=1e-6)
     descending = np.asarray(scripted_expert(obs, dataclasses.replace(cfg, wait_thumb=False))[0])
     assert descending[0] == pytest.approx(0.25 * cfg.approach)
     assert waiting[0] != pytest.approx(descending[0])

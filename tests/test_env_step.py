@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from test_env_core import objects  # noqa: F401  (the fixture)
 
-from xhand_mjx.env.core import ACTION_DIM, EnvConfig, GraspEnv
+from xhand_mjx.env.actions import ACTION_DIM, STOP
+from xhand_mjx.env.core import GraspEnv
+from xhand_mjx.env.state import EnvConfig
 from xhand_mjx.geometry.ibs import IbsConfig
 
 CFG = EnvConfig(ibs=IbsConfig(n_points=256, max_cells=1024))
@@ -36,7 +38,9 @@ def stepper(env):
 
 
 def actions(k):
-    return jax.random.uniform(jax.random.PRNGKey(100 + k), (E, ACTION_DIM), minval=-1.0, maxval=1.0).at[:, -1].set(-1.0)
+    return (
+        jax.random.uniform(jax.random.PRNGKey(100 + k), (E, ACTION_DIM), minval=-1.0, maxval=1.0).at[:, STOP].set(-1.0)
+    )
 
 
 def rollout(stepper, env, seed, steps=3):
@@ -98,12 +102,12 @@ def test_a_reset_with_a_capacity_resets_the_first_and_leaves_the_rest_for_later(
 
 
 def test_reset_in_chunks_equals_reset_at_once(env, monkeypatch):
-    """Large batches reset in chunks (core.RESET_CHUNK, for memory); the states are the same."""
-    from xhand_mjx.env import core
+    """Large batches reset in chunks (reset.RESET_CHUNK, for memory); the states are the same."""
+    from xhand_mjx.env import reset
 
     obj, lat, lon = jnp.array([0, 1, 0, 1]), jnp.array([0.3, 0.8, 1.2, 0.5]), jnp.array([0.0, 1.0, 2.0, -1.0])
     whole = jax.jit(lambda lib, key: env.reset(lib, key, obj, lat, lon))(env.library, jax.random.PRNGKey(4))
-    monkeypatch.setattr(core, "RESET_CHUNK", 2)
+    monkeypatch.setattr(reset, "RESET_CHUNK", 2)
     chunked = jax.jit(lambda lib, key: env.reset(lib, key, obj, lat, lon))(env.library, jax.random.PRNGKey(4))
     for a, b in zip(jax.tree.leaves(whole), jax.tree.leaves(chunked)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-6)

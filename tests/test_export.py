@@ -21,7 +21,8 @@ from test_cli import xhand
 from test_learn_networks import SMALL
 
 from xhand_mjx import hands, torch_policy
-from xhand_mjx.env.core import Obs, keypoint_sites
+from xhand_mjx.env.actions import keypoint_sites
+from xhand_mjx.env.state import Obs
 from xhand_mjx.geometry.ibs import Ibs
 from xhand_mjx.learn import checkpoint
 from xhand_mjx.learn.adapter import Adapter, AdapterConfig, init_adapter

@@ -11,7 +11,7 @@ import pytest
 from test_cli_bad_input import no_slow_work, refused  # noqa: F401  (a fixture)
 
 from xhand_mjx import cli
-from xhand_mjx.env.core import train_env_config
+from xhand_mjx.env.state import train_env_config
 from xhand_mjx.learn import checkpoint
 from xhand_mjx.learn.train import TrainConfig, check_resume, run_identity
 

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from xhand_mjx.env.core import ACTION_DIM
+from xhand_mjx.env.actions import ACTION_DIM
 from xhand_mjx.learn.networks import (
     N_COMPONENTS,
     POINT_CHANNELS,

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from test_learn_networks import SMALL, random_tokens
 
-from xhand_mjx.env.core import ACTION_DIM
+from xhand_mjx.env.actions import ACTION_DIM
 from xhand_mjx.learn import replay
 from xhand_mjx.learn.networks import (
     MLP,

@@ -14,8 +14,9 @@ from test_env_core import objects  # noqa: F401  (the fixture)
 from urdf_hand import write_urdf_hand
 
 from xhand_mjx import hands
-from xhand_mjx.env.core import EnvConfig, GraspEnv
+from xhand_mjx.env.core import GraspEnv
 from xhand_mjx.env.evaluate import evaluate
+from xhand_mjx.env.state import EnvConfig
 from xhand_mjx.geometry.ibs import IbsConfig
 from xhand_mjx.learn import checkpoint
 from xhand_mjx.learn.networks import NetConfig

@@ -8,7 +8,7 @@ import pytest
 from test_cli_bad_input import no_slow_work, refused  # noqa: F401 (a fixture)
 
 from xhand_mjx import overrides
-from xhand_mjx.env.core import EnvConfig
+from xhand_mjx.env.state import EnvConfig
 from xhand_mjx.learn.train import TrainConfig
 
 

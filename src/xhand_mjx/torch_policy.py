@@ -269,7 +269,7 @@ class TorchAdapter(nn.Module):
     """learn.adapter.Adapter in PyTorch: joint changes (B, nu) rad from joints (B, nu), keypoints
     (B, 12, 3) and keypoint displacements (B, 5, 2, 3) m (pinky .. thumb; middle, tip), as the
     env has them. The displacements of an action are its entries 6-35 reshaped (B, 5, 2, 3)
-    times the env's keypoint step (env.core.ActionConfig.keypoint)."""
+    times the env's keypoint step (env.actions.ActionConfig.keypoint)."""
 
     def __init__(self, entry: dict):
         super().__init__()

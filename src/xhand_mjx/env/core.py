@@ -1,260 +1,84 @@
-"""The batched grasping environment: reset, observe, act (docs/method.md §4, §5, §8).
+"""The batched grasping environment `GraspEnv`: build once, then reset, observe and step
+(docs/method.md §4, §5, §8).
 
 Everything that runs per step is a pure jitted function of arrays; `GraspEnv` holds only the
 static side (the scene, index tables, configs) and the device arrays of the object library.
+Its jobs live beside it: the action layout and adapters in env.actions, start states in
+env.reset, each phase's control law over the physics substeps in env.control, the lift test's
+phases in env.lift, the config and pytrees in env.state, rotations in env.rotations. This
+module re-exports the names other code imports from it.
 
 Frames: world z is up, the floor is z = 0, the object rests near the origin. The policy acts
 and observes in the hand's canonical palm frame (mapping.py: x = palm normal, y = toward the
 thumb), so one action means the same motion for every hand.
 
-One decision step (docs/method.md §8.2) is 5/120 s of simulated time:
-  1. the action (all entries in [-1, 1]) is scaled by `ActionConfig`: wrist translation and
-     rotation deltas (palm frame), per finger a middle-phalanx and a fingertip keypoint
-     displacement (palm frame; the middle one moves the tip too) and the stop value a_s;
-  2. the adapter turns keypoint displacements into joint-target changes (`ik_adapter`: damped
-     least squares on MJX Jacobians), clipped to +-joint_step and to the joint ranges;
-  3. the wrist target (the mocap body the hand is welded to) moves there in equal parts over
-     the physics substeps while the finger position actuators track their new targets. The
-     target starts no farther than `max_lead` from the palm and stays above the floor, so a
-     palm blocked by the floor or the object is not pressed ever harder (`bounded_target`).
+One decision step (docs/method.md §8.2) is 5/120 s of simulated time: the action is scaled
+and its keypoint displacements turned into joint-target changes by an adapter (env.actions),
+then the physics substeps run under the env's phase's control law (env.control), and the
+env's phase moves on (env.lift).
 """
 
 from __future__ import annotations
 
-import dataclasses
-from typing import NamedTuple
-
-import flax.struct
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 import trimesh
 
-from xhand_mjx.env import poses
-from xhand_mjx.env.lift import (
-    CLOSE,
-    DONE,
-    HOLD,
-    LIFT,
-    REACH,
-    SQUEEZE,
-    WAIT_Q1,
-    LiftConfig,
-    closing_table,
-    lift_rise,
-    touching_bodies,
+from xhand_mjx.env import control, poses
+from xhand_mjx.env import reset as resetting
+from xhand_mjx.env.actions import (
+    ACTION_DIM,
+    FINGER_SLOTS,
+    KEYPOINTS,
+    PREDECESSOR_ACTIONS,
+    ActionConfig,
+    bounded_target,
+    coupling_maps,
+    ik_adapter,
+    keypoint_sites,
 )
+from xhand_mjx.env.lift import CLOSE, DONE, LIFT, REACH, SQUEEZE, WAIT_Q1, closing_table, next_phase, q1_batch
 from xhand_mjx.env.rewards import (
-    RewardConfig,
     reaching_reward,
     step_grasp_reward,
     terminal_grasp_reward,
     termination,
     time_limit,
 )
-from xhand_mjx.env.scene import (
-    LIFT_PHYSICS,
-    ObjectBody,
-    PhysicsConfig,
-    Scene,
-    build_scene,
-    compile_scene,
-    env_model,
-    object_bodies,
-)
-from xhand_mjx.geometry.hand_distance import (
-    BOX,
-    SLOTS,
-    hand_sdf,
-    make_hand_primitives,
-    pose_primitives,
-)
-from xhand_mjx.geometry.ibs import HandPose, IbsConfig, sample_ibs
+from xhand_mjx.env.rotations import mat_to_quat, quat_mul, quat_to_mat, rotvec_to_mat
+from xhand_mjx.env.scene import Scene, build_scene, object_bodies
+from xhand_mjx.env.state import EnvConfig, EnvState, Library, Obs, train_env_config
+from xhand_mjx.geometry.hand_distance import make_hand_primitives, pose_primitives
+from xhand_mjx.geometry.ibs import HandPose, sample_ibs
 from xhand_mjx.geometry.q1 import q1
-from xhand_mjx.geometry.scene_distance import ScenePose, scene_sdf
+from xhand_mjx.geometry.scene_distance import ScenePose
 from xhand_mjx.hands.hand import Hand
-from xhand_mjx.mjx_import import mjx
 from xhand_mjx.objects.prepare import PreparedObject
 from xhand_mjx.objects.sdf import grid_library, library_grid
 from xhand_mjx.objects.sdf import query as sdf_query
 
-FINGER_SLOTS = SLOTS[1:]  # pinky .. thumb: the action's finger order
-RESET_CHUNK = 256  # envs reset at once (a batch that is a multiple of it is reset in chunks)
-ACTION_DIM = 3 + 3 + 6 * len(FINGER_SLOTS) + 1  # wrist translation, rotation, keypoints, a_s
-
-
-@dataclasses.dataclass(frozen=True)
-class ActionConfig:
-    """Per-step action ranges (docs/method.md §8.1: the supplement's values as written)."""
-
-    translation: float = 0.025  # m, wrist translation per step (the predecessor's: 0.0025)
-    rotation: float = 0.025  # rad, wrist rotation per step
-    keypoint: float = 0.004  # m, keypoint displacement per step
-    joint_step: float = 0.025  # rad, joint-target change per step (after the adapter)
-    ik_damping: float = 0.01  # m, damped-least-squares lambda of the IK adapter
-    # The wrist target leads the palm by at most this at the start of a step (m, rad). Free motion
-    # leads by less (about 21 mm at the full 2.5 cm on all three axes, the weld's lag) and is
-    # unchanged; a blocked palm no longer winds its target up step after step (the weld would
-    # press with the whole wound-up distance: random wrist actions drove the palm 5-7 cm under
-    # the floor and the hand or object past max_speed).
-    max_lead: float = 0.03
-    max_lead_rotation: float = 0.05
-    min_palm_z: float = 0.0  # m, the wrist target's palm centre stays at or above the floor
-
-
-PREDECESSOR_ACTIONS = ActionConfig(translation=0.0025)  # the predecessor's +-2.5 mm preset
-
-
-@dataclasses.dataclass(frozen=True)
-class EnvConfig:
-    physics: PhysicsConfig = PhysicsConfig()
-    # N = 1024 points by default (the paper used 4096): the policy's point encoders cost
-    # scales with N; the counts the rewards read come from all cells whatever N is.
-    ibs: IbsConfig = IbsConfig(n_points=1024, max_cells=2048)
-    actions: ActionConfig = ActionConfig()
-    rewards: RewardConfig = RewardConfig()
-    lift: LiftConfig = LiftConfig()
-    raise_step: float = 0.005  # m, start poses in penetration rise in steps of this ...
-    raise_max: float = 0.30  # ... up to this
-    clearance: float = 0.002  # m, wanted gap between the start pose and the scene
-    surface_samples: int = 512  # object surface points for the start-pose clearance test
-    settle_seconds: float = 0.6  # the object drops onto the floor before any episode
-    max_speed: float = 50.0  # m/s or rad/s: a joint or body faster than this has exploded
-    max_drift: float = 1.5  # m: an object this far from its start has left the scene
-
-
-def train_env_config(points: int = 1024, physics: PhysicsConfig | None = None) -> EnvConfig:
-    """The env config of `xhand train` and `xhand evaluate`: the defaults with N = `points` IBS
-    points (the cell capacity at least N), under the lift physics the scripted experts were
-    measured with (env.scene.LIFT_PHYSICS: impratio 10) or the given `physics`."""
-    cfg = EnvConfig(physics=LIFT_PHYSICS if physics is None else physics)
-    return dataclasses.replace(
-        cfg, ibs=dataclasses.replace(cfg.ibs, n_points=points, max_cells=max(points, cfg.ibs.max_cells))
-    )
-
-
-@flax.struct.dataclass
-class Library:
-    """Device arrays of the object library (leading axis B = objects)."""
-
-    model: mjx.Model  # scene model with per-object leaves (env.scene)
-    sdf: object  # SdfGrid library (objects.sdf.grid_library)
-    settled_qpos: jax.Array  # (B, 7) object free-joint pose after settling, re-centred at x = y = 0
-    surface: jax.Array  # (B, S, 3) object-frame surface samples (start-pose clearance)
-
-
-@flax.struct.dataclass
-class EnvState:
-    """Per-env state between decision steps (leading axis = envs)."""
-
-    data: object  # mjx.Data
-    obj: jax.Array  # (E,) object index into the library
-    steps: jax.Array  # (E,) decision steps taken this episode
-    key: jax.Array  # (E, 2) per-env PRNG keys
-    obj_start: jax.Array  # (E, 3) the object's position at the episode start
-    raised: jax.Array  # (E,) the start pose was raised clear of the scene
-    # the lift test (env.lift)
-    phase: jax.Array  # (E,) int: lift.REACH .. lift.DONE
-    phase_steps: jax.Array  # (E,) decision steps spent in the current phase
-    stopped: jax.Array  # (E, nu) bool: flexion joints stopped by a contact while closing
-    contact_joint: jax.Array  # (E, nu) bool: joints of links that touched the object
-    q1: jax.Array  # (E,) Q1 of the hand pose at the stop (0 until computed)
-    lift_z0: jax.Array  # (E,) the object's height when the lift began
-    length: jax.Array  # (E,) decision steps of the policy's episode (set at the stop)
-    success: jax.Array  # (E,) bool: the lift test succeeded (set when it ends)
-
-
-@flax.struct.dataclass
-class Obs:
-    """What the policy sees (per env; palm frame, metres)."""
-
-    ibs: object  # geometry.ibs.Ibs
-    keypoints: jax.Array  # (2 + 2 * 5, 3) palm root, palm centre, (middle, tip) per finger slot
-    keypoint_mask: jax.Array  # (12,) False for absent fingers
-    joints: jax.Array  # (nu,) actuated joint angles, rad
-    up: jax.Array  # (3,) world up in the palm frame
-
-
-def mat_to_quat(r: jax.Array) -> jax.Array:
-    """Unit quaternion (w, x, y, z) of a rotation matrix (3, 3), branch-free (Shepperd)."""
-    t = jnp.trace(r)
-    cands = jnp.stack(
-        [
-            jnp.array([1.0 + t, r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]),
-            jnp.array([r[2, 1] - r[1, 2], 1.0 + r[0, 0] - r[1, 1] - r[2, 2], r[0, 1] + r[1, 0], r[0, 2] + r[2, 0]]),
-            jnp.array([r[0, 2] - r[2, 0], r[0, 1] + r[1, 0], 1.0 - r[0, 0] + r[1, 1] - r[2, 2], r[1, 2] + r[2, 1]]),
-            jnp.array([r[1, 0] - r[0, 1], r[0, 2] + r[2, 0], r[1, 2] + r[2, 1], 1.0 - r[0, 0] - r[1, 1] + r[2, 2]]),
-        ]
-    )
-    best = jnp.argmax(jnp.array([t, r[0, 0], r[1, 1], r[2, 2]]))  # the best-conditioned formula
-    q = cands[best]
-    return q / jnp.linalg.norm(q) * jnp.where(q[0] < 0, -1.0, 1.0)
-
-
-def quat_mul(a: jax.Array, b: jax.Array) -> jax.Array:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return jnp.array(
-        [
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        ]
-    )
-
-
-def quat_to_mat(q: jax.Array) -> jax.Array:
-    w, x, y, z = q / jnp.linalg.norm(q)
-    return jnp.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def rotvec_to_mat(v: jax.Array) -> jax.Array:
-    """Rodrigues: the rotation by |v| about v/|v| (3,) -> (3, 3); exact at v = 0."""
-    angle2 = jnp.sum(v * v)
-    angle = jnp.sqrt(jnp.maximum(angle2, 1e-30))
-    k = jnp.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    small = angle2 < 1e-12
-    s = jnp.where(small, 1.0 - angle2 / 6.0, jnp.sin(angle) / angle)
-    c = jnp.where(small, 0.5 - angle2 / 24.0, (1.0 - jnp.cos(angle)) / jnp.maximum(angle2, 1e-30))
-    return jnp.eye(3) + s * k + c * (k @ k)
-
-
-def coupling_maps(m: mujoco.MjModel, couplings: list[dict]) -> tuple[np.ndarray, np.ndarray]:
-    """(nv, nu) joint velocities per unit actuator change, and (nq, nu) the same for qpos
-    (couplings, the sidecar's: a follower joint moves `ratio` times its leader)."""
-    to_dof = np.zeros((m.nv, m.nu), np.float32)
-    to_qpos = np.zeros((m.nq, m.nu), np.float32)
-    act_of_joint = {int(j): a for a, j in enumerate(m.actuator_trnid[:, 0])}
-    for a, j in enumerate(m.actuator_trnid[:, 0]):
-        to_dof[m.jnt_dofadr[j], a] = 1.0
-        to_qpos[m.jnt_qposadr[j], a] = 1.0
-    for c in couplings:
-        follower, leader = m.joint(c["joint"]).id, m.joint(c["leader"]).id
-        a = act_of_joint[leader]
-        to_dof[m.jnt_dofadr[follower], a] = c["ratio"]
-        to_qpos[m.jnt_qposadr[follower], a] = c["ratio"]
-    return to_dof, to_qpos
-
-
-def keypoint_sites(m: mujoco.MjModel, hand: Hand) -> tuple[np.ndarray, np.ndarray]:
-    """Site ids (12,) of the keypoints by slot: palm root, palm centre, then (middle, tip) for
-    each finger slot pinky .. thumb (an absent finger's rows point at the palm centre), and
-    the mask (12,) of the present ones."""
-    fingers = {f["type"]: f for f in hand.fingers}
-    sites, mask = ["kp_palm_root", "kp_palm_centre"], [True, True]
-    for slot in FINGER_SLOTS:
-        f = fingers.get(slot)
-        sites += [f["middle_site"], f["tip_site"]] if f else ["kp_palm_centre"] * 2
-        mask += [f is not None] * 2
-    return np.array([m.site(s).id for s in sites], np.int32), np.array(mask)
+# names other code imports from here (their homes: env.actions, env.state, env.rotations)
+__all__ = [
+    "ACTION_DIM",
+    "FINGER_SLOTS",
+    "KEYPOINTS",
+    "PREDECESSOR_ACTIONS",
+    "ActionConfig",
+    "EnvConfig",
+    "EnvState",
+    "GraspEnv",
+    "Library",
+    "Obs",
+    "coupling_maps",
+    "keypoint_sites",
+    "mat_to_quat",
+    "quat_mul",
+    "quat_to_mat",
+    "rotvec_to_mat",
+    "train_env_config",
+]
 
 
 class GraspEnv:
@@ -305,67 +129,36 @@ class GraspEnv:
         # compile per batch size
         self.jit_init = jax.jit(self.init, static_argnames=("joint_noise",))
         self.jit_step = jax.jit(self.step)
+        settled = resetting.settle_objects(
+            hand, bodies, config.physics, config.settle_seconds, self.hand_qadr, self.obj_qadr
+        )
         self.library = Library(
             model=self.scene.model,
             sdf=grid_library(grids),
-            settled_qpos=jnp.asarray(self._settle(bodies), jnp.float32),
+            settled_qpos=jnp.asarray(settled, jnp.float32),
             surface=jnp.asarray(surface, jnp.float32),
         )
 
     # --- static set-up ---------------------------------------------------------------------
 
     def _rest_ctrl(self, m: mujoco.MjModel) -> np.ndarray:
+        """The finger targets (nu,) of the hand's rest keyframe, within the joint range."""
         key = m.key("rest").id
         qpos = m.key_qpos[key]
         margin = self.config.physics.target_margin
         lo, hi = m.actuator_ctrlrange.T + [[margin], [-margin]]
         return np.clip([qpos[m.jnt_qposadr[j]] for j in m.actuator_trnid[:, 0]], lo, hi)
 
-    def _settle(self, bodies: list[ObjectBody]) -> np.ndarray:
-        """Each object dropped onto the floor in C MuJoCo with the hand parked 1 m up, then
-        re-centred at x = y = 0 (docs/method.md §5.1): (B, 7) free-joint poses."""
-        out = []
-        for body in bodies:
-            m = compile_scene(self.hand, body, self.config.physics)
-            d = mujoco.MjData(m)
-            d.qpos[self.hand_qadr + 2] += 1.0
-            d.mocap_pos[0, 2] += 1.0
-            d.qpos[self.obj_qadr + 2] += 0.005
-            for _ in range(round(self.config.settle_seconds / m.opt.timestep)):
-                mujoco.mj_step(m, d)
-            q = d.qpos[self.obj_qadr : self.obj_qadr + 7].copy()
-            q[:2] = 0.0
-            out.append(q)
-        return np.array(out)
-
-    # --- reset ---------------------------------------------------------------------------
+    # --- reset (env.reset) ---------------------------------------------------------------
 
     def place_hand(self, qpos, palm, rot):
         """qpos with the hand's root at the pose that puts the palm frame at (palm (3,), rot (3, 3)),
         and the matching mocap (pos (1, 3), quat (1, 4))."""
-        root_pos = palm + rot @ jnp.asarray(self.root_rest[:3])
-        quat = mat_to_quat(rot)
-        root_quat = quat_mul(quat, jnp.asarray(self.root_rest[3:]))
-        a = self.hand_qadr
-        qpos = qpos.at[a : a + 3].set(root_pos).at[a + 3 : a + 7].set(root_quat)
-        return qpos, palm[None], quat[None]
+        return resetting.place_hand(qpos, palm, rot, self.root_rest, self.hand_qadr)
 
-    def clearance(self, library: Library, obj: jax.Array, prim_pos, prim_rot, lift: jax.Array) -> jax.Array:
-        """The smallest gap (m, negative = penetration) between the hand, raised by `lift` (...),
-        and the scene (object at its settled pose, floor): object surface samples against the
-        hand's primitives, hand primitive samples against the object SDF, and the lowest hand
-        point against the floor."""
-        q = library.settled_qpos[obj]
-        obj_pos, obj_rot = q[:3], quat_to_mat(q[3:])
-        surface = library.surface[obj] @ obj_rot.T + obj_pos  # world (S, 3)
-        shift = jnp.stack([jnp.zeros_like(lift), jnp.zeros_like(lift), lift], axis=-1)  # (..., 3)
-        d_hand = hand_sdf(self.prims, prim_pos, prim_rot, surface[None] - shift[..., None, :])[0]
-        samples, radius = _primitive_samples(self.prims, prim_pos, prim_rot)  # (P, 3), (P,)
-        scene = ScenePose(
-            sdf=library_grid(library.sdf, obj), obj_pos=obj_pos, obj_rot=obj_rot, floor_z=jnp.float32(0.0)
-        )
-        d_obj = scene_sdf(scene, samples[None] + shift[..., None, :]) - radius
-        return jnp.minimum(jnp.min(d_hand, axis=-1), jnp.min(d_obj, axis=-1))
+    def _set_fingers(self, qpos, ctrl):
+        """Finger joints (leaders and followers) at the given actuator targets."""
+        return resetting.set_fingers(qpos, ctrl, self.act_to_qpos)
 
     def reset(
         self,
@@ -383,60 +176,12 @@ class GraspEnv:
         by `roll` about the palm normal; finger targets at rest (+ the predecessor's noise).
         A pose whose hand would touch the scene is raised along +z until clear (`raised`).
         Returns (mjx.Data batched, info dict)."""
-        n = obj.shape[0]
-        keys = jax.random.split(key, n)
-        bcast = lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float32), (n,))
-        # in chunks of 256 envs: the clearance test of 61 heights x 512 object points x the
-        # hand's primitives asked for 103 GiB at 4096 envs at once
-        args = (keys, obj, bcast(latitude), bcast(longitude), bcast(radius), bcast(roll))
-        batched = jax.vmap(lambda *a: self._reset_one(library, *a, joint_noise))
-        chunk = RESET_CHUNK
-        if n <= chunk or n % chunk:
-            return batched(*args)
-        split = lambda x: x.reshape((n // chunk, chunk) + x.shape[1:])
-        out = jax.lax.map(lambda a: batched(*a), jax.tree.map(split, args))
-        return jax.tree.map(lambda x: x.reshape((n,) + x.shape[2:]), out)
-
-    def _reset_one(self, library, key, obj, latitude, longitude, radius, roll, joint_noise):
-        model = env_model(library.model, self.scene.per_object, obj)
-        settled = library.settled_qpos[obj]
-        qpos = model.qpos0.at[self.obj_qadr : self.obj_qadr + 7].set(settled)
-        # the object's centre: its centre of mass (the object frame's origin), settled
-        palm, rot = poses.palm_pose(settled[:3], latitude, longitude, radius, roll)
-        ctrl = jnp.asarray(self.rest_ctrl)
-        if joint_noise:
-            ctrl = poses.joint_noise(key, ctrl, jnp.asarray(self.act_lo), jnp.asarray(self.act_hi))
-        qpos = self._set_fingers(qpos, ctrl)
-        qpos, mocap_pos, mocap_quat = self.place_hand(qpos, palm, rot)
-        data = mjx.make_data(model, impl="jax").replace(
-            qpos=qpos, ctrl=ctrl, mocap_pos=mocap_pos, mocap_quat=mocap_quat
-        )
-        data = mjx.kinematics(model, data)
-        prim_pos, prim_rot = pose_primitives(self.prims, data.geom_xpos, data.geom_xmat)
-        cfg = self.config
-        lifts = jnp.arange(0.0, cfg.raise_max + 1e-9, cfg.raise_step)
-        gaps = self.clearance(library, obj, prim_pos, prim_rot, lifts)
-        clear = gaps >= cfg.clearance
-        lift = jnp.where(jnp.any(clear), lifts[jnp.argmax(clear)], lifts[-1])
-        up = jnp.array([0.0, 0.0, 1.0]) * lift
-        qpos, mocap_pos, mocap_quat = self.place_hand(qpos, palm + up, rot)
-        # positions and the frames the IK Jacobians read (cdof, subtree_com); the first
-        # physics step computes the rest (a full forward here would compile the contact
-        # solver a second time for nothing)
-        data = mjx.com_pos(
-            model, mjx.kinematics(model, data.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat))
-        )
-        return data, {"lift": lift, "raised": lift > 0, "clear": jnp.any(clear), "palm_target": palm}
-
-    def _set_fingers(self, qpos, ctrl):
-        """Finger joints (leaders and followers) at the given actuator targets."""
-        act = jnp.asarray(self.act_to_qpos)
-        touched = jnp.asarray(np.any(self.act_to_qpos != 0, axis=1))
-        return jnp.where(touched, act @ ctrl, qpos)
+        return resetting.reset_batch(self, library, key, obj, latitude, longitude, radius, roll, joint_noise)
 
     # --- observation ---------------------------------------------------------------------
 
     def hand_pose(self, data) -> HandPose:
+        """One env's hand as the IBS sampler reads it: primitives and palm frame, world."""
         prim_pos, prim_rot = pose_primitives(self.prims, data.geom_xpos, data.geom_xmat)
         return HandPose(
             prim_pos=prim_pos,
@@ -446,6 +191,8 @@ class GraspEnv:
         )
 
     def object_pose(self, library: Library, obj, data) -> ScenePose:
+        """One env's scene as the distance queries read it: object `obj`'s SDF and pose, world,
+        and the floor."""
         return ScenePose(
             sdf=library_grid(library.sdf, obj),
             obj_pos=data.xpos[self.obj_body],
@@ -453,131 +200,40 @@ class GraspEnv:
             floor_z=jnp.float32(0.0),
         )
 
-    # --- acting ---------------------------------------------------------------------------
-
-    def split_action(self, action: jax.Array) -> dict:
-        """An action (ACTION_DIM,) in [-1, 1] as scaled parts, palm frame: wrist translation
-        (3,) m, wrist rotation vector (3,) rad, keypoint displacements (5, 2, 3) m (pinky ..
-        thumb; middle, tip) and the stop value a_s."""
-        a = jnp.clip(action, -1.0, 1.0)
-        c = self.config.actions
-        return {
-            "translation": a[0:3] * c.translation,
-            "rotation": a[3:6] * c.rotation,
-            "keypoints": a[6:36].reshape(len(FINGER_SLOTS), 2, 3) * c.keypoint,
-            "stop": a[36],
-        }
+    # --- acting (env.actions, env.control) -----------------------------------------------
 
     def ik_adapter(self, model, data, keypoints_palm: jax.Array) -> jax.Array:
         """Joint-target changes (nu,) that move the finger keypoints by the given palm-frame
-        displacements (5, 2, 3) (the middle one moves the tip too): damped least squares on
-        the MJX Jacobians of the keypoint sites w.r.t. the actuated joints (couplings
-        included), clipped to +-joint_step. Absent fingers ask for nothing."""
-        rot = data.xmat[self.palm_body].reshape(3, 3)
-        mid, tip = keypoints_palm[:, 0], keypoints_palm[:, 0] + keypoints_palm[:, 1]
-        want = jnp.stack([mid, tip], axis=1).reshape(-1, 3) @ rot.T  # world, (10, 3)
-        sites, bodies = self.kp_sites[2:], self.kp_bodies[2:]
-        mask = jnp.asarray(self.kp_mask[2:], jnp.float32)[:, None]
-        jacp = jax.vmap(lambda pt, b: mjx.jac(model, data, pt, b)[0])(data.site_xpos[sites], jnp.asarray(bodies))
-        a = jnp.einsum("knd,na->kda", jacp, jnp.asarray(self.act_to_dof)) * mask[:, :, None]  # (10, 3, nu)
-        a = a.reshape(-1, a.shape[-1])
-        lam = self.config.actions.ik_damping
-        dq = jnp.linalg.solve(a.T @ a + lam**2 * jnp.eye(a.shape[1]), a.T @ (want * mask).reshape(-1))
-        return jnp.clip(dq, -self.config.actions.joint_step, self.config.actions.joint_step)
+        displacements (5, 2, 3) (actions.ik_adapter)."""
+        return ik_adapter(
+            model,
+            data,
+            keypoints_palm,
+            self.palm_body,
+            self.kp_sites[2:],
+            self.kp_bodies[2:],
+            self.kp_mask[2:],
+            self.act_to_dof,
+            self.config.actions,
+        )
 
     def bounded_target(self, data, target_pos: jax.Array, target_rot: jax.Array):
-        """The wrist target (pos (3,), rot (3, 3), world) moved back toward the palm's actual
-        pose until it leads by at most `max_lead` m and `max_lead_rotation` rad (ActionConfig:
-        no wind-up against a blocked palm; free motion leads by less and keeps its target)."""
-        c = self.config.actions
+        """The wrist target (pos (3,), rot (3, 3), world) brought within the lead limits of the
+        palm's actual pose (actions.bounded_target)."""
         palm_pos, palm_rot = data.xpos[self.palm_body], data.xmat[self.palm_body].reshape(3, 3)
-        lead = target_pos - palm_pos
-        dist = jnp.linalg.norm(lead)
-        pos = jnp.where(dist > c.max_lead, palm_pos + lead * (c.max_lead / jnp.maximum(dist, 1e-9)), target_pos)
-        q = mat_to_quat(palm_rot.T @ target_rot)  # the lead rotation, palm frame, w >= 0
-        sin_half = jnp.linalg.norm(q[1:])
-        angle = 2.0 * jnp.arctan2(sin_half, q[0])
-        axis = q[1:] / jnp.maximum(sin_half, 1e-12)
-        rot = palm_rot @ rotvec_to_mat(axis * jnp.minimum(angle, c.max_lead_rotation))
-        return pos, jnp.where(angle > c.max_lead_rotation, rot, target_rot)  # exact when within
+        return bounded_target(palm_pos, palm_rot, target_pos, target_rot, self.config.actions)
 
     def act(self, library: Library, obj: jax.Array, data, action: jax.Array):
-        """One decision step of one env under the policy (module docstring). Returns the new
-        mjx.Data and the action's parts."""
+        """One decision step of one env under the policy (env.actions, env.control). Returns the
+        new mjx.Data and the action's parts."""
         no = jnp.zeros(self.act_lo.shape, bool)
         data, parts, _, _ = self.advance(library, obj, data, action, jnp.int32(REACH), no, no)
         return data, parts
 
-    def advance(
-        self,
-        library: Library,
-        obj: jax.Array,
-        data,
-        action: jax.Array,
-        phase,
-        stopped,
-        contact_joint,
-        phase_steps=0,
-        joint_change=None,
-    ):
-        """One decision step of one env in any phase (env.lift): the physics substeps under the
-        phase's control law. REACH: the policy's action (wrist target interpolated, finger
-        targets from the adapter: `joint_change` (nu,) where a learned adapter gave one, else
-        the IK adapter of the action's keypoint displacements). CLOSE: unstopped flexion targets move at their closing
-        velocity; a link touching the object stops its own and its ancestors' joints, held
-        where they are. SQUEEZE: the contact joints move on at squeeze_factor x, their targets
-        up to `target_margin` past the joint range (kept there through LIFT and HOLD). LIFT:
-        the wrist target rises on a smooth profile (`lift.lift_rise`; `phase_steps` is the step
-        within the phase). Other phases hold still. Returns (data, action parts, stopped,
-        contact_joint)."""
-        model = env_model(library.model, self.scene.per_object, obj)
-        parts = self.split_action(action)
-        cfg, table = self.config.lift, self.closing
-        reach, closing, squeezing = phase == REACH, phase == CLOSE, phase == SQUEEZE
-        if joint_change is None:
-            joint_change = self.ik_adapter(model, data, parts["keypoints"])
-        target = jnp.clip(data.ctrl + joint_change, self.act_lo, self.act_hi)
-        ctrl0 = jnp.where(reach, target, data.ctrl)
-        p0, r0 = data.mocap_pos[0], quat_to_mat(data.mocap_quat[0])
-        p_lead, r_lead = self.bounded_target(data, p0, r0)
-        p0, r0 = jnp.where(reach, p_lead, p0), jnp.where(reach, r_lead, r0)
-        rise = jnp.array([0.0, 0.0, 1.0]) * lift_rise(cfg, phase_steps)
-        p_reach = p0 + r0 @ parts["translation"]
-        p_reach = p_reach.at[2].set(jnp.maximum(p_reach[2], self.config.actions.min_palm_z))
-        p1 = jnp.where(reach, p_reach, jnp.where(phase == LIFT, p0 + rise, p0))
-        rotation = jnp.where(reach, parts["rotation"], 0.0)
-        n, dt = self.config.physics.substeps, self.config.physics.timestep
-        velocity = jnp.asarray(table.velocity()) * dt  # target change per substep
-        flex = jnp.asarray(table.flex)
-        joints = jnp.asarray(self.act_qadr)
-        # squeezing targets may pass the joint range, and keep pressing through the lift and the
-        # hold: clipped back to the range, a squeezed joint near its limit would let go
-        margin = self.config.physics.target_margin
-        pressing = phase >= SQUEEZE
-        lo = jnp.where(pressing, self.act_lo - margin, self.act_lo)
-        hi = jnp.where(pressing, self.act_hi + margin, self.act_hi)
-
-        squeezed = {"contact": contact_joint, "stopped": flex & stopped, "flexion": flex}[cfg.squeeze_joints]
-        tightening = squeezing | (cfg.keep_squeezing & ((phase == LIFT) | (phase == HOLD)))
-
-        def substep(k, carry):
-            d, stopped, contact_joint = carry
-            frac = (k + 1.0) / n
-            quat = mat_to_quat(r0 @ rotvec_to_mat(frac * rotation))
-            moving = (closing & flex & ~stopped) | (tightening & squeezed)
-            rate = jnp.where(tightening, cfg.squeeze_factor, 1.0) * velocity
-            ctrl = jnp.clip(jnp.where(moving, d.ctrl + rate, d.ctrl), lo, hi)
-            d = mjx.step(model, d.replace(ctrl=ctrl, mocap_pos=(p0 + frac * (p1 - p0))[None], mocap_quat=quat[None]))
-            touch = touching_bodies(table, d, cfg.contact_distance).astype(jnp.float32)
-            newly = closing & flex & ~stopped & ((touch @ jnp.asarray(table.stops, jnp.float32)) > 0)
-            d = d.replace(ctrl=jnp.where(newly, d.qpos[joints], d.ctrl))  # held where it stopped
-            contact_joint = contact_joint | (closing & flex & ((touch @ jnp.asarray(table.own, jnp.float32)) > 0))
-            return d, stopped | newly, contact_joint
-
-        data, stopped, contact_joint = jax.lax.fori_loop(
-            0, n, substep, (data.replace(ctrl=ctrl0), stopped, contact_joint)
-        )
-        return data, parts, stopped, contact_joint
+    # one decision step of one env in any phase under that phase's control law: (library, obj,
+    # data, action, phase, stopped, contact_joint, phase_steps=0, joint_change=None) ->
+    # (data, action parts, stopped, contact_joint) (env.control.advance)
+    advance = control.advance
 
     # --- observing and stepping ---------------------------------------------------------
 
@@ -669,79 +325,24 @@ class GraspEnv:
         Rewards: "reach" (E, 6) and "collision" the reaching terms, "grasp_step" the
         non-terminal R_g (on reaching steps that did not stop), "grasp_terminal" the terminal R_g
         (180 S + 1200 Q1, on "lift_done"); all zero where they do not apply."""
-        cfg = self.config
-        start = state.phase
-        reaching = start == REACH
-
-        def advance(obj, data, phase, since, stopped, contact_joint, action, dj):
-            data, parts, stopped, contact_joint = self.advance(
-                library, obj, data, action, phase, stopped, contact_joint, since, dj
-            )
-            return data, parts["stop"], stopped, contact_joint
-
-        data, stop, stopped, contact_joint = jax.vmap(advance)(
-            state.obj, state.data, start, state.phase_steps, state.stopped, state.contact_joint, action, joint_change
-        )
+        reaching = state.phase == REACH
+        data, stop, stopped, contact_joint = self._advance_batch(library, state, action, joint_change)
         keys = jax.vmap(lambda k: jax.random.split(k, 3))(state.key)
-        observe = jax.vmap(self.observe, in_axes=(None, 0, 0, 0))
-        # envs all in their lift tests (the tail of an evaluation) skip the IBS
-        obs = jax.lax.cond(
-            jnp.any(reaching),
-            lambda: observe(library, state.obj, data, keys[:, 0]),
-            lambda: jax.tree.map(
-                lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(observe, library, state.obj, data, keys[:, 0])
-            ),
-        )
-        r = cfg.rewards
+        obs = self._observe_reaching(library, state.obj, data, keys[:, 0], reaching)
+        r = self.config.rewards
         term = termination(obs.ibs.near_object, stop, jax.vmap(jax.random.uniform)(keys[:, 1]), r)
         terminate = reaching & term["terminate"]
         truncated = reaching & ~terminate & time_limit(state.steps + 1, r)
         unstable = jax.vmap(self.unstable)(data, state.obj_start)
         reach = reaching_reward(obs.ibs.near_object, obs.ibs.penetrating, r)
-
-        # the lift test's phases advance at the end of the decision step
-        lc = cfg.lift
-        since = state.phase_steps + 1
-        obj_z = data.qpos[:, self.obj_qadr + 2]
-        close_over = (since >= lc.steps(lc.close_seconds)) | jnp.all(stopped | ~jnp.asarray(self.closing.flex), axis=1)
-        squeeze_over = since >= lc.steps(lc.squeeze_seconds)
-        hold_over = (start == HOLD) & (since >= lc.steps(lc.hold_seconds))
-        phase = jnp.select(
-            [
-                terminate,
-                truncated,
-                (start == CLOSE) & close_over,
-                (start == SQUEEZE) & squeeze_over,
-                (start == LIFT) & (since >= lc.steps(lc.lift_seconds)),
-                hold_over,
-            ],
-            [WAIT_Q1, DONE, SQUEEZE, LIFT, HOLD, DONE],
-            start,
-        )
-        q1_value, measured = self.q1_batch(library, state.obj, data, phase == WAIT_Q1)
-        phase = jnp.where(measured, CLOSE, phase)
-        lift_done = hold_over & ~unstable
-        success = lift_done & (obj_z - state.lift_z0 > lc.success_rise)
-        phase = jnp.where(unstable, DONE, phase)
-        q1 = jnp.where(measured, q1_value, state.q1)
-        state = state.replace(
-            data=data,
-            key=keys[:, 2],
-            steps=state.steps + reaching,
-            phase=phase,
-            phase_steps=jnp.where(phase == start, since, 0),
-            stopped=stopped,
-            contact_joint=contact_joint,
-            q1=q1,
-            lift_z0=jnp.where((start == SQUEEZE) & (phase == LIFT), obj_z, state.lift_z0),
-            length=jnp.where(terminate | truncated, state.steps + 1, state.length),
-            success=jnp.where(hold_over, success, state.success),
+        state, lift_done, success = self._end_step(
+            library, state, data, keys[:, 2], stopped, contact_joint, terminate, truncated, unstable
         )
         rewards = {
             "reach": jnp.where(reaching[:, None], reach["reach"], 0.0),
             "collision": reaching[:, None] & reach["collision"],
             "grasp_step": jnp.where(reaching & ~terminate, step_grasp_reward(stop, r), 0.0),
-            "grasp_terminal": jnp.where(lift_done, terminal_grasp_reward(success, q1, r)["grasp"], 0.0),
+            "grasp_terminal": jnp.where(lift_done, terminal_grasp_reward(success, state.q1, r)["grasp"], 0.0),
         }
         flags = {
             "reaching": reaching,
@@ -753,55 +354,79 @@ class GraspEnv:
         }
         return state, obs, rewards, flags
 
-    def q1_batch(self, library: Library, obj: jax.Array, data, waiting: jax.Array):
-        """Q1 of up to `lift.q1_capacity` of the `waiting` envs (E,), the lowest indices first,
-        on a gathered batch of that fixed size: returns (q1 (E,), measured (E,) bool); the
-        others wait for a later step."""
-        n = waiting.shape[0]
-        cap = min(self.config.lift.q1_capacity, n)
-        measured = waiting & (jnp.cumsum(waiting) <= cap)
-        index = jnp.nonzero(measured, size=cap, fill_value=n)[0]  # n: an empty slot
-        safe = jnp.minimum(index, n - 1)
-        frames = _Frames(xpos=data.xpos[safe], xmat=data.xmat[safe])
-        q = jax.vmap(lambda o, f: self.grasp_quality(library, o, f, self.config.lift.q1_mode))(obj[safe], frames)
-        return jnp.zeros(n).at[index].set(q, mode="drop"), measured
+    def _advance_batch(self, library: Library, state: EnvState, action: jax.Array, joint_change):
+        """`advance` of every env (E,) in its own phase: (data, stop value a_s (E,), stopped,
+        contact_joint)."""
+
+        def advance(obj, data, phase, since, stopped, contact_joint, action, dj):
+            data, parts, stopped, contact_joint = self.advance(
+                library, obj, data, action, phase, stopped, contact_joint, since, dj
+            )
+            return data, parts["stop"], stopped, contact_joint
+
+        return jax.vmap(advance)(
+            state.obj,
+            state.data,
+            state.phase,
+            state.phase_steps,
+            state.stopped,
+            state.contact_joint,
+            action,
+            joint_change,
+        )
+
+    def _observe_reaching(self, library: Library, obj: jax.Array, data, keys: jax.Array, reaching: jax.Array) -> Obs:
+        """The observations of every env (E,), or zeros when no env is `reaching`: envs all in
+        their lift tests (the tail of an evaluation) skip the IBS."""
+        observe = jax.vmap(self.observe, in_axes=(None, 0, 0, 0))
+        return jax.lax.cond(
+            jnp.any(reaching),
+            lambda: observe(library, obj, data, keys),
+            lambda: jax.tree.map(
+                lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(observe, library, obj, data, keys)
+            ),
+        )
+
+    def _end_step(
+        self, library: Library, state: EnvState, data, key, stopped, contact_joint, terminate, truncated, unstable
+    ):
+        """The state after a decision step (all (E, ...)): the phases move on (lift.next_phase),
+        waiting envs get their Q1 (lift.q1_batch) and go on to CLOSE, unstable ones are DONE, the
+        lift test's outcome is set where HOLD ended. Returns (state, lift_done, success)."""
+        lc = self.config.lift
+        start = state.phase
+        reaching = start == REACH
+        since = state.phase_steps + 1
+        obj_z = data.qpos[:, self.obj_qadr + 2]
+        phase, hold_over = next_phase(lc, self.closing, start, since, stopped, terminate, truncated)
+        quality = lambda o, frames: self.grasp_quality(library, o, frames, lc.q1_mode)
+        q1_value, measured = q1_batch(quality, state.obj, data, phase == WAIT_Q1, lc.q1_capacity)
+        phase = jnp.where(measured, CLOSE, phase)
+        lift_done = hold_over & ~unstable
+        success = lift_done & (obj_z - state.lift_z0 > lc.success_rise)
+        phase = jnp.where(unstable, DONE, phase)
+        state = state.replace(
+            data=data,
+            key=key,
+            steps=state.steps + reaching,
+            phase=phase,
+            phase_steps=jnp.where(phase == start, since, 0),
+            stopped=stopped,
+            contact_joint=contact_joint,
+            q1=jnp.where(measured, q1_value, state.q1),
+            lift_z0=jnp.where((start == SQUEEZE) & (phase == LIFT), obj_z, state.lift_z0),
+            length=jnp.where(terminate | truncated, state.steps + 1, state.length),
+            success=jnp.where(hold_over, success, state.success),
+        )
+        return state, lift_done, success
 
     def reset_where(
         self, library: Library, state: EnvState, obs: Obs, mask: jax.Array, key: jax.Array, capacity: int | None = None
     ):
-        """Envs where `mask` (E,) is True start a new training episode (same object, a random
-        start pose, `poses.random_angles`); the others are left bit-identical. With `capacity`
-        (static), at most that many of them (the lowest indices) are reset, on a gathered batch
-        of that fixed size, so a step where a few episodes end does not pay for resetting (and
-        observing) all E envs; the others stay as they are for a later call (as `q1_batch`)."""
-        n = mask.shape[0]
-        if capacity is None or capacity >= n:
-            lat, lon, radius, roll = poses.random_angles(key, mask.shape)
-            fresh, fresh_obs = self.init(library, jax.random.fold_in(key, 1), state.obj, lat, lon, radius, roll)
-
-            def pick(new, old):
-                m = mask.reshape(mask.shape + (1,) * (new.ndim - 1))
-                return jnp.where(m, new, old)
-
-            return jax.tree.map(pick, fresh, state), jax.tree.map(pick, fresh_obs, obs)
-        chosen = mask & (jnp.cumsum(mask) <= capacity)
-        index = jnp.nonzero(chosen, size=capacity, fill_value=n)[0]  # n: an empty slot
-        lat, lon, radius, roll = poses.random_angles(key, (capacity,))
-        fresh, fresh_obs = self.init(
-            library, jax.random.fold_in(key, 1), state.obj[jnp.minimum(index, n - 1)], lat, lon, radius, roll
-        )
-
-        def put(new, old):
-            return old.at[index].set(new.astype(old.dtype), mode="drop")
-
-        return jax.tree.map(put, fresh, state), jax.tree.map(put, fresh_obs, obs)
-
-
-class _Frames(NamedTuple):
-    """The body frames Q1 reads (a gathered slice of mjx.Data: xpos (nbody, 3), xmat (nbody, 9))."""
-
-    xpos: jax.Array
-    xmat: jax.Array
+        """Envs where `mask` (E,) is True start a new training episode at a random start pose;
+        the others are left bit-identical; with `capacity` (static) at most that many, the
+        lowest indices first (reset.reset_where). Returns (state, obs)."""
+        return resetting.reset_where(self, library, state, obs, mask, key, capacity)
 
 
 class _SceneHand:
@@ -809,25 +434,3 @@ class _SceneHand:
 
     def __init__(self, hand: Hand, model: mujoco.MjModel):
         self.name, self.sidecar, self.model = hand.name, hand.sidecar, model
-
-
-def _primitive_samples(prims, prim_pos, prim_rot, per_axis: int = 5):
-    """Sample points of each hand primitive with the radius of a ball about them inside it:
-    sphere centres (r), capsule axis points (r), a grid of box points through the box (radius
-    0; a face can dip between its grid points, which the object-side samples of `clearance`
-    catch where the object has a corner). Returns world points (P, 3) and radii (P,)."""
-    t = jnp.linspace(-1.0, 1.0, per_axis)
-    grid = jnp.stack(jnp.meshgrid(t, t, t, indexing="ij"), axis=-1).reshape(-1, 3)  # (per_axis^3, 3)
-    kind, size = prims.kind, prims.size  # (G,), (G, 3)
-
-    axis_pts = jnp.stack([jnp.zeros_like(t), jnp.zeros_like(t), t], axis=-1)  # along local z
-    local_cap = axis_pts[None] * size[:, None, 1:2]  # (G, per_axis, 3), capsule half length
-    local_box = grid[None] * size[:, None, :]  # (G, per_axis^3, 3)
-    local = jnp.where(
-        (kind == BOX)[:, None, None],
-        local_box,
-        jnp.pad(local_cap, ((0, 0), (0, grid.shape[0] - per_axis), (0, 0)), mode="edge"),
-    )
-    radius = jnp.where(kind == BOX, 0.0, size[:, 0])  # spheres and capsules: r
-    world = prim_pos[:, None] + jnp.einsum("gij,gpj->gpi", prim_rot, local)
-    return world.reshape(-1, 3), jnp.repeat(radius, grid.shape[0])

@@ -36,8 +36,9 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from xhand_mjx.env.core import ACTION_DIM, FINGER_SLOTS, ActionConfig, Obs
+from xhand_mjx.env.actions import FINGER_SLOTS, ActionConfig, join_action
 from xhand_mjx.env.rewards import RewardConfig, close_components
+from xhand_mjx.env.state import Obs
 
 OVERHEAD_TILT = 0.26  # rad (15 degrees): the overhead approach descends once the palm faces this near down ...
 OVERHEAD_NEAR = 0.02  # m: ... and is this near over the object's centre
@@ -199,22 +200,24 @@ def scripted_expert(obs: Obs, config: ExpertConfig = ExpertConfig(), rewards: Re
     keypoints = keypoints * moving[:, :, None, None]
     holding = close[:, 1:] if config.stop_gap <= 0 else finger_gaps(obs) < config.stop_gap
     stop = ~approaching & (jnp.sum(holding, axis=-1) >= config.stop_fingers)
-    action = jnp.zeros((n, ACTION_DIM))
+    # the wrist's translation and rotation vector (E, 3) each, palm frame, in action units
+    translation, rotation = jnp.zeros((n, 3)), jnp.zeros((n, 3))
     speed = jnp.where(unshaped, config.shape_wait * config.approach, config.approach)
-    action = action.at[:, 0].set(jnp.where(approaching, speed, 0.0))
+    translation = translation.at[:, 0].set(jnp.where(approaching, speed, 0.0))  # along the palm normal
     if config.centre_fraction > 0:  # 0: the approach goes straight along the palm normal
-        action = action.at[:, 1:3].set(jnp.where(approaching[:, None], centring(obs, centre[:, 0], config), 0.0))
-    if config.align_gain > 0:
-        action = action.at[:, 3].set(jnp.where(approaching, alignment(obs, centre[:, 0], config), 0.0))
+        translation = translation.at[:, 1:3].set(
+            jnp.where(approaching[:, None], centring(obs, centre[:, 0], config), 0.0)
+        )
+    if config.align_gain > 0:  # a roll about the palm normal
+        rotation = rotation.at[:, 0].set(jnp.where(approaching, alignment(obs, centre[:, 0], config), 0.0))
     if config.overhead > 0:  # first over the object, palm down; then the descent above
         hover, move, tilt = overhead(obs, centre[:, 0], config)
         # the descent waits for the claw's shape too (with wait_thumb=False only for the tips'
         # depth, not for the thumb's place across the palm, which Allegro's never reaches)
         hovering = approaching & (hover | (unshaped if config.wait_thumb else shallow))
-        action = action.at[:, 0:3].set(jnp.where(hovering[:, None], move, action[:, 0:3]))
-        action = action.at[:, 4:6].set(jnp.where(approaching[:, None], tilt, 0.0))
-    action = action.at[:, 6:36].set(keypoints.reshape(n, -1))
-    return action.at[:, -1].set(jnp.where(stop, 1.0, -1.0))
+        translation = jnp.where(hovering[:, None], move, translation)
+        rotation = rotation.at[:, 1:3].set(jnp.where(approaching[:, None], tilt, 0.0))
+    return join_action(translation, rotation, keypoints, jnp.where(stop, 1.0, -1.0))
 
 
 def centring(

@@ -4,7 +4,7 @@ After an env stops (the policy's termination), it leaves the policy's control. E
 advances the same physics substeps per decision step (docs/method.md §7.1), so an env in its lift
 test costs the batch nothing extra and stalls no one. Its phases, one per decision step:
 
-  REACH    the policy acts (env.core).
+  REACH    the policy acts (env.actions, env.control).
   WAIT_Q1  stopped; the hand holds still until its Q1 is computed. Q1 runs on a fixed-capacity
            batch each step; envs over capacity wait here a step (deferred, never dropped).
   CLOSE    every flexion joint's target moves toward the palm at its speed (0.8, 0.8, 0.6 rad/s
@@ -24,6 +24,8 @@ test costs the batch nothing extra and stalls no one. Its phases, one per decisi
            `success_rise` (0.2 m) since the lift began (the original waits for the object to
            come to rest, up to 2 s; a fixed hold keeps every env's test the same length).
   DONE     the test is over; the env holds still until it is reset.
+Each phase's control law over the physics substeps is in env.control; `next_phase` moves the
+phases on at the end of a decision step and `q1_batch` computes the waiting envs' Q1.
 
 Which joints flex, and which way, is read off each hand's model at its rest pose: a joint flexes
 when turning it moves the finger tip along the link's palmar axis (the sidecar's `palmar_axis`),
@@ -35,6 +37,7 @@ for the others (abduction, opposition, the Shadow pinky's metacarpal cup).
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -194,3 +197,48 @@ def touching_bodies(table: ClosingTable, data, distance: float) -> jax.Array:
     hit = with_object & (con.dist < distance)
     body = jnp.asarray(table.geom_body)[other]
     return jnp.zeros(table.stops.shape[0], bool).at[body].max(hit)
+
+
+def next_phase(config: LiftConfig, table: ClosingTable, phase, since, stopped, terminate, truncated):
+    """The phases (E,) at the end of a decision step, before Q1 and the instability check:
+    the policy's stop (`terminate`) waits for Q1, its step limit (`truncated`) ends the
+    episode, and each lift-test phase moves on after its `since` (E,) decision steps (CLOSE
+    also once every flexion joint is `stopped` (E, nu)). Returns (phase, hold_over): the
+    latter (E,) True where HOLD ended this step."""
+    close_over = (since >= config.steps(config.close_seconds)) | jnp.all(stopped | ~jnp.asarray(table.flex), axis=1)
+    squeeze_over = since >= config.steps(config.squeeze_seconds)
+    hold_over = (phase == HOLD) & (since >= config.steps(config.hold_seconds))
+    phase = jnp.select(
+        [
+            terminate,
+            truncated,
+            (phase == CLOSE) & close_over,
+            (phase == SQUEEZE) & squeeze_over,
+            (phase == LIFT) & (since >= config.steps(config.lift_seconds)),
+            hold_over,
+        ],
+        [WAIT_Q1, DONE, SQUEEZE, LIFT, HOLD, DONE],
+        phase,
+    )
+    return phase, hold_over
+
+
+class BodyFrames(NamedTuple):
+    """The body frames Q1 reads (a gathered slice of mjx.Data: xpos (nbody, 3), xmat (nbody, 9))."""
+
+    xpos: jax.Array
+    xmat: jax.Array
+
+
+def q1_batch(quality, obj: jax.Array, data, waiting: jax.Array, capacity: int):
+    """Q1 of up to `capacity` of the `waiting` envs (E,), the lowest indices first, on a gathered
+    batch of that fixed size (`quality(obj, frames)`: Q1 of one env from its BodyFrames):
+    returns (q1 (E,), measured (E,) bool); the others wait in WAIT_Q1 for a later step."""
+    n = waiting.shape[0]
+    cap = min(capacity, n)
+    measured = waiting & (jnp.cumsum(waiting) <= cap)
+    index = jnp.nonzero(measured, size=cap, fill_value=n)[0]  # n: an empty slot
+    safe = jnp.minimum(index, n - 1)
+    frames = BodyFrames(xpos=data.xpos[safe], xmat=data.xmat[safe])
+    q = jax.vmap(quality)(obj[safe], frames)
+    return jnp.zeros(n).at[index].set(q, mode="drop"), measured

@@ -64,7 +64,7 @@ class PhysicsConfig:
     target_margin: rad; the finger actuators accept position targets this far past their
       joint's range, so that a joint blocked by the object (or at its limit) presses with kp x
       the overshoot when the lift test squeezes (env.lift); the policy's targets stay within
-      the joint range (env.core clips them there).
+      the joint range (env.control clips them there).
     impratio: frictional-to-normal constraint impedance ratio (MuJoCo's option); above 1 a
       held object creeps less under its weight in the soft contacts. 1 (MuJoCo's default) here;
       `xhand train` / `xhand evaluate` use 10 (LIFT_PHYSICS), the setting every scripted-expert

@@ -16,7 +16,7 @@ capsules of different fingers (pairs already overlapping at the rest pose are le
 built that way).
 
 This is the learned alternative to the env's damped-least-squares IK adapter
-(env.core.GraspEnv.ik_adapter), which needs no training.
+(env.actions.ik_adapter), which needs no training.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from xhand_mjx.env.core import FINGER_SLOTS, ActionConfig, coupling_maps, keypoint_sites
+from xhand_mjx.env.actions import FINGER_SLOTS, ActionConfig, coupling_maps, keypoint_sites
 from xhand_mjx.geometry.hand_distance import CAPSULE, make_hand_primitives
 from xhand_mjx.hands.hand import Hand
 from xhand_mjx.learn.networks import MLP
@@ -53,7 +53,7 @@ class AdapterConfig:
 class HandKinematics:
     """Forward kinematics of one hand alone, as pure functions of its actuated joints (nu,):
     the 12 keypoints (palm root, palm centre, (middle, tip) per finger slot) in the palm frame
-    relative to the palm centre, as env.core.Obs has them, and the finger self-overlap."""
+    relative to the palm centre, as env.state.Obs has them, and the finger self-overlap."""
 
     def __init__(self, hand: Hand):
         m = hand.model

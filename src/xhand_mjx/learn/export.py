@@ -27,7 +27,7 @@ import jax
 import numpy as np
 from safetensors.numpy import save_file
 
-from xhand_mjx.env.core import ACTION_DIM, FINGER_SLOTS
+from xhand_mjx.env.actions import ACTION_DIM, FINGER_SLOTS
 from xhand_mjx.geometry.hand_distance import SLOTS
 from xhand_mjx.learn import adapter as adapter_module
 from xhand_mjx.learn import networks

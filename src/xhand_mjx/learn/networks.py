@@ -1,6 +1,6 @@
 """The hand-agnostic policy and the multi-head critic (docs/method.md §9, §10.1; issue 6).
 
-Both read an observation (env.core.Obs) as one token per component slot: the palm and the five
+Both read an observation (env.state.Obs) as one token per component slot: the palm and the five
 finger slots pinky .. thumb (geometry.hand_distance.SLOTS). A token is built from
 
 - a PointNet over that component's IBS points (the valid points whose nearest hand point is on
@@ -18,7 +18,7 @@ their inputs (padding) cannot change any output. Decoders:
 - policy: a per-finger decoder (shared weights, applied to each finger token) gives that
   finger's middle and tip keypoint displacements; a global decoder on the palm token gives the
   wrist translation and rotation and the stop value. Outputs are the mean and log-std of a
-  tanh-Gaussian over the env's 37 action entries in [-1, 1] (env.core.ACTION_DIM; the env
+  tanh-Gaussian over the env's 37 action entries in [-1, 1] (env.actions.ACTION_DIM; the env
   scales them by its ranges); an absent finger's entries are 0 and leave the log-probability;
 - critic: the action of each component joins its token (palm: wrist and stop; finger: its six
   keypoint entries); heads Q_g on the palm token and Q_c^i on token i (docs/method.md §9.3). An
@@ -69,14 +69,15 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from xhand_mjx.env.core import ACTION_DIM, FINGER_SLOTS
+from xhand_mjx.env import actions
+from xhand_mjx.env.actions import FINGER_SLOTS
 
 N_COMPONENTS = 1 + len(FINGER_SLOTS)  # palm + finger slots
 POINT_CHANNELS = 13  # IBS feature channels 0-12 (13-17 are the slot one-hot)
 LENGTH_CHANNELS = (0, 1, 2, 9, 10)  # of those, the lengths (m): position, signed hand and scene distances
-WRIST = 6  # action entries 0-5: wrist translation (3) and rotation (3)
-KEYPOINT_ACTIONS = 6  # per finger: middle (3) and tip (3) displacement
-STOP = ACTION_DIM - 1  # the last entry: a_s
+WRIST = actions.WRIST.stop  # action entries before it: wrist translation (3) and rotation (3)
+KEYPOINT_ACTIONS = actions.KEYPOINTS_PER_FINGER  # per finger: middle (3) and tip (3) displacement
+STOP = actions.STOP  # the last entry: a_s
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # the predecessor's clamp (docs/method.md §9.2)
 
 
@@ -113,7 +114,7 @@ POINT_SHARING = ("own", "critic", "all")
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass
 class Tokens:
-    """Network input, batch-first: what `tokens_from_obs` extracts from an env.core.Obs."""
+    """Network input, batch-first: what `tokens_from_obs` extracts from an env.state.Obs."""
 
     points: jax.Array  # (B, N, 13) IBS feature channels 0-12
     point_slot: jax.Array  # (B, N) int32 component slot of each point, -1 where not valid
@@ -123,7 +124,7 @@ class Tokens:
 
 
 def tokens_from_obs(obs) -> Tokens:
-    """The network input of a batch of observations (env.core.Obs with a leading env axis)."""
+    """The network input of a batch of observations (env.state.Obs with a leading env axis)."""
     ibs = obs.ibs
     b = obs.keypoints.shape[0]
     return Tokens(

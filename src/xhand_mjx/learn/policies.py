@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import jax
 import jax.numpy as jnp
 
+from xhand_mjx.env.actions import KEYPOINTS
 from xhand_mjx.env.core import GraspEnv
 from xhand_mjx.learn.adapter import HandKinematics, init_adapter, make_adapter
 from xhand_mjx.learn.networks import NetConfig, Policy, actor_head, tokens_from_obs
@@ -18,9 +19,9 @@ if TYPE_CHECKING:
 
 
 def keypoint_displacements(action: jax.Array, env: GraspEnv) -> jax.Array:
-    """(E, 5, 2, 3) m: the keypoint moves an action asks (entries 6-35, pinky .. thumb; middle,
-    tip), what a learned adapter reads."""
-    return action[:, 6:36].reshape(-1, 5, 2, 3) * env.config.actions.keypoint
+    """(E, 5, 2, 3) m: the keypoint moves an action asks (its KEYPOINTS entries, pinky .. thumb;
+    middle, tip), what a learned adapter reads."""
+    return action[:, KEYPOINTS].reshape(-1, 5, 2, 3) * env.config.actions.keypoint
 
 
 def greedy_policy(net: NetConfig, env: GraspEnv, adapter=None):
