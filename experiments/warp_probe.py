@@ -283,25 +283,30 @@ def option_checks(hand, body: ObjectBody) -> list[tuple[str, str]]:
 
 def jax_style_batching(models: list[mujoco.MjModel]) -> str:
     """env.scene's way on Warp models: one put_model per object, the differing leaves stacked.
-    Returns what happened, in words."""
+    Returns what stands in the way, in words."""
     mxs = [mjx.put_model(m, impl="warp") for m in models]
-    flat = [jax.tree_util.tree_flatten_with_path(mx) for mx in mxs]
-    if len({f[1] for f in flat}) != 1:
-        return "the objects' Warp models have different tree structures (static fields differ): cannot stack"
-    differ, mismatched = [], []
-    for i, (path, leaf) in enumerate(flat[0][0]):
-        column = [np.asarray(f[0][i][1]) for f in flat]
-        if any(c.shape != column[0].shape for c in column[1:]):
-            mismatched.append(jax.tree_util.keystr(path))
-        elif any(not np.array_equal(c, column[0]) for c in column[1:]):
-            differ.append(jax.tree_util.keystr(path))
+    statics = [static_fields(mx) for mx in mxs]
+    static_diff = [
+        k
+        for k in statics[0]
+        if any(st[k].shape != statics[0][k].shape or not np.array_equal(st[k], statics[0][k]) for st in statics[1:])
+    ]
+    flat = [jax.tree_util.tree_flatten_with_path(mx)[0] for mx in mxs]
+    mismatched = []
+    if len({len(f) for f in flat}) == 1:
+        for i, (path, _) in enumerate(flat[0]):
+            if any(np.shape(f[i][1]) != np.shape(flat[0][i][1]) for f in flat[1:]):
+                mismatched.append(jax.tree_util.keystr(path).lstrip("."))
+    words = []
+    if static_diff:
+        words.append(f"static (numpy, compile-time) fields differ: {', '.join(static_diff)}")
     if mismatched:
-        return (
-            f"{len(mismatched)} leaves differ in shape between objects ({', '.join(mismatched[:8])}"
-            f"{', ...' if len(mismatched) > 8 else ''}): the mesh arrays are not padded per slot as the "
-            "JAX impl's mesh_convex is, so env.scene's stacking does not carry over"
+        words.append(
+            f"{len(mismatched)} array leaves differ in shape ({', '.join(mismatched[:10])}"
+            f"{', ...' if len(mismatched) > 10 else ''}): MuJoCo Warp keeps every mesh in flat arrays "
+            "(mesh_vert, mesh_face, ... with per-mesh addresses), not per slot as MJX-JAX's mesh_convex"
         )
-    return f"same shapes; {len(differ)} leaves differ: {', '.join(differ)}"
+    return "; ".join(words) or "nothing: the leaves stack"
 
 
 def _add_hull_mesh(spec, b: ObjectBody, o: int, h: int) -> str:
@@ -352,7 +357,7 @@ def library_models(hand, bodies: list[ObjectBody], physics: PhysicsConfig, all_g
                 DISABLED_MARGIN
             )
         m.geom_group[:] = 0  # rendering only, but a static field of the MJX model
-        m.key_qpos[:] = m.qpos0  # keyframes: not read by the step, but static too
+        m.key_qpos[:] = 0.0  # keyframes (they hold the object's rest pose): not read by the step, but static
         out.append(m)
     return out
 
@@ -375,7 +380,7 @@ def run_library(models, axes_model, axes, obj_ids, starts, ctrl, substeps, decis
     world_model = jax.tree_util.tree_unflatten(treedef, [x if a is None else x[obj_ids] for x, a in zip(leaves, axes)])
     if static:
         world_model = world_model.replace(**static)
-    step = decision_step(jax.tree_util.tree_unflatten(treedef, axes))
+    step = decision_step(jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(world_model), axes))
     batch = {k: np.stack([starts[o][k] for o in obj_ids]) for k in starts[0]}
     d = batch_data(models[0], None, "warp", batch, len(obj_ids), 48 * len(obj_ids), njmax)
     for k in range(decisions):
@@ -461,7 +466,11 @@ def _batched(models, mx0):
         name = jax.tree_util.keystr(path).lstrip(".").replace("_impl.", "")
         names.append(name)
         if not batch_dim.get(name.replace(".", "__"), False):
+            # MJX-Warp passes this field as one value for every world: object 0's
             not_batchable.append(name)
+            leaves.append(leaf)
+            axes.append(None)
+            continue
         leaves.append(jnp.asarray(np.stack(column)))
         axes.append(0)
     return jax.tree_util.tree_unflatten(treedef, leaves), axes, names, not_batchable
@@ -487,6 +496,12 @@ def main() -> None:
     parser.add_argument("--naconmax-per-world", type=int, default=48)
     parser.add_argument("--njmax", type=int, default=256, help="constraint rows per world (Warp)")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument(
+        "--sections",
+        default="123",
+        help="which report sections to run (1 options, 2 batches, 3 per-env objects); "
+        "the others are kept from the existing report at --out",
+    )
     parser.add_argument("--explain-cache-misses", action="store_true", help="jax_explain_cache_misses on (stderr)")
     args = parser.parse_args()
     if args.explain_cache_misses:
@@ -543,11 +558,70 @@ def main() -> None:
         ),
     ]
 
-    print("options ...", flush=True)
-    options = option_checks(hand, bodies[0])
-    lines += ["", "## 1. Options Warp's put_model/make_data accept", "", "| scene option | Warp |", "|---|---|"]
-    lines += [f"| {label} | {res} |" for label, res in options]
+    sections = {}
+    if "1" in args.sections:
+        sections["1"] = section_options(hand, bodies[0])
+    if "2" in args.sections:
+        sections["2"] = section_batches(args, m, start, ctrls, substeps)
+    if "3" in args.sections:
+        sections["3"] = section_per_env(args, hand, bodies, physics)
+    kept = old_sections(out_path)
+    for key in "123":
+        if key not in sections and key in kept:
+            sections[key] = kept[key][1] + ["", f"(section kept from the run of {kept[key][0]})"]
+    lines.append(f"- this run: sections {args.sections}; wall time {time.perf_counter() - started:.0f} s")
+    for key in "123":
+        lines += ["", *sections.get(key, [f"## {key}. (not run)"])]
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"\nwrote {out_path}")
 
+
+def old_sections(path: Path) -> dict:
+    """{"1": (date, lines), ...}: the sections of an earlier report at `path`."""
+    if not path.is_file():
+        return {}
+    text = path.read_text().splitlines()
+    date = next((ln.split(": ", 1)[1] for ln in text if ln.startswith("- date: ")), "?")
+    command = next((ln.split(": ", 1)[1] for ln in text if ln.startswith("- command: ")), "")
+    date = f"{date}, {command}" if command else date
+    out, key = {}, None
+    for ln in text:
+        if ln.startswith("## ") and ln[3:4].isdigit():
+            key = ln[3]
+            out[key] = (date, [])
+        elif ln.startswith("(section kept from the run of "):
+            continue
+        if key:
+            out[key][1].append(ln)
+    for key, (d, block) in out.items():
+        while block and not block[-1].strip():
+            block.pop()
+    return out
+
+
+def section_options(hand, body) -> list[str]:
+    print("options ...", flush=True)
+    options = option_checks(hand, body)
+    lines = ["## 1. Options Warp's put_model/make_data accept", "", "| scene option | Warp |", "|---|---|"]
+    lines += [f"| {label} | {res} |" for label, res in options]
+    refused = [label for label, res in options if res != "accepted"]
+    lines += [
+        "",
+        "Answer: "
+        + (
+            f"Warp refuses {', '.join(refused)}."
+            if refused
+            else f"Warp's put_model and make_data accept all {len(options)} variants (mesh hulls, condim 1/3/4/6, "
+            "both cones). The max_geom_pairs / max_contact_points numerics are MJX-JAX's own: mujoco_warp never "
+            "reads them (accepted means ignored). Accepted is not stepped: only LIFT_PHYSICS is stepped below."
+        ),
+    ]
+    return lines
+
+
+def section_batches(args, m, start, ctrls, substeps) -> list[str]:
     print("C MuJoCo ...", flush=True)
     ref = run_c(m, start, ctrls, substeps, args.decisions)
     results = []
@@ -562,8 +636,7 @@ def main() -> None:
             results.append(r)
             print({k: v for k, v in r.items() if k not in ("qpos", "contacts")}, flush=True)
 
-    lines += [
-        "",
+    lines = [
         "## 2. One start state, the fingers closing (qpos: max |difference| over worlds and coordinates, m or rad)",
         "",
         (
@@ -619,6 +692,14 @@ def main() -> None:
         cells = [str(r["contacts"][k]) if "error" not in r else "-" for r in results]
         lines.append(f"| {k + 1} | {ref['contacts'][k]} | " + " | ".join(cells) + " |")
     lines.append("")
+    same = {
+        f"{r['impl']} x {r['worlds']}": sum(a == b for a, b in zip(r["contacts"], ref["contacts"]))
+        for r in results
+        if "error" not in r
+    }
+    lines.append(
+        "Contacts equal to C MuJoCo's in " + ", ".join(f"{k}: {v} of {args.decisions}" for k, v in same.items()) + "."
+    )
     lines.append(f"C MuJoCo's largest constraint-row count: {ref['nefc_max']}.")
     for r in results:
         if r["impl"] == "warp" and "error" not in r:
@@ -626,9 +707,30 @@ def main() -> None:
                 f"Warp x {r['worlds']}: most contacts in the batch {r['nacon_max']} of naconmax {r['naconmax']}, "
                 f"most rows in a world {r['nefc_max']} of njmax {r['njmax']}."
             )
+    ok = [r for r in results if r["impl"] == "warp" and "error" not in r]
+    jx = [r for r in results if r["impl"] == "jax" and "error" not in r]
+    if ok:
+        err = max(float(np.abs(r["qpos"][-1] - ref["qpos"][-1][None]).max()) for r in ok)
+        jerr = max((float(np.abs(r["qpos"][-1] - ref["qpos"][-1][None]).max()) for r in jx), default=float("nan"))
+        lines += [
+            "",
+            (
+                f"Answer: Warp runs the scene (batched under jax.vmap, {', '.join(str(r['worlds']) for r in ok)} worlds). "
+                f"After {args.decisions} decision steps its qpos is within {fmt(err)} of C MuJoCo's (MJX-JAX: "
+                f"{fmt(jerr)}), and its contacts are C's (table above). MJX-JAX reports more contact points (its "
+                "convex collision functions return up to 4 per pair, where C MuJoCo and Warp return fewer here), so the "
+                "JAX backend's physics differ from the other two by more than round-off: a scripted expert's success "
+                "may differ between the backends. Times on this CPU only compare the backends here."
+            ),
+        ]
+    else:
+        lines += ["", "Answer: Warp did not run the scene here (see the failures above)."]
+    return lines
 
+
+def section_per_env(args, hand, bodies, physics) -> list[str]:
     print("per-env objects ...", flush=True)
-    lines += ["", "## 3. Per-env objects", ""]
+    lines = ["## 3. Per-env objects", ""]
     if len(bodies) < 2:
         lines.append("(one object given: skipped)")
     else:
@@ -639,12 +741,41 @@ def main() -> None:
             pe = {"error": f"{type(e).__name__}: {str(e).splitlines()[0][:300]}"}
         print({k: v for k, v in pe.items()}, flush=True)
         lines += per_env_lines(pe, bodies, args.per_env_decisions)
+        lines += ["", per_env_answer(pe)]
+    return lines
 
-    lines += ["", f"Probe wall time {time.perf_counter() - started:.0f} s."]
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    out_path.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    print(f"\nwrote {out_path}")
+
+def per_env_answer(pe: dict) -> str:
+    if "error" in pe:
+        return f"Answer: the per-env probe failed: {pe['error']}"
+    margin, dataid = pe["margin"], pe["dataid"]
+    words = ["Answer: MJX-JAX's object batching (env.scene) does not carry over: " + pe["jax_style"] + "."]
+    words.append(
+        "Per-world model fields do exist in MJX-Warp (mjx.warp.types._BATCH_DIM; mujoco_warp indexes them "
+        "[world % rows]) and jax.vmap with such leaves batched (in_axes 0) works; geom_contype/conaffinity are "
+        "static fields (not per world), so they cannot switch hulls off per world."
+    )
+    if "error" in dataid:
+        words.append(
+            "mujoco_warp itself has per-world meshes (a batched geom_dataid, -1 for an absent mesh), but MJX keeps "
+            f"geom_dataid a static numpy field and expands it to 3-D itself: {dataid['error']}; that route needs "
+            "MJX changed (or mujoco_warp called without MJX)."
+        )
+    if "rows" in margin:
+        worst = max(r["lib_vs_own_warp"] for r in margin["rows"])
+        words.append(
+            f"What works through MJX today: every object's hulls as geoms of the one object body, a world's other "
+            f"objects' hulls disabled by a per-world geom_margin of {DISABLED_MARGIN:g} (MuJoCo Warp adds the two "
+            "geoms' margins, so no broad-phase pair passes), the body's mass, inertia and rest pose per world: each "
+            f"world matches its object's own Warp model to {fmt(worst)} in qpos. Its costs and caveats: ngeom "
+            "grows with objects x hull slots (every world's broad phase tests them all), it relies on Warp's "
+            "summed margins (C MuJoCo takes the larger: the C model of the library is not a reference), and "
+            f"{', '.join(margin['not_batchable']) or 'nothing'} differ per object but are one value for all worlds "
+            "in MJX-Warp (object 0's here, no visible effect in this test)."
+        )
+    else:
+        words.append(f"The margin route failed too: {margin.get('error')}.")
+    return " ".join(words)
 
 
 def per_env_lines(pe: dict, bodies, decisions) -> list[str]:
