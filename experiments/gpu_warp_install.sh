@@ -81,7 +81,9 @@ PYTHONPATH="$SITE${PYTHONPATH:+:$PYTHONPATH}" "$PY" - <<'EOF'
 import warp as wp
 
 wp.init()
+rt = wp._src.context.runtime  # private: the versions Warp read at init
 print("warp", wp.__version__, "devices:", [str(d) for d in wp.get_devices()])
+print(f"  built with CUDA toolkit {rt.toolkit_version}, driver {rt.driver_version} (CUDA 13 needs driver >= 580)")
 for d in wp.get_cuda_devices():
     print(f"  {d}: {d.name}, sm_{d.arch}, {d.total_memory / 2**30:.1f} GiB")
 if not wp.get_cuda_devices():
