@@ -692,11 +692,11 @@ def section_batches(args, m, start, ctrls, substeps) -> list[str]:
         cells = [str(r["contacts"][k]) if "error" not in r else "-" for r in results]
         lines.append(f"| {k + 1} | {ref['contacts'][k]} | " + " | ".join(cells) + " |")
     lines.append("")
-    same = {
-        f"{r['impl']} x {r['worlds']}": sum(a == b for a, b in zip(r["contacts"], ref["contacts"]))
-        for r in results
-        if "error" not in r
-    }
+
+    def key(r):
+        return f"{r['impl']} x {r['worlds']}"
+
+    same = {key(r): sum(a == b for a, b in zip(r["contacts"], ref["contacts"])) for r in results if "error" not in r}
     lines.append(
         "Contacts equal to C MuJoCo's in " + ", ".join(f"{k}: {v} of {args.decisions}" for k, v in same.items()) + "."
     )
@@ -717,7 +717,8 @@ def section_batches(args, m, start, ctrls, substeps) -> list[str]:
             (
                 f"Answer: Warp runs the scene (batched under jax.vmap, {', '.join(str(r['worlds']) for r in ok)} worlds). "
                 f"After {args.decisions} decision steps its qpos is within {fmt(err)} of C MuJoCo's (MJX-JAX: "
-                f"{fmt(jerr)}), and its contacts are C's (table above). MJX-JAX reports more contact points (its "
+                f"{fmt(jerr)}); its contact counts equal C's in {min(same[key(r)] for r in ok)} of "
+                f"{args.decisions} decision steps (MJX-JAX: {min((same[key(r)] for r in jx), default=0)}). MJX-JAX reports more contact points (its "
                 "convex collision functions return up to 4 per pair, where C MuJoCo and Warp return fewer here), so the "
                 "JAX backend's physics differ from the other two by more than round-off: a scripted expert's success "
                 "may differ between the backends. Times on this CPU only compare the backends here."
