@@ -44,6 +44,7 @@ MAPPING_OPT = typer.Option(None, "--mapping", "-m", help="Mapping TOML: NAME is 
 OBJECTS_HELP = (
     "Built-in split (train, test, all), comma-separated object names, or a folder of meshes (objects prepare's rules)."
 )
+TRAIN_OBJECTS_OPT = typer.Option("train", help=OBJECTS_HELP)  # --objects of train and transfer
 
 
 def objects_known(objects: str) -> tuple:

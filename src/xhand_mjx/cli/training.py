@@ -11,7 +11,7 @@ import typer
 from xhand_mjx import compile_cache
 from xhand_mjx.cli import loaders
 from xhand_mjx.cli.checks import at_least, fail, out_folder
-from xhand_mjx.cli.loaders import OBJECTS_HELP, SET_OPT
+from xhand_mjx.cli.loaders import SET_OPT, TRAIN_OBJECTS_OPT
 
 
 def train(
@@ -25,10 +25,7 @@ def train(
         Path("runs/train"), "--out", "-o", help="Run folder (continued when it has a checkpoint)."
     ),
     hand_names: str = typer.Option("shadow,allegro", "--hands", help="Comma-separated hands trained together."),
-    objects: str = typer.Option(
-        "train",
-        help=OBJECTS_HELP,
-    ),
+    objects: str = TRAIN_OBJECTS_OPT,
     steps: int = typer.Option(2000, help="Env steps per hand in all, warm-up included."),
     warmup: int = typer.Option(200, help="Env steps of the scripted expert at the start."),
     envs: int = typer.Option(256, help="Envs per hand."),
@@ -225,10 +222,7 @@ def transfer(
     run: Path = typer.Option(..., "--run", "-r", help="Run folder of xhand train whose policy is transferred."),
     hand_name: str = typer.Option(..., "--hand", help="The new hand: only its learned adapter trains."),
     out: Path = typer.Option(..., "--out", "-o", help="Folder of the transfer run (continued when it has one)."),
-    objects: str = typer.Option(
-        "train",
-        help=OBJECTS_HELP,
-    ),
+    objects: str = TRAIN_OBJECTS_OPT,
     steps: int = typer.Option(300, help="Env steps under the frozen policy."),
     envs: int = typer.Option(256, help="Envs of the new hand."),
     updates: int = typer.Option(1, help="Adapter updates per env step."),
