@@ -3,11 +3,13 @@
 #   COMMON="--hands shadow --objects cube_5,box_6x4x2 --envs 512 --points 1024" MINUTES=5 \
 #   EVAL_OBJECTS=box_14x5x3,box_7x7x3 bash experiments/gpu_learn.sh "NAME|xhand train arguments" ...
 #   e.g. "bc1|--imitation 1.0 --set train.expert_fraction=0.5"
-# Phase 1 starts every `xhand train --out RUN $COMMON ARGS --minutes $MINUTES` at once (they share
-# the card: compare recipes at equal wall time, not their absolute speeds). Phase 2 scores each
+# Phase 1 starts the first `xhand train --out RUN $COMMON ARGS --minutes $MINUTES` and, once it steps
+# (its program compiled and in the persistent cache; STAGGER=0: all at once), the others together
+# (they share the card: compare recipes at equal env steps, not their absolute speeds). Phase 2 scores each
 # run's policy with `xhand evaluate --run RUN --hand $EVAL_HAND --objects $EVAL_OBJECTS`, all at
 # once. Back in $OUT/results.tgz, per run: train.log, log.jsonl, curve.png, the policy files, the evaluation table
-# and its log; a summary line per run is printed (last training line, evaluated mean success).
+# and its log; a summary line per run is printed (last training line, evaluated mean success). The JAX
+# compilation cache comes back as jaxcache.tgz.partNN (at most CACHE_PARTS of 15 MiB); carry them as gpu_carry/.
 # Only for the team's lent-GPU calls: carry .whl and gpu_carry/cache (see gpu_setup.sh).
 set -o pipefail
 source experiments/gpu_setup.sh
@@ -17,13 +19,23 @@ RES=$WORK/results
 mkdir -p $RES
 t0=$SECONDS
 quiet() { grep -v -i -E "warp|━"; }
+first=1
 for cfg in "$@"; do
   IFS='|' read -r name args <<< "$cfg"
   timeout $(awk "BEGIN {print int(${MINUTES:-5} * 60 + 120)}") python3 -m xhand_mjx.cli train --out $WORK/$name \
     ${COMMON:-} $args --minutes ${MINUTES:-5} 2>&1 | quiet > $RES/train_$name.log &
+  if [ $first = 1 ] && [ $# -gt 1 ] && [ "${STAGGER:-1}" = 1 ]; then
+    # recipes that differ only in learn.train_state.Recipe's knobs are one program: the first run
+    # compiles it alone (its first log line comes after its first steps), the others then load it
+    # from the persistent cache instead of compiling it side by side
+    for _ in $(seq ${STAGGER_S:-300}); do [ -s $WORK/$name/log.jsonl ] && break; sleep 1; done
+    echo "first run stepping after $((SECONDS - t0)) s; starting the others"
+  fi
+  first=0
 done
 wait
 echo "phase 1 (training, $# runs side by side): $((SECONDS - t0)) s"
+pack_jax_cache ${CACHE_PARTS:-5}
 if [ -n "${EVAL_OBJECTS:-}" ]; then
   for cfg in "$@"; do
     IFS='|' read -r name args <<< "$cfg"
@@ -44,4 +56,5 @@ for cfg in "$@"; do
   grep -E "\*\*mean\*\*|Error|error" $RES/eval_$name.log 2>/dev/null | tail -2
 done
 tar czf $OUT/results.tgz -C $WORK results
+pack_jax_cache ${CACHE_PARTS:-5}
 echo "total: $((SECONDS - t0)) s"

@@ -6,6 +6,15 @@ export PYTHONPATH=/tmp/site:$PWD/src XHAND_CACHE=$PWD/gpu_carry/cache JAX_COMPIL
 export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the card
 # a compilation cache from an earlier call (gpu_train.sh returns it as jaxcache.tgz): entries are keyed by
 # the program, the card and the versions, so one from another card is simply not hit
-[ -f gpu_carry/jaxcache.tgz ] && tar xzf gpu_carry/jaxcache.tgz -C "$(dirname $JAX_COMPILATION_CACHE_DIR)" \
+# (or as parts jaxcache.tgz.part00, .part01, ... when over 16 MiB: pack_jax_cache below)
+ls gpu_carry/jaxcache.tgz* >/dev/null 2>&1 && cat gpu_carry/jaxcache.tgz* | tar xzf - -C "$(dirname $JAX_COMPILATION_CACHE_DIR)" \
   && echo "jax cache: $(ls $JAX_COMPILATION_CACHE_DIR | wc -l) entries"
+# pack_jax_cache N: the compilation cache into $OUT as jaxcache.tgz.partNN files of 15 MiB, at most N of them
+pack_jax_cache() { local tmp=$(mktemp -d)
+  tar czf $tmp/jaxcache.tgz -C "$(dirname $JAX_COMPILATION_CACHE_DIR)" "$(basename $JAX_COMPILATION_CACHE_DIR)" 2>/dev/null \
+    && split -b 15M -d $tmp/jaxcache.tgz $tmp/jaxcache.tgz.part
+  local n=$(ls $tmp/jaxcache.tgz.part* 2>/dev/null | wc -l)
+  rm -f $OUT/jaxcache.tgz.part*
+  if [ "$n" -ge 1 ] && [ "$n" -le "${1:-4}" ]; then cp $tmp/jaxcache.tgz.part* $OUT/; echo "jax cache: $n part(s) returned"
+  else echo "jax cache: $n parts of 15 MiB, over ${1:-4}: not returned"; fi; rm -rf $tmp; }
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader

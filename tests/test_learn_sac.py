@@ -197,13 +197,10 @@ def test_imitation_skips_absent_entries_and_its_scale_carries_no_gradient():
     np.testing.assert_allclose(grad, fd(1) + 0.3 * scale * fd(2), rtol=2e-3)
 
 
-def test_labelled_rows_are_all_imitated_toward_their_labels_and_the_critic_ignores_them():
-    """Rows with the expert's label (DAgger relabelling): the imitation term is the mean over every
-    row of ||tanh(mean) - label||^2, whatever `demo` says; the critic learns from the action taken."""
-    sac = Sac(linear_actor, linear_critic, SacConfig(bc_weight=0.5))
-    state = sac.init({"w": jnp.array(0.4), "b": jnp.array(-1.0)}, {"k": jnp.ones((2, 3))})
+def four_rows() -> Batch:
+    """Four one-dimensional rows without labels, for the imitation tests."""
     obs = jnp.array([[0.2], [-0.5], [0.9], [0.3]])
-    plain = Batch(
+    return Batch(
         obs=obs,
         action=jnp.array([[0.5], [-0.2], [0.1], [0.0]]),
         reward_g=jnp.array([1.0, 0.0, -1.0, 2.0]),
@@ -211,6 +208,15 @@ def test_labelled_rows_are_all_imitated_toward_their_labels_and_the_critic_ignor
         done=jnp.zeros(4),
         next_obs=obs * 0.5,
     )
+
+
+def test_labelled_rows_are_all_imitated_toward_their_labels_and_the_critic_ignores_them():
+    """Rows with the expert's label (DAgger relabelling): the imitation term is the mean over every
+    row of ||tanh(mean) - label||^2, whatever `demo` says; the critic learns from the action taken."""
+    sac = Sac(linear_actor, linear_critic, SacConfig(bc_weight=0.5))
+    state = sac.init({"w": jnp.array(0.4), "b": jnp.array(-1.0)}, {"k": jnp.ones((2, 3))})
+    plain = four_rows()
+    obs = plain.obs
     label = jnp.array([[-0.3], [0.8], [0.2], [-0.9]])
     key, demo = jax.random.PRNGKey(3), jnp.array([1.0, 0.0, 0.0, 0.0])  # demo is overruled by the labels
     labelled, info = sac.update(state, plain.replace(label=label), key, demo=demo)
@@ -220,6 +226,34 @@ def test_labelled_rows_are_all_imitated_toward_their_labels_and_the_critic_ignor
     # without labels: the demo row alone, toward the action it took
     np.testing.assert_allclose(float(info_plain["imitation"]), (np.tanh(0.4 * 0.2) - 0.5) ** 2, rtol=1e-5)
     np.testing.assert_allclose(np.asarray(labelled.critic["k"]), np.asarray(unlabelled.critic["k"]), rtol=1e-6)
+
+
+def test_traced_recipe_knobs_give_what_the_config_constants_give():
+    """bc_weight and label_all as traced arguments (learn.train's Recipe): a traced weight
+    updates as the config's weight does, and label_all False makes a labelled batch update as the
+    unlabelled one does (the demo rows toward their own actions); all under one jit."""
+    plain = four_rows()
+    labelled = plain.replace(label=jnp.array([[-0.3], [0.8], [0.2], [-0.9]]))
+    params = ({"w": jnp.array(0.4), "b": jnp.array(-1.0)}, {"k": jnp.ones((2, 3))})
+    key, demo = jax.random.PRNGKey(3), jnp.array([1.0, 0.0, 1.0, 0.0])
+    traced = Sac(linear_actor, linear_critic, SacConfig())  # bc_weight 0 in the config
+    update = jax.jit(traced.update)
+    state = traced.init(*params)
+    for w in (0.0, 0.5, 2.0):
+        constant = Sac(linear_actor, linear_critic, SacConfig(bc_weight=w))
+        for batch in (plain, labelled):
+            want_state, want = constant.update(state, batch, key, demo=demo)
+            got_state, got = update(state, batch, key, demo, jnp.float32(w), jnp.bool_(True))
+            np.testing.assert_allclose(float(got["actor_loss"]), float(want["actor_loss"]), rtol=1e-5)
+            np.testing.assert_allclose(np.asarray(got_state.actor["w"]), np.asarray(want_state.actor["w"]), rtol=1e-5)
+        # labels stored but not imitated on every row: the unlabelled batch's update
+        want_state, want = constant.update(state, plain, key, demo=demo)
+        got_state, got = update(state, labelled, key, demo, jnp.float32(w), jnp.bool_(False))
+        if w > 0:  # (a config weight of 0 computes no imitation term to report)
+            np.testing.assert_allclose(float(got["imitation"]), float(want["imitation"]), rtol=1e-5)
+        np.testing.assert_allclose(np.asarray(got_state.actor["w"]), np.asarray(want_state.actor["w"]), rtol=1e-5)
+    assert float(want["imitation"]) > 0  # the demo rows' own error, not nothing
+    assert update._cache_size() == 2  # one program per batch layout (labels stored or not), every knob traced
 
 
 def test_update_moves_the_targets_by_tau_and_counts():

@@ -4,6 +4,7 @@ transition, and a checkpoint that continues bit-identically.
 Two small test-written URDF hands (3 fingers; one with a learned adapter, one with IK) and the
 test objects keep the CPU compile to minutes."""
 
+import dataclasses
 import json
 
 import jax
@@ -71,9 +72,9 @@ class CountingTrainer(Trainer):
         self.traces = []
         super().__init__(*args)
 
-    def step(self, state, expert=False, learn_policy=True):
+    def step(self, state, expert=False, learn_policy=True, recipe=None):
         self.traces.append(1)
-        return super().step(state, expert, learn_policy)
+        return super().step(state, expert, learn_policy, recipe)
 
     def compiles(self) -> int:
         return self.compiled_step._cache_size()  # (private jax API) programs compiled for the jit
@@ -123,6 +124,26 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(traine
     # warm-up, training and transfer: one traced and compiled program (a state whose arrays are
     # committed differently would compile it again under the same trace)
     assert len(trainer.traces) == 1 and trainer.compiles() == 1
+
+
+def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(trainer):
+    """The imitation weight, the expert share and the labels' rule enter the step as traced
+    values (train_state.Recipe): trainers of such recipes lower to the same program text, the
+    persistent compilation cache's key, so a run after the first compiles nothing. Another
+    constant (the batch) does change it (the comparison can fail)."""
+    state = trainer.init(jax.random.PRNGKey(0))
+    flags = (jnp.asarray(False), jnp.asarray(True))
+
+    def program(config):
+        t = Trainer(trainer.envs, config)
+        return jax.jit(t.step).lower(state, *flags, t.recipe).as_text()
+
+    base = program(CONFIG)
+    recipe = dataclasses.replace(
+        CONFIG, expert_fraction=0.5, imitate_labels=False, sac=dataclasses.replace(CONFIG.sac, bc_weight=10.0)
+    )
+    assert program(recipe) == base
+    assert program(dataclasses.replace(CONFIG, batch=8)) != base
 
 
 def test_a_stop_waits_for_its_lift_test_and_is_stored_with_the_terminal_reward():

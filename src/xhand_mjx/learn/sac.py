@@ -183,9 +183,21 @@ class Sac:
         reach = jnp.mean(jnp.sum((q[..., 1:] - self.config.reward_scale * batch.reward_c) ** 2, axis=-1), axis=-1)
         return jnp.sum(grasp + reach), ({"q_g": jnp.mean(q[..., 0]), "critic_loss": jnp.sum(grasp + reach)}, features)
 
-    def actor_loss(self, actor_params, critic_params, log_alpha, obs, key, demo=None, demo_action=None, features=None):
+    def actor_loss(
+        self,
+        actor_params,
+        critic_params,
+        log_alpha,
+        obs,
+        key,
+        demo=None,
+        demo_action=None,
+        features=None,
+        bc_weight=None,
+    ):
         """L_pi. `features`: the shared encoder's features of obs, read by actor and critic
-        behind a stop-gradient (the actor loss trains no encoder parameter)."""
+        behind a stop-gradient (the actor loss trains no encoder parameter). `bc_weight`: a
+        traced imitation weight in place of the config's (`update`)."""
         if features is not None:
             features = jax.lax.stop_gradient(features)
         mean, log_std, mask = self._actor(actor_params, obs, features)
@@ -196,7 +208,7 @@ class Sac:
         alpha = jnp.exp(log_alpha)
         loss = jnp.mean(alpha * logp - q)
         imitation = jnp.zeros(())
-        if demo is not None and self.config.bc_weight > 0:
+        if demo is not None and (bc_weight is not None or self.config.bc_weight > 0):
             sq = jnp.where(mask, jnp.tanh(mean) - demo_action, 0.0) ** 2  # (B, D)
             n_demo = jnp.maximum(jnp.sum(demo), 1.0)
             err = jnp.sum(sq, axis=-1)  # (B,)
@@ -210,17 +222,29 @@ class Sac:
                 err = err + (weight - 1.0) * sq[:, i]
             imitation = jnp.sum(demo * err) / n_demo
             scale = jax.lax.stop_gradient(jnp.mean(jnp.abs(q)))
-            loss = loss + self.config.bc_weight * scale * imitation
+            weight = self.config.bc_weight if bc_weight is None else bc_weight
+            loss = loss + weight * scale * imitation
         return loss, (logp, mask, imitation)
 
-    def update(self, state: SacState, batch: Batch, key, demo=None) -> tuple[SacState, dict]:
+    def update(
+        self, state: SacState, batch: Batch, key, demo=None, bc_weight=None, label_all=None
+    ) -> tuple[SacState, dict]:
         """One gradient update of critic, actor and temperature, then the target critics.
         `demo` (B,) float: 1 on the batch's scripted-expert rows (the imitation term's, when
-        bc_weight > 0). A batch with labels imitates them on every row (module docstring)."""
+        bc_weight > 0). A batch with labels imitates them on every row (module docstring).
+        `bc_weight` (a traced () float) and `label_all` (a traced () bool: whether a labelled
+        batch imitates its labels on every row, or only its expert rows' actions) replace the
+        config's weight and the labels' rule where given: knobs of one compiled program, so that
+        runs that differ only in them share it (learn.train's `Recipe`)."""
         c = self.config
         demo_action = batch.action
         if batch.label is not None:
-            demo, demo_action = jnp.ones_like(batch.reward_g), batch.label
+            if label_all is None:
+                demo, demo_action = jnp.ones_like(batch.reward_g), batch.label
+            else:
+                label_all = jnp.asarray(label_all)
+                demo = jnp.where(label_all, 1.0, jnp.zeros_like(batch.reward_g) if demo is None else demo)
+                demo_action = jnp.where(label_all, batch.label, batch.action)
         a_opt, c_opt, al_opt = self.optimizers()
         k_target, k_actor = jax.random.split(key)
         next_features = None if self.encode is None else self.encode(state.target, batch.next_obs)
@@ -229,7 +253,7 @@ class Sac:
         upd, critic_opt = c_opt.update(grads, state.critic_opt, state.critic)
         critic = optax.apply_updates(state.critic, upd)
         (a_loss, (logp, mask, imitation)), grads = jax.value_and_grad(self.actor_loss, has_aux=True)(
-            state.actor, critic, state.log_alpha, batch.obs, k_actor, demo, demo_action, features
+            state.actor, critic, state.log_alpha, batch.obs, k_actor, demo, demo_action, features, bc_weight
         )
         upd, actor_opt = a_opt.update(grads, state.actor_opt, state.actor)
         actor = optax.apply_updates(state.actor, upd)

@@ -62,13 +62,14 @@ from xhand_mjx.learn.networks import CriticEnsemble, Policy, sac_networks, token
 from xhand_mjx.learn.policies import greedy_policy, keypoint_displacements, trained_policy
 from xhand_mjx.learn.rows import OpenRows, empty_rows, transition_rows, where_rows
 from xhand_mjx.learn.sac import Batch, Sac, SacState
-from xhand_mjx.learn.train_state import HandRun, TrainConfig, TrainState
+from xhand_mjx.learn.train_state import HandRun, Recipe, TrainConfig, TrainState
 
 # the Trainer and the stages are this module's; the rest is re-exported from the modules that
 # took it over, so that the imports of before keep working
 __all__ = [
     "HandRun",
     "OpenRows",
+    "Recipe",
     "TrainConfig",
     "TrainState",
     "Trainer",
@@ -113,12 +114,14 @@ class Trainer:
         # per function, so every validation of this trainer reuses the first one's program
         self.greedy = {n: greedy_policy(config.net, envs[n], self.adapters.get(n)) for n in self.names}
         # one program for all: warming up, training and transfer differ by traced flags, not a
-        # recompile; both flags always go in as arrays (a default left out would be another trace)
+        # recompile; the flags and the recipe always go in as arrays (a default left out would
+        # be another trace)
         self.compiled_step = jax.jit(self.step)
+        self.recipe = Recipe.of(config)
 
     def jit_step(self, state: TrainState, expert=False, learn_policy=True):
-        """The jitted `step`."""
-        return self.compiled_step(state, jnp.asarray(expert), jnp.asarray(learn_policy))
+        """The jitted `step`, with the config's recipe as traced values (train_state.Recipe)."""
+        return self.compiled_step(state, jnp.asarray(expert), jnp.asarray(learn_policy), self.recipe)
 
     # --- state -----------------------------------------------------------------------------
 
@@ -276,13 +279,15 @@ class Trainer:
         )
         return run, rows, keep, (displacements, flags["reaching"]), ended & ~ended_well
 
-    def step(self, state: TrainState, expert=False, learn_policy=True):
+    def step(self, state: TrainState, expert=False, learn_policy=True, recipe: Recipe | None = None):
         """One env step for every hand and K updates (module docstring). With `expert` (a bool,
         traced under jit), the scripted expert acts and its rows fill the expert buffer, and
         policy and critic are not updated. Without `learn_policy` (traced too: transfer, where
         the policy is frozen) the policy acts but only the learned adapters train. Warm-up,
-        training and transfer are one compiled program."""
+        training and transfer are one compiled program. `recipe`: the imitation weight, the
+        expert share and the labels' rule as traced values (None: the config's)."""
         expert, frozen = jnp.asarray(expert), ~jnp.asarray(learn_policy)
+        recipe = Recipe.of(self.config) if recipe is None else recipe
         key, k_upd, *k_hands = jax.random.split(state.key, 2 + len(self.names))
         runs, adapter_data = [], {}
         agent, expert_buf = state.agent, state.expert
@@ -310,7 +315,7 @@ class Trainer:
         runs = tuple(runs)
 
         def learn(sac_state):
-            return self._updates(sac_state, agent, expert_buf, k_upd)
+            return self._updates(sac_state, agent, expert_buf, k_upd, recipe)
 
         def skip(sac_state):
             metrics = jax.eval_shape(lambda: learn(sac_state)[1])
@@ -325,10 +330,11 @@ class Trainer:
         )
         return new, metrics
 
-    def _updates(self, sac_state: SacState, agent: replay.Replay, expert: replay.Replay, key):
+    def _updates(self, sac_state: SacState, agent: replay.Replay, expert: replay.Replay, key, recipe: Recipe):
         c = self.config
         n_a, n_e = agent.size.astype(jnp.float32), replay.drawable(expert).astype(jnp.float32)
-        share = n_e / jnp.maximum(n_a + n_e, 1.0) if c.expert_fraction < 0 else jnp.float32(c.expert_fraction)
+        fixed = recipe.expert_fraction
+        share = jnp.where(fixed < 0, n_e / jnp.maximum(n_a + n_e, 1.0), fixed)
         share = jnp.where(n_e > 0, jnp.where(n_a > 0, share, 1.0), 0.0)
 
         def one(sac_state, k):
@@ -336,7 +342,8 @@ class Trainer:
             from_expert = jax.random.uniform(k_mix, (c.batch,)) < share
             a_rows, e_rows = replay.sample(agent, k_a, c.batch), replay.sample(expert, k_e, c.batch)
             batch = where_rows(from_expert, e_rows, a_rows)
-            return self.sac.update(sac_state, batch, k_u, demo=from_expert.astype(jnp.float32))
+            demo = from_expert.astype(jnp.float32)
+            return self.sac.update(sac_state, batch, k_u, demo, recipe.bc_weight, recipe.label_all)
 
         sac_state, metrics = jax.lax.scan(one, sac_state, jax.random.split(key, c.updates))
         return sac_state, jax.tree.map(jnp.mean, metrics) | {"expert_share": share}

@@ -1,5 +1,6 @@
-"""The train step's settings (`TrainConfig`) and the pytree it carries from step to step
-(`TrainState`: the networks' state, the replay rings and every hand's `HandRun`).
+"""The train step's settings (`TrainConfig`), the knobs of them it takes as traced values
+(`Recipe`) and the pytree it carries from step to step (`TrainState`: the networks' state, the
+replay rings and every hand's `HandRun`).
 """
 
 from __future__ import annotations
@@ -8,6 +9,7 @@ import dataclasses
 
 import flax.struct
 import jax
+import jax.numpy as jnp
 
 from xhand_mjx.env.core import EnvState, Obs
 from xhand_mjx.env.expert import ExpertConfig
@@ -48,6 +50,29 @@ class TrainConfig:
     # expert's action at its s, whoever acted, and the actor's imitation term (sac.bc_weight)
     # pulls toward it on every row, the policy's own states included (learn.sac)
     expert_labels: bool = False
+    # with expert_labels: True, the imitation term's target is the label on every row (DAgger);
+    # False, the labels are stored but the term stays on the expert rows' own actions (plain
+    # imitation), so that such a run compiles the same program as a DAgger run (Recipe)
+    imitate_labels: bool = True
+
+
+@flax.struct.dataclass
+class Recipe:
+    """The learning recipe's knobs that enter the train step as traced values, not constants:
+    runs that differ only in them run one compiled program (JAX's persistent compilation cache
+    then serves every run after the first). From a TrainConfig with `Recipe.of`."""
+
+    bc_weight: jax.Array  # () float32: sac.bc_weight
+    expert_fraction: jax.Array  # () float32: TrainConfig.expert_fraction (< 0: the buffers' ratio)
+    label_all: jax.Array  # () bool: TrainConfig.imitate_labels (read where labels are stored)
+
+    @classmethod
+    def of(cls, config: TrainConfig) -> Recipe:
+        return cls(
+            bc_weight=jnp.asarray(config.sac.bc_weight, jnp.float32),
+            expert_fraction=jnp.asarray(config.expert_fraction, jnp.float32),
+            label_all=jnp.asarray(config.imitate_labels, jnp.bool_),
+        )
 
 
 @flax.struct.dataclass
