@@ -1,7 +1,7 @@
 """Prepare an object set and report, per object, how well hulls and SDF grid fit the mesh.
 
     python experiments/prepare_objects.py --set ycb        # ../shared/assets/ycb, the 25 test objects
-    python experiments/prepare_objects.py --set builtin    # the built-in set in objects/
+    python experiments/prepare_objects.py --set builtin    # the built-in set in src/xhand_mjx/data/objects/
     python experiments/prepare_objects.py --set DIR        # any folder of meshes
 
 Columns: hulls and their largest vertex count; mesh volume; union-of-hulls volume / mesh volume

@@ -5,8 +5,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from conftest import REPO, TABLE1
+from conftest import TABLE1
 from PIL import Image
+
+from xhand_mjx import hands
 
 
 def xhand(*args, check=True):
@@ -55,7 +57,7 @@ def test_hands_build_matches_committed(tmp_path):
     xhand("hands", "build", "--out", tmp_path)
     for name in TABLE1:
         for ext in (".xml", ".json"):
-            committed = (REPO / "hands_mjcf" / f"{name}{ext}").read_text()
+            committed = (hands.HANDS_DIR / f"{name}{ext}").read_text()
             assert (tmp_path / f"{name}{ext}").read_text() == committed
 
 

@@ -5,7 +5,7 @@ import json
 import mujoco
 import numpy as np
 import pytest
-from conftest import HAND_NAMES, REPO, TABLE1
+from conftest import HAND_NAMES, TABLE1
 
 from xhand_mjx import hands
 from xhand_mjx.hands.mapping import FINGER_TYPES
@@ -44,8 +44,8 @@ def test_external_shadow_dof_matches_builtin_shadow(all_hands):
 @pytest.mark.parametrize("name", list(TABLE1))
 def test_committed_mjcf_equals_builder(name):
     built = hands.build(name)
-    xml_path = REPO / "hands_mjcf" / f"{name}.xml"
-    assert xml_path.read_text() == built.xml, "run `xhand hands build` and commit hands_mjcf/"
+    xml_path = hands.HANDS_DIR / f"{name}.xml"
+    assert xml_path.read_text() == built.xml, "run `xhand hands build` and commit src/xhand_mjx/data/hands_mjcf/"
     assert json.loads(xml_path.with_suffix(".json").read_text()) == json.loads(hands.sidecar_json(built.sidecar))
 
 

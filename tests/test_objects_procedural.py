@@ -1,18 +1,18 @@
-"""The built-in object set: the committed objects/ folder is what the code writes, and every mesh
+"""The built-in object set: the committed data/objects/ folder is what the code writes, and every mesh
 is closed, centred, sized for a hand and described correctly by the manifest."""
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
 
 from xhand_mjx.objects import procedural as P
+from xhand_mjx.objects.prepare import BUILTIN_DIR
 
-OBJECTS = Path(__file__).resolve().parents[1] / "objects"
+OBJECTS = BUILTIN_DIR  # src/xhand_mjx/data/objects
 MANIFEST = P.load_manifest(OBJECTS)
 BY_NAME = {e["name"]: e for e in MANIFEST}
 # one shape per family (the first of each, train before test) plus every union-built composite

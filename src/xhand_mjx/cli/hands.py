@@ -96,9 +96,9 @@ def hands_render(
 
 @app.command("build")
 def hands_build(
-    out: Path = typer.Option(None, "--out", "-o", help="Folder to write (default: the repo's hands_mjcf/)."),
+    out: Path = typer.Option(None, "--out", "-o", help="Folder to write (default: the package's data/hands_mjcf/)."),
 ):
-    """Regenerate hands_mjcf/<hand>.xml and <hand>.json from the built-in specs."""
+    """Regenerate data/hands_mjcf/<hand>.xml and <hand>.json from the built-in specs."""
     from xhand_mjx import hands
 
     if out is not None:

@@ -48,7 +48,9 @@ def objects_list(split: str | None = typer.Option(None, help="train or test (def
 
 
 @app.command("generate")
-def objects_generate(out: Path = typer.Option(None, "--out", "-o", help="Folder (default: the repo's objects/).")):
+def objects_generate(
+    out: Path = typer.Option(None, "--out", "-o", help="Folder (default: the package's data/objects/)."),
+):
     """Regenerate the built-in object meshes and manifest from the project's own code."""
     from xhand_mjx.objects.prepare import BUILTIN_DIR
     from xhand_mjx.objects.procedural import generate

@@ -16,7 +16,9 @@ from xhand_mjx.hands.hand import Hand, sidecar_json  # noqa: F401 (public: hands
 from xhand_mjx.hands.mapping import FINGER_TYPES, HandMapping
 from xhand_mjx.hands.mount import mount
 
-REPO_HANDS_DIR = Path(__file__).resolve().parents[3] / "hands_mjcf"
+# The generated MJCF + sidecar of every built-in hand, shipped inside the package (a wheel has them too).
+HANDS_DIR = Path(__file__).resolve().parents[1] / "data" / "hands_mjcf"
+REPO_HANDS_DIR = HANDS_DIR  # the old name, kept for callers that still use it
 
 __all__ = [
     "FINGER_TYPES",
@@ -32,7 +34,7 @@ __all__ = [
 
 
 def build(name: str) -> Hand:
-    """Builds a built-in hand from its spec (deterministic: equals the committed hands_mjcf/)."""
+    """Builds a built-in hand from its spec (deterministic: equals the committed data/hands_mjcf/)."""
     built = build_spec(name)
     spec, sidecar = mount(built.spec, built.mapping)
     sidecar["source"] = built.source
@@ -46,8 +48,8 @@ def load(name: str) -> Hand:
     return build(name)
 
 
-def build_all(out_dir: Path = REPO_HANDS_DIR) -> list[Path]:
-    """Regenerates `hands_mjcf/<hand>.xml` + `.json` for every built-in hand."""
+def build_all(out_dir: Path = HANDS_DIR) -> list[Path]:
+    """Regenerates `<hand>.xml` + `.json` for every built-in hand (default: the package's data/hands_mjcf/)."""
     written = []
     for name in builtin_names():
         written.extend(build(name).save(out_dir))

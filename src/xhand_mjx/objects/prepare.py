@@ -1,7 +1,7 @@
 """Preparing objects: mesh -> hulls + SDF grid, cached by content and settings.
 
     objs, skipped = prepare_folder("path/to/meshes")      # a user's folder
-    objs = prepare_builtin(split="train")                 # the built-in set in objects/
+    objs = prepare_builtin(split="train")                 # the built-in set in data/objects/
 
 Preparing the same mesh with the same settings twice is instant: the result lives in the cache
 folder ($XHAND_CACHE, default ~/.cache/xhand_mjx) under a key made of the mesh file's sha256, the
@@ -26,7 +26,8 @@ from xhand_mjx.objects.sdf import SdfGrid, build_sdf, make_grid, sdf_distance
 CACHE_VERSION = 7  # 2: hulls scaled to their part volume; 3: threshold retries; 4: one retry;
 # 5: no retry, refinement up to 64 hulls of 64 vertices; 6: exact inside labels, facet trimming,
 # splits chosen by the phantom they remove; 7: CoACD's hulls kept only if they fit with margins
-BUILTIN_DIR = Path(__file__).resolve().parents[3] / "objects"
+# The built-in object set (meshes + manifest.json), shipped inside the package (a wheel has it too).
+BUILTIN_DIR = Path(__file__).resolve().parents[1] / "data" / "objects"
 # The paper's rule for every object (docs/method.md §3.4): 0.1 kg, lateral friction 1.0.
 DEFAULT_MASS = 0.1
 DEFAULT_FRICTION = 1.0
