@@ -86,6 +86,10 @@ def test_a_nan_env_is_flagged_reset_and_leaves_the_others_bit_identical(stepper,
         np.testing.assert_array_equal(np.asarray(a)[[0, 2]], np.asarray(b)[[0, 2]])
     for a, b in zip(jax.tree.leaves(clean_obs), jax.tree.leaves(fixed_obs)):
         np.testing.assert_array_equal(np.asarray(a)[[0, 2]], np.asarray(b)[[0, 2]])
+    # no env masked: the reset is skipped and every env is left as it was, bit for bit
+    kept, kept_obs = reset_where(env.library, clean, clean_obs, jnp.zeros(3, bool), jax.random.PRNGKey(9))
+    for a, b in zip(jax.tree.leaves((clean, clean_obs)), jax.tree.leaves((kept, kept_obs)), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_a_reset_with_a_capacity_resets_the_first_and_leaves_the_rest_for_later(stepper, env):

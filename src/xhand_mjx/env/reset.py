@@ -176,7 +176,16 @@ def reset_where(
     start pose, `poses.random_angles`); the others are left bit-identical. With `capacity`
     (static), at most that many of them (the lowest indices) are reset, on a gathered batch
     of that fixed size, so a step where a few episodes end does not pay for resetting (and
-    observing) all E envs; the others stay as they are for a later call (as lift.q1_batch)."""
+    observing) all E envs; the others stay as they are for a later call (as lift.q1_batch).
+    A call where no env is masked skips the reset (a cond): most steps of a small batch."""
+    return jax.lax.cond(
+        jnp.any(mask),
+        lambda: _reset_masked(env, library, state, obs, mask, key, capacity),
+        lambda: (state, obs),
+    )
+
+
+def _reset_masked(env: GraspEnv, library: Library, state: EnvState, obs: Obs, mask, key, capacity: int | None):
     n = mask.shape[0]
     if capacity is None or capacity >= n:
         lat, lon, radius, roll = poses.random_angles(key, mask.shape)
@@ -184,7 +193,7 @@ def reset_where(
 
         def pick(new, old):
             m = mask.reshape(mask.shape + (1,) * (new.ndim - 1))
-            return jnp.where(m, new, old)
+            return jnp.where(m, new, old).astype(old.dtype)  # (the cond's branches agree in type)
 
         return jax.tree.map(pick, fresh, state), jax.tree.map(pick, fresh_obs, obs)
     chosen = mask & (jnp.cumsum(mask) <= capacity)
