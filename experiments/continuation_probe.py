@@ -9,6 +9,7 @@ changes alone. Prints the mean critic loss and policy entropy per 10 steps of ea
 import dataclasses
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from xhand_mjx.cli import loaders
@@ -49,7 +50,8 @@ def main() -> None:
         ),
     }
     for name, (start, expert_steps) in variants.items():
-        s, rows = jax.device_put(start, jax.devices()[0]), []
+        # a copy: the variants share arrays with `state`, and the step donates its state
+        s, rows = jax.device_put(jax.tree.map(jnp.copy, start), jax.devices()[0]), []
         for k in range(40):
             s, m = trainer.jit_step(s, k < expert_steps, True)
             rows.append((float(m["critic_loss"]), float(m["entropy"])))

@@ -26,6 +26,7 @@ from xhand_mjx.learn.train import (
     TrainConfig,
     Trainer,
     completed,
+    distinct_leaves,
     fit,
     portable_part,
     save,
@@ -89,7 +90,7 @@ def leaves_equal(a, b) -> bool:
 
 def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(trainer):
     state = trainer.init(jax.random.PRNGKey(0))
-    start = state
+    start = jax.tree.map(jnp.copy, state)  # (the step donates its state)
     for _ in range(3):
         state, _ = trainer.jit_step(state, True)
     # warm-up: 2 hands x 4 envs x 3 steps of reaching rows; policy and critic unchanged, the
@@ -99,7 +100,7 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(traine
     assert all(h.open_rows is None for h in state.hands) and state.agent.data.horizon is None
     assert leaves_equal(state.sac.actor, start.sac.actor) and leaves_equal(state.sac.critic, start.sac.critic)
     assert not leaves_equal(state.hands[1].adapter, start.hands[1].adapter)
-    warm = state
+    warm = jax.tree.map(jnp.copy, state)
     for _ in range(2):
         state, metrics = trainer.jit_step(state, False)
     assert int(state.agent.size) == 16 and int(state.expert.size) == 24
@@ -116,7 +117,7 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(traine
     assert not any(k.startswith("a/") for k in metrics)
     assert int(state.env_steps) == 5
     # transfer: the policy acts, frozen with its critic; the learned adapter trains on
-    trained = state
+    trained = jax.tree.map(jnp.copy, state)
     state, _ = trainer.jit_step(state, False, False)
     assert leaves_equal(state.sac, trained.sac)
     assert not leaves_equal(state.hands[1].adapter, trained.hands[1].adapter)
@@ -144,6 +145,24 @@ def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(tra
     )
     assert program(recipe) == base
     assert program(dataclasses.replace(CONFIG, batch=8)) != base
+
+
+def test_distinct_leaves_copies_an_array_met_twice_so_a_state_can_be_donated():
+    x, y = jnp.arange(3.0), jnp.ones(2)
+    tree = distinct_leaves({"critic": x, "target": x, "other": y})
+    assert tree["critic"] is x and tree["other"] is y and tree["target"] is not x
+    np.testing.assert_array_equal(np.asarray(tree["target"]), np.asarray(x))
+    donate = jax.jit(lambda t: jax.tree.map(lambda a: a + 1, t), donate_argnums=0)
+    with pytest.raises(Exception, match="donate the same buffer twice"):
+        z = jnp.arange(4.0)
+        donate({"critic": z, "target": z})  # what the step would be given without distinct_leaves
+    assert float(donate(tree)["target"][2]) == 3.0
+    # one array put on the device twice: two Array objects over one buffer, still copied
+    zero = jnp.zeros((), jnp.int32)
+    a, b = jax.device_put((zero, zero), jax.devices()[0])
+    assert a is not b and a.unsafe_buffer_pointer() == b.unsafe_buffer_pointer()
+    kept = distinct_leaves((a, b))
+    assert kept[0] is a and kept[1].unsafe_buffer_pointer() != a.unsafe_buffer_pointer()
 
 
 def test_a_stop_waits_for_its_lift_test_and_is_stored_with_the_terminal_reward():

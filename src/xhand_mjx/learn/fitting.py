@@ -9,10 +9,11 @@ import dataclasses
 from typing import TYPE_CHECKING
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from xhand_mjx.env import poses
-from xhand_mjx.learn.train_state import TrainConfig, TrainState
+from xhand_mjx.learn.train_state import TrainConfig, TrainState, distinct_leaves
 
 if TYPE_CHECKING:
     from xhand_mjx.learn.train import Trainer  # (it runs fit: imported only for the annotations)
@@ -151,7 +152,9 @@ def _started(trainer: Trainer, folder, run: dict, seed: int, actor):
             raise checkpoint.CheckpointError(
                 f"the given policy parameters are not of this trainer's network ({trainer.config.net})"
             )
-        # committed like the rest (loaded parameters are host arrays: another compile otherwise)
+        # committed like the rest (loaded parameters are host arrays: another compile otherwise),
+        # and copied: the step donates its state, which must not delete the caller's arrays
+        actor = jax.tree.map(jnp.array, actor)
         state = jax.device_put(state.replace(sac=state.sac.replace(actor=actor)), jax.devices()[0])
     if last is None:
         checkpoint.write_run(folder, run)
@@ -161,7 +164,7 @@ def _started(trainer: Trainer, folder, run: dict, seed: int, actor):
         state = checkpoint.restore(last, state)
     if last is not None:
         trim_log(folder / "log.jsonl", int(state.env_steps))
-    return state, last, refill
+    return distinct_leaves(state), last, refill  # the step donates it: each buffer once
 
 
 def _training_line(

@@ -37,6 +37,37 @@ PRESETS = {
         },
         sets=("train.expert_buffer=2000", "train.net.point_sharing=all"),
     ),
+    "gpu-dagger": Preset(
+        about="Shadow on 8 train boxes and cylinders, 512 envs, DAgger (the expert labels every row, "
+        "imitation weight 1) with half of each batch from the expert ring, 3-step returns, a shared point "
+        "encoder: one GPU. Measured on an H200 (experiments/results/gpu_dagger_nvidia_h200.md): after 160 "
+        "updates the greedy policy lifts 34.7% of 3 test objects x 24 poses (the expert 98.6%); it does not "
+        "beat the expert yet",
+        options={
+            "hand_names": "shadow",
+            "objects": "cube_5,box_6x4x2,brick_10x6x4,box_12x8x3,soap_9x6x3,cylinder_r3_h10,cylinder_r4_h8,puck_r5_h4",
+            "envs": 512,
+            "points": 1024,
+            "batch": 1024,
+            "updates": 4,
+            "buffer": 50000,
+            "warmup": 100,
+            "steps": 100000,
+            "n_step": 3,
+            "reward_scale": 0.01,
+            "length_scale": 0.05,
+            "critic_layer_norm": True,
+            "imitation": 1.0,
+            "save_every": 1000000,
+        },
+        sets=(
+            "train.net.point_sharing=all",
+            "train.expert_buffer=50000",
+            "train.sac.init_alpha=0.0002",
+            "train.expert_labels=true",
+            "train.expert_fraction=0.5",
+        ),
+    ),
 }
 
 

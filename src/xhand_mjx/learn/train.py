@@ -62,7 +62,7 @@ from xhand_mjx.learn.networks import CriticEnsemble, Policy, sac_networks, token
 from xhand_mjx.learn.policies import greedy_policy, keypoint_displacements, trained_policy
 from xhand_mjx.learn.rows import OpenRows, empty_rows, transition_rows, where_rows
 from xhand_mjx.learn.sac import Batch, Sac, SacState
-from xhand_mjx.learn.train_state import HandRun, Recipe, TrainConfig, TrainState
+from xhand_mjx.learn.train_state import HandRun, Recipe, TrainConfig, TrainState, distinct_leaves
 
 # the Trainer and the stages are this module's; the rest is re-exported from the modules that
 # took it over, so that the imports of before keep working
@@ -75,6 +75,7 @@ __all__ = [
     "Trainer",
     "check_resume",
     "completed",
+    "distinct_leaves",
     "fit",
     "greedy_policy",
     "keypoint_displacements",
@@ -115,12 +116,16 @@ class Trainer:
         self.greedy = {n: greedy_policy(config.net, envs[n], self.adapters.get(n)) for n in self.names}
         # one program for all: warming up, training and transfer differ by traced flags, not a
         # recompile; the flags and the recipe always go in as arrays (a default left out would
-        # be another trace)
-        self.compiled_step = jax.jit(self.step)
+        # be another trace). The state is donated: the step writes the new state (its replay
+        # rings of gigabytes above all) into the old one's buffers instead of copying them.
+        self.compiled_step = jax.jit(self.step, donate_argnums=0)
         self.recipe = Recipe.of(config)
 
     def jit_step(self, state: TrainState, expert=False, learn_policy=True):
-        """The jitted `step`, with the config's recipe as traced values (train_state.Recipe)."""
+        """The jitted `step`, with the config's recipe as traced values (train_state.Recipe).
+        `state` is donated: its arrays are deleted by the call, so keep only the state it
+        returns (copy one to keep it, `jax.tree.map(jnp.copy, state)`). A state made outside
+        `init`, a restore or a step must hold each buffer once (`distinct_leaves`)."""
         return self.compiled_step(state, jnp.asarray(expert), jnp.asarray(learn_policy), self.recipe)
 
     # --- state -----------------------------------------------------------------------------
@@ -199,8 +204,9 @@ class Trainer:
             env_steps=jnp.zeros((), jnp.int32),
         )
         # committed to the device, as the step's outputs are: a state of uncommitted arrays (or
-        # a mix) is another signature to XLA, and the step would compile twice
-        return jax.device_put(state, jax.devices()[0])
+        # a mix) is another signature to XLA, and the step would compile twice; and each buffer
+        # once, as the step's outputs hold them (the step donates its state)
+        return distinct_leaves(jax.device_put(state, jax.devices()[0]))
 
     # --- one step ----------------------------------------------------------------------------
 

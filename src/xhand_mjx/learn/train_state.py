@@ -103,3 +103,23 @@ class TrainState:
     hands: tuple  # HandRun per configured hand, in Trainer.names order
     key: jax.Array
     env_steps: jax.Array  # () int32 decision steps per hand so far
+
+
+def distinct_leaves(tree):
+    """`tree` with every array whose buffer appears in it a second time replaced by a copy, so
+    that a donated state holds each buffer once (a buffer donated twice is an error). A state
+    built outside the step shares buffers: a target critic that starts as the critic, an actor
+    tied to the critic's encoder, or one zero put on the device as several counters (device_put
+    gives each leaf its own Array object over the one buffer). The step's outputs never do."""
+    seen: set[int] = set()
+
+    def once(x):
+        if not isinstance(x, jax.Array):
+            return x
+        buffer = x.unsafe_buffer_pointer() if len(x.devices()) == 1 else id(x)  # (sharded: by object)
+        if buffer in seen:
+            return jnp.copy(x)
+        seen.add(buffer)
+        return x
+
+    return jax.tree.map(once, tree)
