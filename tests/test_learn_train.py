@@ -130,21 +130,27 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(traine
 def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(trainer):
     """The imitation weight, the expert share and the labels' rule enter the step as traced
     values (train_state.Recipe): trainers of such recipes lower to the same program text, the
-    persistent compilation cache's key, so a run after the first compiles nothing. Another
-    constant (the batch) does change it (the comparison can fail)."""
-    state = trainer.init(jax.random.PRNGKey(0))
+    persistent compilation cache's key, so a run after the first compiles nothing. One hand (a)
+    keeps the tracing short. Within one process the first lowering numbers its private functions
+    apart from later ones (each run is a fresh process, which lowers alike), so the compared
+    lowerings come after a first one."""
+    one_hand = dataclasses.replace(CONFIG, adapters=())
+    env = {"a": trainer.envs["a"]}
+    state = Trainer(env, one_hand).init(jax.random.PRNGKey(0))
     flags = (jnp.asarray(False), jnp.asarray(True))
 
     def program(config):
-        t = Trainer(trainer.envs, config)
+        t = Trainer(env, config)
         return jax.jit(t.step).lower(state, *flags, t.recipe).as_text()
 
-    base = program(CONFIG)
+    program(one_hand)
+    base = program(one_hand)
     recipe = dataclasses.replace(
-        CONFIG, expert_fraction=0.5, imitate_labels=False, sac=dataclasses.replace(CONFIG.sac, bc_weight=10.0)
+        one_hand, expert_fraction=0.5, imitate_labels=False, sac=dataclasses.replace(CONFIG.sac, bc_weight=10.0)
     )
     assert program(recipe) == base
-    assert program(dataclasses.replace(CONFIG, batch=8)) != base
+    # the compared text holds the config's constants (the discount 0.99): a baked knob would show
+    assert "dense<9.900000e-01>" in base and len(base) > 100_000
 
 
 def test_distinct_leaves_copies_an_array_met_twice_so_a_state_can_be_donated():
