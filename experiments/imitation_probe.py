@@ -1,7 +1,8 @@
 """Probe: can the default networks learn to act like the scripted expert from its replay rows?
 
     python experiments/imitation_probe.py --hand shadow --envs 8 --warmup 300 --points 128 \
-        --updates 3000 [--plain-stop] --out experiments/results/imitation_probe_balanced_cpu.md
+        --updates 3000 [--plain-stop] [--net point_sharing=all --net point_sharing=critic] \
+        --out experiments/results/imitation_probe_balanced_cpu.md
 
 The joint run leans on the imitation term (`xhand train --imitation`) to start near the expert
 in minutes instead of days. This checks that part alone, at sizes a CPU can take:
@@ -15,6 +16,9 @@ in minutes instead of days. This checks that part alone, at sizes a CPU can take
    expert's, per action part (wrist, keypoints, stop), beside the error of the constant action
    that fits the training rows best (their mean); and the stops: the held-out rows where the
    expert stops (a_s > 0) and the greedy action does too, and false stops elsewhere.
+
+With several `--net` variants, each trains from its own fresh parameters on the same rows and
+batches (the warm-up runs once), one table per variant.
 
 Not a success rate: the greedy policy is not stepped here (the grid evaluation does that).
 """
@@ -34,8 +38,10 @@ import numpy as np
 from bench_learning import net_variant  # experiments/ is on the path
 
 from xhand_mjx import hands
+from xhand_mjx.env.actions import ACTION_DIM
 from xhand_mjx.env.core import GraspEnv, train_env_config
-from xhand_mjx.learn.networks import WRIST
+from xhand_mjx.learn.networks import WRIST, CriticEnsemble, Policy, sac_networks
+from xhand_mjx.learn.sac import Sac
 from xhand_mjx.learn.train import TrainConfig, Trainer
 from xhand_mjx.objects.prepare import prepare_builtin
 
@@ -59,6 +65,50 @@ def held_out_errors(actor, params, rows, fit_mean):
     return out
 
 
+def fit_variant(trainer, config, variant: str, state, train, test, fit_mean, args):
+    """`args.updates` SAC updates of fresh networks of `variant` (the first variant: the trainer's
+    own, as initialised with its state) on batches of `train`, all expert rows; the held-out
+    errors every `args.every` updates. The batches' key is the same for every variant. Returns
+    ([(updates, errors, metrics)], seconds)."""
+    if variant == args.net[0]:
+        sac, sac_state = trainer.sac, state.sac
+    else:
+        net = net_variant(variant)
+        policy, critic = Policy(net), CriticEnsemble(net)
+        sac = Sac(config=config.sac, **sac_networks(policy, critic))
+        tokens = jax.tree.map(lambda x: x[: args.envs], train.obs)
+        k_net, k_crit = jax.random.split(jax.random.PRNGKey(args.seed + 2))
+        actor = policy.init(k_net, tokens)
+        sac_state = sac.init(actor, critic.init(k_crit, tokens, jnp.zeros((args.envs, ACTION_DIM))))
+    cut = len(train.action)
+
+    @jax.jit
+    def updates(sac_state, key):
+        def one(s, k):
+            k_rows, k_upd = jax.random.split(k)
+            index = jax.random.randint(k_rows, (args.batch,), 0, cut)
+            batch = jax.tree.map(lambda d: d[index], train)
+            return sac.update(s, batch, k_upd, demo=jnp.ones(args.batch))
+
+        return jax.lax.scan(one, sac_state, jax.random.split(key, args.every))
+
+    key, lines = jax.random.PRNGKey(args.seed + 1), []
+    lines.append((0, held_out_errors(sac.actor, sac_state.actor, test, fit_mean), {}))
+    t1 = time.monotonic()
+    for done in range(args.every, args.updates + 1, args.every):
+        key, k = jax.random.split(key)
+        sac_state, metrics = updates(sac_state, k)
+        lines.append(
+            (
+                done,
+                held_out_errors(sac.actor, sac_state.actor, test, fit_mean),
+                {m: float(jnp.mean(v)) for m, v in metrics.items()},
+            )
+        )
+        print(variant, done, lines[-1][1], file=sys.stderr)
+    return lines, time.monotonic() - t1
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--hand", default="shadow")
@@ -74,19 +124,21 @@ def main(argv=None) -> int:
     ap.add_argument("--plain-stop", action="store_true", help="the stop's error not class-balanced (bc_balanced off)")
     ap.add_argument(
         "--net",
-        default="default",
-        help="NetConfig variant: 'default' or 'field=value+field=value', e.g. point_mlp=64-128",
+        action="append",
+        help="NetConfig variant: 'default' or 'field=value+field=value', e.g. point_mlp=64-128; "
+        "repeat to compare several on the same rows (default: 'default')",
     )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("experiments/results/imitation_probe_cpu.md"))
     args = ap.parse_args(argv)
+    args.net = args.net or ["default"]
 
     t0 = time.monotonic()
     objects = prepare_builtin(names=args.objects.split(","))
     env = GraspEnv(hands.load(args.hand), objects, train_env_config(args.points))  # xhand train's env
     capacity = args.envs * args.warmup
     config = TrainConfig(
-        envs=args.envs, batch=args.batch, buffer=args.envs, expert_buffer=capacity, net=net_variant(args.net)
+        envs=args.envs, batch=args.batch, buffer=args.envs, expert_buffer=capacity, net=net_variant(args.net[0])
     )
     config = dataclasses.replace(
         config,
@@ -111,35 +163,10 @@ def main(argv=None) -> int:
     test = jax.tree.map(lambda x: x[cut:], rows)
     fit_mean = np.asarray(jnp.mean(train.action, axis=0))
 
-    sac = trainer.sac
-
-    @jax.jit
-    def updates(sac_state, key):
-        def one(s, k):
-            k_rows, k_upd = jax.random.split(k)
-            index = jax.random.randint(k_rows, (args.batch,), 0, cut)
-            batch = jax.tree.map(lambda d: d[index], train)
-            return sac.update(s, batch, k_upd, demo=jnp.ones(args.batch))
-
-        return jax.lax.scan(one, sac_state, jax.random.split(key, args.every))
-
-    sac_state, key, lines = state.sac, jax.random.PRNGKey(args.seed + 1), []
-    lines.append((0, held_out_errors(sac.actor, sac_state.actor, test, fit_mean), {}))
-    t1 = time.monotonic()
-    for done in range(args.every, args.updates + 1, args.every):
-        key, k = jax.random.split(key)
-        sac_state, metrics = updates(sac_state, k)
-        lines.append(
-            (
-                done,
-                held_out_errors(sac.actor, sac_state.actor, test, fit_mean),
-                {m: float(jnp.mean(v)) for m, v in metrics.items()},
-            )
-        )
-        print(done, lines[-1][1], file=sys.stderr)
-    train_s = time.monotonic() - t1
-
-    first = lines[0][1]
+    tables = []
+    for variant in args.net:
+        lines, train_s = fit_variant(trainer, config, variant, state, train, test, fit_mean, args)
+        tables.append((variant, lines, train_s))
     command = " ".join(argv if argv is not None else sys.argv[1:])
     out = [
         f"# Imitation probe: {args.hand}'s scripted expert, held-out action error ({jax.devices()[0].device_kind})",
@@ -152,28 +179,35 @@ def main(argv=None) -> int:
             f"- {n} expert rows from {args.warmup} warm-up steps of {args.envs} envs ({int(h.episodes)} episodes, "
             f"{int(h.successes)} lifted) over {args.objects}; N = {args.points}; the last {len(test.action)} rows "
             f"held out; batch {args.batch}, imitation weight {args.imitation}, stop error "
-            f"{'plain' if args.plain_stop else 'class-balanced (bc_balanced)'}, networks: {args.net}"
+            f"{'plain' if args.plain_stop else 'class-balanced (bc_balanced)'}"
         ),
-        f"- {args.updates} updates in {train_s:.0f} s ({args.updates / train_s:.1f} updates/s, compile included)",
         "",
         (
             "Mean squared error per existing action entry (actions in [-1, 1]); 'mean action': the training rows' "
             "mean action, the best constant."
         ),
-        "",
-        "| updates | wrist | keypoints | stop | stops caught | false stops | imitation (train batch) | critic loss |",
-        "|---|---|---|---|---|---|---|---|",
     ]
-    for done, err, met in lines:
+    for variant, lines, train_s in tables:
+        first = lines[0][1]
+        out += [
+            "",
+            f"## networks: {variant}",
+            "",
+            f"{args.updates} updates in {train_s:.0f} s ({args.updates / train_s:.1f} updates/s, compile included)",
+            "",
+            "| updates | wrist | keypoints | stop | stops caught | false stops | imitation (train batch) | critic loss |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for done, err, met in lines:
+            out.append(
+                f"| {done} | {err['wrist']:.4f} | {err['keypoints']:.4f} | {err['stop']:.4f} | "
+                f"{err['stops caught']} | {err['false stops']} | {met.get('imitation', float('nan')):.4f} | "
+                f"{met.get('critic_loss', float('nan')):.2f} |"
+            )
         out.append(
-            f"| {done} | {err['wrist']:.4f} | {err['keypoints']:.4f} | {err['stop']:.4f} | "
-            f"{err['stops caught']} | {err['false stops']} | {met.get('imitation', float('nan')):.4f} | "
-            f"{met.get('critic_loss', float('nan')):.2f} |"
+            f"| mean action | {first['wrist (mean action)']:.4f} | {first['keypoints (mean action)']:.4f} | "
+            f"{first['stop (mean action)']:.4f} | | | | |"
         )
-    out.append(
-        f"| mean action | {first['wrist (mean action)']:.4f} | {first['keypoints (mean action)']:.4f} | "
-        f"{first['stop (mean action)']:.4f} | | | | |"
-    )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(out) + "\n")
     print("\n".join(out))

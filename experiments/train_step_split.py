@@ -106,7 +106,13 @@ def main() -> int:
     p.add_argument("--buffer", type=int, default=2048)
     p.add_argument("--reset-capacity", type=int, default=32)
     p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--set", dest="sets", action="append", default=[], help="train.key=value of the base config")
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        help="train.key=value of the base config, or env.key=value of the env",
+    )
     p.add_argument("--variant", action="append", default=[], help="NAME=train.key=value,... on top of the base")
     p.add_argument("--no-env-parts", action="store_true", help="only the train steps")
     p.add_argument("--out", type=Path)
@@ -115,7 +121,9 @@ def main() -> int:
     device = jax.devices()[0].device_kind
     names = tuple(args.objects.split(","))
     objects = prepare_builtin(names=names, progress=False)
-    env = GraspEnv(hands.load(args.hand), objects, train_env_config(args.points))
+    env_sets = [s for s in args.sets if s.startswith("env.")]  # e.g. env.physics.max_contact_points=32
+    env_config = overrides.apply_all({"env": train_env_config(args.points)}, env_sets)["env"]
+    env = GraspEnv(hands.load(args.hand), objects, env_config)
     base = TrainConfig(
         envs=args.envs,
         batch=args.batch,
@@ -124,7 +132,7 @@ def main() -> int:
         expert_buffer=args.buffer,
         reset_capacity=args.reset_capacity,
     )
-    base = overrides.apply_all({"train": base}, args.sets)["train"]
+    base = overrides.apply_all({"train": base}, [s for s in args.sets if not s.startswith("env.")])["train"]
     rows = [] if args.no_env_parts else env_parts(env, args.envs, base.reset_capacity, args.repeats)
     for r in rows:
         print(f"{r[0]}: first {r[1]:.1f} s, {1e3 * r[2]:.1f} ms per call", flush=True)

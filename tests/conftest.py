@@ -64,6 +64,25 @@ SLOW_FIRST = (
 )
 
 
+# XHAND_TEST_COMPILE_LOG=FILE: every program a test compiles (or loads from the cache) in 2 s or more,
+# fixtures' set-up included, appended to FILE as "test id<TAB>what": where the suite's time goes
+COMPILE_LOG = os.environ.get("XHAND_TEST_COMPILE_LOG")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    if not COMPILE_LOG:
+        yield
+        return
+    from xhand_mjx import compile_cache
+
+    lines = []
+    with compile_cache.reporting(say=lines.append, min_seconds=2.0):
+        yield
+    with open(COMPILE_LOG, "a") as log:
+        log.writelines(f"{item.nodeid}\t{line}\n" for line in lines)
+
+
 def pytest_collection_modifyitems(items):
     rank = {name: i for i, name in enumerate(SLOW_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(SLOW_FIRST)))  # stable: a file's order stays
