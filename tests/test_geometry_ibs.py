@@ -248,7 +248,7 @@ def test_first_cells_match_a_numpy_ranking():
     """Up to capacity cells of the mask, those of `first` first, each group in index order."""
     cfg = IbsConfig(radius=0.05, cell=0.01, n_points=8, max_cells=40)
     s = 2 * cfg.half_cells + 1
-    _, ball = ibs_module._grid(cfg)
+    _, ball = ibs_module.cell_grid(cfg)
     rng = np.random.default_rng(4)
     for fill in (0.05, 0.3):  # under and over capacity
         mask = np.zeros(s**3, bool)
@@ -256,7 +256,7 @@ def test_first_cells_match_a_numpy_ranking():
         first = mask & (rng.uniform(size=s**3) < 0.3)
         want = np.concatenate([np.flatnonzero(first), np.flatnonzero(mask & ~first)])[: cfg.max_cells]
         got = np.asarray(
-            ibs_module._first_cells(cfg, jnp.asarray(mask.reshape(s, s, s)), jnp.asarray(first.reshape(s, s, s)))
+            ibs_module.first_cells(cfg, jnp.asarray(mask.reshape(s, s, s)), jnp.asarray(first.reshape(s, s, s)))
         )
         np.testing.assert_array_equal(got[: len(want)], want)
 

@@ -189,8 +189,10 @@ def mesh_inertia(vertices: np.ndarray, faces: np.ndarray, mass: float) -> np.nda
     return np.asarray(mesh.moment_inertia, float)
 
 
-def _scene_spec(hand: Hand, obj: ObjectBody, physics: PhysicsConfig) -> mujoco.MjSpec:
-    """Hand + floor + the object's hull slots, the object resting on the floor at the origin."""
+def scene_spec(hand: Hand, obj: ObjectBody, physics: PhysicsConfig) -> mujoco.MjSpec:
+    """The MjSpec of one object's scene, not yet compiled: hand + floor + the object's hull slots,
+    the object resting on the floor at the origin, `physics`' options set. `compile_scene`
+    compiles it; a caller may edit it first (add meshes or geoms)."""
     spec = mujoco.MjSpec.from_string(hand.xml)
     spec.option.timestep = physics.timestep
     spec.option.iterations = physics.iterations
@@ -253,7 +255,7 @@ def _scene_spec(hand: Hand, obj: ObjectBody, physics: PhysicsConfig) -> mujoco.M
 
 def compile_scene(hand: Hand, obj: ObjectBody, physics: PhysicsConfig = PhysicsConfig()) -> mujoco.MjModel:
     """The C MuJoCo model of one object's scene (also the reference of the tests)."""
-    return _scene_spec(hand, obj, physics).compile()
+    return scene_spec(hand, obj, physics).compile()
 
 
 def _pad_rows(a: np.ndarray, n: int) -> np.ndarray:

@@ -125,9 +125,10 @@ class Ibs:
 
 
 @functools.lru_cache(maxsize=8)
-def _grid(cfg: IbsConfig):
-    """Cell offsets (S^3, 3) in the palm frame (m), and the flat indices of the cells inside the
-    ball (numpy constants)."""
+def cell_grid(cfg: IbsConfig):
+    """The grid of step 1: cell offsets (S^3, 3) in the palm frame (m), S = 2 half_cells + 1, and
+    the flat indices of the cells inside the ball of `radius` (numpy constants, cached per
+    config)."""
     n = cfg.half_cells
     axis = np.arange(-n, n + 1)
     ijk = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -156,7 +157,7 @@ def _blocks(cfg: IbsConfig):
 def _grid_values(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: ScenePose):
     """f and d_scene at the cells (flat cube indices (M,), S^3 where none) the grid pass reads,
     and the count of blocks that could hold a band cell (0 when dense)."""
-    offsets, ball = _grid(cfg)
+    offsets, ball = cell_grid(cfg)
 
     def at(local):  # palm-frame offsets -> (f, d_scene)
         world = hand.palm_centre + jnp.asarray(local) @ hand.palm_rot.T
@@ -195,14 +196,15 @@ def ibs_cells(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: Scen
     return mask, mask & near, n_blocks
 
 
-def _first_cells(cfg: IbsConfig, mask: jax.Array, first: jax.Array) -> jax.Array:
-    """Flat (cube) indices of up to max_cells cells of `mask`, those also in `first` before the
-    rest, each group in index order (so that on overflow the cells near the object, which the
-    counts need, are kept). Only the ball's cells can be set, so only they are ranked: one
-    running count over them and one scatter (measured: choosing the cells was a quarter of an
-    IBS when it ran two `nonzero`s over the whole cube)."""
+def first_cells(cfg: IbsConfig, mask: jax.Array, first: jax.Array) -> jax.Array:
+    """The cells step 3 projects, from the masks `ibs_cells` returns: flat (cube) indices of up
+    to max_cells cells of `mask`, those also in `first` before the rest, each group in index
+    order (so that on overflow the cells near the object, which the counts need, are kept).
+    Only the ball's cells can be set, so only they are ranked: one running count over them and
+    one scatter (measured: choosing the cells was a quarter of an IBS when it ran two
+    `nonzero`s over the whole cube)."""
     m = cfg.max_cells
-    _, ball = _grid(cfg)
+    _, ball = cell_grid(cfg)
     ball = jnp.asarray(ball)
     in_first = first.reshape(-1)[ball]
     in_rest = mask.reshape(-1)[ball] & ~in_first
@@ -217,9 +219,9 @@ def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: Sce
     vmap over envs (hand, scene, key batched; prims shared or batched)."""
     mask, near, n_blocks = ibs_cells(cfg, prims, hand, scene)
     n_cells = jnp.sum(mask, dtype=jnp.int32)
-    idx = _first_cells(cfg, mask, near)
+    idx = first_cells(cfg, mask, near)
     in_capacity = jnp.arange(cfg.max_cells) < n_cells
-    offsets, _ = _grid(cfg)
+    offsets, _ = cell_grid(cfg)
     x = hand.palm_centre + jnp.asarray(offsets)[idx] @ hand.palm_rot.T
 
     def evaluate(x):
