@@ -76,7 +76,7 @@ def test_self_collision_is_zero_at_rest_and_counts_only_what_a_change_adds(kin):
 
 def test_a_short_training_cuts_the_keypoint_error_on_held_out_targets():
     # Allegro only: Shadow's FK gradient compiles for minutes on a CI core; every hand's full
-    # training (>= 80% cut) is measured in experiments/check_adapters.py
+    # training (>= 80% cut) is measured in experiments/probes/check_adapters.py
     kin = HandKinematics(hands.load("allegro"))
     adapter = make_adapter(kin)
     params = init_adapter(adapter, jax.random.PRNGKey(0))

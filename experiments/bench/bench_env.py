@@ -1,8 +1,8 @@
 """Benchmark: decision steps per second of the batched grasping env, and where the time goes.
 
-    python experiments/bench_env.py                                  # Shadow sweep (GPU)
-    python experiments/bench_env.py --hands allegro --batches 4096 --points 1024
-    python experiments/bench_env.py --batches 4 --points 256 --objects box_7x7x3   # CPU smoke run
+    python experiments/bench/bench_env.py                                  # Shadow sweep (GPU)
+    python experiments/bench/bench_env.py --hands allegro --batches 4096 --points 1024
+    python experiments/bench/bench_env.py --batches 4 --points 256 --objects box_7x7x3   # CPU smoke run
 
 For each (hand, batch, N): a GraspEnv over the built-in `--objects` (envs take them in turn),
 envs started on random training poses, then timed over `--steps` jitted decision steps with
@@ -21,8 +21,13 @@ import sys
 import time
 from pathlib import Path
 
+# experiments/ on the path (whether run from the repo root or from this folder): the helpers the
+# scripts share are in experiments/common.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 import jax
 import jax.numpy as jnp
+from common import timed
 
 from xhand_mjx import hands
 from xhand_mjx.env import poses
@@ -31,18 +36,7 @@ from xhand_mjx.env.scene import PhysicsConfig
 from xhand_mjx.geometry.ibs import IbsConfig
 from xhand_mjx.objects.prepare import prepare_builtin
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def timed(fn, *args, repeats):
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(fn(*args))
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    for _ in range(repeats):
-        out = fn(*args)
-    jax.block_until_ready(out)
-    return compile_s, (time.perf_counter() - t0) / repeats, out
+REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 
 
 def bench(hand_name, objects, batch, n_points, args):
@@ -125,7 +119,7 @@ def write_table(out: Path, device: str, rows: list) -> None:
         "",
         (
             f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
-            f"`python experiments/bench_env.py {' '.join(sys.argv[1:])}`"
+            f"`python experiments/bench/bench_env.py {' '.join(sys.argv[1:])}`"
         ),
         "- one decision step = 5/120 s simulated; physics = IK adapter + substeps; IBS = the observation",
         "",

@@ -1,7 +1,7 @@
 """Benchmark: full IBS evaluations per second (one env each) and Q1 evaluations per second.
 
-    python experiments/bench_geometry.py                      # the full sweep (GPU)
-    python experiments/bench_geometry.py --envs 1,16,64 --points 1024 --cells 0.008 --no-q1   # CPU
+    python experiments/bench/bench_geometry.py                      # the full sweep (GPU)
+    python experiments/bench/bench_geometry.py --envs 1,16,64 --points 1024 --cells 0.008 --no-q1   # CPU
 
 Scene: the Shadow hand at rest, its palm 4-12 cm from the built-in `mug` (on the floor), facing
 it from a random direction of the upper hemisphere with a random roll: every env sees a different
@@ -23,22 +23,27 @@ import argparse
 import datetime
 import functools
 import json
-import time
+import sys
 from pathlib import Path
+
+# experiments/ on the path (whether run from the repo root or from this folder): the helpers the
+# scripts share are in experiments/common.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from common import timed
 
 from xhand_mjx import hands
 from xhand_mjx.geometry.hand_distance import hand_sdf, make_hand_primitives
-from xhand_mjx.geometry.ibs import HandPose, IbsConfig, _first_cells, _grid, ibs_cells, sample_ibs
+from xhand_mjx.geometry.ibs import HandPose, IbsConfig, cell_grid, first_cells, ibs_cells, sample_ibs
 from xhand_mjx.geometry.scene_distance import ScenePose, scene_sdf
 from xhand_mjx.objects.meshio import load_mesh
 from xhand_mjx.objects.prepare import BUILTIN_DIR
 from xhand_mjx.objects.sdf import build_sdf
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 # Peak FP32 (non-tensor) FLOP/s and HBM bandwidth, from the vendors' datasheets (SXM parts).
 CARDS = {"H100": (67e12, 3.35e12), "H200": (67e12, 4.8e12)}
 
@@ -83,17 +88,6 @@ def ibs_costs(cfg: IbsConfig, n_prims: int, ibs_cells_found: float) -> tuple[flo
     return float(flops), float(bytes_)
 
 
-def time_call(fn, *args, repeats: int):
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    for _ in range(repeats):
-        out = fn(*args)
-    jax.block_until_ready(out)
-    return compile_s, (time.perf_counter() - t0) / repeats, out
-
-
 def bench_ibs(args, hand, sdf, card):
     rows = []
     centre = np.zeros(3)  # the mesh is centred at its centre of mass
@@ -124,12 +118,12 @@ def bench_ibs(args, hand, sdf, card):
                 return jax.lax.map(one, poses, batch_size=chunk)
 
             def grid_compact(prims, scene, poses, cfg=cfg, chunk=chunk):  # + choosing the cells
-                one = lambda p: jnp.sum(_first_cells(cfg, *ibs_cells(cfg, prims, p, scene)[:2]))
+                one = lambda p: jnp.sum(first_cells(cfg, *ibs_cells(cfg, prims, p, scene)[:2]))
                 return jax.lax.map(one, poses, batch_size=chunk)
 
             def grid_part(prims, scene, poses, part, cfg=cfg, chunk=chunk):
                 # one distance alone at the ball's cells: where the grid pass spends its time
-                offsets = jnp.asarray(_grid(cfg)[0][_grid(cfg)[1]])
+                offsets = jnp.asarray(cell_grid(cfg)[0][cell_grid(cfg)[1]])
 
                 def one(p):
                     world = p.palm_centre + offsets @ p.palm_rot.T
@@ -140,13 +134,11 @@ def bench_ibs(args, hand, sdf, card):
                 return jax.lax.map(one, poses, batch_size=chunk)
 
             repeats = max(2, min(20, int(args.budget_s * 4096 / max(envs, 1) / 10)))
-            compile_s, dt, out = time_call(jax.jit(run), prims, scene, poses, keys, repeats=repeats)
-            _, dt_grid, _ = time_call(jax.jit(grid_only), prims, scene, poses, repeats=repeats)
-            _, dt_compact, _ = time_call(jax.jit(grid_compact), prims, scene, poses, repeats=repeats)
+            compile_s, dt, out = timed(jax.jit(run), prims, scene, poses, keys, repeats=repeats)
+            _, dt_grid, _ = timed(jax.jit(grid_only), prims, scene, poses, repeats=repeats)
+            _, dt_compact, _ = timed(jax.jit(grid_compact), prims, scene, poses, repeats=repeats)
             dt_part = {
-                part: time_call(jax.jit(functools.partial(grid_part, part=part)), prims, scene, poses, repeats=repeats)[
-                    1
-                ]
+                part: timed(jax.jit(functools.partial(grid_part, part=part)), prims, scene, poses, repeats=repeats)[1]
                 for part in ("hand", "scene")
             }
             flops, bytes_ = ibs_costs(cfg, len(prims.kind), float(np.mean(out.n_cells)))
@@ -207,7 +199,7 @@ def bench_q1(args):
         out = {}
         for mode in ("fast", "exact"):
             fn = jax.jit(jax.vmap(lambda p, d, nn, v, mode=mode: q1(p, d, nn, v, mode=mode)))
-            compile_s, dt, val = time_call(fn, pts, dist, normals, valid, repeats=5)
+            compile_s, dt, val = timed(fn, pts, dist, normals, valid, repeats=5)
             out[mode] = np.asarray(val)
             rows.append({"q1_mode": mode, "batch": batch, "q1_per_s": batch / dt, "compile_s": compile_s})
             print(json.dumps(rows[-1]), flush=True)
@@ -232,7 +224,7 @@ def write_table(path: Path, args, device: str, ibs_rows, q1_rows):
         "",
         (
             f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
-            f"`python experiments/bench_geometry.py {' '.join(args.argv)}`"
+            f"`python experiments/bench/bench_geometry.py {' '.join(args.argv)}`"
         ),
         (
             "- scene: Shadow hand (18 primitives) at random poses 4-12 cm from the built-in mug, floor; "
@@ -242,7 +234,7 @@ def write_table(path: Path, args, device: str, ibs_rows, q1_rows):
         (
             "Shares are of the full IBS time: the grid pass (f at the ball's cells and the IBS-cell mask), and within "
             "it the hand distance and the scene distance alone at those cells; compaction: choosing the cells to "
-            "project (`_first_cells`); the rest is the projection, the counts and the sampling. Valid: mean valid "
+            "project (`first_cells`); the rest is the projection, the counts and the sampling. Valid: mean valid "
             "points of the N returned."
         ),
         "",
@@ -278,8 +270,6 @@ def write_table(path: Path, args, device: str, ibs_rows, q1_rows):
 
 
 def main() -> None:
-    import sys
-
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--envs", default="1,1024,4096,16384")
     ap.add_argument("--points", default="1024,4096")

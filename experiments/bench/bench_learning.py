@@ -1,8 +1,8 @@
 """Benchmark: SAC gradient updates per second of the default cross-hand networks, their achieved
 TFLOP/s, replay of observations against compact states, and training-time env steps per second.
 
-    python experiments/bench_learning.py                                   # the issue's sizes (GPU)
-    python experiments/bench_learning.py --batches 32 --points 128 --buffer 512 \
+    python experiments/bench/bench_learning.py                             # the issue's sizes (GPU)
+    python experiments/bench/bench_learning.py --batches 32 --points 128 --buffer 512 \
         --train-hands shadow --train-envs 4 --matmul 1024                  # CPU smoke run
 
 Four measurements, each in its own jitted program, compile time reported apart:
@@ -30,17 +30,17 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import math
 import sys
 import time
 from pathlib import Path
 
+# experiments/ on the path (whether run from the repo root or from this folder): the helpers the
+# scripts share are in experiments/common.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 import jax
 import jax.numpy as jnp
-from bench_env import (
-    timed,  # (compile + first run s, s per call, output); experiments/ is on the path
-)
-from check_expert import overridden  # "key=value,..." overrides of a config dataclass
+from common import net_variant, point_passes, timed, update_setup, xla_flops
 from mujoco import mjx
 
 from xhand_mjx import hands
@@ -48,103 +48,12 @@ from xhand_mjx.env import poses
 from xhand_mjx.env.core import ACTION_DIM, GraspEnv, train_env_config
 from xhand_mjx.env.scene import env_model
 from xhand_mjx.learn import replay
-from xhand_mjx.learn.networks import (
-    N_COMPONENTS,
-    POINT_CHANNELS,
-    CriticEnsemble,
-    NetConfig,
-    Policy,
-    Tokens,
-    action_mask,
-    sac_networks,
-    tokens_from_obs,
-)
-from xhand_mjx.learn.sac import Batch, Sac, SacConfig, SacState
+from xhand_mjx.learn.networks import tokens_from_obs
+from xhand_mjx.learn.sac import Batch
 from xhand_mjx.learn.train import TrainConfig, Trainer
 from xhand_mjx.objects.prepare import prepare_builtin
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def xla_flops(fn, *args) -> float:
-    """Floating-point operations of one call of jitted `fn`, as XLA counts the compiled program."""
-    cost = fn.lower(*args).compile().cost_analysis()
-    if isinstance(cost, list | tuple):  # older jax: one dict per program
-        cost = cost[0] if cost else None
-    return float(cost.get("flops", float("nan"))) if cost else float("nan")
-
-
-def point_passes(fn, args, batch: int, n_points: int, net: NetConfig) -> tuple[int, int]:
-    """(forward, backward) passes of a per-point MLP over the B x N points in the jaxpr of
-    fn(*args): matmuls whose output is (..., B, N, last width), and matmuls of the last layer's
-    weight gradient (its kernel, either way round, over no point axes) that read a (..., B, N, .)
-    array; a vmapped
-    ensemble's matmul counts once per member. Counted before XLA's optimisation, which could
-    merge identical passes (the networks here have none)."""
-    last, kernel = net.point_mlp[-1], sorted(net.point_mlp[-2:])
-    forward = backward = 0
-
-    def walk(jaxpr):
-        nonlocal forward, backward
-        for eqn in jaxpr.eqns:
-            if eqn.primitive.name == "dot_general":
-                shape = tuple(eqn.outvars[0].aval.shape)
-                if shape[-3:] == (batch, n_points, last):
-                    forward += math.prod(shape[:-3])
-                elif (
-                    sorted(shape[-2:]) == kernel
-                    and shape[-3:-1] != (batch, n_points)
-                    and any(tuple(v.aval.shape[-3:-1]) == (batch, n_points) for v in eqn.invars)
-                ):
-                    backward += math.prod(shape[:-2])
-            for value in eqn.params.values():
-                for sub in value if isinstance(value, list | tuple) else (value,):
-                    inner = getattr(sub, "jaxpr", sub)  # a ClosedJaxpr's Jaxpr, or a Jaxpr
-                    if hasattr(inner, "eqns"):
-                        walk(inner)
-
-    walk(jax.make_jaxpr(fn)(*args).jaxpr)
-    return forward, backward
-
-
-def synthetic_tokens(key, batch: int, n_points: int) -> Tokens:
-    """A batch as the networks read it: random features, each point on a random component or
-    invalid, every other row without its pinky (a 4-finger hand)."""
-    k1, k2, k3, k4 = jax.random.split(key, 4)
-    present = jnp.ones((batch, N_COMPONENTS), bool).at[1::2, 1].set(False)
-    slot = jax.random.randint(k2, (batch, n_points), -1, N_COMPONENTS)
-    slot = jnp.where(present[jnp.arange(batch)[:, None], jnp.maximum(slot, 0)], slot, -1)
-    return Tokens(
-        points=jax.random.normal(k1, (batch, n_points, POINT_CHANNELS)),
-        point_slot=slot.astype(jnp.int32),
-        keypoints=0.05 * jax.random.normal(k3, (batch, N_COMPONENTS, 2, 3)),
-        present=present,
-        up=jax.random.normal(k4, (batch, 3)),
-    )
-
-
-def net_variant(text: str) -> NetConfig:
-    """NetConfig of "default" or "field=value+field=value" (check_expert.overridden reads them)."""
-    return NetConfig() if text == "default" else overridden(NetConfig(), text.replace("+", ","))
-
-
-def update_setup(net: NetConfig, batch: int, n_points: int) -> tuple[Sac, SacState, Batch]:
-    """The Sac of these networks (networks.sac_networks: point_sharing applies), its initial
-    state and a synthetic batch of B rows with N points."""
-    policy, critic = Policy(net), CriticEnsemble(net)
-    sac = Sac(config=SacConfig(), **sac_networks(policy, critic))
-    k = jax.random.split(jax.random.PRNGKey(0), 6)
-    obs, next_obs = synthetic_tokens(k[0], batch, n_points), synthetic_tokens(k[1], batch, n_points)
-    action = jax.random.uniform(k[2], (batch, ACTION_DIM), minval=-1, maxval=1) * action_mask(obs.present)
-    rows = Batch(
-        obs=obs,
-        action=action,
-        reward_g=jax.random.normal(k[3], (batch,)),
-        reward_c=jax.random.normal(k[4], (batch, N_COMPONENTS)),
-        done=jnp.zeros(batch),
-        next_obs=next_obs,
-    )
-    return sac, sac.init(policy.init(k[5], obs), critic.init(k[5], obs, action)), rows
+REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 
 
 def bench_updates(batch: int, n_points: int, per_call: int, repeats: int, variant: str = "default") -> dict:
@@ -305,7 +214,7 @@ def write_table(out: Path, device: str, matmul: float, upd: list, rep: list, tra
         "",
         (
             f"- date {datetime.date.today()}, jax {jax.__version__}, device {device}; command "
-            f"`python experiments/bench_learning.py {' '.join(sys.argv[1:])}`"
+            f"`python experiments/bench/bench_learning.py {' '.join(sys.argv[1:])}`"
         ),
         f"- the device's float32 matmul at default precision: {matmul:.2f} TFLOP/s (measured here)",
         "",

@@ -1,6 +1,6 @@
 """Does compiling a train step's parts in threads beat compiling them one after another?
 
-    python experiments/compile_parallel.py --envs 512 --points 1024 --batch 1024 --updates 4
+    python experiments/bench/compile_parallel.py --envs 512 --points 1024 --batch 1024 --updates 4
 
 The train step is one XLA program; its parts (the env step, the env reset with its first
 observation, K SAC updates) are also programs of their own. This compiles the three parts
@@ -20,20 +20,23 @@ import argparse
 import concurrent.futures
 import datetime
 import json
-import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+# experiments/ on the path (whether run from the repo root or from this folder): the helpers the
+# scripts share are in experiments/common.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 
 
 def parts(args):
     """{name: (jitted fn, example args)} of the three parts at the run's sizes."""
     import jax
     import jax.numpy as jnp
-    from bench_learning import update_setup  # experiments/ is on the path
+    from common import update_setup
 
     from xhand_mjx import hands
     from xhand_mjx.env import poses
@@ -106,18 +109,15 @@ def main() -> int:
     device = jax.devices()[0].device_kind
     results = []
     for mode in ("serial", "threads"):
-        cmd = [sys.executable, __file__, *sys.argv[1:], "--child", mode]
-        env = dict(
-            os.environ, PYTHONPATH=os.pathsep.join([str(REPO / "experiments"), os.environ.get("PYTHONPATH", "")])
-        )
-        out = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True).stdout
+        cmd = [sys.executable, __file__, *sys.argv[1:], "--child", mode]  # sets up its own sys.path
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
         results.append(json.loads(out.strip().splitlines()[-1]))
         print(results[-1], flush=True)
     names = list(results[0]["parts"])
     lines = [
         f"# Compiling a train step's parts one after another or in threads: {device}",
         "",
-        f"- date: {datetime.date.today()}; jax {jax.__version__}; `python experiments/compile_parallel.py "
+        f"- date: {datetime.date.today()}; jax {jax.__version__}; `python experiments/bench/compile_parallel.py "
         + " ".join(sys.argv[1:])
         + "`; each mode in a fresh process, no persistent cache",
         "",

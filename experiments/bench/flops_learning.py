@@ -1,11 +1,11 @@
 """Where an SAC update's floating-point operations go: XLA's count (cost_analysis of each piece,
 jitted alone) for the networks' passes and the update's parts, with the per-point MLP's
-forward and backward passes over the B x N points counted in each (bench_learning.point_passes).
+forward and backward passes over the B x N points counted in each (common.point_passes).
 
-    python experiments/flops_learning.py --batch 64 --points 256 \
+    python experiments/bench/flops_learning.py --batch 64 --points 256 \
         --variants default,point_sharing=critic,point_sharing=all
 
-A variant is bench_learning's: "default" or "field=value+field=value" of NetConfig
+A variant is bench_learning's (common.net_variant): "default" or "field=value+field=value" of NetConfig
 ("point_sharing=all+point_mlp=64-128"). Writes a markdown table to --out.
 """
 
@@ -16,14 +16,13 @@ import datetime
 import sys
 from pathlib import Path
 
+# experiments/ on the path (whether run from the repo root or from this folder): the helpers the
+# scripts share are in experiments/common.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 import jax
 import jax.numpy as jnp
-from bench_learning import (  # experiments/ is on the path
-    net_variant,
-    point_passes,
-    update_setup,
-    xla_flops,
-)
+from common import net_variant, point_passes, update_setup, xla_flops
 
 from xhand_mjx.learn.networks import (
     CriticEnsemble,
@@ -82,7 +81,7 @@ def main() -> int:
     lines = [
         (
             f"- date {datetime.date.today()}, jax {jax.__version__}, device {jax.devices()[0].device_kind}; "
-            f"command `python experiments/flops_learning.py {' '.join(sys.argv[1:])}`"
+            f"command `python experiments/bench/flops_learning.py {' '.join(sys.argv[1:])}`"
         ),
         "",
         "| variant | piece | GFLOP (XLA) | point passes fwd/bwd |",

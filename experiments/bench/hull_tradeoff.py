@@ -1,7 +1,7 @@
 """Hull budget trade-off: fit of the hulls to the mesh vs the cost of an MJX step.
 
-    python experiments/hull_tradeoff.py                 # CPU, built-in objects
-    python experiments/hull_tradeoff.py --batch 4096    # on a GPU
+    python experiments/bench/hull_tradeoff.py                 # CPU, built-in objects
+    python experiments/bench/hull_tradeoff.py --batch 4096    # on a GPU
 
 For each (max_hulls H, max_vertices V): the hull fit (union/mesh volume, surface within 2 mm) over
 a set of built-in objects that need several hulls, and the time of one batched MJX step
@@ -29,7 +29,7 @@ from xhand_mjx import hands
 from xhand_mjx.objects.decompose import DecomposeSettings
 from xhand_mjx.objects.prepare import PrepareSettings, prepare_builtin
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 OBJECTS = ("mug", "hammer", "horn", "l_thick_short", "torus_R3.5_r1.5", "handle_c300", "lemon", "s_bend")
 BUDGETS = ((4, 16), (8, 32), (16, 32), (8, 64))
 
@@ -78,7 +78,7 @@ def write(args, device: str, rows: list) -> None:
         "",
         (
             f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}, device {device}, "
-            f"batch {args.batch}; command `python experiments/hull_tradeoff.py --batch {args.batch}`"
+            f"batch {args.batch}; command `python experiments/bench/hull_tradeoff.py --batch {args.batch}`"
         ),
         (
             f"- fit over {len(OBJECTS)} built-in objects: {', '.join(OBJECTS)}; step scene: Rutgers hand + floor + "

@@ -1,7 +1,7 @@
 """What an MJX physics step of the grasping scene costs, and which knobs buy it back.
 
-    python experiments/physics_cost.py --batch 4096            # on a GPU
-    python experiments/physics_cost.py --batch 8 --variants base,cheap   # CPU smoke run
+    python experiments/bench/physics_cost.py --batch 4096            # on a GPU
+    python experiments/bench/physics_cost.py --batch 8 --variants base,cheap   # CPU smoke run
 
 Scene (`xhand_mjx.env.scene`): the Shadow hand, the floor, and the built-in `mug` as its first H
 hulls (the prepared object has more; a prefix keeps the geometry real while H varies). The palm
@@ -34,7 +34,7 @@ from xhand_mjx import hands
 from xhand_mjx.env.scene import ObjectBody, PhysicsConfig, build_scene, env_model
 from xhand_mjx.objects.prepare import prepare_builtin
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 VARIANTS = {  # name: (H, PhysicsConfig kwargs)
     "solver100": (8, {"iterations": 100, "ls_iterations": 50}),  # the hand models' own solver caps
     "base": (8, {}),
@@ -136,7 +136,7 @@ def write_table(out: Path, device: str, rows: list) -> None:
         "",
         (
             f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}, device {device}; "
-            f"command `python experiments/physics_cost.py {' '.join(sys.argv[1:])}`"
+            f"command `python experiments/bench/physics_cost.py {' '.join(sys.argv[1:])}`"
         ),
         (
             "- scene: Shadow hand pressing the built-in mug (its first H hulls, 64 vertices at most) on the floor; "

@@ -1,7 +1,7 @@
 """Where a train step's time goes: the env step alone against the whole train step, and the
 parts between them, each in its own jitted program at the train run's sizes.
 
-    python experiments/train_step_split.py --hand shadow --objects cube_5,box_6x4x2 --envs 512 \
+    python experiments/bench/train_step_split.py --hand shadow --objects cube_5,box_6x4x2 --envs 512 \
         --points 1024 --batch 1024 --updates 4 --buffer 50000 --set train.n_step=3 \
         --variant labels=train.expert_labels=true --variant small_ring=train.buffer=1024,train.expert_buffer=1024
 
@@ -25,10 +25,15 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import sys
 import time
 from pathlib import Path
 
-import bench_env  # experiments/ is on the path
+# experiments/ on the path (whether run from the repo root or from this folder): the helpers the
+# scripts share are in experiments/common.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import common
 import jax
 import jax.numpy as jnp
 
@@ -41,12 +46,12 @@ from xhand_mjx.env.state import train_env_config
 from xhand_mjx.learn.train import TrainConfig, Trainer
 from xhand_mjx.objects.prepare import prepare_builtin
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 
 
 def timed(fn, *args, repeats: int) -> tuple[float, float]:
-    """(compile + first call s, s per call after it) of a jitted fn (bench_env's timing)."""
-    return bench_env.timed(fn, *args, repeats=repeats)[:2]
+    """(compile + first call s, s per call after it) of a jitted fn (common.timed)."""
+    return common.timed(fn, *args, repeats=repeats)[:2]
 
 
 def env_parts(env: GraspEnv, envs: int, capacity: int, repeats: int) -> list[tuple[str, float, float]]:
@@ -148,7 +153,7 @@ def main() -> int:
     lines = [
         f"# Where a train step's time goes: {device}",
         "",
-        f"- date: {datetime.date.today()}; jax {jax.__version__}; `python experiments/train_step_split.py "
+        f"- date: {datetime.date.today()}; jax {jax.__version__}; `python experiments/bench/train_step_split.py "
         + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if v not in (None, [], False))
         + "`",
         (

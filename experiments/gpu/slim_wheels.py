@@ -5,7 +5,7 @@ Only for the team's lent-GPU calls. Drops the wheels the project never imports (
 stack it pulls in) and, inside the mujoco wheels, the parts no xhand_mjx code path loads:
 mujoco/experimental (the studio app, ImGui; 14 MB), mujoco/mjx/test_data (6.5 MB) and the Filament
 renderer. Rewrites each kept wheel in place, with its RECORD listing only what is left; idempotent.
-  python3 experiments/gpu_slim_wheels.py [--folder .whl]
+  python3 experiments/gpu/slim_wheels.py [--folder .whl]
 """
 
 import argparse

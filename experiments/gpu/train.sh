@@ -1,6 +1,6 @@
 #!/bin/bash
 # One lent-GPU call for issue 6, in three phases:
-#   1. (LEARNING_ARGS set) experiments/bench_learning.py alone on the card, so its timings are clean;
+#   1. (LEARNING_ARGS set) experiments/bench/bench_learning.py alone on the card, so its timings are clean;
 #   2. a joint training run (`xhand train $TRAIN_ARGS --minutes $MINUTES`) while the scripted
 #      experts of EXPERT_HANDS are scored on the test objects beside it (`xhand evaluate --expert`,
 #      at N = $POINTS: pass the run's --points; mostly CPU compile, and their IK-adapter env
@@ -10,7 +10,7 @@
 #      TRANSFER_HAND, `xhand transfer $TRANSFER_ARGS` to that hand and its learned adapter's table.
 # Every table goes through `xhand evaluate`: the same envs, physics and 8 x 3 grid.
 #   LEARNING_ARGS="--batches 256,1024 --buffer 0 --train-hands=" TRAIN_ARGS="--hands shadow,allegro ..." \
-#     MINUTES=3 POINTS=1024 EXPERT_HANDS="shadow allegro" EVAL_HANDS="shadow allegro" bash experiments/gpu_train.sh
+#     MINUTES=3 POINTS=1024 EXPERT_HANDS="shadow allegro" EVAL_HANDS="shadow allegro" bash experiments/gpu/train.sh
 # Keep LEARNING_S + MINUTES x 60 + 90 (env build and the final save) + EVAL_S (with TRANSFER_HAND:
 # TRANSFER_S + EVAL_S) under the call's limit
 # with a minute to spare. The training state (with its replay) stays on the host. Back under
@@ -19,11 +19,11 @@
 # A run over several calls: put --portable in TRAIN_ARGS; its folder (run.json, log.jsonl, policy.*, the newest
 # portable checkpoint: about 9 MB at the default network) comes back as run.tgz; carry it as
 # gpu_carry/run.tgz on the next call and the run continues there (a refill warm-up first).
-# Only for the team's lent-GPU calls: carry .whl (slimmed by gpu_slim_wheels.py, 14 MB) and gpu_carry/cache
+# Only for the team's lent-GPU calls: carry .whl (slimmed by slim_wheels.py, 14 MB) and gpu_carry/cache
 # (17 MB), plus gpu_carry/run.tgz (about 9 MB) and gpu_carry/jaxcache.tgz (under 16 MB) when an earlier
 # call returned them: all four fit a call's 64 MiB. The cache only helps on the same kind of card.
 set -o pipefail
-source experiments/gpu_setup.sh
+source experiments/gpu/setup.sh
 export PYTHONUNBUFFERED=1
 WORK=$(mktemp -d)  # fresh per call, also on a warm machine
 RUN=$WORK/run
@@ -34,13 +34,13 @@ t0=$SECONDS
 quiet() { grep -v -i -E "warp|━"; }
 pack() { cp $RUN/log.jsonl $RUN/policy.msgpack $RUN/policy.json $RUN/curve.png $RUN/eval_*.md $RES/ 2>/dev/null
          tar czf $OUT/results.tgz -C $WORK results; pack_cache; echo "$1: $((SECONDS - t0)) s"; }
-# the persistent compilation cache (gpu_setup.sh's JAX_COMPILATION_CACHE_DIR), if it fits what comes back;
+# the persistent compilation cache (setup.sh's JAX_COMPILATION_CACHE_DIR), if it fits what comes back;
 # packed after every phase so that a call cut short still returns what it compiled
 pack_cache() { tar czf $WORK/jaxcache.tgz -C "$(dirname $JAX_COMPILATION_CACHE_DIR)" "$(basename $JAX_COMPILATION_CACHE_DIR)" 2>/dev/null
   [ "$(stat -c %s $WORK/jaxcache.tgz 2>/dev/null || echo 0)" -lt 16000000 ] && cp $WORK/jaxcache.tgz $OUT/ \
     || echo "jaxcache over 16 MB (or none): not returned"; }
 if [ -n "${LEARNING_ARGS:-}" ]; then
-  timeout ${LEARNING_S:-150} python3 experiments/bench_learning.py $LEARNING_ARGS --out $RES/bench_learning.md 2>&1 \
+  timeout ${LEARNING_S:-150} python3 experiments/bench/bench_learning.py $LEARNING_ARGS --out $RES/bench_learning.md 2>&1 \
     | tee $RES/bench_learning.log | grep -E '^\{|Error' | tail -8 || echo "learning benchmark rc $?"
   pack "phase 1 (learning benchmark)"
 fi

@@ -2,9 +2,9 @@
 so that a lent-GPU call carries only the objects its runs use (the whole built-in set's cache is
 17 MB; 14 objects' are 1.4 MB), leaving room in the call's 64 MiB for the JAX compilation cache.
 
-    python experiments/gpu_trim_cache.py gpu_carry/cache gpu_carry/cache_small cube_5,box_6x4x2,...
+    python experiments/gpu/trim_cache.py gpu_carry/cache gpu_carry/cache_small cube_5,box_6x4x2,...
 
-The command on the GPU machine then renames the folder to what gpu_setup.sh reads:
+The command on the GPU machine then renames the folder to what setup.sh reads:
 `rm -rf gpu_carry/cache; mv gpu_carry/cache_small gpu_carry/cache`. Fails naming an object that
 is not built in or whose cache file is missing (prepare it first: `xhand objects prepare`).
 """

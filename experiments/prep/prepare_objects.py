@@ -1,8 +1,8 @@
 """Prepare an object set and report, per object, how well hulls and SDF grid fit the mesh.
 
-    python experiments/prepare_objects.py --set ycb        # ../shared/assets/ycb, the 25 test objects
-    python experiments/prepare_objects.py --set builtin    # the built-in set in src/xhand_mjx/data/objects/
-    python experiments/prepare_objects.py --set DIR        # any folder of meshes
+    python experiments/prep/prepare_objects.py --set ycb        # ../shared/assets/ycb, the 25 test objects
+    python experiments/prep/prepare_objects.py --set builtin    # the built-in set in src/xhand_mjx/data/objects/
+    python experiments/prep/prepare_objects.py --set DIR        # any folder of meshes
 
 Columns: hulls and their largest vertex count; mesh volume; union-of-hulls volume / mesh volume
 (Monte Carlo, 200k points); share of 20k surface samples within 2 mm of the union (exact distance
@@ -36,7 +36,7 @@ from xhand_mjx.objects.meshio import load_folder
 from xhand_mjx.objects.prepare import PrepareSettings, prepare_loaded
 from xhand_mjx.objects.sdf import mesh_sdf, query, sdf_distance
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 YCB = REPO.parent / "shared" / "assets" / "ycb"
 # The paper's YCB test table keeps the colored wood blocks although its box exceeds 1.5 dm^3.
 YCB_KEEP = ("070-a_colored_wood_blocks",)
@@ -185,7 +185,7 @@ def write_report(
     lines = [
         f"# Prepared objects: {label}",
         "",
-        f"- date: {datetime.date.today()}, command: `python experiments/prepare_objects.py --set {args.set}`",
+        f"- date: {datetime.date.today()}, command: `python experiments/prep/prepare_objects.py --set {args.set}`",
         (
             f"- settings: {settings.decompose.coacd_hulls} CoACD parts, split further where they do not fit up to "
             f"max_hulls {args.max_hulls}; max_vertices {args.max_vertices}, SDF {args.sdf_resolution} "

@@ -1,7 +1,7 @@
 """The learned adapter of every built-in hand against zero joint change and damped least squares.
 
-    python experiments/check_adapters.py                         # all five hands, 2000 updates
-    python experiments/check_adapters.py --hands shadow --steps 500
+    python experiments/probes/check_adapters.py                         # all five hands, 2000 updates
+    python experiments/probes/check_adapters.py --hands shadow --steps 500
 
 For each hand: trains its adapter (learn.adapter.train_adapter: fresh random targets each
 update) and reports, on held-out targets FK(j + dj*) with j uniform in the joint range and dj*
@@ -38,7 +38,7 @@ from xhand_mjx.learn.adapter import (
     train_adapter,
 )
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 
 
 def dls(kin: HandKinematics, joints, keypoints, displacements, damping: float, step: float):
@@ -98,7 +98,7 @@ def main() -> int:
         "",
         (
             f"- date {datetime.date.today()}, jax {jax.__version__}; command `python "
-            f"{shlex.join(['experiments/check_adapters.py', *sys.argv[1:]])}`"
+            f"{shlex.join(['experiments/probes/check_adapters.py', *sys.argv[1:]])}`"
         ),
         (
             f"- {args.steps} Adam updates of batch {args.batch} per hand (fresh random targets each); held-out: "

@@ -1,8 +1,8 @@
 """The scripted expert over the paper's 8 x 3 grid: lift success per hand and object.
 
-    python experiments/check_expert.py                                   # Shadow, Allegro; box, cylinder
-    python experiments/check_expert.py --hands shadow --objects test     # every built-in test object
-    python experiments/check_expert.py --expert "" --expert standoff=0.015 --expert stop_fingers=2
+    python experiments/probes/check_expert.py                                   # Shadow, Allegro; box, cylinder
+    python experiments/probes/check_expert.py --hands shadow --objects test     # every built-in test object
+    python experiments/probes/check_expert.py --expert "" --expert standoff=0.015 --expert stop_fingers=2
 
 For each hand, one GraspEnv over the objects; `env.evaluate.evaluate` runs the expert
 (env.expert) from all 24 start poses per object in one jitted batch. Every `--expert` variant
@@ -23,42 +23,21 @@ import sys
 import time
 from pathlib import Path
 
+# experiments/ on the path (whether run from the repo root or from this folder): the helpers the
+# scripts share are in experiments/common.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 import jax
 import numpy as np
+from common import expert_config, overridden
 
-from xhand_mjx import hands, overrides
+from xhand_mjx import hands
 from xhand_mjx.env.core import EnvConfig, GraspEnv
 from xhand_mjx.env.evaluate import evaluate
-from xhand_mjx.env.expert import (
-    ALLEGRO_EXPERT,
-    CLAW_EXPERT,
-    ExpertConfig,
-    expert_for,
-    expert_policy,
-)
+from xhand_mjx.env.expert import expert_policy
 from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def overridden(config, text: str):
-    """`config` with the "key=value,..." overrides of `text` (xhand_mjx.overrides reads each value
-    as the field's type; here a tuple's entries are separated by "-": point_mlp=64-128)."""
-    for key, _, value in (kv.partition("=") for kv in text.split(",") if kv):
-        tuple_field = isinstance(getattr(config, key, None), tuple)
-        config = overrides.apply({"c": config}, f"c.{key}={value.replace('-', ',') if tuple_field else value}")["c"]
-    return config
-
-
-def expert_config(text: str, hand_name: str) -> ExpertConfig:
-    """ExpertConfig from "key=value,..." overrides; a leading "claw" starts from CLAW_EXPERT,
-    "allegro" from ALLEGRO_EXPERT; none at all: the hand's own (expert_for, what training and
-    `xhand evaluate --expert` use)."""
-    if not text:
-        return expert_for(hand_name)
-    head, _, rest = text.partition(",")
-    starts = {"claw": CLAW_EXPERT, "allegro": ALLEGRO_EXPERT}
-    return overridden(starts[head], rest) if head in starts else overridden(ExpertConfig(), text)
+REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 
 
 def main() -> int:
@@ -95,7 +74,7 @@ def main() -> int:
         "",
         (
             f"- date {datetime.date.today()}, jax {jax.__version__}; command "
-            f"`python experiments/check_expert.py {shlex.join(sys.argv[1:])}`"
+            f"`python experiments/probes/check_expert.py {shlex.join(sys.argv[1:])}`"
         ),
         (
             "- env defaults (EnvConfig()) but for the overrides in the command; start poses without joint noise; "

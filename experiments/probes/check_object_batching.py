@@ -1,10 +1,10 @@
 """Per-env objects in one scene model, checked object by object against their own models.
 
-    python experiments/check_object_batching.py                 # every built-in test object
-    python experiments/check_object_batching.py --objects mug,bowl --hand allegro
-    python experiments/check_object_batching.py --jobs 8       # own models in 8 processes
-    python experiments/check_object_batching.py --x64          # in float64 (see below)
-    python experiments/check_object_batching.py --x64 --batch 8   # the batched model in groups of 8 envs
+    python experiments/probes/check_object_batching.py                 # every built-in test object
+    python experiments/probes/check_object_batching.py --objects mug,bowl --hand allegro
+    python experiments/probes/check_object_batching.py --jobs 8       # own models in 8 processes
+    python experiments/probes/check_object_batching.py --x64          # in float64 (see below)
+    python experiments/probes/check_object_batching.py --x64 --batch 8   # the batched model in groups of 8 envs
 
 For a hand (parked 0.5 m up, out of the way) and a set of objects, one scene model holds every
 object's hulls (env.scene); the batch has one env per object (`--batch` envs at a time). Each
@@ -53,7 +53,7 @@ from xhand_mjx import hands
 from xhand_mjx.env.scene import ObjectBody, build_scene, compile_scene, env_model
 from xhand_mjx.objects.prepare import builtin_manifest, prepare_builtin
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 # 33 programs, minutes each on a CPU: keep them in JAX's persistent cache (the tests' folder), so a
 # run that is stopped or repeated does not compile them again
 jax.config.update(
@@ -196,7 +196,7 @@ def main() -> int:
         "",
         (
             f"- date {datetime.date.today()}, jax {jax.__version__}, mujoco {mujoco.__version__}; command "
-            f"`python experiments/check_object_batching.py {shlex.join(sys.argv[1:])}`"
+            f"`python experiments/probes/check_object_batching.py {shlex.join(sys.argv[1:])}`"
         ),
         (
             f"- hand {args.hand} (parked), {len(bodies)} objects in one scene model, {slots} hull slots; "

@@ -3,7 +3,7 @@ N 128, IK adapters; 20 expert steps, then 20 of training), 40 more steps (i) str
 (ii) as a portable continuation (learn.fitting.completed(portable_part(...)): fresh envs, empty
 rings refilled by 20 expert steps, fresh Adam, target := critic), and (iii) with one of those
 changes alone. Prints the mean critic loss and policy entropy per 10 steps of each.
-  python experiments/continuation_probe.py   (CPU: some 6 minutes, the train step's compile included)
+  python experiments/probes/continuation_probe.py   (CPU: some 6 minutes, the train step's compile included)
 """
 
 import dataclasses

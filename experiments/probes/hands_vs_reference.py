@@ -1,6 +1,6 @@
 """Compare the built-in hands' link lengths and joint ranges with the reference models behind them.
 
-    .venv/bin/python experiments/hands_vs_reference.py [--assets DIR] [--out FILE] [--hands a,b]
+    .venv/bin/python experiments/probes/hands_vs_reference.py [--assets DIR] [--out FILE] [--hands a,b]
 
 Ours: `hands.build(name)` at the rest pose. Reference: the MJCF/URDF compiled with MuJoCo at qpos=0,
 or, for Rutgers, the GraspIt DH chains of Rutgers.xml (mm) at all DOFs = 0. Prints the markdown
@@ -25,7 +25,7 @@ import trimesh
 
 from xhand_mjx import hands
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 DEFAULT_ASSETS = REPO.parent / "shared/assets/hands"
 
 

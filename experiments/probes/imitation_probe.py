@@ -1,6 +1,6 @@
 """Probe: can the default networks learn to act like the scripted expert from its replay rows?
 
-    python experiments/imitation_probe.py --hand shadow --envs 8 --warmup 300 --points 128 \
+    python experiments/probes/imitation_probe.py --hand shadow --envs 8 --warmup 300 --points 128 \
         --updates 3000 [--plain-stop] [--net point_sharing=all --net point_sharing=critic] \
         --out experiments/results/imitation_probe_balanced_cpu.md
 
@@ -32,10 +32,14 @@ import sys
 import time
 from pathlib import Path
 
+# experiments/ on the path (whether run from the repo root or from this folder): the helpers the
+# scripts share are in experiments/common.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 import jax
 import jax.numpy as jnp
 import numpy as np
-from bench_learning import net_variant  # experiments/ is on the path
+from common import net_variant
 
 from xhand_mjx import hands
 from xhand_mjx.env.actions import ACTION_DIM
@@ -45,6 +49,7 @@ from xhand_mjx.learn.sac import Sac
 from xhand_mjx.learn.train import TrainConfig, Trainer
 from xhand_mjx.objects.prepare import prepare_builtin
 
+REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 PARTS = {"wrist": slice(0, WRIST), "keypoints": slice(WRIST, -1), "stop": slice(-1, None)}
 
 
@@ -129,7 +134,7 @@ def main(argv=None) -> int:
         "repeat to compare several on the same rows (default: 'default')",
     )
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=Path("experiments/results/imitation_probe_cpu.md"))
+    ap.add_argument("--out", type=Path, default=REPO / "experiments" / "results" / "imitation_probe_cpu.md")
     args = ap.parse_args(argv)
     args.net = args.net or ["default"]
 
@@ -172,8 +177,8 @@ def main(argv=None) -> int:
         f"# Imitation probe: {args.hand}'s scripted expert, held-out action error ({jax.devices()[0].device_kind})",
         "",
         (
-            f"- date {datetime.date.today()}, jax {jax.__version__}; command `python experiments/imitation_probe.py "
-            f"{command}`"
+            f"- date {datetime.date.today()}, jax {jax.__version__}; command "
+            f"`python experiments/probes/imitation_probe.py {command}`"
         ),
         (
             f"- {n} expert rows from {args.warmup} warm-up steps of {args.envs} envs ({int(h.episodes)} episodes, "

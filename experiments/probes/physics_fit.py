@@ -1,7 +1,7 @@
 """How the physics hulls (objects.physics_hulls) fit each object, beside its geometric hulls and SDF.
 
-    python experiments/physics_fit.py                      # the built-in set, budget 8 x 32
-    python experiments/physics_fit.py --budgets 8x32,4x32  # several budgets side by side
+    python experiments/probes/physics_fit.py                      # the built-in set, budget 8 x 32
+    python experiments/probes/physics_fit.py --budgets 8x32,4x32  # several budgets side by side
 
 Per object: the prepared (geometric) hulls; per budget, the physics hulls, their largest vertex
 count and largest merged face (MJX's polygon, capped at 20), the union's volume over the mesh's
@@ -23,7 +23,7 @@ import trimesh
 from xhand_mjx.objects.physics_hulls import HullBudget, physics_fit, physics_hulls
 from xhand_mjx.objects.prepare import prepare_builtin
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 RESULTS = REPO / "experiments" / "results"
 
 
@@ -68,7 +68,7 @@ def main() -> int:
     doc = [
         f"# Physics hulls of the built-in objects ({', '.join(f'{b.max_hulls}x{b.max_vertices}' for b in budgets)})",
         "",
-        f"- date {datetime.date.today()}, command `python experiments/physics_fit.py --budgets {args.budgets}`",
+        f"- date {datetime.date.today()}, command `python experiments/probes/physics_fit.py --budgets {args.budgets}`",
         (
             "- the geometric hulls are the prepared ones (objects.decompose: up to 64 x 64, fitted within "
             "[0.9, 1.15] x the volume and 99% of the surface within 2 mm); the IBS, rewards and clearance read "

@@ -1,6 +1,7 @@
 """Filmstrip of scripted-expert episodes: one row per start pose, one frame per phase change.
 
-    python experiments/trace_expert.py --hand shadow --object cylinder_r2.5_h6 --poses 45:0,89.1:0 --out trace.png
+    python experiments/probes/trace_expert.py --hand shadow --object cylinder_r2.5_h6 --poses 45:0,89.1:0 \
+        --out trace.png
 
 Runs the env's compiled step with the expert (env.expert) from the given (latitude:longitude,
 degrees) poses in one batch, and renders each env when its phase changes (reach -> wait_q1 ->
@@ -14,12 +15,17 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 from pathlib import Path
+
+# experiments/ on the path (whether run from the repo root or from this folder): the helpers the
+# scripts share are in experiments/common.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from check_expert import expert_config, overridden  # experiments/ is on the path as a script
+from common import expert_config, overridden
 
 from xhand_mjx import hands
 from xhand_mjx.env.core import FINGER_SLOTS, EnvConfig, GraspEnv
@@ -51,7 +57,7 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=Path("trace.png"))
     args = ap.parse_args()
     poses = [tuple(float(v) for v in p.split(":")) for p in args.poses.split(",")]
-    expert = expert_config(args.expert)
+    expert = expert_config(args.expert, args.hand)
     config = EnvConfig(ibs=IbsConfig(n_points=args.points, max_cells=2048))
     config = dataclasses.replace(
         config, lift=overridden(config.lift, args.lift), physics=overridden(config.physics, args.physics)

@@ -91,7 +91,7 @@ class NetConfig:
     ffn: int = 256  # transformer feed-forward width
     decoder: tuple[int, ...] = (256, 256)  # decoder hidden layers (policy and critic heads)
     ensemble: int = 2  # critics (twin)
-    # speed knobs (outputs unchanged up to rounding; experiments/bench_learning.py --variants):
+    # speed knobs (outputs unchanged up to rounding; experiments/bench/bench_learning.py --variants):
     point_dtype: str = "float32"  # the per-point MLP's compute dtype ("bfloat16": half its memory traffic)
     pool_grad: str = (
         "one_pass"  # the pooling's gradient: "one_pass" (slot_max) or jnp.max's ("autodiff", a pass per slot)
