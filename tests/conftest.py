@@ -4,6 +4,11 @@ import os
 from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# LLVM at -O0 and without its expensive passes: the suite's time is mostly XLA compiling small
+# CPU programs that then run a few steps, and these flags shorten it
+# (experiments/results/test_suite_cpu.md); the numerics are XLA's own either way (no
+# fast-math). Set XLA_FLAGS yourself to override.
+os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true")
 
 import jax
 import pytest
