@@ -60,7 +60,8 @@ class PhysicsConfig:
       runs the whole batch until its slowest env converges or hits the cap.
     max_geom_pairs: per collision group (one group per pair of geom types and mesh), keep only
       the nearest pairs by bounding spheres (MJX's broad phase); -1 keeps all.
-    max_contact_points: cap on contacts per condim group (the most penetrating kept); -1 off.
+    max_contact_points: cap on contacts per condim group (the most penetrating kept); -1 off
+      (the CLI's LIFT_PHYSICS caps at 32).
     target_margin: rad; the finger actuators accept position targets this far past their
       joint's range, so that a joint blocked by the object (or at its limit) presses with kp x
       the overshoot when the lift test squeezes (env.lift); the policy's targets stay within
@@ -122,9 +123,11 @@ class PhysicsConfig:
         return HullBudget(self.max_hulls, self.max_hull_vertices)
 
 
-# The physics of training and evaluation from the CLI: the setting the scripted experts were
-# measured with (env.expert; a held object creeps less in the lift test).
-LIFT_PHYSICS = PhysicsConfig(impratio=10.0)
+# The physics of training and evaluation from the CLI: impratio 10, the setting the scripted
+# experts were measured with (env.expert; a held object creeps less in the lift test), and at most
+# 32 contacts per condim group, which keeps the experts' success on the test set and halves the
+# train step (experiments/results/contact_cap_nvidia_h200.md; the geom-pair cap breaks grasps).
+LIFT_PHYSICS = PhysicsConfig(impratio=10.0, max_contact_points=32)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -38,7 +38,7 @@ class EnvConfig:
 def train_env_config(points: int = 1024, physics: PhysicsConfig | None = None) -> EnvConfig:
     """The env config of `xhand train` and `xhand evaluate`: the defaults with N = `points` IBS
     points (the cell capacity at least N), under the lift physics the scripted experts were
-    measured with (env.scene.LIFT_PHYSICS: impratio 10) or the given `physics`."""
+    measured with (env.scene.LIFT_PHYSICS: impratio 10, 32 contacts) or the given `physics`."""
     cfg = EnvConfig(physics=LIFT_PHYSICS if physics is None else physics)
     return dataclasses.replace(
         cfg, ibs=dataclasses.replace(cfg.ibs, n_points=points, max_cells=max(points, cfg.ibs.max_cells))
