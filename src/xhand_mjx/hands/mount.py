@@ -87,10 +87,29 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
     mapping.validate()
     hand = mapping.name
     spec.compiler.degree = False
-    world = spec.worldbody
     palm = _require_body(spec, mapping.palm_body, "palm_body", hand)
+    palm_tree, joint_body = _check_joints(spec, mapping, palm)
+    finger_joints = [j for f in mapping.fingers for j in f.joints]
+    root, removed_joints = _strip_to_palm_root(spec, palm)
+    components, component_of = _components(mapping, palm_tree, joint_body)
+    _collision_geoms(spec, palm_tree, components, component_of, hand)
+    _add_palm_frame_and_sites(spec, mapping, palm)
+    _add_wrist(spec, root)
+    _add_drives(spec, mapping, finger_joints)
+    _reset_solver_options(spec)
+    _place_at_rest(spec, root, finger_joints, hand)
+    excluded = _exclude_rest_contacts(spec, finger_joints, hand)
+    model = _compile(spec, hand)
+    sidecar = _sidecar(model, mapping, components, component_of, removed_joints, excluded)
+    return spec, sidecar
 
-    # --- joints: every finger joint must exist; the fingers' joints must be in the palm subtree.
+
+def _check_joints(spec, mapping: HandMapping, palm) -> tuple[list, dict]:
+    """(the palm subtree's bodies, joint name -> its body), after checking the mapping against
+    the tree: every finger joint exists and lies below the palm, every keypoint body exists and
+    lies in the palm subtree, and no joint below the palm is left out of the fingers (it would
+    move without an actuator or a coupling)."""
+    hand = mapping.name
     palm_tree = _subtree(palm)
     palm_tree_names = {b.name for b in palm_tree}
     joint_body = {}
@@ -113,8 +132,15 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
     stray = [name for name, b in joint_body.items() if name not in finger_joints and b is not palm]
     if stray:
         raise HandError(f"hand {hand!r}: joints {stray} are below the palm but in no finger; add them to a finger")
+    return palm_tree, joint_body
 
-    # --- root: strip everything above and beside the palm subtree.
+
+def _strip_to_palm_root(spec, palm) -> tuple:
+    """(the root body, the names of the joints removed): strips everything above and beside the
+    palm subtree, so that the palm and its ancestors (forearm, wrist links) become one rigid,
+    weightless root with the palm's frame chain intact, and drops every actuator, equality,
+    sensor, keyframe, contact pair and tendon of the source model (mount makes its own)."""
+    world = spec.worldbody
     ancestors = _ancestors(palm, world)
     removed_joints = [j.name for b in [palm] + ancestors for j in b.joints]
     for b in [palm] + ancestors:
@@ -135,8 +161,12 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
     for seq in (spec.actuators, spec.equalities, spec.sensors, spec.keys, spec.pairs, spec.tendons):
         for el in list(seq):
             spec.delete(el)
+    return root, removed_joints
 
-    # --- components: body -> palm (0) or finger k (k = 1..K, mapping order pinky -> thumb).
+
+def _components(mapping: HandMapping, palm_tree: list, joint_body: dict) -> tuple[list[str], dict]:
+    """(component names, body name -> component index): palm (0) or finger k (k = 1..K, mapping
+    order pinky -> thumb). A body belongs to the first finger whose joints move it."""
     component_of = {b.name: 0 for b in palm_tree}
     for k, f in enumerate(mapping.fingers, start=1):
         for j in f.joints:
@@ -144,8 +174,13 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
                 if component_of[b.name] in (0, k):
                     component_of[b.name] = k
     components = ["palm"] + [f.type for f in mapping.fingers]
+    return components, component_of
 
-    # --- geoms: drop visual geoms, give the rest names, primitives, one collision class, colours.
+
+def _collision_geoms(spec, palm_tree: list, components: list[str], component_of: dict, hand: str) -> None:
+    """Drops the visual geoms, names the unnamed ones, makes each collision geom a primitive in
+    the one hand collision class, coloured by its component, then deletes the meshes, textures
+    and other assets nothing refers to any more, so the MJCF needs no files."""
     geom_count: dict[str, int] = {}
     for b in palm_tree:
         for g in list(b.geoms):
@@ -167,12 +202,14 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
             g.group = 0
             g.material = ""
             g.rgba = FINGER_RGBA[components[component_of[b.name]]]
-
     for seq in (spec.meshes, spec.textures, spec.materials, spec.hfields, spec.skins):
-        for el in list(seq):  # nothing refers to them any more: the MJCF needs no files
+        for el in list(seq):
             spec.delete(el)
 
-    # --- canonical palm frame body, keypoint sites, the free root and the wrist weld.
+
+def _add_palm_frame_and_sites(spec, mapping: HandMapping, palm) -> None:
+    """Adds the canonical palm frame body `palm_frame` (what the wrist weld holds) and the
+    keypoint sites: palm root, palm centre, and the middle and tip of every finger."""
     rot = mapping.palm_frame_matrix()
     frame_body = palm.add_body(name="palm_frame", pos=mapping.palm_centre, quat=_quat_from_mat(rot))
     frame_body.add_site(name="palm_frame", size=[0.004, 0, 0], group=4)
@@ -182,11 +219,16 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
     for f in mapping.fingers:
         for kp_name, ref in (("middle", f.middle), ("tip", f.tip)):
             spec.body(ref.body).add_site(name=f"kp_{f.type}_{kp_name}", pos=ref.pos, size=[0.003, 0, 0], group=4)
+
+
+def _add_wrist(spec, root) -> None:
+    """The 6-DoF actuated wrist: gravity compensation on every hand body, a free joint on the
+    root, a mocap body `wrist_target` and a weld that holds `palm_frame` on its pose."""
     for b in _subtree(root):
         b.gravcomp = 1.0
     if not any(j.type == mujoco.mjtJoint.mjJNT_FREE for j in root.joints):
         root.add_freejoint(name="hand_free")
-    target = world.add_body(name="wrist_target", mocap=True)
+    target = spec.worldbody.add_body(name="wrist_target", mocap=True)
     target.add_site(name="wrist_target", size=[0.005, 0, 0], group=4)
     weld = spec.add_equality(name="wrist_weld", type=mujoco.mjtEq.mjEQ_WELD)
     weld.name1, weld.name2 = "wrist_target", "palm_frame"
@@ -194,7 +236,10 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
     weld.data = np.array([0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0], float)  # anchor, relpose = identity
     weld.solref = [0.01, 1.0]
 
-    # --- finger drives and couplings.
+
+def _add_drives(spec, mapping: HandMapping, finger_joints: list[str]) -> None:
+    """The mapping's drive on every finger joint (damping, armature, limits), a position
+    actuator on every independent one, and each coupling as a joint equality."""
     followers = {c.joint for c in mapping.couplings}
     drive = mapping.drive
     for j in finger_joints:
@@ -217,25 +262,33 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
         eq.data = np.array([c.offset, c.ratio] + [0.0] * 10, float)
         eq.solref = [0.01, 1.0]
 
-    # Every hand gets the same solver settings, whatever its source file said (the mjx test
-    # Shadow hand, e.g., ships iterations=1 and a cap of 15 geom pairs for its own benchmark).
+
+# Solver options reset to MuJoCo's defaults on every hand (`_reset_solver_options`).
+_SOLVER_FIELDS = (
+    "iterations",
+    "ls_iterations",
+    "impratio",
+    "tolerance",
+    "ls_tolerance",
+    "solver",
+    "cone",
+    "jacobian",
+    "noslip_iterations",
+    "ccd_iterations",
+    "disableflags",
+    "enableflags",
+    "gravity",
+    "o_margin",
+)
+
+
+def _reset_solver_options(spec) -> None:
+    """Every hand gets the same solver settings, whatever its source file said (the mjx test
+    Shadow hand, e.g., ships iterations=1 and a cap of 15 geom pairs for its own benchmark):
+    MuJoCo's defaults, the project's timestep and the implicit-fast integrator, and no custom
+    numerics, texts or tuples."""
     default = mujoco.MjSpec().option
-    for field in (
-        "iterations",
-        "ls_iterations",
-        "impratio",
-        "tolerance",
-        "ls_tolerance",
-        "solver",
-        "cone",
-        "jacobian",
-        "noslip_iterations",
-        "ccd_iterations",
-        "disableflags",
-        "enableflags",
-        "gravity",
-        "o_margin",
-    ):
+    for field in _SOLVER_FIELDS:
         setattr(spec.option, field, getattr(default, field))
     for seq in (spec.numerics, spec.texts, spec.tuples):
         for el in list(seq):
@@ -243,7 +296,9 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
     spec.option.timestep = TIMESTEP
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
 
-    # --- place the hand so that at rest its palm frame is the world frame.
+
+def _place_at_rest(spec, root, finger_joints: list[str], hand: str) -> None:
+    """Poses the root so that at the rest pose the palm frame is the world frame."""
     model = _compile(spec, hand)
     data = mujoco.MjData(model)
     rest = _rest_qpos(model, finger_joints)
@@ -256,7 +311,11 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
     root.quat = _quat_from_mat(frame_in_root_rot.T)
     root.pos = -frame_in_root_rot.T @ frame_in_root_pos
 
-    # --- exclude body pairs that already touch at rest (e.g. a metacarpal inside the palm).
+
+def _exclude_rest_contacts(spec, finger_joints: list[str], hand: str) -> list[tuple[str, str]]:
+    """Excludes the body pairs that already touch at rest (e.g. a metacarpal inside the palm)
+    and adds the `rest` keyframe (the wrist at the origin, actuators at their joints' rest
+    values); returns the excluded pairs, sorted."""
     model = _compile(spec, hand)
     data = mujoco.MjData(model)
     data.qpos[:] = _rest_qpos(model, finger_joints)
@@ -274,10 +333,7 @@ def mount(spec: mujoco.MjSpec, mapping: HandMapping) -> tuple[mujoco.MjSpec, dic
     key.mpos = np.zeros(3)
     key.mquat = np.array([1.0, 0, 0, 0])
     key.ctrl = np.array([key.qpos[model.jnt_qposadr[model.actuator_trnid[a, 0]]] for a in range(model.nu)])
-    model = _compile(spec, hand)
-
-    sidecar = _sidecar(model, mapping, components, component_of, removed_joints, sorted(excluded))
-    return spec, sidecar
+    return sorted(excluded)
 
 
 def _rest_qpos(model: mujoco.MjModel, finger_joints: list[str]) -> np.ndarray:
