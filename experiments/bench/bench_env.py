@@ -4,7 +4,8 @@
     python experiments/bench/bench_env.py --hands allegro --batches 4096 --points 1024
     python experiments/bench/bench_env.py --batches 4 --points 256 --objects box_7x7x3   # CPU smoke run
 
-For each (hand, batch, N): a GraspEnv over the built-in `--objects` (envs take them in turn),
+For each (hand, batch, N): a GraspEnv over the built-in `--objects` (envs take them in turn) under
+the CLI's env config (its physics and IBS; the options and `--set env.*` items change them),
 envs started on random training poses, then timed over `--steps` jitted decision steps with
 random actions (a_s = -1: nobody stops, so every step is a reaching step). The whole step is
 timed, and apart from it the physics of the step alone (`act`: IK adapter + substeps) and the
@@ -15,6 +16,7 @@ Compile times are reported apart. Writes a markdown table to --out.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
 import sys
@@ -29,27 +31,42 @@ import jax
 import jax.numpy as jnp
 from common import timed
 
-from xhand_mjx import hands
+from xhand_mjx import hands, overrides
 from xhand_mjx.env import poses
 from xhand_mjx.env.core import ACTION_DIM, EnvConfig, GraspEnv
-from xhand_mjx.env.scene import PhysicsConfig
-from xhand_mjx.geometry.ibs import IbsConfig
+from xhand_mjx.env.state import train_env_config
 from xhand_mjx.objects.prepare import prepare_builtin
 
 REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 
 
+def env_config(n_points: int, args) -> EnvConfig:
+    """The CLI's env config at N points (env.state.train_env_config: its physics, IBS and the
+    rest), with the options given here and then the `--set env.*` items on top."""
+    cfg = train_env_config(n_points)
+    physics = {
+        k: v
+        for k, v in (
+            ("max_geom_pairs", args.max_geom_pairs),
+            ("max_contact_points", args.max_contact_points),
+            ("max_hulls", args.max_hulls),
+            ("max_hull_vertices", args.max_hull_vertices),
+        )
+        if v is not None
+    }
+    ibs = {"newton_steps": args.newton_steps} if args.newton_steps is not None else {}
+    if args.capacity is not None:
+        ibs["max_cells"] = max(n_points, args.capacity)
+    cfg = dataclasses.replace(
+        cfg,
+        physics=dataclasses.replace(cfg.physics, **physics),
+        ibs=dataclasses.replace(cfg.ibs, **ibs),
+    )
+    return overrides.apply_all({"env": cfg}, args.sets)["env"]
+
+
 def bench(hand_name, objects, batch, n_points, args):
-    physics = PhysicsConfig(
-        max_geom_pairs=args.max_geom_pairs,
-        max_contact_points=args.max_contact_points,
-        max_hulls=args.max_hulls,
-        max_hull_vertices=args.max_hull_vertices,
-    )
-    cfg = EnvConfig(
-        physics=physics,
-        ibs=IbsConfig(n_points=n_points, max_cells=max(n_points, args.capacity), newton_steps=args.newton_steps),
-    )
+    cfg = env_config(n_points, args)
     t0 = time.perf_counter()
     env = GraspEnv(hands.load(hand_name), objects, cfg)
     build_s = time.perf_counter() - t0
@@ -60,7 +77,7 @@ def bench(hand_name, objects, batch, n_points, args):
         "N": n_points,
         "objects": len(objects),
         "slots": slots,
-        "budget": f"{args.max_hulls}x{args.max_hull_vertices}",
+        "budget": f"{cfg.physics.max_hulls}x{cfg.physics.max_hull_vertices}",
         "build_s": round(build_s, 1),
     }
     obj = jnp.arange(batch) % len(objects)
@@ -108,7 +125,7 @@ def bench(hand_name, objects, batch, n_points, args):
         "physics_ms": act_t * 1e3,
         "ibs_ms": obs_t * 1e3,
         "rest_ms": max(0.0, step_t - act_t - obs_t) * 1e3,
-        "substeps": physics.substeps,
+        "substeps": cfg.physics.substeps,
         "compile_s": {"init": init_s, "step": step_c, "act": act_c, "observe": obs_c},
     }
 
@@ -146,13 +163,15 @@ def main() -> int:
     ap.add_argument("--batches", default="1024,4096,8192")
     ap.add_argument("--points", default="1024,4096")
     ap.add_argument("--objects", default="box_14x5x3,cylinder_r2.5_h6,mug", help="names, or a split: train, test")
-    ap.add_argument("--max-hulls", type=int, default=PhysicsConfig.max_hulls, help="physics hull budget")
-    ap.add_argument("--max-hull-vertices", type=int, default=PhysicsConfig.max_hull_vertices)
+    # each of these, left out, is the CLI's (env.state.train_env_config); --set env.key=value for the rest
+    ap.add_argument("--max-hulls", type=int, default=None, help="physics hull budget")
+    ap.add_argument("--max-hull-vertices", type=int, default=None)
     ap.add_argument("--steps", type=int, default=5)
-    ap.add_argument("--capacity", type=int, default=2048)
-    ap.add_argument("--newton-steps", type=int, default=1)
-    ap.add_argument("--max-geom-pairs", type=int, default=4)
-    ap.add_argument("--max-contact-points", type=int, default=32)
+    ap.add_argument("--capacity", type=int, default=None, help="IBS max_cells (at least N)")
+    ap.add_argument("--newton-steps", type=int, default=None)
+    ap.add_argument("--max-geom-pairs", type=int, default=None)
+    ap.add_argument("--max-contact-points", type=int, default=None)
+    ap.add_argument("--set", dest="sets", action="append", default=[], help="env.key=value (repeatable)")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--programs", default="step,init,act,observe", help="with --compile-only: which to compile")
     ap.add_argument(
