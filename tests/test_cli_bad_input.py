@@ -62,6 +62,9 @@ def a_file(tmp_path):
         (("--warmup", -1), "--warmup must be >= 0"),
         (("--n-step", 0), "--n-step must be >= 1"),
         (("--length-scale", 0), "--length-scale must be > 0"),
+        (("--devices", -1), "--devices must be >= 0"),
+        (("--devices", 99), "--devices 99: only"),
+        (("--set", "train.shards=3"), "must be multiples of the 3 shards"),
     ],
 )
 def test_train_refuses_bad_numbers_naming_the_option(tmp_path, no_slow_work, args, named):

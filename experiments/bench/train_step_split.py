@@ -17,6 +17,8 @@ times after one warm call.
 - `scripted_expert`: the hand's expert on the current observations.
 - `train step (warm-up)` / `train step (training)`: `Trainer.jit_step` with expert True / False,
   for the base TrainConfig and for each `--variant NAME=train.key=value,...`.
+- `--devices 1,2`: the train steps once per device count, the run's shards the largest count
+  (learn.sharding: the same numbers on each), with the scaling efficiency t_1 / (D t_D).
 
 Writes a markdown table to --out (default experiments/results/train_step_split_<device>.md).
 """
@@ -24,6 +26,7 @@ Writes a markdown table to --out (default experiments/results/train_step_split_<
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import sys
 import time
@@ -78,10 +81,14 @@ def env_parts(env: GraspEnv, envs: int, capacity: int, repeats: int) -> list[tup
     return rows
 
 
-def train_parts(env: GraspEnv, config: TrainConfig, name: str, repeats: int) -> list[tuple[str, float, float]]:
+def train_parts(
+    env: GraspEnv, config: TrainConfig, name: str, repeats: int, devices: int = 1
+) -> list[tuple[str, float, float]]:
     """The whole train step, warm-up (the expert acts, no updates) and training, after a warm-up
-    long enough to fill the expert ring with a batch."""
-    trainer = Trainer({env.hand.name: env}, config)
+    long enough to fill the expert ring with a batch, on `devices` devices."""
+    trainer = Trainer({env.hand.name: env}, config, devices)
+    if devices > 1:
+        name = f"{name}, {devices} devices"
     state = trainer.init(jax.random.PRNGKey(1), pretrain_adapters=False)
     t0 = time.perf_counter()
     state, _ = jax.block_until_ready(trainer.jit_step(state, True))
@@ -120,6 +127,7 @@ def main() -> int:
     )
     p.add_argument("--variant", action="append", default=[], help="NAME=train.key=value,... on top of the base")
     p.add_argument("--no-env-parts", action="store_true", help="only the train steps")
+    p.add_argument("--devices", default="1", help="comma-separated device counts of the train steps")
     p.add_argument("--out", type=Path)
     args = p.parse_args()
     compile_cache.enable()
@@ -137,6 +145,8 @@ def main() -> int:
         expert_buffer=args.buffer,
         reset_capacity=args.reset_capacity,
     )
+    counts = [int(d) for d in args.devices.split(",")]
+    base = dataclasses.replace(base, shards=max(counts))  # the same shards, so the same numbers, on each
     base = overrides.apply_all({"train": base}, [s for s in args.sets if not s.startswith("env.")])["train"]
     rows = [] if args.no_env_parts else env_parts(env, args.envs, base.reset_capacity, args.repeats)
     for r in rows:
@@ -145,10 +155,16 @@ def main() -> int:
     for v in args.variant:
         label, _, items = v.partition("=")
         variants.append((label, overrides.apply_all({"train": base}, items.split(","))["train"]))
+    scaling = []
     for label, config in variants:
-        for r in train_parts(env, config, label, args.repeats):
-            rows.append(r)
-            print(f"{r[0]}: first {r[1]:.1f} s, {1e3 * r[2]:.1f} ms per call", flush=True)
+        per_count = {}
+        for d in counts:
+            parts = train_parts(env, config, label, args.repeats, d)
+            per_count[d] = parts[1][2]  # the training step's s per call
+            for r in parts:
+                rows.append(r)
+                print(f"{r[0]}: first {r[1]:.1f} s, {1e3 * r[2]:.1f} ms per call", flush=True)
+        scaling += [(label, d, per_count[counts[0]] * counts[0] / (d * t)) for d, t in per_count.items()]
     out = args.out or REPO / "experiments" / "results" / f"train_step_split_{device.lower().replace(' ', '_')}.md"
     lines = [
         f"# Where a train step's time goes: {device}",
@@ -166,6 +182,15 @@ def main() -> int:
         *(f"| {n} | {f:.1f} | {1e3 * s:.1f} |" for n, f, s in rows),
         "",
     ]
+    if len(counts) > 1:
+        lines += [
+            f"Scaling of the training step over devices (efficiency t_{counts[0]} {counts[0]} / (D t_D)):",
+            "",
+            "| config | devices | efficiency |",
+            "|---|---|---|",
+            *(f"| {label} | {d} | {e:.2f} |" for label, d, e in scaling),
+            "",
+        ]
     out.write_text("\n".join(lines))
     print(f"written to {out}")
     return 0

@@ -60,6 +60,11 @@ def train(
         "validation grid (train objects x 3 poses) into log.jsonl and the curve; "
         "0: none.",
     ),
+    devices: int = typer.Option(
+        0,
+        help="Devices the envs and the replay are split over (0: all visible); the run's shards are "
+        "this many unless --set train.shards=S (a run of S shards continues on any divisor of S).",
+    ),
     sets: list[str] = SET_OPT,
 ):
     """Joint training of one policy over several hands (SAC, expert warm-up); resumable."""
@@ -113,6 +118,7 @@ def train_from_options(
     length_scale,
     critic_layer_norm,
     validate_every,
+    devices,
     sets,
 ):
     """`xhand train` of its options (after the preset): every option, hand and object set
@@ -121,18 +127,9 @@ def train_from_options(
     from xhand_mjx.learn.checkpoint import CheckpointError
     from xhand_mjx.learn.train import TrainConfig, check_resume, run_identity, train_joint
 
-    at_least(
-        1,
-        steps=steps,
-        envs=envs,
-        batch=batch,
-        updates=updates,
-        buffer=buffer,
-        points=points,
-        save_every=save_every,
-        n_step=n_step,
-    )
-    at_least(0, warmup=warmup, imitation=imitation, minutes=minutes, validate_every=validate_every)
+    at_least(1, steps=steps, envs=envs, batch=batch, updates=updates, buffer=buffer, points=points)
+    at_least(1, save_every=save_every, n_step=n_step)
+    at_least(0, warmup=warmup, imitation=imitation, minutes=minutes, validate_every=validate_every, devices=devices)
     if reward_scale <= 0 or length_scale <= 0:
         fail(f"--reward-scale and --length-scale must be > 0, got {reward_scale} and {length_scale}")
     if buffer < envs:
@@ -140,13 +137,15 @@ def train_from_options(
     loaders.warn_cpu_envs(envs)
     hands, adapters = _trained_hands(hand_names, learned_adapters)
     loaders.objects_known(objects)
+    devices = _device_count(devices)
     config = TrainConfig(envs=envs, batch=batch, updates=updates, buffer=buffer, adapters=adapters, n_step=n_step)
     config = dataclasses.replace(
         config,
         sac=dataclasses.replace(config.sac, bc_weight=imitation, reward_scale=reward_scale),
         net=dataclasses.replace(config.net, length_scale=length_scale, critic_layer_norm=critic_layer_norm),
+        shards=devices,
     )
-    config, env_config = _overridden_configs(config, points, sets)
+    config, env_config = _overridden_configs(config, points, sets, devices)
     out_folder("--out", out)
     prepared = loaders.prepared_objects(objects)
     try:  # a run folder of another run, or a damaged checkpoint, is refused before the env build
@@ -169,15 +168,18 @@ def train_from_options(
                 seconds=loaders.budget_seconds(minutes),
                 portable=portable,
                 validate_every=validate_every,
+                devices=devices,
             )
     except CheckpointError as e:
         fail(str(e))
     _print_training(list(hands), state, out, steps, warmup)
 
 
-def _overridden_configs(config, points: int, sets: list[str]):
+def _overridden_configs(config, points: int, sets: list[str], devices: int = 1):
     """(TrainConfig, EnvConfig) of the options with the `--set` items applied (cli.loaders.
-    overridden); a buffer the overrides leave below the envs fails here."""
+    overridden); a buffer the overrides leave below the envs, or sizes that do not split into
+    the shards over `devices`, fail here."""
+    from xhand_mjx.learn import sharding
     from xhand_mjx.learn.train import TrainConfig
 
     config, env_config = loaders.overridden(sets, TrainConfig(), train=config, env=loaders.run_env_config(points))
@@ -186,7 +188,22 @@ def _overridden_configs(config, points: int, sets: list[str]):
             f"train.buffer must be >= train.envs: one env step writes a row per env, got "
             f"{config.buffer} < {config.envs}"
         )
+    sizes = {"envs": config.envs, "batch": config.batch, "buffer": config.buffer, "expert_buffer": config.expert_buffer}
+    try:
+        sharding.check_shards(config.shards, devices, sizes)
+    except ValueError as e:
+        fail(f"--devices {devices}: {e}")
     return config, env_config
+
+
+def _device_count(devices: int) -> int:
+    """--devices as a count: 0 is all visible devices; more than are visible fails."""
+    import jax
+
+    visible = len(jax.devices())
+    if devices > visible:
+        fail(f"--devices {devices}: only {visible} visible ({jax.devices()[0].platform})")
+    return devices or visible
 
 
 def _trained_hands(hand_names: str, learned_adapters: str) -> tuple[dict, tuple[str, ...]]:

@@ -35,6 +35,7 @@ def validate(trainer: Trainer, state: TrainState, key: jax.Array, batch: int | N
     outcomes = {}
     for name, hand in zip(trainer.names, state.hands, strict=True):
         params = {"actor": state.sac.actor} | ({"adapter": hand.adapter} if name in trainer.adapters else {})
+        params = jax.device_put(params, jax.devices()[0])  # the evaluation runs on one device
         result = evaluate(
             trainer.envs[name], trainer.greedy[name], params, key, latitude=latitude, longitude=longitude, batch=batch
         )
@@ -155,13 +156,13 @@ def _started(trainer: Trainer, folder, run: dict, seed: int, actor):
         # committed like the rest (loaded parameters are host arrays: another compile otherwise),
         # and copied: the step donates its state, which must not delete the caller's arrays
         actor = jax.tree.map(jnp.array, actor)
-        state = jax.device_put(state.replace(sac=state.sac.replace(actor=actor)), jax.devices()[0])
+        state = trainer.place(state.replace(sac=state.sac.replace(actor=actor)))
     if last is None:
         checkpoint.write_run(folder, run)
     elif refill:
-        state = completed(checkpoint.restore(last, portable_part(state)), state)
+        state = trainer.place(completed(checkpoint.restore(last, portable_part(state)), state))
     else:
-        state = checkpoint.restore(last, state)
+        state = trainer.place(checkpoint.restore(last, state))
     if last is not None:
         trim_log(folder / "log.jsonl", int(state.env_steps))
     return distinct_leaves(state), last, refill  # the step donates it: each buffer once
@@ -184,8 +185,8 @@ def _training_line(
         "updates": int(state.sac.updates),
         "expert": expert,
         "call_seconds": round(seconds, 2),
-        "agent_rows": int(state.agent.size),
-        "expert_rows": int(state.expert.size),
+        "agent_rows": int(jnp.sum(state.agent.size)),
+        "expert_rows": int(jnp.sum(state.expert.size)),
     }
     if validation_seconds is not None:
         line["validation_seconds"] = round(validation_seconds, 2)  # within call_seconds

@@ -46,7 +46,7 @@ from xhand_mjx.env import poses
 from xhand_mjx.env.core import ACTION_DIM, GraspEnv
 from xhand_mjx.env.expert import expert_for, scripted_expert
 from xhand_mjx.env.lift import DONE
-from xhand_mjx.learn import replay
+from xhand_mjx.learn import replay, sharding
 from xhand_mjx.learn.adapter import HandKinematics, adapter_loss, init_adapter, make_adapter, train_adapter
 from xhand_mjx.learn.fitting import (
     check_resume,
@@ -94,7 +94,9 @@ __all__ = [
 class Trainer:
     """Joint training of one policy and critic over several hands' env batches."""
 
-    def __init__(self, envs: dict[str, GraspEnv], config: TrainConfig = TrainConfig()):
+    def __init__(self, envs: dict[str, GraspEnv], config: TrainConfig = TrainConfig(), devices: int = 1):
+        """`devices`: how many of the host's devices the state is split over (learn.sharding;
+        a divisor of `config.shards`)."""
         if not envs:
             raise ValueError("Trainer needs at least one hand's env")
         points = {e.config.ibs.n_points for e in envs.values()}
@@ -105,7 +107,18 @@ class Trainer:
             raise ValueError(f"learned adapters for hands that are not trained: {sorted(unknown)}")
         if config.n_step < 1:
             raise ValueError(f"n_step must be at least 1, got {config.n_step}")
+        sharding.check_shards(
+            config.shards,
+            devices,
+            {
+                "envs": config.envs,
+                "batch": config.batch,
+                "buffer": config.buffer,
+                "expert_buffer": config.expert_buffer,
+            },
+        )
         self.envs, self.config = envs, config
+        self.mesh = sharding.mesh(devices)
         self.names = tuple(envs)
         self.policy, self.critic = Policy(config.net), CriticEnsemble(config.net)
         self.sac = Sac(config=config.sac, **sac_networks(self.policy, self.critic))  # net.point_sharing's plumbing
@@ -197,16 +210,23 @@ class Trainer:
         critic = self.critic.init(k_crit, tokens, jnp.zeros((c.envs, ACTION_DIM)))
         state = TrainState(
             sac=self.sac.init(actor, critic),
-            agent=replay.init(example, c.buffer),
-            expert=replay.init(example, c.expert_buffer, tagged=c.expert_successes_only),
+            agent=replay.init(example, c.buffer, shards=c.shards),
+            expert=replay.init(example, c.expert_buffer, tagged=c.expert_successes_only, shards=c.shards),
             hands=tuple(runs),
             key=key,
             env_steps=jnp.zeros((), jnp.int32),
         )
-        # committed to the device, as the step's outputs are: a state of uncommitted arrays (or
-        # a mix) is another signature to XLA, and the step would compile twice; and each buffer
-        # once, as the step's outputs hold them (the step donates its state)
-        return distinct_leaves(jax.device_put(state, jax.devices()[0]))
+        # committed to the device(s), as the step's outputs are: a state of uncommitted arrays
+        # (or a mix) is another signature to XLA, and the step would compile twice; and each
+        # buffer once, as the step's outputs hold them (the step donates its state)
+        return distinct_leaves(self.place(state))
+
+    def place(self, state: TrainState) -> TrainState:
+        """`state` committed where the step keeps it: on the first device, or over the mesh's
+        devices (learn.sharding.state_shardings)."""
+        if self.mesh.size == 1:
+            return jax.device_put(state, self.mesh.devices.flat[0])
+        return jax.device_put(state, sharding.state_shardings(state, self.mesh, self.config.envs))
 
     # --- one step ----------------------------------------------------------------------------
 
@@ -297,14 +317,17 @@ class Trainer:
         key, k_upd, *k_hands = jax.random.split(state.key, 2 + len(self.names))
         runs, adapter_data = [], {}
         agent, expert_buf = state.agent, state.expert
+        s, e = self.config.shards, self.config.envs
         for name, run, k in zip(self.names, state.hands, k_hands, strict=True):
             old_obs, old_id = run.obs, run.episode_id
             run, rows, keep, (displacements, reaching), failed = self._hand_step(name, run, state, k, expert)
+            # a sharded ring takes each shard's envs' rows in one block (learn.sharding)
+            rows, keep = jax.tree.map(lambda x: sharding.shard_major(x, s, e), (rows, keep))
             if old_id is None:
                 expert_buf = replay.add_masked(expert_buf, rows, keep & expert)
             else:  # rows tagged with their episode (slot-major, as transition_rows gives them); a
                 # failed expert episode's rows, those stored now included, leave the draw
-                tags = jnp.tile(old_id, rows.reward_g.shape[0] // old_id.shape[0])
+                tags = sharding.shard_major(jnp.tile(old_id, rows.reward_g.shape[0] // old_id.shape[0]), s, e)
                 expert_buf = replay.add_masked(expert_buf, rows, keep & expert, tags)
                 expert_buf = replay.drop(expert_buf, old_id, failed & expert)
             agent = replay.add_masked(agent, rows, keep & ~expert & ~frozen)  # transfer stores nothing
@@ -334,11 +357,13 @@ class Trainer:
         new = state.replace(
             sac=sac_state, agent=agent, expert=expert_buf, hands=tuple(runs), key=key, env_steps=state.env_steps + 1
         )
+        if self.mesh.size > 1:  # the new state laid out as the old one: the next step is the same program
+            new = jax.lax.with_sharding_constraint(new, sharding.state_shardings(new, self.mesh, self.config.envs))
         return new, metrics
 
     def _updates(self, sac_state: SacState, agent: replay.Replay, expert: replay.Replay, key, recipe: Recipe):
         c = self.config
-        n_a, n_e = agent.size.astype(jnp.float32), replay.drawable(expert).astype(jnp.float32)
+        n_a, n_e = replay.drawable(agent).astype(jnp.float32), replay.drawable(expert).astype(jnp.float32)
         fixed = recipe.expert_fraction
         share = jnp.where(fixed < 0, n_e / jnp.maximum(n_a + n_e, 1.0), fixed)
         share = jnp.where(n_e > 0, jnp.where(n_a > 0, share, 1.0), 0.0)
@@ -381,11 +406,19 @@ def _run_identity(stage: str, envs: dict[str, GraspEnv], config: TrainConfig, se
 
 
 def train_joint(
-    envs: dict[str, GraspEnv], config: TrainConfig, folder, steps: int, warmup: int, seed: int = 0, **fit_args
+    envs: dict[str, GraspEnv],
+    config: TrainConfig,
+    folder,
+    steps: int,
+    warmup: int,
+    seed: int = 0,
+    devices: int = 1,
+    **fit_args,
 ) -> tuple[Trainer, TrainState]:
     """Stage 1: one policy and critic trained over several hands' env batches (scripted-expert
-    warm-up, then SAC). Continues `folder` when it holds a checkpoint of the same run."""
-    trainer = Trainer(envs, config)
+    warm-up, then SAC), on `devices` of the host's devices (learn.sharding). Continues `folder`
+    when it holds a checkpoint of the same run."""
+    trainer = Trainer(envs, config, devices)
     run = _run_identity("joint", envs, config, seed)
     return trainer, fit(trainer, folder, run, steps, warmup, seed, **fit_args)
 

@@ -54,6 +54,9 @@ class TrainConfig:
     # False, the labels are stored but the term stays on the expert rows' own actions (plain
     # imitation), so that such a run compiles the same program as a DAgger run (Recipe)
     imitate_labels: bool = True
+    # the envs and replay rings in this many equal shards, which the devices split among them
+    # (learn.sharding): a run's numbers depend on its shards, not on its devices. 1: one ring.
+    shards: int = 1
 
 
 @flax.struct.dataclass
@@ -116,7 +119,7 @@ def distinct_leaves(tree):
     def once(x):
         if not isinstance(x, jax.Array):
             return x
-        buffer = x.unsafe_buffer_pointer() if len(x.devices()) == 1 else id(x)  # (sharded: by object)
+        buffer = x.addressable_shards[0].data.unsafe_buffer_pointer()  # (over several devices: the first's)
         if buffer in seen:
             return jnp.copy(x)
         seen.add(buffer)
