@@ -53,20 +53,43 @@ def all_hands(urdf_hand_files):
 HAND_NAMES = list(TABLE1) + ["mjx_shadow", "urdf_hand"]
 
 
+@pytest.fixture(scope="session")
+def small_env(all_hands):
+    """The small env of test_env_lift and test_env_step (tests/small_env.py), one per worker:
+    a file that follows the other on the same worker reuses its compiled init and step."""
+    import small_env
+
+    return small_env.make_env(all_hands["urdf_hand"])
+
+
 # `make test` runs whole files on its two workers (--dist loadfile), so that a module's compiled
-# fixtures are built once, not once per worker. The files that compile the most go first: in
-# collection order the longest (the train step, ~540 s cold) started last while the other worker
-# idled (cold, 2 cores: 1310 s). A file missing here just runs after these.
+# fixtures are built once, not once per worker. The files go out in this order (xdist would sort
+# them by their test count: pytest_configure turns that off), each worker holding two at a time:
+# the train step's file (the longest, ~12 min cold) first, so that it never starts last while the
+# other worker idles; test_env_lift before test_env_step, on the other worker while the first is
+# busy, so that the second reuses the first's env programs (tests/small_env.py). A file missing
+# here runs after these, in collection order.
 SLOW_FIRST = (
     "test_learn_train.py",
+    "test_env_lift.py",
+    "test_learn_networks.py",
+    "test_env_step.py",
+    "test_learn_adapter.py",
+    "test_env_scene.py",
     "test_env_core.py",
     "test_hands_sim.py",
-    "test_env_scene.py",
-    "test_learn_adapter.py",
-    "test_env_step.py",
-    "test_env_lift.py",
     "test_cli.py",
+    "test_learn_sac.py",
+    "test_geometry_q1.py",
+    "test_geometry_ibs.py",
+    "test_objects_prepare.py",
+    "test_objects_physics_hulls.py",
 )
+
+
+def pytest_configure(config):
+    if hasattr(config.option, "loadscopereorder"):  # pytest-xdist's --loadscope-reorder (on by default)
+        config.option.loadscopereorder = False
 
 
 # XHAND_TEST_COMPILE_LOG=FILE: every program a test compiles (or loads from the cache) in 2 s or more,

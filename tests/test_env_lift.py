@@ -1,13 +1,14 @@
 """The lift test inside the batch (env.lift, env.core.step) and the scripted expert, on CPU.
 
-One env set of the small test-written URDF hand (tests/urdf_hand.py: three fingers, 7 actuators,
-fast to compile; a 2 cm cube and the box of test_env_core) serves every stepping test here: its
-step limit is 4, its Q1 capacity 1 and its lift test phases short (3 + 3 + 6 + 3 decision steps),
-so truncation, the Q1 deferral and a whole lift test show within a few steps. The closing tables
+One env set of the small test-written URDF hand (tests/small_env.py, shared with test_env_step:
+a 2 cm cube and the box of test_env_core) serves every stepping test here: its step limit is 4,
+its Q1 capacity 1 and its lift test phases short (3 + 3 + 6 + 3 decision steps), so truncation,
+the Q1 deferral and a whole lift test show within a few steps. The closing tables
 of the built-in hands (Shadow's contact maps included) are read off their C models, no env step.
 """
 
 import dataclasses
+import functools
 import json
 
 import jax
@@ -15,8 +16,10 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+import small_env as shared
 import trimesh
 from conftest import TABLE1
+from small_env import E
 from test_env_core import made_object
 
 from xhand_mjx.env import lift
@@ -29,7 +32,6 @@ from xhand_mjx.env.actions import (
     ActionConfig,
     keypoint_entries,
 )
-from xhand_mjx.env.core import GraspEnv
 from xhand_mjx.env.evaluate import LIFTED, OUTCOMES, evaluate, step_budget
 from xhand_mjx.env.expert import (
     ExpertConfig,
@@ -41,51 +43,25 @@ from xhand_mjx.env.expert import (
     scripted_expert,
     witness_points,
 )
-from xhand_mjx.env.rewards import RewardConfig
 from xhand_mjx.env.rotations import rotvec_to_mat
 from xhand_mjx.env.scene import DECISION_DT, ObjectBody, compile_scene
-from xhand_mjx.env.state import EnvConfig, Obs
-from xhand_mjx.geometry.ibs import Ibs, IbsConfig
-
-E = 3  # envs in every batch here: one compile of init and step serves all tests
-CFG = EnvConfig(
-    ibs=IbsConfig(n_points=128, max_cells=1024),
-    rewards=RewardConfig(max_steps=4),
-    lift=lift.LiftConfig(
-        q1_capacity=1, close_seconds=0.125, squeeze_seconds=0.125, lift_seconds=0.25, hold_seconds=0.125
-    ),
-)
+from xhand_mjx.env.state import Obs
+from xhand_mjx.geometry.ibs import Ibs
 
 
 @pytest.fixture(scope="module")
-def env(all_hands):
-    objects = [
-        made_object("cube2", trimesh.creation.box((0.02, 0.02, 0.02))),
-        made_object("box", trimesh.creation.box((0.06, 0.04, 0.05))),
-    ]
-    return GraspEnv(all_hands["urdf_hand"], objects, CFG)
+def env(small_env):
+    return small_env
 
 
 @pytest.fixture(scope="module")
 def step(env):
-    """The env's compiled step, its state and actions committed to the device as jit outputs
-    (and evaluate's) are: JAX compiles anew for uncommitted arrays made outside jit, so one
-    compile serves every test here."""
-    device = jax.devices()[0]
-    return lambda lib, state, action: env.jit_step(lib, *jax.device_put((state, action), device))
+    return shared.step(env)
 
 
 @pytest.fixture(scope="module")
 def init(env):
-    """The env's compiled init, always called with (E,) latitudes and longitudes (one compile)."""
-    return lambda lib, key, obj, lat, lon, joint_noise: env.jit_init(
-        lib,
-        key,
-        obj,
-        jnp.broadcast_to(jnp.asarray(lat, jnp.float32), (E,)),
-        jnp.broadcast_to(jnp.asarray(lon, jnp.float32), (E,)),
-        joint_noise=joint_noise,
-    )
+    return shared.init(env)
 
 
 def _cube_scene(hand):
@@ -145,19 +121,29 @@ def test_contact_maps_of_the_shadow_index(all_hands):
 
 
 def _hand_at(env, palm, rot, obj: int):
-    """One env's mjx.Data with the hand's palm frame at (palm, rot), fingers at rest."""
+    """One env's mjx.Data with the hand's palm frame at (palm, rot), fingers at rest (one
+    program per env and object: run op by op, the kinematics costs far more)."""
+    return _placer(env, obj)(jnp.asarray(palm, jnp.float32), jnp.asarray(rot, jnp.float32))
+
+
+@functools.cache
+def _placer(env, obj: int):
     from mujoco import mjx
 
     from xhand_mjx.env.scene import env_model
 
-    model = env_model(env.library.model, env.scene.per_object, jnp.int32(obj))
-    qpos = model.qpos0.at[env.obj_qadr : env.obj_qadr + 7].set(env.library.settled_qpos[obj])
-    qpos = env._set_fingers(qpos, jnp.asarray(env.rest_ctrl))
-    qpos, mp, mq = env.place_hand(qpos, jnp.asarray(palm, jnp.float32), jnp.asarray(rot, jnp.float32))
-    data = mjx.make_data(model, impl="jax").replace(
-        qpos=qpos, ctrl=jnp.asarray(env.rest_ctrl), mocap_pos=mp, mocap_quat=mq
-    )
-    return mjx.com_pos(model, mjx.kinematics(model, data))
+    @jax.jit
+    def place(palm, rot):
+        model = env_model(env.library.model, env.scene.per_object, jnp.int32(obj))
+        qpos = model.qpos0.at[env.obj_qadr : env.obj_qadr + 7].set(env.library.settled_qpos[obj])
+        qpos = env._set_fingers(qpos, jnp.asarray(env.rest_ctrl))
+        qpos, mp, mq = env.place_hand(qpos, palm, rot)
+        data = mjx.make_data(model, impl="jax").replace(
+            qpos=qpos, ctrl=jnp.asarray(env.rest_ctrl), mocap_pos=mp, mocap_quat=mq
+        )
+        return mjx.com_pos(model, mjx.kinematics(model, data))
+
+    return place
 
 
 def test_a_touching_finger_stops_and_holds_while_the_others_close(env, step, init):

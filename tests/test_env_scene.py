@@ -65,18 +65,32 @@ def start_data(mj_model):
 
 
 def rollout(step, model, d, kick):
-    """Object position after every step: settle, then a velocity kick (the object's free-joint
-    velocity, 6), then the push (one scan: one compile; the kick is an argument, so changing it
-    reuses the compiled program)."""
+    """Object pose (position, quaternion) after every step: settle, then a velocity kick (the
+    object's free-joint velocity, 6), then the push (one scan: one compile; the kick is an
+    argument, so changing it reuses the compiled program)."""
     nq = d.qpos.shape[-1]
     kick = jnp.zeros(d.qvel.shape[-1]).at[-6:].set(kick)
 
     def body_fn(d, t):
         d = d.replace(qvel=jnp.where(t == SETTLE, d.qvel + kick, d.qvel))
         d = step(model, d)
-        return d, d.qpos[..., nq - 7 : nq - 4]
+        return d, d.qpos[..., nq - 7 : nq]
 
     return jax.lax.scan(body_fn, d, jnp.arange(SETTLE + PUSH))[1]
+
+
+@pytest.fixture(scope="module")
+def batched(scene):
+    """The library's batched rollout, env i on object i from its own rest height: the object
+    pose (T, 3 envs, 7) after every step. Both tests below read this one compiled program."""
+    starts = [mjx.put_data(m, start_data(m)[0], impl="jax") for m in (compile_scene(scene.hand, o) for o in OBJECTS)]
+    batch = jax.tree.map(lambda *x: jnp.stack(x), *starts)
+    ids = jnp.arange(3)
+    step_batched = jax.vmap(mjx.step, in_axes=(scene.model_axes, 0))
+    traj = jax.jit(lambda m, d, k: rollout(step_batched, env_model(m, scene.per_object, ids), d, k))(
+        scene.model, batch, KICK
+    )
+    return np.asarray(traj)
 
 
 def test_library_shapes(scene):
@@ -123,24 +137,18 @@ def test_physics_knobs_reach_the_model(scene):
         PhysicsConfig(object_condim=2)
 
 
-def test_batched_objects_follow_their_own_models(scene):
+def test_batched_objects_follow_their_own_models(scene, batched):
     """Env i of the batch (object i) == object i in its own unbatched MJX model, to 1e-5 m; and a
     wrong assignment differs (the per-env data is really used)."""
-    own, starts = [], []
+    own = []
     for obj in OBJECTS:
         m_i = compile_scene(scene.hand, obj)
         d_i = mjx.put_data(m_i, start_data(m_i)[0], impl="jax")  # each object at its own rest height
-        starts.append(d_i)
         own.append(
             np.asarray(jax.jit(lambda m, d, k: rollout(mjx.step, m, d, k))(mjx.put_model(m_i, impl="jax"), d_i, KICK))
         )
-    batch = jax.tree.map(lambda *x: jnp.stack(x), *starts)
-    ids = jnp.arange(3)
-    step_batched = jax.vmap(mjx.step, in_axes=(scene.model_axes, 0))
-    traj = jax.jit(lambda m, d, k: rollout(step_batched, env_model(m, scene.per_object, ids), d, k))(
-        scene.model, batch, KICK
-    )
-    traj = np.asarray(traj)  # (T, 3 envs, 3)
+    own = [o[..., :3] for o in own]  # positions (T, 3)
+    traj = batched[..., :3]  # (T, 3 envs, 3)
     for i in range(3):
         dev = np.max(np.abs(traj[:, i] - own[i]))
         moved = np.linalg.norm(own[i][-1, :2] - own[i][SETTLE - 1, :2])
@@ -150,14 +158,14 @@ def test_batched_objects_follow_their_own_models(scene):
     assert np.max(np.abs(own[1] - own[2])) > 1e-3  # different objects do differ
 
 
-def test_settled_pose_matches_c_mujoco(scene):
-    """After settling, height and up-axis of each object agree with C MuJoCo (1 mm, 2 deg)."""
-    step = jax.jit(lambda m, d: jax.lax.fori_loop(0, SETTLE, lambda _, x: mjx.step(m, x), d))
+def test_settled_pose_matches_c_mujoco(scene, batched):
+    """After settling, height and up-axis of each object agree with C MuJoCo (1 mm, 2 deg): the
+    library's env i (the batched rollout after SETTLE steps, before its kick) against C MuJoCo
+    stepping object i's own model from the same start."""
     for i, obj in enumerate(OBJECTS):
         m_c = compile_scene(scene.hand, obj)
         d_c, adr = start_data(m_c)
-        model_i = env_model(scene.model, scene.per_object, i)
-        q_mjx = np.asarray(step(model_i, mjx.put_data(m_c, d_c, impl="jax")).qpos[adr : adr + 7])
+        q_mjx = batched[SETTLE - 1, i]
         for _ in range(SETTLE):
             mujoco.mj_step(m_c, d_c)
         q_c = d_c.qpos[adr : adr + 7]

@@ -1,40 +1,29 @@
 """Stepping the batched env (env.core): no re-trace, faults stay in their env, seeds replay.
 
-The small test-written URDF hand keeps the compile short; the objects are those of
-test_env_core (a box and a cylinder, no decomposition)."""
+The small env of test_env_lift (tests/small_env.py: the test-written URDF hand, a 2 cm cube and a
+box, no decomposition), called as test_env_lift calls it: its init and step are the same
+programs, compiled once for both files."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_env_core import objects  # noqa: F401  (the fixture)
+import small_env as shared
+from small_env import CFG, E
 
 from xhand_mjx.env.actions import ACTION_DIM, STOP
-from xhand_mjx.env.core import GraspEnv
-from xhand_mjx.env.state import EnvConfig
-from xhand_mjx.geometry.ibs import IbsConfig
-
-CFG = EnvConfig(ibs=IbsConfig(n_points=256, max_cells=1024))
-E = 3
 
 
 @pytest.fixture(scope="module")
-def env(all_hands, objects):  # noqa: F811
-    return GraspEnv(all_hands["urdf_hand"], objects, CFG)
+def env(small_env):
+    return small_env
 
 
 @pytest.fixture(scope="module")
 def stepper(env):
-    traces = []
-
-    def step(lib, state, action):
-        traces.append(1)
-        return env.step(lib, state, action)
-
-    init = jax.jit(
-        lambda lib, key, obj: env.init(lib, key, obj, jnp.array([0.3, 0.8, 1.2]), jnp.array([0.0, 1.0, 2.0]))
-    )
-    return init, jax.jit(step), jax.jit(env.reset_where), traces
+    start = shared.init(env)
+    init = lambda lib, key, obj: start(lib, key, obj, [0.3, 0.8, 1.2], [0.0, 1.0, 2.0], joint_noise=False)
+    return init, shared.step(env), jax.jit(env.reset_where)
 
 
 def actions(k):
@@ -44,7 +33,7 @@ def actions(k):
 
 
 def rollout(stepper, env, seed, steps=3):
-    init, step, _, _ = stepper
+    init, step, _ = stepper
     state, obs = init(env.library, jax.random.PRNGKey(seed), jnp.array([0, 1, 0]))
     out = []
     for k in range(steps):
@@ -54,12 +43,15 @@ def rollout(stepper, env, seed, steps=3):
 
 
 def test_step_shapes_and_no_retrace(stepper, env):
+    # programs of the env's jitted step (private jax API); test_env_lift's tests on this worker
+    # may have compiled it already, in the same form
+    programs = env.jit_step._cache_size()
     state, obs, out = rollout(stepper, env, 0)
-    assert obs.ibs.features.shape == (E, 256, 18) and obs.keypoints.shape == (E, 12, 3)
+    assert obs.ibs.features.shape == (E, CFG.ibs.n_points, 18) and obs.keypoints.shape == (E, 12, 3)
     assert np.all(np.isfinite(out[-1][0]))
     assert int(state.steps[0]) == 3
     rollout(stepper, env, 1)
-    assert len(stepper[3]) == 1  # one trace for 6 steps of two rollouts
+    assert env.jit_step._cache_size() - programs <= 1  # at most one trace for 6 steps of two rollouts
 
 
 def test_same_seed_same_rollout(stepper, env):
@@ -72,7 +64,7 @@ def test_same_seed_same_rollout(stepper, env):
 
 
 def test_a_nan_env_is_flagged_reset_and_leaves_the_others_bit_identical(stepper, env):
-    init, step, reset_where, _ = stepper
+    init, step, reset_where = stepper
     state, _obs = init(env.library, jax.random.PRNGKey(3), jnp.array([0, 1, 0]))
     clean, clean_obs, _, clean_flags = step(env.library, state, actions(0))
     broken = state.replace(data=state.data.replace(qpos=state.data.qpos.at[1, 0].set(jnp.nan)))
@@ -87,13 +79,14 @@ def test_a_nan_env_is_flagged_reset_and_leaves_the_others_bit_identical(stepper,
     for a, b in zip(jax.tree.leaves(clean_obs), jax.tree.leaves(fixed_obs)):
         np.testing.assert_array_equal(np.asarray(a)[[0, 2]], np.asarray(b)[[0, 2]])
     # no env masked: the reset is skipped and every env is left as it was, bit for bit
-    kept, kept_obs = reset_where(env.library, clean, clean_obs, jnp.zeros(3, bool), jax.random.PRNGKey(9))
+    none = jax.device_put(jnp.zeros(3, bool), jax.devices()[0])  # committed, as the flags above: no recompile
+    kept, kept_obs = reset_where(env.library, clean, clean_obs, none, jax.random.PRNGKey(9))
     for a, b in zip(jax.tree.leaves((clean, clean_obs)), jax.tree.leaves((kept, kept_obs)), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_a_reset_with_a_capacity_resets_the_first_and_leaves_the_rest_for_later(stepper, env):
-    init, step, _, _ = stepper
+    init, step, _ = stepper
     state, obs = init(env.library, jax.random.PRNGKey(4), jnp.array([0, 1, 0]))
     state, obs, _, _ = step(env.library, state, actions(0))
     reset = jax.jit(env.reset_where, static_argnames="capacity")

@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from scipy.spatial.distance import cdist
 
 from xhand_mjx import hands
 from xhand_mjx.learn.adapter import (
@@ -44,8 +45,9 @@ def c_keypoints(kin: HandKinematics, joints: np.ndarray) -> np.ndarray:
 def test_keypoints_match_c_mujoco(kin):
     rng = np.random.default_rng(0)
     lo, hi = np.asarray(kin.lo), np.asarray(kin.hi)
+    keypoints = jax.jit(kin.keypoints)  # one program: run op by op, the kinematics costs far more
     for joints in [kin.rest_joints(), *rng.uniform(lo, hi, (3, kin.nu)).astype(np.float32)]:
-        np.testing.assert_allclose(np.asarray(kin.keypoints(jnp.asarray(joints))), c_keypoints(kin, joints), atol=2e-6)
+        np.testing.assert_allclose(np.asarray(keypoints(jnp.asarray(joints))), c_keypoints(kin, joints), atol=2e-6)
 
 
 def test_segment_distance_matches_brute_force():
@@ -54,7 +56,7 @@ def test_segment_distance_matches_brute_force():
     t = np.linspace(0, 1, 2001)[:, None, None]
     a, b = p0 + t * (p1 - p0), q0 + t * (q1 - q0)
     # dense point sets: within a spacing of the true distance
-    brute = np.array([np.min(np.linalg.norm(a[:, i, None] - b[None, :, i], axis=-1)) for i in range(50)])
+    brute = np.array([cdist(a[:, i], b[:, i]).min() for i in range(50)])
     got = np.asarray(segment_distance(*(jnp.asarray(x) for x in (p0, p1, q0, q1))))
     assert np.all(got >= brute - 1e-6)
     # the sampled form is within half a sample spacing of the longer segment of the truth
@@ -64,14 +66,15 @@ def test_segment_distance_matches_brute_force():
 
 def test_self_collision_is_zero_at_rest_and_counts_only_what_a_change_adds(kin):
     rest = jnp.asarray(kin.rest_joints())
-    assert float(kin.self_collision(rest)) == 0.0
+    assert float(jax.jit(kin.self_collision)(rest)) == 0.0
     rng = np.random.default_rng(2)
     lo, hi = np.asarray(kin.lo), np.asarray(kin.hi)
     joints = jnp.asarray(rng.uniform(lo, hi, (64, kin.nu)), jnp.float32)
-    overlap = np.asarray(jax.vmap(kin.self_collision)(joints))
+    batched = jax.jit(jax.vmap(kin.self_collision))  # (op by op, the batched kinematics takes minutes)
+    overlap = np.asarray(batched(joints))
     assert np.any(overlap > 0)  # random poses cross fingers
     # a change that adds nothing adds no penalty, whatever the pose already overlaps
-    np.testing.assert_array_equal(np.asarray(jax.vmap(kin.self_collision)(joints, joints)), 0.0)
+    np.testing.assert_array_equal(np.asarray(batched(joints, joints)), 0.0)
 
 
 def test_a_short_training_cuts_the_keypoint_error_on_held_out_targets():
@@ -81,10 +84,12 @@ def test_a_short_training_cuts_the_keypoint_error_on_held_out_targets():
     adapter = make_adapter(kin)
     params = init_adapter(adapter, jax.random.PRNGKey(0))
     params, losses = train_adapter(params, adapter, kin, jax.random.PRNGKey(1), 200, 32)
-    j, p, d, dj = random_targets(kin, jax.random.PRNGKey(99), 256)
-    zero = float(keypoint_error(kin, j, p, d, jnp.zeros_like(dj)).mean())
-    learned = float(keypoint_error(kin, j, p, d, adapter.apply(params, j, p, d)).mean())
-    exact = float(keypoint_error(kin, j, p, d, dj).mean())
+    # the held-out targets and errors as programs (op by op, 256 batched kinematics take minutes)
+    j, p, d, dj = jax.jit(random_targets, static_argnums=(0, 2))(kin, jax.random.PRNGKey(99), 256)
+    error = jax.jit(lambda change: keypoint_error(kin, j, p, d, change).mean())
+    zero = float(error(jnp.zeros_like(dj)))
+    learned = float(error(adapter.apply(params, j, p, d)))
+    exact = float(error(dj))
     assert exact < 1e-5 and zero > 5e-4  # the targets are reachable, and not trivially near
     assert learned < 0.5 * zero, (zero, learned)
     assert float(np.mean(losses[-50:])) < 0.5 * float(np.mean(losses[:50]))
