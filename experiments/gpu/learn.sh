@@ -14,12 +14,12 @@
 # and its log; a summary line per run is printed (last training line, evaluated mean success). The JAX
 # compilation cache comes back as jaxcache.tgz.partNN (at most CACHE_PARTS of 15 MiB); carry them as gpu_carry/.
 # A later call on the same warm machine (files left there stay) can evaluate or continue a run of
-# RUNS=/tmp/runs, e.g. `xhand evaluate --run /tmp/runs/NAME --hand shadow --objects test`.
+# RUNS=DIR, e.g. `xhand evaluate --run DIR/NAME --hand shadow --objects test`.
 # Only for the team's lent-GPU calls: carry .whl and gpu_carry/cache (see setup.sh).
 set -o pipefail
 source experiments/gpu/setup.sh
 export PYTHONUNBUFFERED=1
-WORK=${RUNS:-$(mktemp -d)}  # RUNS=/tmp/runs: a fixed folder, which a later call on the same warm machine finds
+WORK=${RUNS:-$(mktemp -d)}  # RUNS=DIR: a fixed folder on the lent machine, which a later call there finds
 mkdir -p $WORK
 RES=$WORK/results
 mkdir -p $RES

@@ -188,9 +188,8 @@ def _overridden_configs(config, points: int, sets: list[str], devices: int = 1):
             f"train.buffer must be >= train.envs: one env step writes a row per env, got "
             f"{config.buffer} < {config.envs}"
         )
-    sizes = {"envs": config.envs, "batch": config.batch, "buffer": config.buffer, "expert_buffer": config.expert_buffer}
     try:
-        sharding.check_shards(config.shards, devices, sizes)
+        sharding.check_config(config, devices)
     except ValueError as e:
         fail(f"--devices {devices}: {e}")
     return config, env_config

@@ -42,6 +42,12 @@ def check_shards(shards: int, devices: int, sizes: dict[str, int]) -> None:
         raise ValueError(f"{', '.join(f'{k} {v}' for k, v in bad.items())} must be multiples of the {shards} shards")
 
 
+def check_config(config, devices: int) -> None:
+    """`check_shards` of a TrainConfig: its shards over `devices`, its envs, batch and rings."""
+    sizes = {"envs": config.envs, "batch": config.batch, "buffer": config.buffer, "expert_buffer": config.expert_buffer}
+    check_shards(config.shards, devices, sizes)
+
+
 def state_shardings(state, mesh: Mesh, envs: int):
     """Where each leaf of a TrainState lives: every hand's per-env arrays (leading axis `envs`)
     and the replay rings (rows, and the shards' cursors and sizes) split along their first axis,

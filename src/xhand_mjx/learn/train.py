@@ -107,16 +107,7 @@ class Trainer:
             raise ValueError(f"learned adapters for hands that are not trained: {sorted(unknown)}")
         if config.n_step < 1:
             raise ValueError(f"n_step must be at least 1, got {config.n_step}")
-        sharding.check_shards(
-            config.shards,
-            devices,
-            {
-                "envs": config.envs,
-                "batch": config.batch,
-                "buffer": config.buffer,
-                "expert_buffer": config.expert_buffer,
-            },
-        )
+        sharding.check_config(config, devices)
         self.envs, self.config = envs, config
         self.mesh = sharding.mesh(devices)
         self.names = tuple(envs)
@@ -325,7 +316,7 @@ class Trainer:
             rows, keep = jax.tree.map(lambda x: sharding.shard_major(x, s, e), (rows, keep))
             if old_id is None:
                 expert_buf = replay.add_masked(expert_buf, rows, keep & expert)
-            else:  # rows tagged with their episode (slot-major, as transition_rows gives them); a
+            else:  # rows tagged with their episode (in the rows' order: slot-major, then by shard); a
                 # failed expert episode's rows, those stored now included, leave the draw
                 tags = sharding.shard_major(jnp.tile(old_id, rows.reward_g.shape[0] // old_id.shape[0]), s, e)
                 expert_buf = replay.add_masked(expert_buf, rows, keep & expert, tags)
