@@ -78,7 +78,8 @@ class HandKinematics:
             [(a, b) for a, b in itertools.combinations(range(len(caps)), 2) if slot[caps[a]] != slot[caps[b]]], np.int32
         ).reshape(-1, 2)
         self.pairs = jnp.asarray(pairs)
-        rest = np.asarray(self._overlaps(self._data(jnp.asarray(self.rest_joints()))))
+        # jitted: op by op, mjx.kinematics dispatches hundreds of small programs (seconds each on a CPU)
+        rest = np.asarray(jax.jit(lambda j: self._overlaps(self._data(j)))(jnp.asarray(self.rest_joints())))
         self.pairs = jnp.asarray(pairs[rest <= 0.0])  # built overlapping: not a collision
 
     def rest_joints(self) -> np.ndarray:
