@@ -55,10 +55,7 @@ def evaluate_run(
         help="Run folder of xhand train (its policy.json / policy.msgpack); the table is written there.",
     ),
     hand_name: str = typer.Option(..., "--hand", help="Hand to evaluate (one the run trained, or a new one)."),
-    objects: str = typer.Option(
-        "test",
-        help=OBJECTS_HELP,
-    ),
+    objects: str = typer.Option("test", help=OBJECTS_HELP),
     adapter: str = typer.Option("auto", help="learned, ik (zero-shot), or auto (learned if the run has one)."),
     expert: bool = typer.Option(
         False,
@@ -108,11 +105,8 @@ def evaluate_run(
     prepared = loaders.prepared_objects(objects)
     n = len(prepared) * len(latitude)
     batch = batch or default_batch()
-    if film is not None and batch is not None and batch < n:  # before the env build
-        fail(
-            f"--film watches all {n} episodes in one batch: give --batch {n} or fewer objects or --poses "
-            f"(on a CPU at most 16 envs run safely)"
-        )
+    if film is not None:
+        _check_film_batch(batch, n)  # before the env build
     env = GraspEnv(hand, prepared, env_config)
     policy, params, label, title = _acting(saved, expert, hand_name, env, adapter, run)
     typer.echo(f"{len(prepared)} objects x {len(latitude)} poses: {title}; compiling ...")
@@ -131,6 +125,15 @@ def evaluate_run(
     typer.echo(f"written to {path} and {path.with_suffix('.json').name} beside it")
     if recorder is not None:
         _film_episode(env, result, recorder, film, len(latitude))
+
+
+def _check_film_batch(batch: int | None, n: int) -> None:
+    """--film watches every episode in one batch: fails when `batch` (None: all) is below `n`."""
+    if batch is not None and batch < n:
+        fail(
+            f"--film watches all {n} episodes in one batch: give --batch {n} or fewer objects or --poses "
+            f"(on a CPU at most 16 envs run safely)"
+        )
 
 
 def _start_poses(poses: str):

@@ -118,19 +118,26 @@ def fit(
                 write(_training_line(trainer, state, metrics, k + 1, k < expert_until, seconds_so_far, validated))
             if validate_every and (k + 1) % validate_every == 0:
                 bar.update(task, description="validating")
-                began = time.monotonic()
-                scores = validate(trainer, state, validation_key)
-                took = time.monotonic() - began
-                validating += took
-                call_seconds = round(time.monotonic() - start, 2)
-                write(
-                    {"env_steps": k + 1, **scores, "validation/seconds": round(took, 2), "call_seconds": call_seconds}
-                )
+                line = _validation_line(trainer, state, validation_key, k + 1, start)
+                validating += line["validation/seconds"]
+                write(line)
             if (k + 1) % save_every == 0 and k + 1 < steps:
                 save(trainer, folder, state, k + 1, portable)
     if end > done or last is None:
         save(trainer, folder, state, max(end, done), portable)
     return state
+
+
+def _validation_line(trainer: Trainer, state: TrainState, key: jax.Array, env_steps: int, start: float) -> dict:
+    """fit's log line of one validation: the greedy scores (`validate`), its seconds and the
+    call's so far (`start`: the call's monotonic clock)."""
+    import time
+
+    began = time.monotonic()
+    scores = validate(trainer, state, key)
+    took = time.monotonic() - began
+    call_seconds = round(time.monotonic() - start, 2)
+    return {"env_steps": env_steps, **scores, "validation/seconds": round(took, 2), "call_seconds": call_seconds}
 
 
 def _started(trainer: Trainer, folder, run: dict, seed: int, actor):
