@@ -85,16 +85,26 @@ def probe(wheel, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("installed")
     site = tmp / "site"
     pip("install", "--no-deps", "--no-index", "-q", "--target", site, wheel, cwd=tmp)
-    # -S: no site module, so no .pth files (the editable install's path to the repo's src/); the
-    # venv's site-packages come after the installed copy, for the dependencies only.
-    deps = dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "platlib"))
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env["PYTHONPATH"] = os.pathsep.join([str(site), *deps])
     result = subprocess.run(
-        [sys.executable, "-S", "-c", PROBE], cwd=tmp, env=env, capture_output=True, text=True, timeout=300, check=False
+        [sys.executable, "-S", "-c", PROBE],
+        cwd=tmp,
+        env=installed_env(site),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
     )
     assert result.returncode == 0, result.stderr
     return site.resolve(), json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def installed_env(site: Path) -> dict:
+    """The environment of a Python that sees the installed copy first, then the venv's
+    dependencies only (run it with -S: no site module, so no .pth file of the editable install)."""
+    deps = dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "platlib"))
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["PYTHONPATH"] = os.pathsep.join([str(site), *deps])
+    return env
 
 
 def test_wheel_holds_the_package_and_all_its_data_only(wheel):
@@ -137,3 +147,30 @@ def test_builtin_objects_load_from_the_wheel(probe):
     first = Path(got["first_mesh"])
     assert first.is_relative_to(site / "xhand_mjx") and first.is_file()
     assert got["first_mesh_faces"] > 0
+
+
+def test_the_installed_command_lists_hands_and_evaluates_an_episode(probe, tmp_path):
+    """The `xhand` of the wheel, run as `python -S -m xhand_mjx.cli` from the installed copy: it
+    lists the hands and evaluates one expert episode (Allegro, the smallest program, N 64) with
+    its objects prepared into a fresh cache, as a user's first commands would."""
+    site, _ = probe
+    assert (site / "bin" / "xhand").is_file()  # the console script is installed too
+    env = installed_env(site) | {"XHAND_CACHE": str(tmp_path / "cache")}
+    env["JAX_COMPILATION_CACHE_DIR"] = os.environ["JAX_COMPILATION_CACHE_DIR"]  # the suite's (conftest)
+
+    def xhand(*args):
+        cmd = [sys.executable, "-S", "-m", "xhand_mjx.cli", *map(str, args)]
+        result = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600, check=False)
+        assert result.returncode == 0, f"{' '.join(cmd)}\n{result.stdout}\n{result.stderr}"
+        return result.stdout
+
+    listed = xhand("hands", "list")
+    assert all(name in listed for name in TABLE1), listed
+    out = tmp_path / "eval"
+    table = xhand(
+        "evaluate", "--expert", "--hand", "allegro", "--objects", "cube_5", "--poses", "0", "--points", 64, "--out", out
+    )
+    (written,) = out.glob("eval_allegro_*.md")
+    row = next(line for line in written.read_text().splitlines() if line.startswith("| cube_5 |"))
+    assert row in table and ("100.0%" in row or "0.0%" in row), row  # one episode: lifted or not
+    assert (tmp_path / "cache").is_dir() and any((tmp_path / "cache").rglob("*"))  # prepared there, not in the repo
