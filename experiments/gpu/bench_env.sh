@@ -8,7 +8,7 @@
 # compiled programs go into one shared cache. Phase 2 times the configurations one at a time, each
 # in its own process, loading the programs from that cache (names listed in COMPILE_ONLY are not
 # timed). Tables land in $OUT/results, compile logs printed.
-# COMPILE_S / TIMED_S bound each compile / timed process (defaults 300 / 90 s).
+# COMPILE_S / TIMED_S bound each compile / timed process (defaults 300 / 90 s); WAIT_FOR: below.
 # Only for the team's lent-GPU calls: carry .whl and gpu_carry/cache (see setup.sh).
 source experiments/gpu/setup.sh
 mkdir -p $OUT/results
@@ -29,6 +29,12 @@ for cfg in "$@"; do
   grep -h -B2 -i -E "error|Traceback" $logs/$name.log | tail -6
   cp -rn $logs/cache_$name/. $shared/ 2>/dev/null
 done
+# WAIT_FOR=FILE: the timed phase waits until FILE exists (another job of the same call, e.g. an
+# evaluation that shares the card, touches it when done), so that nothing else runs on the card
+if [ -n "${WAIT_FOR:-}" ]; then
+  while [ ! -e "$WAIT_FOR" ]; do sleep 1; done
+  echo "waited for $WAIT_FOR until $((SECONDS - t0)) s"
+fi
 for cfg in "$@"; do
   IFS='|' read -r name args envs <<< "$cfg"
   [[ " ${COMPILE_ONLY:-} " == *" $name "* ]] && continue
