@@ -112,6 +112,8 @@ def bench(hand_name, objects, batch, n_points, args):
             lower_s[name] = time.perf_counter() - t0
             lowered.compile()  # XLA (or a persistent-cache load)
             compile_s[name] = time.perf_counter() - t0
+            # each program as it is done: a run cut off by a time limit still says how far it got
+            print(f"compiled {name}: {compile_s[name]:.1f} s (trace + lower {lower_s[name]:.1f} s)", flush=True)
         return tag | {"compile_only": True, "compile_s": compile_s, "lower_s": lower_s}
     init_s, _, (state, _) = timed(init, env.library, jax.random.PRNGKey(1), repeats=1)
     action = jax.random.uniform(jax.random.PRNGKey(2), (batch, ACTION_DIM), minval=-1, maxval=1).at[:, -1].set(-1.0)

@@ -9,6 +9,8 @@
 # in its own process, loading the programs from that cache (names listed in COMPILE_ONLY are not
 # timed). Tables land in $OUT/results, compile logs printed.
 # COMPILE_S / TIMED_S bound each compile / timed process (defaults 300 / 90 s); WAIT_FOR: below.
+# At 4096 envs over the 71 train objects two configurations compiling side by side need more than
+# 240 s for the four programs (H200, 2026-12-24: both cut off, so nothing was timed): keep 300.
 # Only for the team's lent-GPU calls: carry .whl and gpu_carry/cache (see setup.sh).
 source experiments/gpu/setup.sh
 mkdir -p $OUT/results
@@ -26,6 +28,7 @@ echo "phase 1 (parallel compile of $# configs): $((SECONDS - t0)) s"
 for cfg in "$@"; do
   IFS='|' read -r name args envs <<< "$cfg"
   echo "$name: $(grep -h '^{' $logs/$name.log | tail -1)"
+  grep -q '^{' $logs/$name.log || grep -h "^compiled" $logs/$name.log  # cut off: the programs it finished
   grep -h -B2 -i -E "error|Traceback" $logs/$name.log | tail -6
   cp -rn $logs/cache_$name/. $shared/ 2>/dev/null
 done
