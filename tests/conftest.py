@@ -4,11 +4,19 @@ import os
 from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# LLVM at -O0 and without its expensive passes: the suite's time is mostly XLA compiling small
-# CPU programs that then run a few steps, and these flags shorten it
-# (experiments/results/test_suite_cpu.md); the numerics are XLA's own either way (no
-# fast-math). Set XLA_FLAGS yourself to override.
-os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true")
+# LLVM at -O0 and without its expensive passes, and XLA's older (elemental) fusion emitters in
+# place of the new MLIR ones: the suite's time is mostly XLA compiling small CPU programs that
+# then run a few steps, and these flags shorten it (the emitters alone: 20-40% off an MJX
+# program's compile; experiments/results/test_suite_cpu.md); the numerics are XLA's own either
+# way (no fast-math). Set XLA_FLAGS yourself to override.
+os.environ.setdefault(
+    "XLA_FLAGS",
+    "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true --xla_cpu_use_fusion_emitters=false",
+)
+# A program that runs for many seconds once compiled (a long scan, a large batch) runs several
+# times slower at -O0 than it saves in compile time: `jax.jit(f, compiler_options=OPTIMIZED)`
+# compiles it with XLA's default LLVM optimization instead (its numerics are the same either way)
+OPTIMIZED = {"xla_backend_optimization_level": 3, "xla_llvm_disable_expensive_passes": False}
 
 import jax
 import pytest

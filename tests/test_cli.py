@@ -74,42 +74,6 @@ def test_bad_input_is_a_clear_error_not_a_traceback(tmp_path, urdf_hand_files):
     assert r.returncode == 2 and "names body 'nowhere'" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_train_refuses_bad_input_before_any_slow_work(tmp_path):
-    out = tmp_path / "run"
-    for args, message in [
-        (("--hands", "nope"), "unknown hand 'nope'"),
-        (("--hands", "shadow,shadow"), "distinct hand names"),
-        (("--objects", "mug,no_such_thing"), "unknown objects ['no_such_thing']"),
-        (("--hands", "shadow", "--learned-adapters", "allegro"), "not in --hands"),
-        (("--steps", "0"), "must be >= 1"),
-    ]:
-        r = xhand("train", "--out", out, *args, check=False)
-        assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
-    assert not out.exists()
-
-
-def test_evaluate_refuses_bad_input_before_any_slow_work(tmp_path):
-    import json
-
-    run = tmp_path / "run"
-    r = xhand("evaluate", "--run", run, "--hand", "shadow", check=False)
-    assert r.returncode == 2 and "holds no trained policy" in r.stderr and "Traceback" not in r.stderr, r.stderr
-    run.mkdir()
-    (run / "policy.msgpack").write_bytes(b"")
-    (run / "policy.json").write_text("{not json")
-    r = xhand("evaluate", "--run", run, "--hand", "shadow", check=False)
-    assert r.returncode == 2 and "cannot read" in r.stderr and "Traceback" not in r.stderr, r.stderr
-    (run / "policy.json").write_text(json.dumps({"format": 1, "net": {"no_such_knob": 3}}))
-    r = xhand("evaluate", "--run", run, "--hand", "shadow", check=False)
-    assert r.returncode == 2 and "lacks what this code reads" in r.stderr and "Traceback" not in r.stderr, r.stderr
-    r = xhand("evaluate", "--run", run, "--hand", "shadow", "--adapter", "fancy", check=False)
-    assert r.returncode == 2 and "--adapter must be" in r.stderr, r.stderr
-    r = xhand("evaluate", "--hand", "shadow", check=False)
-    assert r.returncode == 2 and "give --run" in r.stderr and "Traceback" not in r.stderr, r.stderr
-    r = xhand("transfer", "--run", tmp_path / "none", "--hand", "rutgers", "--out", tmp_path / "t", check=False)
-    assert r.returncode == 2 and "holds no trained policy" in r.stderr and "Traceback" not in r.stderr, r.stderr
-
-
 def test_objects_list():
     out = xhand("objects", "list").stdout
     assert "cube_3" in out and "mug" in out
@@ -156,17 +120,3 @@ def test_env_show_draws_hand_object_and_ibs(tmp_path):
     assert orange.sum() > 200, "the object is drawn"
     bad = xhand("env", "show", "--object", "no_such_thing", "--out", png, check=False)
     assert bad.returncode == 2 and "unknown object" in bad.stderr
-
-
-def test_evaluate_poses_and_film_refuse_bad_input_before_any_slow_work(tmp_path):
-    base = ("evaluate", "--expert", "--hand", "shadow", "--out", tmp_path / "t")
-    for args, message in [
-        (("--poses", "24"), "--poses must be all or comma-separated indices 0..23"),
-        (("--poses", "x"), "--poses must be"),
-        (("--film-every", "0"), "--film-every must be >= 1"),
-        (("--film", tmp_path / "a.mp4"), "unknown image extension"),
-        (("--objects", "box_7x7x3", "--film", tmp_path / "a.gif"), "in one batch"),
-    ]:
-        r = xhand(*base, *args, check=False)
-        assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
-    assert not (tmp_path / "a.gif").exists()

@@ -253,3 +253,63 @@ def test_a_hand_file_without_sidecar_or_mapping_and_a_latitude_out_of_range_are_
     assert "no sidecar my_hand.json" in line and "--mapping" in line
     assert "no such file" in refused("hands", "show", tmp_path / "absent.urdf")
     assert "--latitude must be 0..90" in refused("env", "show", "--latitude", "500", "--out", tmp_path / "e.png")
+
+
+# The three below ran each command in its own `xhand` process (test_cli.py, 16 processes, about
+# 100 s of the suite on 2 cores); here in this process, each refusal is the same message, exit
+# code 2 and no traceback, and now checked to come before any slow work. The real process's
+# refusal: test_the_installed_command_refuses_bad_input_in_seconds above.
+
+
+@pytest.mark.usefixtures("no_slow_work")
+def test_train_refuses_bad_input_before_any_slow_work(tmp_path):
+    out = tmp_path / "run"
+    for args, message in [
+        (("--hands", "nope"), "unknown hand 'nope'"),
+        (("--hands", "shadow,shadow"), "distinct hand names"),
+        (("--objects", "mug,no_such_thing"), "unknown objects ['no_such_thing']"),
+        (("--hands", "shadow", "--learned-adapters", "allegro"), "not in --hands"),
+        (("--steps", "0"), "must be >= 1"),
+    ]:
+        assert message in refused("train", "--out", out, *args), args
+    assert not out.exists()
+
+
+@pytest.mark.usefixtures("no_slow_work")
+def test_evaluate_refuses_bad_input_before_any_slow_work(tmp_path):
+    run = tmp_path / "run"
+    assert "holds no trained policy" in refused("evaluate", "--run", run, "--hand", "shadow")
+    run.mkdir()
+    (run / "policy.msgpack").write_bytes(b"")
+    (run / "policy.json").write_text("{not json")
+    assert "cannot read" in refused("evaluate", "--run", run, "--hand", "shadow")
+    (run / "policy.json").write_text(json.dumps({"format": 1, "net": {"no_such_knob": 3}}))
+    assert "lacks what this code reads" in refused("evaluate", "--run", run, "--hand", "shadow")
+    assert "--adapter must be" in refused("evaluate", "--run", run, "--hand", "shadow", "--adapter", "fancy")
+    assert "give --run" in refused("evaluate", "--hand", "shadow")
+    line = refused("transfer", "--run", tmp_path / "none", "--hand", "rutgers", "--out", tmp_path / "t")
+    assert "holds no trained policy" in line
+
+
+@pytest.mark.usefixtures("no_slow_work")
+def test_evaluate_poses_and_film_refuse_bad_input_before_any_slow_work(tmp_path):
+    base = ("evaluate", "--expert", "--hand", "shadow", "--out", tmp_path / "t")
+    for args, message in [
+        (("--poses", "24"), "--poses must be all or comma-separated indices 0..23"),
+        (("--poses", "x"), "--poses must be"),
+        (("--film-every", "0"), "--film-every must be >= 1"),
+        (("--film", tmp_path / "a.mp4"), "unknown image extension"),
+    ]:
+        assert message in refused(*base, *args), args
+
+
+def test_a_film_of_more_envs_than_one_batch_is_refused_before_the_env_build(tmp_path, monkeypatch):
+    """(It needs the objects prepared, so only the env build is held off.)"""
+
+    def started(*args, **kwargs):
+        raise SlowWorkStarted("the env build started before the bad input was refused")
+
+    monkeypatch.setattr(core, "GraspEnv", started)
+    base = ("evaluate", "--expert", "--hand", "shadow", "--out", tmp_path / "t")
+    assert "in one batch" in refused(*base, "--objects", "box_7x7x3", "--film", tmp_path / "a.gif")
+    assert not (tmp_path / "a.gif").exists()

@@ -213,7 +213,7 @@ def test_hand_distance_matches_dense_surface_samples(shadow):
     ]
     inside = np.min(local, axis=0) < 0
     dist_brute, nearest = cKDTree(surface).query(points)
-    out = hand_distance(prims, pos, rot, jnp.asarray(points, jnp.float32))
+    out = jax.jit(hand_distance)(prims, pos, rot, jnp.asarray(points, jnp.float32))  # (op by op: seconds)
     d = np.asarray(out.dist)
     outside = ~inside
     np.testing.assert_allclose(d[outside], dist_brute[outside], atol=5e-4)
@@ -313,7 +313,8 @@ def test_ibs_vmaps_over_envs_and_traces_once(shadow):
     again = batched(poses.replace(palm_centre=poses.palm_centre + 0.001), scenes, keys)
     jax.block_until_ready(again)
     assert len(traces) == 1
-    single = jax.jit(counted)(pose, scene.replace(obj_pos=scene.obj_pos + shift[1]), keys[1])
+    # one env alone: the program of test_counts_do_not_depend_on_n_... (same config and shapes)
+    single = _sample(IbsConfig(n_points=1024), prims, pose, scene.replace(obj_pos=scene.obj_pos + shift[1]), keys[1])
     np.testing.assert_array_equal(np.asarray(out.near_object[1]), np.asarray(single.near_object))
     np.testing.assert_allclose(np.asarray(out.features[1]), np.asarray(single.features), atol=1e-5)
 

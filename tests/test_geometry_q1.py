@@ -19,6 +19,7 @@ from concurrent.futures import ThreadPoolExecutor
 import jax
 import numpy as np
 import pytest
+from conftest import OPTIMIZED
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
@@ -212,7 +213,9 @@ def test_exact_with_polyhedral_cones_matches_the_hull_within_2pct(grasps):
     hull (q1(cone_edges=32)) matches the hull's Q1 within 2% on the 50 enclosing grasps, and is
     0 on the 10 that do not enclose the origin."""
     arrays = [a[: N_ENCLOSING + N_OUTSIDE] for a in grasps["arrays"]]
-    fn = jax.jit(jax.vmap(functools.partial(q1_mod.q1, mode="exact", cone_edges=CONE_EDGES)))
+    fn = jax.jit(
+        jax.vmap(functools.partial(q1_mod.q1, mode="exact", cone_edges=CONE_EDGES)), compiler_options=OPTIMIZED
+    )
     got = np.asarray(fn(*arrays))
     ref = grasps["reference"][ENCLOSING]
     rel = got[ENCLOSING] / ref - 1.0

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import OPTIMIZED
 from test_learn_networks import SMALL, random_tokens
 
 from xhand_mjx.env.actions import ACTION_DIM
@@ -337,7 +338,7 @@ def probe_obs(x, t):
     return jnp.stack([x, t / T], axis=-1)
 
 
-@functools.partial(jax.jit, static_argnums=(1, 2))
+@functools.partial(jax.jit, static_argnums=(1, 2), compiler_options=OPTIMIZED)  # 3000 steps: it runs long
 def train_probe(key, iterations: int, batch: int):
     actor, critic = ProbeActor(), ProbeCritic()
     sac = Sac(lambda p, o: (*actor.apply(p, o), jnp.ones((o.shape[0], 1), bool)), critic.apply)
@@ -422,25 +423,32 @@ def test_the_balanced_entry_alone_is_reweighted():
 
 
 def shared_encoder_sac(sharing: str):
-    """A tiny-net Sac whose critics share one point encoder, its initial state and a batch."""
+    """A tiny-net Sac whose critics share one point encoder, its initial state and a batch (made
+    by one program: op by op, the networks' init compiles hundreds of small ones)."""
     net = dataclasses.replace(SMALL, point_sharing=sharing)
     policy, critic = Policy(net), CriticEnsemble(net)
     sac = Sac(config=SacConfig(init_alpha=0.5), **sac_networks(policy, critic))
-    k = jax.random.split(jax.random.PRNGKey(20), 6)
-    obs, next_obs = random_tokens(k[0], b=4, n=32), random_tokens(k[1], b=4, n=32)
-    action = jnp.tanh(jax.random.normal(k[2], (4, ACTION_DIM))) * action_mask(obs.present)
-    batch = Batch(
-        obs=obs,
-        action=action,
-        reward_g=jax.random.normal(k[3], (4,)),
-        reward_c=jax.random.normal(k[4], (4, N_COMPONENTS)),
-        done=jnp.zeros(4),
-        next_obs=next_obs,
-    )
-    state = sac.init(policy.init(k[5], obs), critic.init(jax.random.fold_in(k[5], 1), obs, action))
+
+    @jax.jit
+    def start(key):
+        k = jax.random.split(key, 6)
+        obs, next_obs = random_tokens(k[0], b=4, n=32), random_tokens(k[1], b=4, n=32)
+        action = jnp.tanh(jax.random.normal(k[2], (4, ACTION_DIM))) * action_mask(obs.present)
+        batch = Batch(
+            obs=obs,
+            action=action,
+            reward_g=jax.random.normal(k[3], (4,)),
+            reward_c=jax.random.normal(k[4], (4, N_COMPONENTS)),
+            done=jnp.zeros(4),
+            next_obs=next_obs,
+        )
+        return sac.init(policy.init(k[5], obs), critic.init(jax.random.fold_in(k[5], 1), obs, action)), batch
+
+    state, batch = start(jax.random.PRNGKey(20))
     return sac, policy, state, batch
 
 
+@functools.partial(jax.jit, static_argnums=2)  # (one program, not an op-by-op compile per leaf shape)
 def direction_on(tree, key, part: str):
     """A random unit direction in parameter space, nonzero only on the leaves whose path names
     `part`."""
@@ -454,12 +462,19 @@ def direction_on(tree, key, part: str):
     return jax.tree.unflatten(treedef, [x / norm for x in d])
 
 
-def directional(f, tree, d, h=1e-2):
-    """(the autodiff derivative of f at tree along d, its central finite difference)."""
-    grad = jax.grad(f)(tree)
-    along = sum(float(jnp.sum(g * x)) for g, x in zip(jax.tree.leaves(grad), jax.tree.leaves(d), strict=True))
-    step = lambda sign: jax.tree.map(lambda p, x: p + sign * h * x, tree, d)
-    return along, (float(f(step(1.0))) - float(f(step(-1.0)))) / (2 * h)
+@jax.jit
+def shifted(tree, d, step):
+    """tree + step d, leaf by leaf (one program)."""
+    return jax.tree.map(lambda p, x: p + step * x, tree, d)
+
+
+def directional(f, tree, d, h=1e-2, grad=None):
+    """(the autodiff derivative of f at tree along d, its central finite difference). `grad`:
+    the jitted gradient of f, if the caller has one (one compile for both)."""
+    grad = (grad or jax.jit(jax.grad(f)))(tree)
+    dot = lambda a, b: float(np.vdot(np.asarray(a, np.float64), np.asarray(b, np.float64)))
+    along = sum(dot(g, x) for g, x in zip(jax.tree.leaves(grad), jax.tree.leaves(d), strict=True))
+    return along, (float(f(shifted(tree, d, h))) - float(f(shifted(tree, d, -h)))) / (2 * h)
 
 
 ENCODER, ACTOR_POINTNET = "'points'", "['TokenEncoder_0']['MLP_0']"  # the critic's shared one, the actor's copy
@@ -485,24 +500,26 @@ def test_the_critic_loss_trains_the_shared_encoder_and_the_actor_loss_none_of_it
         return sac.actor_loss(actor_params, critic_params, state.log_alpha, batch.obs, key, features=features)[0]
 
     of_critic = jax.jit(lambda c: actor_loss(state.actor, c))
+    grad_of_critic = jax.jit(jax.grad(of_critic))
     d_encoder = direction_on(state.critic, jax.random.PRNGKey(24), ENCODER)
-    grad, fd = directional(of_critic, state.critic, d_encoder)
+    grad, fd = directional(of_critic, state.critic, d_encoder, grad=grad_of_critic)
     assert abs(fd) > 1e-3 and grad == 0.0  # read, not trained
     assert all(
         np.all(np.asarray(g) == 0.0)
-        for path, g in jax.tree_util.tree_leaves_with_path(jax.grad(of_critic)(state.critic))
+        for path, g in jax.tree_util.tree_leaves_with_path(grad_of_critic(state.critic))
         if ENCODER in jax.tree_util.keystr(path)
     )
     of_actor = jax.jit(lambda a: actor_loss(a, state.critic))
-    actor_grad = jax.grad(of_actor)(state.actor)
+    grad_of_actor = jax.jit(jax.grad(of_actor))
+    actor_grad = grad_of_actor(state.actor)
     for path, g in jax.tree_util.tree_leaves_with_path(actor_grad):
         assert np.all(np.asarray(g) == 0.0) == (ACTOR_POINTNET in jax.tree_util.keystr(path)), path
     d_copy = direction_on(state.actor, jax.random.PRNGKey(25), ACTOR_POINTNET)
-    step = lambda sign: jax.tree.map(lambda p, x: p + sign * x, state.actor, d_copy)
-    assert float(of_actor(step(1.0))) == float(of_actor(step(-1.0)))  # flat along the copy
-    d_rest = direction_on(jax.tree.map(jnp.zeros_like, d_copy), jax.random.PRNGKey(26), "")  # then off the copy
-    d_rest = jax.tree.map(lambda x, c: jnp.where(c == 0, x, 0.0), d_rest, d_copy)
-    grad, fd = directional(of_actor, state.actor, d_rest)
+    assert float(of_actor(shifted(state.actor, d_copy, 1.0))) == float(of_actor(shifted(state.actor, d_copy, -1.0)))
+    # (flat along the copy); then a direction off the copy
+    d_rest = direction_on(jax.tree.map(np.zeros_like, d_copy), jax.random.PRNGKey(26), "")
+    d_rest = jax.tree.map(lambda x, c: np.where(np.asarray(c) == 0, x, 0.0).astype(x.dtype), d_rest, d_copy)
+    grad, fd = directional(of_actor, state.actor, d_rest, grad=grad_of_actor)
     assert abs(fd) > 1e-3
     np.testing.assert_allclose(grad, fd, rtol=2e-2)
 
@@ -538,11 +555,11 @@ def test_updates_with_a_shared_encoder_are_finite_and_keep_the_actor_tied(sharin
             )
         )
     copy = state.actor["params"]["TokenEncoder_0"]["MLP_0"]
-    alone = policy.apply(state.actor, batch.obs)
+    alone = jax.jit(policy.apply)(state.actor, batch.obs)  # (programs: op by op, hundreds of compiles)
     if sharing == "all":
         for a, b in zip(jax.tree.leaves(copy), jax.tree.leaves(state.critic["params"]["points"]["MLP_0"]), strict=True):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-        read = policy.apply(state.actor, batch.obs, sac.encode(state.critic, batch.obs))
+        read = jax.jit(lambda a, c, o: policy.apply(a, o, sac.encode(c, o)))(state.actor, state.critic, batch.obs)
         np.testing.assert_allclose(np.asarray(alone[0]), np.asarray(read[0]), rtol=1e-5, atol=1e-6)
     else:
         first_copy = first.actor["params"]["TokenEncoder_0"]["MLP_0"]

@@ -1,8 +1,11 @@
-"""The joint train step: two hands in one program, expert warm-up then SAC, the delayed terminal
-transition, and a checkpoint that continues bit-identically.
+"""The joint train step: expert warm-up then SAC, the delayed terminal transition, and a
+checkpoint that continues bit-identically.
 
-Two small test-written URDF hands (3 fingers; one with a learned adapter, one with IK) and the
-test objects keep the CPU compile to minutes."""
+The module's trainer (`trainer`) steps one small test-written URDF hand (3 fingers, b, with a
+learned adapter) on the test objects, which keeps the CPU compile to minutes; the two-hand form
+(a with the IK adapter beside b, both in one program: `two_hands`) compiles about twice as long
+and runs in the slow tests. Its env's step limit (8) and lift test (15 decision steps) are short,
+so that an evaluated episode ends within a few dozen steps."""
 
 import dataclasses
 import json
@@ -17,6 +20,8 @@ from urdf_hand import write_urdf_hand
 from xhand_mjx import hands
 from xhand_mjx.env.core import GraspEnv
 from xhand_mjx.env.evaluate import evaluate
+from xhand_mjx.env.lift import LiftConfig
+from xhand_mjx.env.rewards import RewardConfig
 from xhand_mjx.env.state import EnvConfig
 from xhand_mjx.geometry.ibs import IbsConfig
 from xhand_mjx.learn import checkpoint
@@ -55,14 +60,32 @@ CONFIG = TrainConfig(
 )
 
 
+ENV_CONFIG = EnvConfig(
+    ibs=IbsConfig(n_points=64, max_cells=512),
+    rewards=RewardConfig(max_steps=8),  # more than any test here steps one episode
+    lift=LiftConfig(close_seconds=0.125, squeeze_seconds=0.125, lift_seconds=0.25, hold_seconds=0.125),
+)
+COUPLED = {"a": "middle_j2", "b": "index_j2"}  # the two hands differ in their coupled joint
+
+
+def make_trainer(library, tmp_path_factory, names) -> "CountingTrainer":
+    envs = {}
+    for name in names:
+        folder = tmp_path_factory.mktemp(f"hand_{name}")
+        envs[name] = GraspEnv(hands.load_external(*write_urdf_hand(folder, coupled=COUPLED[name])), library, ENV_CONFIG)
+    return CountingTrainer(envs, CONFIG)
+
+
 @pytest.fixture(scope="module")
 def trainer(objects, tmp_path_factory):  # noqa: F811
-    cfg = EnvConfig(ibs=IbsConfig(n_points=64, max_cells=512))
-    envs = {}
-    for name, coupled in (("a", "middle_j2"), ("b", "index_j2")):
-        folder = tmp_path_factory.mktemp(f"hand_{name}")
-        envs[name] = GraspEnv(hands.load_external(*write_urdf_hand(folder, coupled=coupled)), objects, cfg)
-    return CountingTrainer(envs, CONFIG)
+    """One hand, b (its learned adapter): the default tests' one program."""
+    return make_trainer(objects, tmp_path_factory, ("b",))
+
+
+@pytest.fixture(scope="module")
+def two_hands(objects, tmp_path_factory):  # noqa: F811
+    """Hands a (the IK adapter) and b (the learned one) in one program: the slow tests."""
+    return make_trainer(objects, tmp_path_factory, ("a", "b"))
 
 
 class CountingTrainer(Trainer):
@@ -88,62 +111,80 @@ def leaves_equal(a, b) -> bool:
     )
 
 
-def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(trainer):
+def warm_up_train_and_transfer(trainer):
+    """Three warm-up steps, two training steps and one of transfer, checked for every hand of
+    `trainer` (E = 4 envs each); returns the training steps' last metrics."""
+    hands_, b = len(trainer.names), trainer.names.index("b")
     state = trainer.init(jax.random.PRNGKey(0))
     start = jax.tree.map(jnp.copy, state)  # (the step donates its state)
     for _ in range(3):
         state, _ = trainer.jit_step(state, True)
-    # warm-up: 2 hands x 4 envs x 3 steps of reaching rows; policy and critic unchanged, the
+    # warm-up: hands x 4 envs x 3 steps of reaching rows; policy and critic unchanged, the
     # learned adapter (hand b) learns from the start
-    assert int(state.expert.size) == 24 and int(state.agent.size) == 0
+    expert_rows = hands_ * CONFIG.envs * 3
+    assert int(state.expert.size) == expert_rows and int(state.agent.size) == 0
     # n_step 1: the one-step layout (no open rows, rows without a horizon)
     assert all(h.open_rows is None for h in state.hands) and state.agent.data.horizon is None
     assert leaves_equal(state.sac.actor, start.sac.actor) and leaves_equal(state.sac.critic, start.sac.critic)
-    assert not leaves_equal(state.hands[1].adapter, start.hands[1].adapter)
+    assert not leaves_equal(state.hands[b].adapter, start.hands[b].adapter)
     warm = jax.tree.map(jnp.copy, state)
     for _ in range(2):
         state, metrics = trainer.jit_step(state, False)
-    assert int(state.agent.size) == 16 and int(state.expert.size) == 24
+    agent_rows = hands_ * CONFIG.envs * 2
+    assert int(state.agent.size) == agent_rows and int(state.expert.size) == expert_rows
     assert int(state.sac.updates) == 2 * CONFIG.updates
     assert not leaves_equal(state.sac.actor, start.sac.actor)
     assert not leaves_equal(state.sac.critic, start.sac.critic)
-    assert not leaves_equal(state.hands[1].adapter, warm.hands[1].adapter)  # hand b's learned adapter
-    assert state.hands[0].adapter == {}  # hand a: the IK adapter
+    assert not leaves_equal(state.hands[b].adapter, warm.hands[b].adapter)  # hand b's learned adapter
     # the share of expert rows: n_expert / (n_expert + n_agent) as rows stood before the update
-    np.testing.assert_allclose(float(metrics["expert_share"]), 24 / (24 + 16), rtol=1e-6)
+    np.testing.assert_allclose(float(metrics["expert_share"]), expert_rows / (expert_rows + agent_rows), rtol=1e-6)
     assert all(np.isfinite(float(v)) for v in metrics.values())
-    # the learned adapter's loss terms are logged for its hand only
+    # the learned adapter's loss terms are logged
     assert float(metrics["b/adapter_point"]) > 0 and float(metrics["b/adapter_self_collision"]) >= 0
-    assert not any(k.startswith("a/") for k in metrics)
     assert int(state.env_steps) == 5
     # transfer: the policy acts, frozen with its critic; the learned adapter trains on
     trained = jax.tree.map(jnp.copy, state)
     state, _ = trainer.jit_step(state, False, False)
     assert leaves_equal(state.sac, trained.sac)
-    assert not leaves_equal(state.hands[1].adapter, trained.hands[1].adapter)
-    assert int(state.agent.size) == 16  # and it stores nothing
+    assert not leaves_equal(state.hands[b].adapter, trained.hands[b].adapter)
+    assert int(state.agent.size) == agent_rows  # and it stores nothing
     # warm-up, training and transfer: one traced and compiled program (a state whose arrays are
     # committed differently would compile it again under the same trace)
     assert len(trainer.traces) == 1 and trainer.compiles() == 1
+    return state, metrics
+
+
+def test_warm_up_fills_the_expert_buffer_then_training_updates_the_hand(trainer):
+    warm_up_train_and_transfer(trainer)
+
+
+@pytest.mark.slow  # two hands' step compiles about twice as long as the one-hand test above
+def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(two_hands):
+    """The test above over two hands in one program: each hand's rows reach the rings, and the
+    IK hand (a) beside the learned one has no adapter parameters and logs no adapter terms."""
+    state, metrics = warm_up_train_and_transfer(two_hands)
+    assert state.hands[two_hands.names.index("a")].adapter == {}  # hand a: the IK adapter
+    assert not any(k.startswith("a/") for k in metrics)
 
 
 def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(trainer):
     """The imitation weight, the expert share and the labels' rule enter the step as traced
     values (train_state.Recipe): trainers of such recipes lower to the same program text, the
-    persistent compilation cache's key, so a run after the first compiles nothing. One hand (a)
-    keeps the tracing short. Within one process the first lowering numbers its private functions
-    apart from later ones (each run is a fresh process, which lowers alike), so the compared
-    lowerings come after a first one."""
+    persistent compilation cache's key, so a run after the first compiles nothing. The hand
+    without its learned adapter keeps the tracing short. Within one process the first lowering
+    numbers its private functions apart from later ones (each run is a fresh process, which
+    lowers alike), so the compared lowerings come after a first one: the module trainer's step,
+    already lowered (and cached) where the warm-up test ran before on this worker."""
     one_hand = dataclasses.replace(CONFIG, adapters=())
-    env = {"a": trainer.envs["a"]}
+    env = {"b": trainer.envs["b"]}
     state = Trainer(env, one_hand).init(jax.random.PRNGKey(0))
     flags = (jnp.asarray(False), jnp.asarray(True))
+    trainer.compiled_step.lower(trainer.init(jax.random.PRNGKey(0)), *flags, trainer.recipe)  # the first
 
     def program(config):
         t = Trainer(env, config)
         return jax.jit(t.step).lower(state, *flags, t.recipe).as_text()
 
-    program(one_hand)
     base = program(one_hand)
     recipe = dataclasses.replace(
         one_hand, expert_fraction=0.5, imitate_labels=False, sac=dataclasses.replace(CONFIG.sac, bc_weight=10.0)
@@ -207,7 +248,7 @@ def test_a_checkpoint_continues_bit_identically(trainer, tmp_path):
     state = trainer.init(jax.random.PRNGKey(1))
     state, _ = trainer.jit_step(state, True)
     state, _ = trainer.jit_step(state, False)
-    run = {"hands": ["a", "b"], "config": repr(CONFIG)}
+    run = {"hands": list(trainer.names), "config": repr(CONFIG)}
     checkpoint.write_run(tmp_path, run)
     checkpoint.save(tmp_path, state, int(state.env_steps))
     path = checkpoint.latest(tmp_path)
@@ -221,11 +262,11 @@ def test_a_checkpoint_continues_bit_identically(trainer, tmp_path):
     assert leaves_equal(a, b)
     assert len(trainer.traces) == traces and trainer.compiles() == 1  # a restored state: no recompile
     with pytest.raises(checkpoint.CheckpointError, match="another run"):
-        checkpoint.check_run(tmp_path, run | {"hands": ["a"]})
+        checkpoint.check_run(tmp_path, run | {"hands": ["a", "b"]})
 
 
 def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tmp_path):
-    run = {"hands": ["a", "b"], "config": repr(CONFIG)}
+    run = {"hands": list(trainer.names), "config": repr(CONFIG)}
     first = fit(trainer, tmp_path, run, steps=3, warmup=2, seed=3, save_every=2, progress=False)
     assert int(first.env_steps) == 3 and int(first.sac.updates) == CONFIG.updates  # one training step
     assert checkpoint.latest(tmp_path).name == "3"
@@ -279,7 +320,7 @@ def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tm
     assert leaves_equal(frozen.sac.actor, more.sac.actor) and int(frozen.sac.updates) == 0
     assert int(frozen.agent.size) == 0
     fresh = trainer.init(jax.random.PRNGKey(4))
-    assert not leaves_equal(frozen.hands[1].adapter, fresh.hands[1].adapter)
+    assert not leaves_equal(frozen.hands[0].adapter, fresh.hands[0].adapter)  # hand b's learned adapter
     assert trainer.compiles() == 1  # fresh, restored, loaded and stepped states: one program
     with pytest.raises(checkpoint.CheckpointError, match="not of this trainer's network"):
         fit(
@@ -292,11 +333,11 @@ def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tm
             actor=jax.tree.map(lambda x: x[..., :1], more.sac.actor),
         )
     with pytest.raises(checkpoint.CheckpointError, match="another run"):
-        fit(trainer, tmp_path, run | {"hands": ["b"]}, steps=5, warmup=2, progress=False)
+        fit(trainer, tmp_path, run | {"hands": ["a", "b"]}, steps=5, warmup=2, progress=False)
 
 
 @pytest.mark.slow  # five greedy evaluations of up to 200 steps: tens of minutes on 2 CPU cores
-def test_validation_is_logged_apart_compiles_once_and_leaves_training_as_it_was(trainer, objects, tmp_path):  # noqa: F811
+def test_validation_is_logged_apart_compiles_once_and_leaves_training_as_it_was(two_hands, objects, tmp_path):  # noqa: F811
     """validate_every 2 over 4 steps: a validation line after the training line of steps 2 and 4
     (greedy success per hand and overall on every object x 3 poses, its seconds), the training
     lines and the final state exactly those of the same run without validation, each hand's
@@ -306,7 +347,8 @@ def test_validation_is_logged_apart_compiles_once_and_leaves_training_as_it_was(
     from xhand_mjx.env import poses
     from xhand_mjx.learn.curve import read_log, read_validation
 
-    run = {"hands": ["a", "b"], "config": repr(CONFIG)}
+    trainer = two_hands
+    run = {"hands": list(trainer.names), "config": repr(CONFIG)}
     plain = fit(trainer, tmp_path / "plain", run, steps=4, warmup=2, seed=3, log_every=1, progress=False)
     policies = evaluation.jit_policy.cache_info().misses
     env_steps = {name: env.jit_step._cache_size() for name, env in trainer.envs.items()}
@@ -374,18 +416,18 @@ def test_the_saved_policy_loads_checks_and_evaluates(trainer, tmp_path):
     save(trainer, tmp_path, state, 7)
     saved = checkpoint.load_policy(tmp_path)
     assert saved.net == CONFIG.net and saved.env_steps == 7 and saved.points == 64
-    assert saved.hands == ("a", "b") and saved.folder == tmp_path and saved.adapter_config == CONFIG.adapter
+    assert saved.hands == ("b",) and saved.folder == tmp_path and saved.adapter_config == CONFIG.adapter
     from xhand_mjx.env.scene import PhysicsConfig
 
-    assert PhysicsConfig(**saved.physics) == trainer.envs["a"].config.physics  # what it trained under
+    assert PhysicsConfig(**saved.physics) == trainer.envs["b"].config.physics  # what it trained under
     assert leaves_equal(saved.actor, state.sac.actor) and list(saved.adapters) == ["b"]
-    assert leaves_equal(saved.adapters["b"], state.hands[1].adapter)
+    assert leaves_equal(saved.adapters["b"], state.hands[0].adapter)
     env = trainer.envs["b"]
     policy, params = trained_policy(saved, "b", env)  # auto: hand b has a learned adapter
     assert set(params) == {"actor", "adapter"}
     assert set(trained_policy(saved, "b", env, "ik")[1]) == {"actor"}  # zero-shot form
     with pytest.raises(checkpoint.CheckpointError, match="no learned adapter for a"):
-        trained_policy(saved, "a", trainer.envs["a"], "learned")
+        trained_policy(saved, "a", env, "learned")  # a hand the run has no adapter for
     # one greedy episode through the learned adapter: it ends (a stop, the step limit or a fault)
     result = evaluate(env, policy, params, objects=[0], latitude=[1.2], longitude=[0.0])
     assert result.success.shape == (1, 1)
@@ -439,7 +481,10 @@ def test_guided_starts_give_the_first_k_steps_of_each_episode_to_the_expert(trai
 
     from xhand_mjx.env.expert import expert_for, scripted_expert
 
-    guided = Trainer(trainer.envs, dataclasses.replace(CONFIG, guide_steps=3, guide_anneal=100))
+    # trainers without hand b's learned adapter: it only turns the chosen action into joint
+    # changes, and run op by op (as _act_hand runs here) its kinematics cost more than the rest
+    plain = dataclasses.replace(CONFIG, adapters=())
+    guided = Trainer(trainer.envs, dataclasses.replace(plain, guide_steps=3, guide_anneal=100))
     assert [int(guided.guide_steps(jnp.asarray(s))) for s in (0, 1, 34, 50, 67, 99, 100, 500)] == [
         3,
         3,
@@ -450,7 +495,7 @@ def test_guided_starts_give_the_first_k_steps_of_each_episode_to_the_expert(trai
         0,
         0,
     ]
-    assert int(Trainer(trainer.envs, dataclasses.replace(CONFIG, guide_steps=3)).guide_steps(jnp.asarray(10**6))) == 3
+    assert int(Trainer(trainer.envs, dataclasses.replace(plain, guide_steps=3)).guide_steps(jnp.asarray(10**6))) == 3
     state = trainer.init(jax.random.PRNGKey(4))
     name, run = trainer.names[0], state.hands[0]
     run = run.replace(env=run.env.replace(steps=jnp.array([0, 2, 3, 7], jnp.int32)))
@@ -467,7 +512,7 @@ def test_guided_starts_give_the_first_k_steps_of_each_episode_to_the_expert(trai
     _, warm, _, _, _ = guided._act_hand(name, run, state.sac.actor, key, jnp.asarray(True), jnp.asarray(0))
     np.testing.assert_array_equal(warm, scripted)  # the warm-up: every env the expert's
     # expert labels (DAgger): the policy acts, and every env's label is the expert's action
-    labelled = Trainer(trainer.envs, dataclasses.replace(CONFIG, expert_labels=True))
+    labelled = Trainer(trainer.envs, dataclasses.replace(plain, expert_labels=True))
     _, acted, _, _, label = labelled._act_hand(name, run, state.sac.actor, key, jnp.asarray(False), jnp.asarray(0))
     np.testing.assert_array_equal(acted, sampled)
     np.testing.assert_array_equal(label, scripted)
@@ -504,7 +549,7 @@ def test_a_run_killed_mid_save_continues_from_its_last_whole_checkpoint(trainer,
     and its state and log lines equal a run that was never interrupted."""
     import shutil
 
-    run = {"hands": ["a", "b"], "config": repr(CONFIG)}
+    run = {"hands": list(trainer.names), "config": repr(CONFIG)}
     fit(trainer, tmp_path / "killed", run, steps=3, warmup=2, seed=3, save_every=2, log_every=1, progress=False)
     folder = tmp_path / "killed"
     shutil.rmtree(folder / "checkpoints" / "3")  # the save at 3 was cut before orbax's rename
@@ -533,20 +578,22 @@ def test_a_failed_expert_episode_leaves_the_expert_ring_draw(trainer):
 
     state = trainer.init(jax.random.PRNGKey(11))
     ids = [np.asarray(h.episode_id) for h in state.hands]
-    assert sorted(np.concatenate(ids).tolist()) == list(range(2 * CONFIG.envs))  # unique over both hands
+    stride = len(trainer.names) * CONFIG.envs  # the ids of all hands' envs
+    assert sorted(np.concatenate(ids).tolist()) == list(range(stride))  # unique over the hands
     for _ in range(2):
         state, _ = trainer.jit_step(state, True)
-    assert int(state.expert.size) == 16 and int(replay.drawable(state.expert)) == 16
+    assert int(state.expert.size) == 2 * stride and int(replay.drawable(state.expert)) == 2 * stride
     run = state.hands[0]
-    limit = trainer.envs["a"].config.rewards.max_steps
-    steps = run.env.steps.at[:2].set(limit - 1)  # hand a's envs 0 and 1 hit the step limit next step
+    limit = trainer.envs[trainer.names[0]].config.rewards.max_steps
+    steps = run.env.steps.at[:2].set(limit - 1)  # the first hand's envs 0 and 1 hit the step limit next step
     state = state.replace(hands=(run.replace(env=run.env.replace(steps=steps)), *state.hands[1:]))
     state, _ = trainer.jit_step(state, True)
-    assert int(state.expert.size) == 24  # all of this step's rows were written ...
-    assert int(replay.drawable(state.expert)) == 24 - 2 * 3  # ... and the two episodes' 3 rows each dropped
-    dropped = ~np.asarray(state.expert.valid[:24])
-    assert set(np.asarray(state.expert.tag[:24])[dropped].tolist()) == {int(ids[0][0]), int(ids[0][1])}
+    rows = 3 * stride
+    assert int(state.expert.size) == rows  # all of this step's rows were written ...
+    assert int(replay.drawable(state.expert)) == rows - 2 * 3  # ... and the two episodes' 3 rows each dropped
+    dropped = ~np.asarray(state.expert.valid[:rows])
+    assert set(np.asarray(state.expert.tag[:rows])[dropped].tolist()) == {int(ids[0][0]), int(ids[0][1])}
     new = np.asarray(state.hands[0].episode_id)
-    np.testing.assert_array_equal(new[:2], ids[0][:2] + 2 * CONFIG.envs)  # restarted: new ids
+    np.testing.assert_array_equal(new[:2], ids[0][:2] + stride)  # restarted: new ids
     np.testing.assert_array_equal(new[2:], ids[0][2:])
     assert len(trainer.traces) == 1
