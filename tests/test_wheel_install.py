@@ -149,28 +149,35 @@ def test_builtin_objects_load_from_the_wheel(probe):
     assert got["first_mesh_faces"] > 0
 
 
-def test_the_installed_command_lists_hands_and_evaluates_an_episode(probe, tmp_path):
-    """The `xhand` of the wheel, run as `python -S -m xhand_mjx.cli` from the installed copy: it
-    lists the hands and evaluates one expert episode (Allegro, the smallest program, N 64) with
-    its objects prepared into a fresh cache, as a user's first commands would."""
+def installed_xhand(site: Path, cwd: Path, *args) -> str:
+    """The `xhand` of the wheel, run as `python -S -m xhand_mjx.cli` from the installed copy, with
+    its objects prepared into a fresh cache under `cwd`; its stdout (fails on a non-zero exit)."""
+    env = installed_env(site) | {"XHAND_CACHE": str(cwd / "cache")}
+    env["JAX_COMPILATION_CACHE_DIR"] = os.environ["JAX_COMPILATION_CACHE_DIR"]  # the suite's (conftest)
+    cmd = [sys.executable, "-S", "-m", "xhand_mjx.cli", *map(str, args)]
+    result = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600, check=False)
+    assert result.returncode == 0, f"{' '.join(cmd)}\n{result.stdout}\n{result.stderr}"
+    return result.stdout
+
+
+def test_the_installed_command_lists_the_hands(probe, tmp_path):
     site, _ = probe
     assert (site / "bin" / "xhand").is_file()  # the console script is installed too
-    env = installed_env(site) | {"XHAND_CACHE": str(tmp_path / "cache")}
-    env["JAX_COMPILATION_CACHE_DIR"] = os.environ["JAX_COMPILATION_CACHE_DIR"]  # the suite's (conftest)
-
-    def xhand(*args):
-        cmd = [sys.executable, "-S", "-m", "xhand_mjx.cli", *map(str, args)]
-        result = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600, check=False)
-        assert result.returncode == 0, f"{' '.join(cmd)}\n{result.stdout}\n{result.stderr}"
-        return result.stdout
-
-    listed = xhand("hands", "list")
+    listed = installed_xhand(site, tmp_path, "hands", "list")
     assert all(name in listed for name in TABLE1), listed
+
+
+# slow: its env programs compile for about a minute and the episode runs for another on a CI core
+@pytest.mark.slow
+def test_the_installed_command_evaluates_an_episode(probe, tmp_path):
+    """One expert episode (Allegro, the smallest program, N 64; cube_5 from grid pose 9, where it
+    lifts in about 150 steps), the objects prepared from the wheel's data, as a user's first
+    evaluation would."""
+    site, _ = probe
     out = tmp_path / "eval"
-    table = xhand(
-        "evaluate", "--expert", "--hand", "allegro", "--objects", "cube_5", "--poses", "0", "--points", 64, "--out", out
-    )
+    args = ("--hand", "allegro", "--objects", "cube_5", "--poses", "9", "--points", 64, "--out", out)
+    table = installed_xhand(site, tmp_path, "evaluate", "--expert", *args)
     (written,) = out.glob("eval_allegro_*.md")
     row = next(line for line in written.read_text().splitlines() if line.startswith("| cube_5 |"))
-    assert row in table and ("100.0%" in row or "0.0%" in row), row  # one episode: lifted or not
-    assert (tmp_path / "cache").is_dir() and any((tmp_path / "cache").rglob("*"))  # prepared there, not in the repo
+    assert row in table and "100.0%" in row, row  # the expert's grasp (1 of 1), as in the repo
+    assert any((tmp_path / "cache").rglob("*")), "the objects were prepared in XHAND_CACHE"
