@@ -6,6 +6,7 @@ a training state, and what identifies a run so that a folder is only continued b
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import TYPE_CHECKING
 
 import jax
@@ -85,7 +86,6 @@ def fit(
     continues with it on or off. 0 (the default): no validation.
     Returns the state."""
     import json
-    import time
     from pathlib import Path
 
     from rich.progress import Progress
@@ -131,8 +131,6 @@ def fit(
 def _validation_line(trainer: Trainer, state: TrainState, key: jax.Array, env_steps: int, start: float) -> dict:
     """fit's log line of one validation: the greedy scores (`validate`), its seconds and the
     call's so far (`start`: the call's monotonic clock)."""
-    import time
-
     began = time.monotonic()
     scores = validate(trainer, state, key)
     took = time.monotonic() - began
