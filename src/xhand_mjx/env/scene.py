@@ -55,7 +55,8 @@ class PhysicsConfig:
     """Physics knobs of the scene (static: a change means another compile).
 
     substeps: physics steps per decision step; timestep = DECISION_DT / substeps (9: 4.63 ms,
-      the largest timestep <= 5 ms that divides the decision step).
+      the largest timestep <= 5 ms that divides the decision step; the CLI's LIFT_PHYSICS runs 5,
+      8.33 ms).
     iterations, ls_iterations: constraint solver (Newton) and line-search iteration caps; MJX
       runs the whole batch until its slowest env converges or hits the cap.
     max_geom_pairs: per collision group (one group per pair of geom types and mesh), keep only
@@ -124,10 +125,12 @@ class PhysicsConfig:
 
 
 # The physics of training and evaluation from the CLI: impratio 10, the setting the scripted
-# experts were measured with (env.expert; a held object creeps less in the lift test), and at most
+# experts were measured with (env.expert; a held object creeps less in the lift test), at most
 # 32 contacts per condim group, which keeps the experts' success on the test set and halves the
-# train step (experiments/results/contact_cap_nvidia_h200.md; the geom-pair cap breaks grasps).
-LIFT_PHYSICS = PhysicsConfig(impratio=10.0, max_contact_points=32)
+# train step (experiments/results/contact_cap_nvidia_h200.md; the geom-pair cap breaks grasps),
+# and 5 substeps (8.33 ms) instead of 9, which keeps both experts within 3 points on the test set
+# and cuts the physics of a decision step to 0.57x (experiments/results/fast_defaults_nvidia_h200.md).
+LIFT_PHYSICS = PhysicsConfig(impratio=10.0, max_contact_points=32, substeps=5)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -21,8 +21,11 @@ from xhand_mjx.mjx_import import mjx
 class EnvConfig:
     physics: PhysicsConfig = PhysicsConfig()
     # N = 1024 points by default (the paper used 4096): the policy's point encoders cost
-    # scales with N; the counts the rewards read come from all cells whatever N is.
-    ibs: IbsConfig = IbsConfig(n_points=1024, max_cells=2048)
+    # scales with N; the counts the rewards read come from all cells whatever N is. Coarse to
+    # fine over 1536 blocks: the IBS of a decision step at 0.39x on an H200 at 4096 envs
+    # (experiments/results/fast_defaults_nvidia_h200.md), the cells found within 0.1% of the
+    # dense pass's (experiments/results/bench_geometry_cpu_blocks.md).
+    ibs: IbsConfig = IbsConfig(n_points=1024, max_cells=2048, blocks=1536)
     actions: ActionConfig = ActionConfig()
     rewards: RewardConfig = RewardConfig()
     lift: LiftConfig = LiftConfig()
