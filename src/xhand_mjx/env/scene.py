@@ -13,7 +13,8 @@ geom/body fields that follow the geometry (geom_pos/quat/size/aabb/rbound, body 
    with fewer hulls fills its spare slots with a tiny tetrahedron buried at its deepest point);
 2. `mjx.put_model` on each; every slot's convex data padded to the largest sizes of the set by
    repeating an element (duplicate vertices, faces and edges change neither support functions
-   nor separating axes);
+   nor separating axes), with `PhysicsConfig.merge_slots` to the largest of all slots, so that
+   one collision function serves every slot (env.merged_collision);
 3. the leaves that differ between objects stacked into an object library (leading axis B);
    the rest shared. `env_model(scene, index)` gathers one object's leaves, and under `vmap` over
    envs each env steps its own object (`in_axes` from `scene.model_axes`).
@@ -36,12 +37,15 @@ import mujoco
 import numpy as np
 import trimesh
 
+from xhand_mjx.env import merged_collision
 from xhand_mjx.hands.hand import Hand
 from xhand_mjx.mjx_import import mjx
 from xhand_mjx.objects.decompose import pad_hulls
 from xhand_mjx.objects.physics_hulls import HullBudget, physics_hulls
 from xhand_mjx.objects.prepare import PreparedObject, deepest_grid_point
 from xhand_mjx.objects.rest import rest_rotation
+
+merged_collision.install()  # scenes built with merge_slots group their hull slots (env.merged_collision)
 
 OBJECT_BODY = "object"
 FLOOR_GEOM = "floor"
@@ -79,11 +83,13 @@ class PhysicsConfig:
       §13.3: the original's hand links have spinning friction); 6 adds rolling friction. More
       rows per contact in the constraint solver.
     cone: "pyramidal" (MuJoCo's default) or "elliptic" friction cones.
+    merge_slots: collide every hull slot with one traced function per hand-geom type instead of one
+      per slot (env.merged_collision), so the compile does not grow with the slots; the same contacts.
     max_hulls, max_hull_vertices: the physics budget of an object's body (objects.physics_hulls):
       its prepared hulls merged to at most this many, each of at most this many vertices. The
-      compiled step grows with the hull slots (one collision function per hand geom type and
-      slot), so this bounds the compile whatever the object set; the SDF grid (IBS, rewards,
-      clearance) stays the mesh's own.
+      step's work grows with the hull slots (and without merge_slots its compile too: one
+      collision function per hand geom type and slot), so this bounds both whatever the object
+      set; the SDF grid (IBS, rewards, clearance) stays the mesh's own.
     """
 
     substeps: int = 9
@@ -97,6 +103,7 @@ class PhysicsConfig:
     cone: str = "pyramidal"
     max_hulls: int = 8
     max_hull_vertices: int = 32
+    merge_slots: bool = True
 
     def __post_init__(self):
         HullBudget(self.max_hulls, self.max_hull_vertices)  # checks them
@@ -210,6 +217,8 @@ def scene_spec(hand: Hand, obj: ObjectBody, physics: PhysicsConfig) -> mujoco.Mj
     for name, value in (("max_geom_pairs", physics.max_geom_pairs), ("max_contact_points", physics.max_contact_points)):
         if value > -1:
             spec.add_numeric(name=name, data=[float(value)])
+    if physics.merge_slots and len(obj.hull_counts) > 1:  # one collision group per geom type (env.merged_collision)
+        spec.add_numeric(name=merged_collision.NUMERIC, data=[float(len(obj.hull_counts))])
     for act in spec.actuators:
         act.ctrlrange = [act.ctrlrange[0] - physics.target_margin, act.ctrlrange[1] + physics.target_margin]
     spec.worldbody.add_geom(
@@ -342,14 +351,15 @@ def build_scene(hand: Hand, objects: list[ObjectBody], physics: PhysicsConfig = 
     n_slots = slots.pop()
     convex = [list(m._impl.mesh_convex) for m in mx]
     for s in range(n_slots):
-        per_obj = [c[s] for c in convex]
+        # merged slots (env.merged_collision) share one size: every slot padded to the largest of all
+        per_obj = [c[t] for c in convex for t in (range(n_slots) if physics.merge_slots else [s])]
         sizes = {
             "vert": max(len(c.vert) for c in per_obj),
             "face": max(len(c.face) for c in per_obj),
             "poly": max(np.asarray(c.face).shape[1] for c in per_obj),
             "edge": max(len(c.edge) for c in per_obj),
         }
-        for c, padded in zip(convex, _pad_convex(per_obj, sizes)):
+        for c, padded in zip(convex, _pad_convex([c[s] for c in convex], sizes)):
             c[s] = jax.tree.map(jnp.asarray, padded)
     mx = [m.tree_replace({"_impl.mesh_convex": tuple(c)}) for m, c in zip(mx, convex)]
     template_leaves, treedef = jax.tree_util.tree_flatten(mx[0])
