@@ -46,6 +46,7 @@ def main():
     ap.add_argument("--points", type=int, default=128)
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--merged-first", action="store_true", help="build and compile the merged env first")
+    ap.add_argument("--only", choices=("merged", "unmerged"), help="one env: its compile times only, no rollout")
     args = ap.parse_args()
     hand = load_hand(args.hand)
     names = tuple(args.objects.split(","))
@@ -58,17 +59,26 @@ def main():
     expert = expert_for(args.hand)
     policy = jax.jit(lambda o: scripted_expert(o, expert))
     envs, runs = {}, {}
-    for merge in (True, False) if args.merged_first else (False, True):
+    order = (True, False) if args.merged_first else (False, True)
+    if args.only:
+        order = (args.only == "merged",)
+    for merge in order:
         cfg = train_env_config(args.points, dataclasses.replace(LIFT_PHYSICS, merge_slots=merge))
         env = GraspEnv(hand, objects, cfg)
         library = env.library
         print(f"merge_slots={merge}: groups {groups(env.scene.model)}")
+        t0 = time.perf_counter()
+        init = jax.jit(env.init, static_argnames=("joint_noise",))
+        init.lower(library, jax.random.PRNGKey(0), obj, lat, lon, joint_noise=False).compile()
+        print(f"merge_slots={merge}: env.init compiled in {time.perf_counter() - t0:.1f} s")
         state, obs = env.jit_init(library, jax.random.PRNGKey(0), obj, lat, lon, joint_noise=False)
         action = policy(obs)
         t0 = time.perf_counter()
         compiled = jax.jit(env.step).lower(library, state, action).compile()
         print(f"merge_slots={merge}: env.step compiled in {time.perf_counter() - t0:.1f} s")
         envs[merge], runs[merge] = (env, library, compiled), (state, obs)
+    if args.only:
+        return
     worst = 0.0
     for t in range(args.steps):
         action = policy(runs[False][1])

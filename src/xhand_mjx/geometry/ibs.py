@@ -191,7 +191,8 @@ def ibs_cells(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: Scen
     in_band = jnp.abs(f) < band  # False outside the ball (f = inf there)
     scene_side = (in_band & (f >= 0)).astype(jnp.float32)
     # a 3x3x3 max filter: True where any of the 26 neighbours (or the cell) is on the scene side
-    next_to_scene = jax.lax.reduce_window(scene_side, 0.0, jax.lax.max, (3, 3, 3), (1, 1, 1), "SAME") > 0
+    zero = jnp.zeros((), scene_side.dtype)  # (a Python 0.0 is float64 under JAX_ENABLE_X64)
+    next_to_scene = jax.lax.reduce_window(scene_side, zero, jax.lax.max, (3, 3, 3), (1, 1, 1), "SAME") > 0
     mask = in_band & (f < 0) & next_to_scene
     return mask, mask & near, n_blocks
 
