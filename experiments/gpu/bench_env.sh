@@ -9,8 +9,11 @@
 # in its own process, loading the programs from that cache (names listed in COMPILE_ONLY are not
 # timed). Tables land in $OUT/results, compile logs printed.
 # COMPILE_S / TIMED_S bound each compile / timed process (defaults 300 / 90 s); WAIT_FOR: below.
-# At 4096 envs over the 71 train objects two configurations compiling side by side need more than
-# 240 s for the four programs (H200, 2026-12-24: both cut off, so nothing was timed): keep 300.
+# PROGRAMS: what phase 1 compiles (default all four: step,init,act,observe); a program it leaves
+# out the timed phase compiles itself (and reports), inside its TIMED_S. At 4096 envs over the 71
+# train objects two configurations compiling all four side by side ran past 300 s twice (H200,
+# 2026-12-24, before the merged hull-slot collisions: step and init done after about 190 s each);
+# one configuration alone compiled act in 78 s and observe in 12 s.
 # Only for the team's lent-GPU calls: carry .whl and gpu_carry/cache (see setup.sh).
 source experiments/gpu/setup.sh
 mkdir -p $OUT/results
@@ -21,7 +24,7 @@ for cfg in "$@"; do
   IFS='|' read -r name args envs <<< "$cfg"
   # a cold cache per configuration, so that one does not load what another compiled
   env $envs JAX_COMPILATION_CACHE_DIR=$logs/cache_$name timeout ${COMPILE_S:-300} \
-    python3 experiments/bench/bench_env.py --compile-only $args > $logs/$name.log 2>&1 &
+    python3 experiments/bench/bench_env.py --compile-only --programs ${PROGRAMS:-step,init,act,observe} $args > $logs/$name.log 2>&1 &
 done
 wait
 echo "phase 1 (parallel compile of $# configs): $((SECONDS - t0)) s"
