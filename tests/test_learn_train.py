@@ -35,6 +35,7 @@ from xhand_mjx.learn.train import (
     fit,
     portable_part,
     save,
+    terminal_reward,
     trained_policy,
     transition_rows,
 )
@@ -168,8 +169,8 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(two_ha
 
 
 def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(trainer):
-    """The imitation weight, the expert share and the labels' rule enter the step as traced
-    values (train_state.Recipe): trainers of such recipes lower to the same program text, the
+    """The imitation weight, the expert share, the labels' rule and the success bonus enter the
+    step as traced values (train_state.Recipe): trainers of such recipes lower to the same program text, the
     persistent compilation cache's key, so a run after the first compiles nothing. The hand
     without its learned adapter keeps the tracing short. Within one process the first lowering
     numbers its private functions apart from later ones (each run is a fresh process, which
@@ -187,7 +188,11 @@ def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(tra
 
     base = program(one_hand)
     recipe = dataclasses.replace(
-        one_hand, expert_fraction=0.5, imitate_labels=False, sac=dataclasses.replace(CONFIG.sac, bc_weight=10.0)
+        one_hand,
+        expert_fraction=0.5,
+        imitate_labels=False,
+        success_bonus=300.0,
+        sac=dataclasses.replace(CONFIG.sac, bc_weight=10.0),
     )
     assert program(recipe) == base
     # the compared text holds the config's constants (the discount 0.99): a baked knob would show
@@ -242,6 +247,18 @@ def test_a_stop_waits_for_its_lift_test_and_is_stored_with_the_terminal_reward()
     assert float(out.reward_c[2, 0]) == 7.0
     # env 0: an ordinary step
     assert float(out.reward_g[0]) == -3.0 and float(out.done[0]) == 0.0
+
+
+def test_the_success_bonus_goes_only_to_a_lift_test_that_succeeded_this_step():
+    """terminal_reward: env 0's lift test ended in a success, env 1's in a drop, env 2 is still
+    reaching (its success flag left from an earlier episode must not count), env 3 lifted
+    earlier. Only env 0 gains the bonus, on top of the env's terminal R_g."""
+    grasp_terminal = jnp.array([336.0, 150.0, 0.0, 0.0])  # 180 S + 1200 Q1 where the test ended
+    lift_done = jnp.array([True, True, False, False])
+    success = jnp.array([True, False, True, True])
+    out = terminal_reward(grasp_terminal, lift_done, success, jnp.float32(300.0))
+    np.testing.assert_array_equal(np.asarray(out), [636.0, 150.0, 0.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(terminal_reward(grasp_terminal, lift_done, success, 0.0)), grasp_terminal)
 
 
 def test_a_checkpoint_continues_bit_identically(trainer, tmp_path):

@@ -33,6 +33,12 @@ def where_rows(mask: jax.Array, a: Batch, b: Batch) -> Batch:
     return jax.tree.map(lambda x, y: jnp.where(mask.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), a, b)
 
 
+def terminal_reward(grasp_terminal: jax.Array, lift_done: jax.Array, success: jax.Array, bonus: jax.Array) -> jax.Array:
+    """The terminal R_g the learner stores (E,): the env's (180 S + 1200 Q1 where the lift test
+    ended this step, else 0) plus `bonus` where that test succeeded (TrainConfig.success_bonus)."""
+    return grasp_terminal + jnp.where(lift_done & success, bonus, 0.0)
+
+
 def transition_rows(
     step_rows: Batch, pending: Batch, open_rows: OpenRows | None, flags: dict, grasp_terminal: jax.Array, gamma: float
 ):

@@ -60,7 +60,7 @@ from xhand_mjx.learn.fitting import (
 )
 from xhand_mjx.learn.networks import CriticEnsemble, Policy, sac_networks, tokens_from_obs
 from xhand_mjx.learn.policies import greedy_policy, keypoint_displacements, trained_policy
-from xhand_mjx.learn.rows import OpenRows, empty_rows, transition_rows, where_rows
+from xhand_mjx.learn.rows import OpenRows, empty_rows, terminal_reward, transition_rows, where_rows
 from xhand_mjx.learn.sac import Batch, Sac, SacState
 from xhand_mjx.learn.train_state import HandRun, Recipe, TrainConfig, TrainState, distinct_leaves
 
@@ -82,6 +82,7 @@ __all__ = [
     "portable_part",
     "run_identity",
     "save",
+    "terminal_reward",
     "train_joint",
     "train_transfer",
     "trained_policy",
@@ -251,7 +252,7 @@ class Trainer:
             dj = self.adapters[name].apply(run.adapter, run.obs.joints, run.obs.keypoints, displacements)
         return tokens, action, dj, displacements, scripted
 
-    def _hand_step(self, name: str, run: HandRun, state: TrainState, key, expert: jax.Array):
+    def _hand_step(self, name: str, run: HandRun, state: TrainState, key, expert: jax.Array, recipe: Recipe):
         """One env step of one hand: (new HandRun, rows (n_step E,) and their mask, adapter data)."""
         env = self.envs[name]
         k_act, k_reset = jax.random.split(key)
@@ -269,8 +270,11 @@ class Trainer:
             next_obs=next_tokens,
             label=scripted if self.config.expert_labels else None,
         )
+        terminal = terminal_reward(
+            rewards["grasp_terminal"], flags["lift_done"], env_state.success, recipe.success_bonus
+        )
         rows, keep, pending, open_rows = transition_rows(
-            step_rows, run.pending, run.open_rows, flags, rewards["grasp_terminal"], self.config.sac.gamma
+            step_rows, run.pending, run.open_rows, flags, terminal, self.config.sac.gamma
         )
         lift_done, truncated = flags["lift_done"], flags["truncated"]
         unstable = flags["unstable"] & (run.env.phase != DONE)  # a waiting env is not counted again
@@ -302,7 +306,7 @@ class Trainer:
         policy and critic are not updated. Without `learn_policy` (traced too: transfer, where
         the policy is frozen) the policy acts but only the learned adapters train. Warm-up,
         training and transfer are one compiled program. `recipe`: the imitation weight, the
-        expert share and the labels' rule as traced values (None: the config's)."""
+        expert share, the labels' rule and the success bonus as traced values (None: the config's)."""
         expert, frozen = jnp.asarray(expert), ~jnp.asarray(learn_policy)
         recipe = Recipe.of(self.config) if recipe is None else recipe
         key, k_upd, *k_hands = jax.random.split(state.key, 2 + len(self.names))
@@ -311,7 +315,7 @@ class Trainer:
         s, e = self.config.shards, self.config.envs
         for name, run, k in zip(self.names, state.hands, k_hands, strict=True):
             old_obs, old_id = run.obs, run.episode_id
-            run, rows, keep, (displacements, reaching), failed = self._hand_step(name, run, state, k, expert)
+            run, rows, keep, (displacements, reaching), failed = self._hand_step(name, run, state, k, expert, recipe)
             # a sharded ring takes each shard's envs' rows in one block (learn.sharding)
             rows, keep = jax.tree.map(lambda x: sharding.shard_major(x, s, e), (rows, keep))
             if old_id is None:

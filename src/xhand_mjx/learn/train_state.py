@@ -54,6 +54,11 @@ class TrainConfig:
     # False, the labels are stored but the term stays on the expert rows' own actions (plain
     # imitation), so that such a run compiles the same program as a DAgger run (Recipe)
     imitate_labels: bool = True
+    # beyond the paper: added to the terminal R_g of an episode whose lift test succeeded (so
+    # omega_s + this for S = 1). The paper's 180 S + 1200 Q1 pays a stop at Q1 0.13 that drops
+    # the object (156) almost as much as a success, and the policy learns to stop early
+    # (experiments/results/gpu_dagger_sub5_nvidia_h200.md). 0: the paper's reward. Traced (Recipe).
+    success_bonus: float = 0.0
     # the envs and replay rings in this many equal shards, which the devices split among them
     # (learn.sharding): a run's numbers depend on its shards, not on its devices. 1: one ring.
     shards: int = 1
@@ -68,6 +73,7 @@ class Recipe:
     bc_weight: jax.Array  # () float32: sac.bc_weight
     expert_fraction: jax.Array  # () float32: TrainConfig.expert_fraction (< 0: the buffers' ratio)
     label_all: jax.Array  # () bool: TrainConfig.imitate_labels (read where labels are stored)
+    success_bonus: jax.Array  # () float32: TrainConfig.success_bonus
 
     @classmethod
     def of(cls, config: TrainConfig) -> Recipe:
@@ -75,6 +81,7 @@ class Recipe:
             bc_weight=jnp.asarray(config.sac.bc_weight, jnp.float32),
             expert_fraction=jnp.asarray(config.expert_fraction, jnp.float32),
             label_all=jnp.asarray(config.imitate_labels, jnp.bool_),
+            success_bonus=jnp.asarray(config.success_bonus, jnp.float32),
         )
 
 
