@@ -18,8 +18,9 @@ numeric `xhand_merge_slots` (its hull slot count) and names its slots' meshes an
 library pads them so; one object's own `mjx.put_model` does not, and is grouped as MJX does, which
 makes it the reference of the tests); every other model is grouped exactly as MJX does. `install()`
 wraps MJX's private `collision_driver._geom_groups` and the mesh entries of its
-`_COLLISION_FUNC`; tests/test_env_merged_collision.py steps a merged scene against the
-unmerged one and against C MuJoCo, so a MuJoCo upgrade that changes these breaks that test.
+`_COLLISION_FUNC`; tests/test_env_merged_collision.py compares a merged scene's contacts with the
+unmerged one's, and tests/test_env_scene.py steps the merged library against each object's own
+(unmerged) model and C MuJoCo, so a MuJoCo upgrade that changes these breaks those tests.
 """
 
 from __future__ import annotations
@@ -129,7 +130,6 @@ def _merged(func):
         return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), out)
 
     collide.ncon = func.ncon
-    collide.merges_slots = True
     return collide
 
 
