@@ -40,9 +40,10 @@ PRESETS = {
     "gpu-dagger": Preset(
         about="Shadow on 8 train boxes and cylinders, 512 envs, DAgger (the expert labels every row, "
         "imitation weight 1) with half of each batch from the expert ring, 3-step returns, a shared point "
-        "encoder: one GPU. Measured on an H200 (experiments/results/gpu_dagger_nvidia_h200.md, "
-        "gpu_dagger_sub5_nvidia_h200.md): the greedy policy lifts 34.7% of 3 test objects x 24 poses after 160 "
-        "updates and 23.6% after 1500 (the expert 98.6-100%); it does not beat the expert yet",
+        "encoder, a success bonus of 300 on the terminal grasp reward: one GPU. Measured on an H200 "
+        "(experiments/results/gpu_success_bonus_nvidia_h200.md): after 2800 updates (5 minutes, its program "
+        "from the compilation cache) the greedy policy lifts 90.3% of 3 test objects x 24 poses (68.1% "
+        "without the bonus; the expert 100%) and 47.3% of the 32 test objects (the expert 46.9%); one seed",
         options={
             "hand_names": "shadow",
             "objects": "cube_5,box_6x4x2,brick_10x6x4,box_12x8x3,soap_9x6x3,cylinder_r3_h10,cylinder_r4_h8,puck_r5_h4",
@@ -66,6 +67,7 @@ PRESETS = {
             "train.sac.init_alpha=0.0002",
             "train.expert_labels=true",
             "train.expert_fraction=0.5",
+            "train.success_bonus=300",
         ),
     ),
 }
