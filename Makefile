@@ -22,16 +22,16 @@ sysdeps:
 	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq libegl1 libgl1-mesa-dri libosmesa6 >/dev/null; \
 	else echo "warning: install EGL/OSMesa (Mesa) for headless rendering"; fi
 
-# The main job at CPU sizes (N 128 IBS points, 2 test objects x 3 grid poses): the scripted expert's
-# table and a film of one of its grasps, 30 steps of training, and that policy on the same table
-# (its env program is the expert's, loaded from the compilation cache). Minutes, mostly compile.
-DEMO_EVAL := --hand shadow --objects box_7x7x3,cylinder_r2.5_h6 --poses 0,9,20
+# The main job on the CPU, 2 test objects x 3 grid poses: the trained policy the package ships (N 1024,
+# learn/shipped.py), filmed, and the scripted expert on the same table (the same env programs, loaded
+# from the compilation cache the first filled), then 30 steps of training to show the loop runs (it
+# learns nothing). Minutes, mostly compile.
+DEMO_EVAL := --hand shadow --objects box_7x7x3,cylinder_r2.5_h6 --poses 0,9,20 --out $(OUT)
 demo: $(STAMP) sysdeps
-	$(VENV)/bin/xhand evaluate --expert $(DEMO_EVAL) --points 128 --out $(OUT) --film $(OUT)/expert_grasp.gif
+	$(VENV)/bin/xhand evaluate --shipped shadow $(DEMO_EVAL) --film $(OUT)/policy_grasp.gif
+	$(VENV)/bin/xhand evaluate --expert $(DEMO_EVAL) --points 1024
 	$(VENV)/bin/xhand train --preset cpu-smoke --out $(OUT)/train
-	$(VENV)/bin/xhand evaluate --run $(OUT)/train $(DEMO_EVAL)
-	$(VENV)/bin/xhand hands render all --out $(OUT)/hands.png
-	@echo "demo: tables, films and pictures in $(OUT)/"
+	@echo "demo: the tables, policy_grasp.gif and its filmstrip in $(OUT)/"
 
 # The tests also need the [torch] extra (the PyTorch export's parity tests); the demo does not.
 TORCH_STAMP := $(VENV)/.torch-stamp

@@ -287,6 +287,9 @@ def test_evaluate_refuses_bad_input_before_any_slow_work(tmp_path):
     assert "lacks what this code reads" in refused("evaluate", "--run", run, "--hand", "shadow")
     assert "--adapter must be" in refused("evaluate", "--run", run, "--hand", "shadow", "--adapter", "fancy")
     assert "give --run" in refused("evaluate", "--hand", "shadow")
+    assert "no shipped policy 'nope'; shipped: shadow" in refused("evaluate", "--shipped", "nope", "--hand", "shadow")
+    for other in (("--run", run), ("--expert",)):
+        assert "without --run and --expert" in refused("evaluate", "--shipped", "shadow", *other, "--hand", "shadow")
     line = refused("transfer", "--run", tmp_path / "none", "--hand", "rutgers", "--out", tmp_path / "t")
     assert "holds no trained policy" in line
 

@@ -114,3 +114,29 @@ def test_physics_values_out_of_range_in_policy_json_are_refused(tmp_path, actor,
             folder, SMALL, actor, {}, META | {"physics": dc.asdict(PhysicsConfig()) | {field: value}}
         )
         assert field in refused("evaluate", "--run", folder, "--hand", "shadow", "--objects", "mug")
+
+
+def test_the_shipped_policy_loads_and_acts_on_tokens_of_its_size():
+    """The policy the package ships (learn.shipped) passes load_policy's checks (checksum, finite,
+    the network its policy.json describes), says how it was made, and its actor gives finite actions
+    in [-1, 1] (37 entries: wrist 6, keypoints 30, stop) on tokens of its N."""
+    from xhand_mjx.learn.networks import sample_action
+    from xhand_mjx.learn.shipped import shipped_folder, shipped_names
+
+    assert "shadow" in shipped_names()
+    folder = shipped_folder("shadow")
+    bundle = checkpoint.load_policy(folder)
+    assert bundle.hands == ("shadow",) and bundle.points == 1024 and bundle.adapters == {}
+    assert "xhand train" in (folder / "ABOUT.md").read_text()
+    assert json.loads((folder / "run.json").read_text())["hands"] == ["shadow"]
+    mean, log_std = Policy(bundle.net).apply(bundle.actor, random_tokens(jax.random.PRNGKey(2), n=bundle.points))
+    action, _ = sample_action(mean, log_std, np.ones(mean.shape, bool), jax.random.PRNGKey(3))
+    assert mean.shape == (3, 37)
+    assert np.all(np.isfinite(np.asarray(action))) and np.all(np.abs(np.asarray(action)) <= 1.0)
+
+
+def test_an_unknown_shipped_policy_is_refused_naming_the_shipped_ones():
+    from xhand_mjx.learn.shipped import shipped_folder
+
+    with pytest.raises(checkpoint.CheckpointError, match="shipped: shadow"):
+        shipped_folder("allegro_from_nowhere")

@@ -14,6 +14,22 @@ from xhand_mjx.cli.checks import at_least, fail, out_folder, out_image
 from xhand_mjx.cli.loaders import OBJECTS_HELP, SET_OPT
 
 
+def _shipped_run(run: Path | None, shipped: str | None, expert: bool) -> Path | None:
+    """The run folder a command acts with: --run's, or the package's shipped policy --shipped
+    names (learn.shipped); one of the two at most, and --shipped not with --expert."""
+    if shipped is None:
+        return run
+    from xhand_mjx.learn.checkpoint import CheckpointError
+    from xhand_mjx.learn.shipped import shipped_folder
+
+    if run is not None or expert:
+        fail("--shipped names the policy to evaluate: give it without --run and --expert")
+    try:
+        return shipped_folder(shipped)
+    except CheckpointError as e:
+        fail(str(e))
+
+
 def _run_or_expert(run: Path | None, expert: bool, hand_name: str, adapter: str, points: int):
     """(saved policy (a PolicyBundle) or None, N points, physics record or None) of a command that acts with a
     run's policy or (--expert) the scripted expert; bad choices fail here, before slow work."""
@@ -21,7 +37,7 @@ def _run_or_expert(run: Path | None, expert: bool, hand_name: str, adapter: str,
         fail(f"--adapter must be auto, learned or ik, got {adapter!r}")
     at_least(1, points=points)
     if run is None and not expert:
-        fail("give --run (a training run's folder) or --expert (the scripted expert)")
+        fail("give --run (a training run's folder), --shipped NAME (a policy the package ships) or --expert")
     if expert and run is None:
         return None, points, None  # the CLI's LIFT_PHYSICS
     saved = loaders.load_run_policy(run)
@@ -30,7 +46,7 @@ def _run_or_expert(run: Path | None, expert: bool, hand_name: str, adapter: str,
     return saved, saved.points, saved.physics  # what the run trained under
 
 
-def _acting(saved, expert: bool, hand_name: str, env, adapter: str, run: Path | None):
+def _acting(saved, expert: bool, hand_name: str, env, adapter: str, run: Path | None, shipped: str | None):
     """(policy, params, label, title) of the run's policy on `env` or of the hand's expert."""
     from xhand_mjx.env.expert import expert_for, expert_policy
     from xhand_mjx.learn.checkpoint import CheckpointError
@@ -44,7 +60,8 @@ def _acting(saved, expert: bool, hand_name: str, env, adapter: str, run: Path | 
     except CheckpointError as e:
         fail(str(e))
     label = "learned" if "adapter" in params else "ik"
-    return policy, params, label, f"{hand_name}, {run.name} at {saved.env_steps} env steps ({label} adapter)"
+    name = run.name if shipped is None else f"the shipped policy {shipped}"
+    return policy, params, label, f"{hand_name}, {name} at {saved.env_steps} env steps ({label} adapter)"
 
 
 def evaluate_run(
@@ -53,6 +70,11 @@ def evaluate_run(
         "--run",
         "-r",
         help="Run folder of xhand train (its policy.json / policy.msgpack); the table is written there.",
+    ),
+    shipped: str | None = typer.Option(
+        None,
+        "--shipped",
+        help="A trained policy shipped in the package instead of --run's (shadow); the table goes to --out.",
     ),
     hand_name: str = typer.Option(..., "--hand", help="Hand to evaluate (one the run trained, or a new one)."),
     objects: str = typer.Option("test", help=OBJECTS_HELP),
@@ -64,8 +86,11 @@ def evaluate_run(
         "policy (the baseline; with --run, at that run's N and physics, table there).",
     ),
     points: int = typer.Option(1024, help="IBS points with --expert and no --run (a run's policy uses its own)."),
-    out: Path = typer.Option(
-        Path("runs/expert"), "--out", "-o", help="Folder of the table with --expert and no --run."
+    out: Path | None = typer.Option(
+        None,
+        "--out",
+        "-o",
+        help="Folder of the table without --run (default runs/expert, or runs/shipped_NAME with --shipped).",
     ),
     seed: int = typer.Option(0),
     batch: int = typer.Option(
@@ -96,19 +121,24 @@ def evaluate_run(
     picked, latitude, longitude = _start_poses(poses)
     if film is not None:
         out_image("--film", film, (".gif",))
+    given_run = run
+    run = _shipped_run(run, shipped, expert)
     saved, points, physics = _run_or_expert(run, expert, hand_name, adapter, points)
-    folder = out if run is None else run
+    if given_run is not None:
+        folder = given_run
+    else:
+        folder = out or Path("runs/expert" if shipped is None else f"runs/shipped_{shipped}")
     hand = loaders.load_hand(hand_name, None)
     env_config = loaders.run_env_config(points, physics)  # a bad physics record fails here, before the slow work
     (env_config,) = loaders.overridden(sets, env=env_config)  # --set env.physics.*: e.g. other physics
-    out_folder("--run" if run is not None else "--out", folder)  # the table goes there
+    out_folder("--run" if given_run is not None else "--out", folder)  # the table goes there
     prepared = loaders.prepared_objects(objects)
     n = len(prepared) * len(latitude)
     batch = batch or default_batch()
     if film is not None:
         _check_film_batch(batch, n)  # before the env build
     env = GraspEnv(hand, prepared, env_config)
-    policy, params, label, title = _acting(saved, expert, hand_name, env, adapter, run)
+    policy, params, label, title = _acting(saved, expert, hand_name, env, adapter, run, shipped)
     typer.echo(f"{len(prepared)} objects x {len(latitude)} poses: {title}; compiling ...")
     recorder = filming.Recorder(film_every) if film is not None else None
     with compile_cache.reporting():
