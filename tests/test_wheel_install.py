@@ -170,14 +170,15 @@ def test_the_installed_command_lists_the_hands(probe, tmp_path):
 # slow: its env programs compile for about a minute and the episode runs for another on a CI core
 @pytest.mark.slow
 def test_the_installed_command_evaluates_an_episode(probe, tmp_path):
-    """One expert episode (Allegro, the smallest program, N 64; cube_5 from grid pose 9, where it
-    lifts in about 150 steps), the objects prepared from the wheel's data, as a user's first
-    evaluation would."""
+    """One expert episode (Shadow, N 64; box_7x7x3 from grid pose 0: Shadow's expert lifts that box
+    from every grid pose under the CLI's physics, where Allegro's lifts cube_5 from 7 of 24 and a
+    lone env's episode differs from the batch's), the objects prepared from the wheel's data, as a
+    user's first evaluation would."""
     site, _ = probe
     out = tmp_path / "eval"
-    args = ("--hand", "allegro", "--objects", "cube_5", "--poses", "9", "--points", 64, "--out", out)
+    args = ("--hand", "shadow", "--objects", "box_7x7x3", "--poses", "0", "--points", 64, "--out", out)
     table = installed_xhand(site, tmp_path, "evaluate", "--expert", *args)
-    (written,) = out.glob("eval_allegro_*.md")
-    row = next(line for line in written.read_text().splitlines() if line.startswith("| cube_5 |"))
+    (written,) = out.glob("eval_shadow_*.md")
+    row = next(line for line in written.read_text().splitlines() if line.startswith("| box_7x7x3 |"))
     assert row in table and "100.0%" in row, row  # the expert's grasp (1 of 1), as in the repo
     assert any((tmp_path / "cache").rglob("*")), "the objects were prepared in XHAND_CACHE"
