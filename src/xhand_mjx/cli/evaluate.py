@@ -64,48 +64,57 @@ def _acting(saved, expert: bool, hand_name: str, env, adapter: str, run: Path | 
     return policy, params, label, f"{hand_name}, {name} at {saved.env_steps} env steps ({label} adapter)"
 
 
+# The options of `evaluate_run` that take more than a line to declare.
+RUN_OPT = typer.Option(
+    None,
+    "--run",
+    "-r",
+    help="Run folder of xhand train (its policy.json / policy.msgpack); the table is written there.",
+)
+SHIPPED_OPT = typer.Option(
+    None,
+    "--shipped",
+    help="A trained policy shipped in the package instead of --run's (shadow); the table goes to --out.",
+)
+EXPERT_OPT = typer.Option(
+    False,
+    "--expert",
+    help="Evaluate the hand's scripted expert instead of a run's "
+    "policy (the baseline; with --run, at that run's N and physics, table there).",
+)
+OUT_OPT = typer.Option(
+    None,
+    "--out",
+    "-o",
+    help="Folder of the table without --run (default runs/expert, or runs/shipped_NAME with --shipped).",
+)
+BATCH_OPT = typer.Option(
+    0, help="Envs stepped at once (0: all on a GPU, 16 on a CPU, where jax 0.10.2 can hang at 32 or more)."
+)
+POSES_OPT = typer.Option(
+    "all",
+    help="Start poses: all 24 of the 8 x 3 grid, or comma-separated indices 0..23 into it (latitude-major), e.g. 0,9,20.",
+)
+FILM_OPT = typer.Option(
+    None,
+    help="Also film one episode (the first that lifted, else the first) "
+    "as this GIF, with a filmstrip PNG beside it (NAME_strip.png).",
+)
+
+
 def evaluate_run(
-    run: Path | None = typer.Option(
-        None,
-        "--run",
-        "-r",
-        help="Run folder of xhand train (its policy.json / policy.msgpack); the table is written there.",
-    ),
-    shipped: str | None = typer.Option(
-        None,
-        "--shipped",
-        help="A trained policy shipped in the package instead of --run's (shadow); the table goes to --out.",
-    ),
+    run: Path | None = RUN_OPT,
+    shipped: str | None = SHIPPED_OPT,
     hand_name: str = typer.Option(..., "--hand", help="Hand to evaluate (one the run trained, or a new one)."),
     objects: str = typer.Option("test", help=OBJECTS_HELP),
     adapter: str = typer.Option("auto", help="learned, ik (zero-shot), or auto (learned if the run has one)."),
-    expert: bool = typer.Option(
-        False,
-        "--expert",
-        help="Evaluate the hand's scripted expert instead of a run's "
-        "policy (the baseline; with --run, at that run's N and physics, table there).",
-    ),
+    expert: bool = EXPERT_OPT,
     points: int = typer.Option(1024, help="IBS points with --expert and no --run (a run's policy uses its own)."),
-    out: Path | None = typer.Option(
-        None,
-        "--out",
-        "-o",
-        help="Folder of the table without --run (default runs/expert, or runs/shipped_NAME with --shipped).",
-    ),
+    out: Path | None = OUT_OPT,
     seed: int = typer.Option(0),
-    batch: int = typer.Option(
-        0, help="Envs stepped at once (0: all on a GPU, 16 on a CPU, where jax 0.10.2 can hang at 32 or more)."
-    ),
-    poses: str = typer.Option(
-        "all",
-        help="Start poses: all 24 of the 8 x 3 grid, or comma-separated indices "
-        "0..23 into it (latitude-major), e.g. 0,9,20.",
-    ),
-    film: Path | None = typer.Option(
-        None,
-        help="Also film one episode (the first that lifted, else the first) "
-        "as this GIF, with a filmstrip PNG beside it (NAME_strip.png).",
-    ),
+    batch: int = BATCH_OPT,
+    poses: str = POSES_OPT,
+    film: Path | None = FILM_OPT,
     film_every: int = typer.Option(2, help="With --film: a frame every this many decision steps."),
     sets: list[str] = SET_OPT,
 ):
@@ -121,17 +130,14 @@ def evaluate_run(
     picked, latitude, longitude = _start_poses(poses)
     if film is not None:
         out_image("--film", film, (".gif",))
-    given_run = run
+    folder = run if run is not None else out or Path("runs/expert" if shipped is None else f"runs/shipped_{shipped}")
+    folder_option = "--run" if run is not None else "--out"
     run = _shipped_run(run, shipped, expert)
     saved, points, physics = _run_or_expert(run, expert, hand_name, adapter, points)
-    if given_run is not None:
-        folder = given_run
-    else:
-        folder = out or Path("runs/expert" if shipped is None else f"runs/shipped_{shipped}")
     hand = loaders.load_hand(hand_name, None)
     env_config = loaders.run_env_config(points, physics)  # a bad physics record fails here, before the slow work
     (env_config,) = loaders.overridden(sets, env=env_config)  # --set env.physics.*: e.g. other physics
-    out_folder("--run" if given_run is not None else "--out", folder)  # the table goes there
+    out_folder(folder_option, folder)  # the table goes there
     prepared = loaders.prepared_objects(objects)
     n = len(prepared) * len(latitude)
     batch = batch or default_batch()
