@@ -27,10 +27,14 @@ sysdeps:
 # from the compilation cache the first filled), then 30 steps of training to show the loop runs (it
 # learns nothing). Minutes, mostly compile.
 DEMO_EVAL := --hand shadow --objects box_7x7x3,cylinder_r2.5_h6 --poses 0,9,20 --out $(OUT)
+# The 30 training steps run for seconds and compile for minutes: XLA's cheap CPU passes (as the tests'
+# conftest.py sets them) compile them in 3.2 min instead of 4 (experiments/results/demo_cpu.md).
+SMOKE_XLA_FLAGS := --xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true \
+  --xla_cpu_use_fusion_emitters=false
 demo: $(STAMP) sysdeps
 	$(VENV)/bin/xhand evaluate --shipped shadow $(DEMO_EVAL) --film $(OUT)/policy_grasp.gif
 	$(VENV)/bin/xhand evaluate --expert $(DEMO_EVAL) --points 1024
-	$(VENV)/bin/xhand train --preset cpu-smoke --out $(OUT)/train
+	XLA_FLAGS="$(SMOKE_XLA_FLAGS)" $(VENV)/bin/xhand train --preset cpu-smoke --out $(OUT)/train
 	@echo "demo: the tables, policy_grasp.gif and its filmstrip in $(OUT)/"
 
 # The tests also need the [torch] extra (the PyTorch export's parity tests); the demo does not.
