@@ -130,8 +130,8 @@ def test_physics_knobs_reach_the_model(scene):
     assert m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
     obj = m.geom_bodyid == m.body("object").id
     assert np.all(m.geom_condim[obj] == 4) and np.all(m.geom_condim[~obj] == 3)  # the hand's stay
-    default = compile_scene(scene.hand, OBJECTS[0])  # MuJoCo's defaults stay
-    assert default.opt.impratio == 1.0 and default.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
+    default = compile_scene(scene.hand, OBJECTS[0])  # the defaults: impratio 10, MuJoCo's cone and condim
+    assert default.opt.impratio == 10.0 and default.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
     assert np.all(default.geom_condim == 3)
     with pytest.raises(ValueError, match="condim"):
         PhysicsConfig(object_condim=2)

@@ -14,7 +14,6 @@ end, and the env step's compile time of each.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import time
 
 import jax
@@ -26,7 +25,7 @@ from xhand_mjx import load_hand, prepare_objects
 from xhand_mjx.env import poses
 from xhand_mjx.env.core import GraspEnv
 from xhand_mjx.env.expert import expert_for, scripted_expert
-from xhand_mjx.env.scene import LIFT_PHYSICS
+from xhand_mjx.env.scene import PhysicsConfig
 from xhand_mjx.env.state import train_env_config
 
 
@@ -63,7 +62,7 @@ def main():
     if args.only:
         order = (args.only == "merged",)
     for merge in order:
-        cfg = train_env_config(args.points, dataclasses.replace(LIFT_PHYSICS, merge_slots=merge))
+        cfg = train_env_config(args.points, PhysicsConfig(merge_slots=merge))
         env = GraspEnv(hand, objects, cfg)
         library = env.library
         print(f"merge_slots={merge}: groups {groups(env.scene.model)}")

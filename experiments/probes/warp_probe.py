@@ -49,7 +49,6 @@ from xhand_mjx import hands
 from xhand_mjx.env import poses
 from xhand_mjx.env.lift import closing_table
 from xhand_mjx.env.scene import (
-    LIFT_PHYSICS,
     OBJECT_BODY,
     OBJECT_CONAFFINITY,
     OBJECT_CONTYPE,
@@ -255,8 +254,8 @@ def run_mjx(m, impl, start, ctrls, substeps, decisions, n, naconmax_per_world, n
 def option_checks(hand, body: ObjectBody) -> list[tuple[str, str]]:
     """put_model + make_data under Warp for the scene's PhysicsConfig variants."""
     variants = {
-        "LIFT_PHYSICS (train/evaluate: impratio 10, condim 3, pyramidal)": LIFT_PHYSICS,
-        "PhysicsConfig() (impratio 1)": PhysicsConfig(),
+        "PhysicsConfig() (train/evaluate: impratio 10, condim 3, pyramidal)": PhysicsConfig(),
+        "impratio 1 (MuJoCo's)": PhysicsConfig(impratio=1.0),
         "cone elliptic": PhysicsConfig(impratio=10.0, cone="elliptic"),
         "object_condim 4": PhysicsConfig(impratio=10.0, object_condim=4),
         "object_condim 6": PhysicsConfig(impratio=10.0, object_condim=6),
@@ -533,7 +532,7 @@ def main() -> None:
         print("\n".join(lines))
         return
 
-    physics = LIFT_PHYSICS
+    physics = PhysicsConfig()
     hand = hands.load(args.hand)
     objects = prepare_builtin(names=tuple(args.objects), progress=False)
     objects.sort(key=lambda o: args.objects.index(o.name))
@@ -545,7 +544,7 @@ def main() -> None:
     lines += [
         (
             f"- scene: hand {args.hand}, object {bodies[0].name} ({int(bodies[0].hull_valid.sum())} hulls in "
-            f"{len(bodies[0].hull_counts)} slots), LIFT_PHYSICS (timestep {physics.timestep * 1e3:.2f} ms, "
+            f"{len(bodies[0].hull_counts)} slots), the default physics (timestep {physics.timestep * 1e3:.2f} ms, "
             f"{substeps} substeps, iterations {physics.iterations}, ls_iterations {physics.ls_iterations}, "
             f"impratio {physics.impratio}, condim {physics.object_condim}, {physics.cone}); nq {m.nq}, nv {m.nv}, "
             f"nu {m.nu}, ngeom {m.ngeom}, nmesh {m.nmesh}"
@@ -615,7 +614,7 @@ def section_options(hand, body) -> list[str]:
             if refused
             else f"Warp's put_model and make_data accept all {len(options)} variants (mesh hulls, condim 1/3/4/6, "
             "both cones). The max_geom_pairs / max_contact_points numerics are MJX-JAX's own: mujoco_warp never "
-            "reads them (accepted means ignored). Accepted is not stepped: only LIFT_PHYSICS is stepped below."
+            "reads them (accepted means ignored). Accepted is not stepped: only PhysicsConfig() is stepped below."
         ),
     ]
     return lines

@@ -39,7 +39,7 @@ def _run_or_expert(run: Path | None, expert: bool, hand_name: str, adapter: str,
     if run is None and not expert:
         fail("give --run (a training run's folder), --shipped NAME (a policy the package ships) or --expert")
     if expert and run is None:
-        return None, points, None  # the CLI's LIFT_PHYSICS
+        return None, points, None  # the default physics
     saved = loaders.load_run_policy(run)
     if not expert and adapter == "learned" and hand_name not in saved.adapters:
         fail(f"{run} has no learned adapter for {hand_name} (it has: {', '.join(sorted(saved.adapters)) or 'none'})")

@@ -116,9 +116,8 @@ def budget_seconds(minutes: float):
 
 
 def run_env_config(points: int, physics: dict | None = None):
-    """The env config of training and evaluation: the defaults with N IBS points and the lift
-    physics the scripted experts were measured with (env.scene.LIFT_PHYSICS: impratio 10, 32 contacts), or
-    the `physics` a run's policy.json says it trained under."""
+    """The env config of training and evaluation: the defaults with N IBS points, under the default
+    physics (env.scene.PhysicsConfig) or the `physics` a run's policy.json says it trained under."""
     from xhand_mjx.env.core import train_env_config
     from xhand_mjx.env.scene import PhysicsConfig
 

@@ -56,27 +56,30 @@ DECISION_DT = 5.0 / 120.0  # s of simulated time per decision step (docs/method.
 
 @dataclasses.dataclass(frozen=True)
 class PhysicsConfig:
-    """Physics knobs of the scene (static: a change means another compile).
+    """Physics knobs of the scene (static: a change means another compile). The defaults are the
+    physics of training and evaluation, the library's and the CLI's alike, every scripted-expert
+    and learning measurement since 2026-12-24 ran with them: impratio 10 (a held object creeps less
+    in the lift test), at most 32 contacts per condim group (keeps the experts' success on the test
+    set and halves the train step, experiments/results/contact_cap_nvidia_h200.md; the geom-pair
+    cap breaks grasps) and 5 substeps (8.33 ms; both experts within 3 points of 9 substeps on the
+    test set, the physics of a decision step 0.57x, experiments/results/fast_defaults_nvidia_h200.md).
 
-    substeps: physics steps per decision step; timestep = DECISION_DT / substeps (9: 4.63 ms,
-      the largest timestep <= 5 ms that divides the decision step; the CLI's LIFT_PHYSICS runs 5,
-      8.33 ms).
+    substeps: physics steps per decision step; timestep = DECISION_DT / substeps (5: 8.33 ms; 9,
+      4.63 ms, is the largest timestep <= 5 ms that divides the decision step).
     iterations, ls_iterations: constraint solver (Newton) and line-search iteration caps; MJX
       runs the whole batch until its slowest env converges or hits the cap.
     max_geom_pairs: per collision group (one group per pair of geom types and mesh), keep only
       the nearest pairs by bounding spheres (MJX's broad phase); -1 keeps all.
-    max_contact_points: cap on contacts per condim group (the most penetrating kept); -1 off
-      (the CLI's LIFT_PHYSICS caps at 32).
+    max_contact_points: cap on contacts per condim group (the most penetrating kept); -1 off.
+      MJX's option: C MuJoCo keeps every contact.
     target_margin: rad; the finger actuators accept position targets this far past their
       joint's range, so that a joint blocked by the object (or at its limit) presses with kp x
       the overshoot when the lift test squeezes (env.lift); the policy's targets stay within
       the joint range (env.control clips them there).
     impratio: frictional-to-normal constraint impedance ratio (MuJoCo's option); above 1 a
-      held object creeps less under its weight in the soft contacts. 1 (MuJoCo's default) here;
-      `xhand train` / `xhand evaluate` use 10 (LIFT_PHYSICS), the setting every scripted-expert
-      measurement ran with (experiments/results/expert_*_cpu.md). At 10 the float32 batched
-      object rollout of tests/test_env_scene.py strays 1.5e-5 m from the object's own model
-      (within 1e-5 at 1): stiffer friction rows amplify round-off.
+      held object creeps less under its weight in the soft contacts; MuJoCo's default is 1. At
+      10 the float32 batched object rollout of tests/test_env_scene.py strays 1.5e-5 m from the
+      object's own model (within 1e-5 at 1): stiffer friction rows amplify round-off.
     object_condim: contact dimensionality of the object's contacts (with the hand and the
       floor): 3 (MuJoCo's default) sliding friction only; 4 adds torsional friction, which a
       pinch needs to stop the object turning about the line between two fingertips (docs/method.md
@@ -92,13 +95,13 @@ class PhysicsConfig:
       set; the SDF grid (IBS, rewards, clearance) stays the mesh's own.
     """
 
-    substeps: int = 9
+    substeps: int = 5
     iterations: int = 8
     ls_iterations: int = 8
     max_geom_pairs: int = -1
-    max_contact_points: int = -1
+    max_contact_points: int = 32
     target_margin: float = 0.5
-    impratio: float = 1.0
+    impratio: float = 10.0
     object_condim: int = 3
     cone: str = "pyramidal"
     max_hulls: int = 8
@@ -129,15 +132,6 @@ class PhysicsConfig:
     @property
     def hull_budget(self) -> HullBudget:
         return HullBudget(self.max_hulls, self.max_hull_vertices)
-
-
-# The physics of training and evaluation from the CLI: impratio 10, the setting the scripted
-# experts were measured with (env.expert; a held object creeps less in the lift test), at most
-# 32 contacts per condim group, which keeps the experts' success on the test set and halves the
-# train step (experiments/results/contact_cap_nvidia_h200.md; the geom-pair cap breaks grasps),
-# and 5 substeps (8.33 ms) instead of 9, which keeps both experts within 3 points on the test set
-# and cuts the physics of a decision step to 0.57x (experiments/results/fast_defaults_nvidia_h200.md).
-LIFT_PHYSICS = PhysicsConfig(impratio=10.0, max_contact_points=32, substeps=5)
 
 
 @dataclasses.dataclass(frozen=True)

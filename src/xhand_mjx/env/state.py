@@ -12,7 +12,7 @@ import jax
 from xhand_mjx.env.actions import ActionConfig
 from xhand_mjx.env.lift import LiftConfig
 from xhand_mjx.env.rewards import RewardConfig
-from xhand_mjx.env.scene import LIFT_PHYSICS, PhysicsConfig
+from xhand_mjx.env.scene import PhysicsConfig
 from xhand_mjx.geometry.ibs import IbsConfig
 from xhand_mjx.mjx_import import mjx
 
@@ -40,9 +40,9 @@ class EnvConfig:
 
 def train_env_config(points: int = 1024, physics: PhysicsConfig | None = None) -> EnvConfig:
     """The env config of `xhand train` and `xhand evaluate`: the defaults with N = `points` IBS
-    points (the cell capacity at least N), under the lift physics the scripted experts were
-    measured with (env.scene.LIFT_PHYSICS: impratio 10, 32 contacts) or the given `physics`."""
-    cfg = EnvConfig(physics=LIFT_PHYSICS if physics is None else physics)
+    points (the cell capacity at least N), under the default physics (PhysicsConfig()) or the
+    given `physics` (a run's record)."""
+    cfg = EnvConfig() if physics is None else EnvConfig(physics=physics)
     return dataclasses.replace(
         cfg, ibs=dataclasses.replace(cfg.ibs, n_points=points, max_cells=max(points, cfg.ibs.max_cells))
     )
