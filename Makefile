@@ -26,10 +26,10 @@ sysdeps:
 # learn/shipped.py), filmed, and the scripted expert on the same table (the same env programs, loaded
 # from the compilation cache the first filled); beside them, in the background, 30 steps of training
 # to show the loop runs (it learns nothing). Minutes, mostly compile: compiles use about one core
-# each, so the training overlaps the evaluations (experiments/results/demo_cpu.md).
+# each, so the training overlaps the evaluations.
 DEMO_EVAL := --hand shadow --objects box_7x7x3,cylinder_r2.5_h6 --poses 0,9,20 --out $(OUT)
 # The 30 training steps run for seconds and compile for minutes: XLA's cheap CPU passes (as the tests'
-# conftest.py sets them) compile them in about 3.2 min instead of 4.
+# conftest.py sets them) compile them sooner (experiments/results/demo_cpu.md).
 SMOKE_XLA_FLAGS := --xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true \
   --xla_cpu_use_fusion_emitters=false
 demo: $(STAMP) sysdeps

@@ -57,12 +57,10 @@ DECISION_DT = 5.0 / 120.0  # s of simulated time per decision step (docs/method.
 @dataclasses.dataclass(frozen=True)
 class PhysicsConfig:
     """Physics knobs of the scene (static: a change means another compile). The defaults are the
-    physics of training and evaluation, the library's and the CLI's alike, every scripted-expert
-    and learning measurement since 2026-12-24 ran with them: impratio 10 (a held object creeps less
-    in the lift test), at most 32 contacts per condim group (keeps the experts' success on the test
-    set and halves the train step, experiments/results/contact_cap_nvidia_h200.md; the geom-pair
-    cap breaks grasps) and 5 substeps (8.33 ms; both experts within 3 points of 9 substeps on the
-    test set, the physics of a decision step 0.57x, experiments/results/fast_defaults_nvidia_h200.md).
+    physics of training and evaluation, the library's and the CLI's alike: impratio 10 (a held
+    object creeps less in the lift test), at most 32 contacts per condim group (the geom-pair cap
+    stays off: it breaks grasps) and 5 substeps; docs/method.md §13 gives the measurements behind
+    each choice.
 
     substeps: physics steps per decision step; timestep = DECISION_DT / substeps (5: 8.33 ms; 9,
       4.63 ms, is the largest timestep <= 5 ms that divides the decision step).
