@@ -257,6 +257,33 @@ def test_traced_recipe_knobs_give_what_the_config_constants_give():
     assert update._cache_size() == 2  # one program per batch layout (labels stored or not), every knob traced
 
 
+def test_traced_entropy_scale_and_explore_std_give_the_config_and_hand_values():
+    """entropy_scale traced (Recipe) moves alpha as the config's constant does; the acting sample
+    at explore_std 1 is policy_sample's action for the same key, at 0 tanh of the mean, and in
+    between tanh(mean + s std noise) by hand."""
+    batch = four_rows()
+    params = ({"w": jnp.array(0.4), "b": jnp.array(-1.0)}, {"k": jnp.ones((2, 3))})
+    key = jax.random.PRNGKey(5)
+    traced = Sac(linear_actor, linear_critic, SacConfig())
+    update = jax.jit(traced.update)
+    state = traced.init(*params)
+    for scale in (0.2, 1.0, 3.0):
+        want_state, _ = Sac(linear_actor, linear_critic, SacConfig(entropy_scale=scale)).update(state, batch, key)
+        got_state, _ = update(state, batch, key, None, None, None, jnp.float32(scale))
+        np.testing.assert_allclose(float(got_state.log_alpha), float(want_state.log_alpha), rtol=1e-6)
+        assert float(got_state.log_alpha) != float(state.log_alpha)
+    assert update._cache_size() == 1
+    obs = jnp.array([[0.5], [-1.0], [2.0]])
+    sampled = traced.policy_sample(state.actor, obs, key)[0]
+    np.testing.assert_array_equal(np.asarray(traced.policy_explore(state.actor, obs, key, 1.0)), np.asarray(sampled))
+    np.testing.assert_allclose(
+        np.asarray(traced.policy_explore(state.actor, obs, key, 0.0)), np.tanh(0.4 * obs), rtol=1e-6
+    )
+    eps = np.asarray(jax.random.normal(key, obs.shape))
+    want = np.tanh(0.4 * np.asarray(obs) + 0.3 * np.exp(-1.0) * eps)
+    np.testing.assert_allclose(np.asarray(traced.policy_explore(state.actor, obs, key, 0.3)), want, rtol=1e-6)
+
+
 def test_update_moves_the_targets_by_tau_and_counts():
     sac = Sac(linear_actor, linear_critic, SacConfig(tau=0.1))
     state = sac.init({"w": jnp.array(0.1), "b": jnp.array(-1.0)}, {"k": jnp.ones((2, 3))})

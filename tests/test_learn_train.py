@@ -169,8 +169,8 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(two_ha
 
 
 def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(trainer):
-    """The imitation weight, the expert share, the labels' rule and the success bonus enter the
-    step as traced values (train_state.Recipe): trainers of such recipes lower to the same program text, the
+    """The imitation weight, the expert share, the labels' rule, the success bonus, the acting
+    noise and the entropy target's scale enter the step as traced values (train_state.Recipe): trainers of such recipes lower to the same program text, the
     persistent compilation cache's key, so a run after the first compiles nothing. The hand
     without its learned adapter keeps the tracing short. Within one process the first lowering
     numbers its private functions apart from later ones (each run is a fresh process, which
@@ -192,7 +192,8 @@ def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(tra
         expert_fraction=0.5,
         imitate_labels=False,
         success_bonus=300.0,
-        sac=dataclasses.replace(CONFIG.sac, bc_weight=10.0),
+        explore_std=0.5,
+        sac=dataclasses.replace(CONFIG.sac, bc_weight=10.0, entropy_scale=0.5),
     )
     assert program(recipe) == base
     # the compared text holds the config's constants (the discount 0.99): a baked knob would show

@@ -164,6 +164,14 @@ class Sac:
         action, logp = sample_action(mean, log_std, mask, key)
         return action, logp, mask
 
+    def policy_explore(self, actor_params, obs, key, std_scale=1.0):
+        """The acting sample of training, (B, D): tanh(mean + std_scale std noise) on the present
+        entries. std_scale 1 is policy_sample's action (the same noise for the same key), 0 the
+        greedy action; a traced () float (learn.train's Recipe.explore_std)."""
+        mean, log_std, mask = self._actor(actor_params, obs, None)
+        u = mean + std_scale * jnp.exp(log_std) * jax.random.normal(key, mean.shape)
+        return jnp.where(mask, jnp.tanh(u), 0.0)
+
     def critic_targets(self, state: SacState, batch: Batch, key, next_features=None) -> jax.Array:
         """y_g (B,): the bootstrapped target of the grasp head. `next_features`: the target
         encoder's features of s' (a shared encoder), read by the actor and the target critic."""
@@ -227,14 +235,15 @@ class Sac:
         return loss, (logp, mask, imitation)
 
     def update(
-        self, state: SacState, batch: Batch, key, demo=None, bc_weight=None, label_all=None
+        self, state: SacState, batch: Batch, key, demo=None, bc_weight=None, label_all=None, entropy_scale=None
     ) -> tuple[SacState, dict]:
         """One gradient update of critic, actor and temperature, then the target critics.
         `demo` (B,) float: 1 on the batch's scripted-expert rows (the imitation term's, when
         bc_weight > 0). A batch with labels imitates them on every row (module docstring).
         `bc_weight` (a traced () float) and `label_all` (a traced () bool: whether a labelled
-        batch imitates its labels on every row, or only its expert rows' actions) replace the
-        config's weight and the labels' rule where given: knobs of one compiled program, so that
+        batch imitates its labels on every row, or only its expert rows' actions) and
+        `entropy_scale` (a traced () float) replace the config's weight, the labels' rule and
+        the entropy target's scale where given: knobs of one compiled program, so that
         runs that differ only in them share it (learn.train's `Recipe`)."""
         c = self.config
         demo_action = batch.action
@@ -259,7 +268,8 @@ class Sac:
         actor = optax.apply_updates(state.actor, upd)
         if self.tie is not None:
             actor = self.tie(actor, critic)
-        target_entropy = -c.entropy_scale * jnp.sum(mask, axis=-1)
+        scale = c.entropy_scale if entropy_scale is None else entropy_scale
+        target_entropy = -scale * jnp.sum(mask, axis=-1)
         slack = jax.lax.stop_gradient(logp + target_entropy)
         a_grad = jax.grad(lambda la: -jnp.mean(la * slack))(state.log_alpha)
         upd, alpha_opt = al_opt.update(a_grad, state.alpha_opt, state.log_alpha)

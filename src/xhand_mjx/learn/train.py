@@ -230,21 +230,21 @@ class Trainer:
         left = jnp.clip(1.0 - env_steps.astype(jnp.float32) / c.guide_anneal, 0.0, 1.0)
         return jnp.ceil(c.guide_steps * left).astype(jnp.int32)
 
-    def _act_hand(self, name: str, run: HandRun, actor_params, key, expert: jax.Array, guide: jax.Array):
+    def _act_hand(self, name: str, run: HandRun, actor_params, key, expert: jax.Array, guide: jax.Array, std):
         env = self.envs[name]
         tokens = tokens_from_obs(run.obs)
         shown = self.config.expert or expert_for(env.hand.name)
         scripted = None
         if self.config.guide_steps > 0 or self.config.expert_labels:  # per env: both act (and label)
             scripted = scripted_expert(run.obs, shown, env.config.rewards)
-            sampled = self.sac.policy_sample(actor_params, tokens, key)[0]
+            sampled = self.sac.policy_explore(actor_params, tokens, key, std)
             guided = expert | (run.env.steps < guide)
             action = jnp.where(guided[:, None], scripted, sampled)
         else:  # only the acting one runs (a cond, not both and a select)
             action = jax.lax.cond(
                 expert,
                 lambda: scripted_expert(run.obs, shown, env.config.rewards),
-                lambda: self.sac.policy_sample(actor_params, tokens, key)[0],
+                lambda: self.sac.policy_explore(actor_params, tokens, key, std),
             )
         dj, displacements = None, None
         if name in self.adapters:
@@ -257,7 +257,7 @@ class Trainer:
         env = self.envs[name]
         k_act, k_reset = jax.random.split(key)
         tokens, action, dj, displacements, scripted = self._act_hand(
-            name, run, state.sac.actor, k_act, expert, self.guide_steps(state.env_steps)
+            name, run, state.sac.actor, k_act, expert, self.guide_steps(state.env_steps), recipe.explore_std
         )
         env_state, obs, rewards, flags = env.step(env.library, run.env, action, dj)
         next_tokens = tokens_from_obs(obs)
@@ -369,7 +369,9 @@ class Trainer:
             a_rows, e_rows = replay.sample(agent, k_a, c.batch), replay.sample(expert, k_e, c.batch)
             batch = where_rows(from_expert, e_rows, a_rows)
             demo = from_expert.astype(jnp.float32)
-            return self.sac.update(sac_state, batch, k_u, demo, recipe.bc_weight, recipe.label_all)
+            return self.sac.update(
+                sac_state, batch, k_u, demo, recipe.bc_weight, recipe.label_all, recipe.entropy_scale
+            )
 
         sac_state, metrics = jax.lax.scan(one, sac_state, jax.random.split(key, c.updates))
         return sac_state, jax.tree.map(jnp.mean, metrics) | {"expert_share": share}

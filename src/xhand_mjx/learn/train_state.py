@@ -59,6 +59,10 @@ class TrainConfig:
     # the object (156) almost as much as a success, and the policy learns to stop early
     # (experiments/results/gpu_dagger_sub5_nvidia_h200.md). 0: the paper's reward. Traced (Recipe).
     success_bonus: float = 0.0
+    # beyond the paper: the acting policy's noise in training, a multiplier on its std (1: SAC's
+    # own sample; 0: its greedy action, tanh of the mean). The critic and actor losses still
+    # sample at the policy's own std. Traced (Recipe).
+    explore_std: float = 1.0
     # the envs and replay rings in this many equal shards, which the devices split among them
     # (learn.sharding): a run's numbers depend on its shards, not on its devices. 1: one ring.
     shards: int = 1
@@ -74,6 +78,8 @@ class Recipe:
     expert_fraction: jax.Array  # () float32: TrainConfig.expert_fraction (< 0: the buffers' ratio)
     label_all: jax.Array  # () bool: TrainConfig.imitate_labels (read where labels are stored)
     success_bonus: jax.Array  # () float32: TrainConfig.success_bonus
+    explore_std: jax.Array  # () float32: TrainConfig.explore_std
+    entropy_scale: jax.Array  # () float32: sac.entropy_scale
 
     @classmethod
     def of(cls, config: TrainConfig) -> Recipe:
@@ -82,6 +88,8 @@ class Recipe:
             expert_fraction=jnp.asarray(config.expert_fraction, jnp.float32),
             label_all=jnp.asarray(config.imitate_labels, jnp.bool_),
             success_bonus=jnp.asarray(config.success_bonus, jnp.float32),
+            explore_std=jnp.asarray(config.explore_std, jnp.float32),
+            entropy_scale=jnp.asarray(config.sac.entropy_scale, jnp.float32),
         )
 
 
