@@ -290,6 +290,9 @@ def test_evaluate_refuses_bad_input_before_any_slow_work(tmp_path):
     assert "no shipped policy 'nope'; shipped: shadow" in refused("evaluate", "--shipped", "nope", "--hand", "shadow")
     for other in (("--run", run), ("--expert",)):
         assert "without --run and --expert" in refused("evaluate", "--shipped", "shadow", *other, "--hand", "shadow")
+    assert "give --run" in refused("export")
+    assert "without --run" in refused("export", "--shipped", "shadow", "--run", run)
+    assert "no shipped policy 'nope'" in refused("export", "--shipped", "nope")
     line = refused("transfer", "--run", tmp_path / "none", "--hand", "rutgers", "--out", tmp_path / "t")
     assert "holds no trained policy" in line
 

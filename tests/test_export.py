@@ -8,6 +8,7 @@ import json
 import subprocess
 import sys
 import zlib
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -237,6 +238,25 @@ def test_xhand_export_writes_the_folder_and_refuses_a_missing_run(run, tmp_path)
         assert (tmp_path / "exported" / p.name).read_bytes() == p.read_bytes(), p.name
     r = xhand("export", "--run", tmp_path / "none", check=False)
     assert r.returncode == 2 and "holds no trained policy" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_xhand_export_of_the_shipped_policy_writes_under_runs_not_into_the_package(tmp_path):
+    """--shipped exports the package's policy; its default folder is runs/shipped_NAME/export
+    under the working folder, never the installed package's own folder."""
+    from xhand_mjx.learn.shipped import shipped_folder
+
+    package = shipped_folder("shadow")
+    before = sorted(p.name for p in package.iterdir())
+    exe = Path(sys.executable).parent / "xhand"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "xhand_mjx.cli"]
+    r = subprocess.run(
+        [*cmd, "export", "--shipped", "shadow"], cwd=tmp_path, capture_output=True, text=True, timeout=300, check=False
+    )
+    assert r.returncode == 0, r.stderr
+    exported = tmp_path / "runs" / "shipped_shadow" / "export"
+    assert (exported / "config.json").is_file() and sorted(p.name for p in package.iterdir()) == before
+    actor = torch_policy.load(exported)
+    assert sum(t.numel() for t in actor.parameters()) > 100_000
 
 
 def test_torch_and_jax_stay_apart():

@@ -14,22 +14,6 @@ from xhand_mjx.cli.checks import at_least, fail, out_folder, out_image
 from xhand_mjx.cli.loaders import OBJECTS_HELP, SET_OPT
 
 
-def _shipped_run(run: Path | None, shipped: str | None, expert: bool) -> Path | None:
-    """The run folder a command acts with: --run's, or the package's shipped policy --shipped
-    names (learn.shipped); one of the two at most, and --shipped not with --expert."""
-    if shipped is None:
-        return run
-    from xhand_mjx.learn.checkpoint import CheckpointError
-    from xhand_mjx.learn.shipped import shipped_folder
-
-    if run is not None or expert:
-        fail("--shipped names the policy to evaluate: give it without --run and --expert")
-    try:
-        return shipped_folder(shipped)
-    except CheckpointError as e:
-        fail(str(e))
-
-
 def _run_or_expert(run: Path | None, expert: bool, hand_name: str, adapter: str, points: int):
     """(saved policy (a PolicyBundle) or None, N points, physics record or None) of a command that acts with a
     run's policy or (--expert) the scripted expert; bad choices fail here, before slow work."""
@@ -132,7 +116,7 @@ def evaluate_run(
         out_image("--film", film, (".gif",))
     folder = run if run is not None else out or Path("runs/expert" if shipped is None else f"runs/shipped_{shipped}")
     folder_option = "--run" if run is not None else "--out"
-    run = _shipped_run(run, shipped, expert)
+    run = loaders.shipped_run(run, shipped, expert)
     saved, points, physics = _run_or_expert(run, expert, hand_name, adapter, points)
     hand = loaders.load_hand(hand_name, None)
     env_config = loaders.run_env_config(points, physics)  # a bad physics record fails here, before the slow work

@@ -92,6 +92,22 @@ def objects_tag(objects: str) -> str:
     return Path(objects).name if objects_known(objects)[2] is not None else "objects"
 
 
+def shipped_run(run: Path | None, shipped: str | None, expert: bool = False) -> Path | None:
+    """The run folder a command acts with: --run's, or the package's shipped policy --shipped
+    names (learn.shipped); one of the two at most, and --shipped not with --expert."""
+    if shipped is None:
+        return run
+    from xhand_mjx.learn.checkpoint import CheckpointError
+    from xhand_mjx.learn.shipped import shipped_folder
+
+    if run is not None or expert:
+        fail("--shipped names a policy the package ships: give it without --run and --expert")
+    try:
+        return shipped_folder(shipped)
+    except CheckpointError as e:
+        fail(str(e))
+
+
 def load_run_policy(run: Path):
     """learn.checkpoint.load_policy of a run folder (its PolicyBundle), a bad or missing one a clear error; its
     warnings (an old policy.json without a weights checksum) one `warning:` line each."""

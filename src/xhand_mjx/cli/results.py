@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from xhand_mjx.cli.checks import fail, out_folder
-from xhand_mjx.cli.loaders import load_hand
+from xhand_mjx.cli.loaders import load_hand, shipped_run
 
 
 def report(
@@ -37,23 +37,30 @@ def report(
 
 
 def export(
-    run: Path = typer.Option(
-        ..., "--run", "-r", help="Run folder of xhand train or transfer (its policy.json / policy.msgpack)."
+    run: Path | None = typer.Option(
+        None, "--run", "-r", help="Run folder of xhand train or transfer (its policy.json / policy.msgpack)."
     ),
-    out: Path | None = typer.Option(None, "--out", "-o", help="Export folder (default: RUN/export)."),
+    shipped: str | None = typer.Option(None, "--shipped", help="A policy the package ships instead (shadow)."),
+    out: Path | None = typer.Option(
+        None, "--out", "-o", help="Export folder (default: RUN/export, or runs/shipped_NAME/export with --shipped)."
+    ),
 ):
     """The trained actor and learned adapters as safetensors plus config.json, for PyTorch
     (xhand_mjx.torch_policy.load, from the optional torch extra)."""
     from xhand_mjx.learn.checkpoint import CheckpointError
+
+    if run is None and shipped is None:
+        fail("give --run (a training run's folder) or --shipped NAME (a policy the package ships)")
+    if out is None:  # never into the installed package's folder
+        out = run / "export" if shipped is None else Path(f"runs/shipped_{shipped}/export")
+    run = shipped_run(run, shipped)
 
     try:
         from xhand_mjx.learn.export import export_run
     except ImportError as e:  # safetensors comes with the [torch] extra
         fail(f"export needs safetensors ({e}): pip install 'xhand_mjx[torch]'")
     try:
-        written = export_run(
-            run, out_folder("--out", out or run / "export"), load_hand=lambda name: load_hand(name, None)
-        )
+        written = export_run(run, out_folder("--out", out), load_hand=lambda name: load_hand(name, None))
     except CheckpointError as e:
         fail(str(e))
     typer.echo(
