@@ -230,7 +230,9 @@ class Trainer:
         left = jnp.clip(1.0 - env_steps.astype(jnp.float32) / c.guide_anneal, 0.0, 1.0)
         return jnp.ceil(c.guide_steps * left).astype(jnp.int32)
 
-    def _act_hand(self, name: str, run: HandRun, actor_params, key, expert: jax.Array, guide: jax.Array, std):
+    def _act_hand(self, name: str, run: HandRun, actor_params, key, expert: jax.Array, guide: jax.Array, std=1.0):
+        """One hand's actions: the expert's (warm-up, or the first `guide` steps of an episode) or
+        the policy's sample at `std` times its own noise (Recipe.explore_std)."""
         env = self.envs[name]
         tokens = tokens_from_obs(run.obs)
         shown = self.config.expert or expert_for(env.hand.name)
