@@ -13,6 +13,7 @@
 # once. Back in $OUT/results.tgz, per run: train.log, log.jsonl, curve.png, the policy files, the evaluation table
 # and its log; a summary line per run is printed (last training line, evaluated mean success). The JAX
 # compilation cache comes back as jaxcache.tgz.partNN (at most CACHE_PARTS of 15 MiB); carry them as gpu_carry/.
+# Each run's newest checkpoint comes back as ckpt_NAME.tgz (with --portable: small), to continue it.
 # A later call on the same warm machine (files left there stay) can evaluate or continue a run of
 # RUNS=DIR, e.g. `xhand evaluate --run DIR/NAME --hand shadow --objects test`.
 # Only for the team's lent-GPU calls: carry .whl and gpu_carry/cache (see setup.sh).
@@ -62,5 +63,18 @@ for cfg in "$@"; do
   grep -E "\*\*mean\*\*|Error|error" $RES/eval_$name.log 2>/dev/null | tail -2
 done
 tar czf $OUT/results.tgz -C $WORK results
+# each run's newest checkpoint and run.json, so that a later call (another machine) continues it:
+# carry the unpacked folder and `xhand train --out DIR ...` with the same arguments. Only a --portable
+# checkpoint is small enough to come back (a full one holds the replay rings).
+for cfg in "$@"; do
+  IFS='|' read -r name args <<< "$cfg"
+  last=$(ls -d $WORK/$name/checkpoints/*/ 2>/dev/null | sort -V | tail -1)
+  [ -n "$last" ] || continue
+  tar czf $OUT/ckpt_$name.tgz -C $WORK $name/run.json $name/log.jsonl $name/policy.json $name/policy.msgpack \
+    $name/checkpoints/$(basename $last) $name/checkpoints/$(basename $last).json 2>/dev/null
+  if [ $(stat -c %s $OUT/ckpt_$name.tgz) -gt $((15 * 1024 * 1024)) ]; then
+    echo "$name: its checkpoint is over 15 MiB packed (not --portable?): not returned"; rm $OUT/ckpt_$name.tgz
+  fi
+done
 pack_jax_cache ${CACHE_PARTS:-5}
 echo "total: $((SECONDS - t0)) s"

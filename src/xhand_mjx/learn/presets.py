@@ -73,6 +73,17 @@ PRESETS = {
 }
 
 
+# the learning issue's recipe: gpu-dagger's on the 71 built-in train objects
+PRESETS["shadow"] = Preset(
+    about="gpu-dagger's recipe on the 71 built-in train objects (Shadow, 512 envs, DAgger, a success bonus of "
+    "300): one GPU. Measured on an H200 (experiments/results/gpu_train_set_nvidia_h200.md): 4136 updates in a "
+    "7.2-minute run that compiled for 5.5 of them, then the greedy policy lifts 56.0% of the 32 test objects "
+    "(the expert 46.9%); one seed. The package's shipped Shadow policy is that run",
+    options=PRESETS["gpu-dagger"].options | {"objects": "train"},
+    sets=PRESETS["gpu-dagger"].sets,
+)
+
+
 def preset(name: str) -> Preset:
     """The preset of that name; KeyError naming the known ones."""
     if name not in PRESETS:
