@@ -15,6 +15,9 @@ ls gpu_carry/jaxcache.tgz* >/dev/null 2>&1 && cat gpu_carry/jaxcache.tgz* | tar 
   && echo "jax cache: $(ls $JAX_COMPILATION_CACHE_DIR | wc -l) entries"
 # pack_jax_cache N: the compilation cache into $OUT as jaxcache.tgz.partNN files of 15 MiB, at most N of them
 pack_jax_cache() { local tmp=$(mktemp -d)
+  # what the cache holds, largest first (to tell whether one program alone could travel back)
+  echo "jax cache: $(du -sh $JAX_COMPILATION_CACHE_DIR 2>/dev/null | cut -f1) in $(ls $JAX_COMPILATION_CACHE_DIR 2>/dev/null | wc -l) entries; largest:"
+  ls -S -s --block-size=M $JAX_COMPILATION_CACHE_DIR 2>/dev/null | sed -n 2,6p
   tar czf $tmp/jaxcache.tgz -C "$(dirname $JAX_COMPILATION_CACHE_DIR)" "$(basename $JAX_COMPILATION_CACHE_DIR)" 2>/dev/null \
     && split -b 15M -d $tmp/jaxcache.tgz $tmp/jaxcache.tgz.part
   local n=$(ls $tmp/jaxcache.tgz.part* 2>/dev/null | wc -l)
