@@ -3,6 +3,7 @@
 #   bash experiments/gpu/bench_env.sh "NAME|bench_env.py arguments[|environment assignments]" ...
 #   e.g. "shadow_8x32|--hands shadow --batches 4096 --points 1024 --objects train --max-hulls 8"
 #        "shadow_noat|--hands shadow --batches 4096 --objects train|XLA_FLAGS=--xla_gpu_autotune_level=0"
+#   (environment assignments separated by ';', a value may hold spaces: "A=1;XLA_FLAGS=--x=1 --y=2")
 # Phase 1 compiles every configuration side by side (compile is CPU work; the host has 16 cores)
 # with a cold cache of its own, and prints each program's trace+lower and compile seconds; the
 # compiled programs go into one shared cache. Phase 2 times the configurations one at a time, each
@@ -22,8 +23,9 @@ shared=$JAX_COMPILATION_CACHE_DIR
 t0=$SECONDS
 for cfg in "$@"; do
   IFS='|' read -r name args envs <<< "$cfg"
+  IFS=';' read -ra assigns <<< "$envs"
   # a cold cache per configuration, so that one does not load what another compiled
-  env $envs JAX_COMPILATION_CACHE_DIR=$logs/cache_$name timeout ${COMPILE_S:-300} \
+  env "${assigns[@]}" JAX_COMPILATION_CACHE_DIR=$logs/cache_$name timeout ${COMPILE_S:-300} \
     python3 experiments/bench/bench_env.py --compile-only --programs ${PROGRAMS:-step,init,act,observe} $args > $logs/$name.log 2>&1 &
 done
 wait
@@ -43,8 +45,9 @@ if [ -n "${WAIT_FOR:-}" ]; then
 fi
 for cfg in "$@"; do
   IFS='|' read -r name args envs <<< "$cfg"
+  IFS=';' read -ra assigns <<< "$envs"
   [[ " ${COMPILE_ONLY:-} " == *" $name "* ]] && continue
-  env $envs XLA_PYTHON_CLIENT_MEM_FRACTION=.92 timeout ${TIMED_S:-90} python3 experiments/bench/bench_env.py $args \
+  env "${assigns[@]}" XLA_PYTHON_CLIENT_MEM_FRACTION=.92 timeout ${TIMED_S:-90} python3 experiments/bench/bench_env.py $args \
     --steps 5 --out $OUT/results/bench_env_$name.md 2>&1 | grep -E '^\{|Error' | tail -2
   echo "after $name: $((SECONDS - t0)) s"
 done
