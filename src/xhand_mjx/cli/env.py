@@ -20,7 +20,7 @@ def env_show(
     obj: str = typer.Option("mug", "--object", help="A built-in object name."),
     latitude: float = typer.Option(45.0, help="Start pose latitude, degrees (0 side .. 90 top)."),
     longitude: float = typer.Option(0.0, help="Start pose longitude, degrees."),
-    steps: int = typer.Option(0, help="Decision steps of the scripted expert before the picture."),
+    steps: int = typer.Option(0, help="Decision steps of the hand's scripted expert (expert_for) before the picture."),
     seed: int = typer.Option(0),
 ):
     """Picture of one env: hand, object and its IBS points coloured by component. Headless."""
@@ -29,7 +29,7 @@ def env_show(
     import numpy as np
 
     from xhand_mjx.env.core import EnvConfig, GraspEnv
-    from xhand_mjx.env.expert import scripted_expert
+    from xhand_mjx.env.expert import expert_for, scripted_expert
     from xhand_mjx.env.lift import PHASES
     from xhand_mjx.env.render import render_env
     from xhand_mjx.hands.render import save_png
@@ -49,8 +49,9 @@ def env_show(
             )
         )(env.library, jax.random.PRNGKey(seed))
         step = jax.jit(env.step)
+        expert = expert_for(env.hand.name)  # the hand's scripted expert, as training and evaluate use
         for _ in range(steps):
-            state, obs, _, _ = step(env.library, state, scripted_expert(obs))
+            state, obs, _, _ = step(env.library, state, scripted_expert(obs, expert, env.config.rewards))
     counts = np.asarray(obs.ibs.near_object[0]).tolist()
     typer.echo(
         f"{env.hand.name} on {obj}: phase {PHASES[int(state.phase[0])]}, step {int(state.steps[0])}, "
