@@ -23,6 +23,7 @@ export PYTHONUNBUFFERED=1
 WORK=${RUNS:-$(mktemp -d)}  # RUNS=DIR: a fixed folder on the lent machine, which a later call there finds
 mkdir -p $WORK
 RES=$WORK/results
+rm -rf $RES  # this call's results only (a lent machine can come with an earlier call's /tmp)
 mkdir -p $RES
 t0=$SECONDS
 quiet() { grep -v -i -E "warp|━"; }
