@@ -14,6 +14,7 @@
 # and its log; a summary line per run is printed (last training line, evaluated mean success). The JAX
 # compilation cache comes back as jaxcache.tgz.partNN (at most CACHE_PARTS of 15 MiB); carry them as gpu_carry/.
 # Each run's newest checkpoint comes back as ckpt_NAME.tgz (with --portable: small), to continue it.
+# EVAL_BEFORE (below) scores earlier policies on this machine beside the training.
 # A later call on the same warm machine (files left there stay) can evaluate or continue a run of
 # RUNS=DIR, e.g. `xhand evaluate --run DIR/NAME --hand shadow --objects test`.
 # Only for the team's lent-GPU calls: carry .whl and gpu_carry/cache (see setup.sh).
@@ -27,6 +28,17 @@ rm -rf $RES  # this call's results only (a lent machine can come with an earlier
 mkdir -p $RES
 t0=$SECONDS
 quiet() { grep -v -i -E "warp|━"; }
+# EVAL_BEFORE="DIR ...": policy folders already on this machine (an earlier call's runs, or the shipped
+# src/xhand_mjx/data/policies/shadow, whose evaluation also compiles the evaluation's programs for the
+# runs trained here) scored on $EVAL_BEFORE_OBJECTS (default test) while the training runs; their
+# tables come back under results/before_NAME/
+for dir in ${EVAL_BEFORE:-}; do
+  b=before_$(basename $dir)
+  mkdir -p $RES/$b
+  (timeout ${EVAL_BEFORE_S:-400} python3 -m xhand_mjx.cli evaluate --run $dir --hand ${EVAL_HAND:-shadow} \
+    --objects ${EVAL_BEFORE_OBJECTS:-test} 2>&1 | quiet > $RES/$b/eval.log; cp $dir/eval_* $RES/$b/ 2>/dev/null
+   grep -E "\*\*mean\*\*" $RES/$b/eval.log | sed "s|^|$b: |") &
+done
 first=1
 for cfg in "$@"; do
   IFS='|' read -r name args <<< "$cfg"
