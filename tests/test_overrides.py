@@ -1,6 +1,6 @@
-"""The "--set a.b.c=value" override syntax (xhand_mjx.overrides): values read as the field's type,
-nested dataclasses replaced, wrong keys and values refused naming them; and the CLI refuses a bad
---set before any slow work."""
+"""The "--set a.b.c=value" override syntax (xhand_mjx.overrides) under the root config
+(xhand_mjx.config.RunConfig): values read as the field's type, nested dataclasses replaced, wrong
+keys and values refused naming them; and the CLI refuses a bad --set before any slow work."""
 
 import dataclasses
 
@@ -8,12 +8,13 @@ import pytest
 from test_cli_bad_input import no_slow_work, refused  # noqa: F401 (a fixture)
 
 from xhand_mjx import overrides
+from xhand_mjx.config import RunConfig
 from xhand_mjx.env.state import EnvConfig
 from xhand_mjx.learn.train import TrainConfig
 
 
 def roots():
-    return {"train": TrainConfig(), "env": EnvConfig()}
+    return RunConfig()
 
 
 def test_values_are_read_as_the_fields_types_and_nested_fields_replaced():
@@ -30,7 +31,7 @@ def test_values_are_read_as_the_fields_types_and_nested_fields_replaced():
             "train.net.point_sharing=all",
         ],
     )
-    t, e = out["train"], out["env"]
+    t, e = out.train, out.env
     assert t.sac.bc_weight == 0.2 and isinstance(t.sac.bc_weight, float)
     assert t.net.point_mlp == (64, 128) and all(type(x) is int for x in t.net.point_mlp)
     assert t.net.critic_layer_norm is True and t.envs == 512 and t.sac.bc_balanced is None
@@ -38,7 +39,7 @@ def test_values_are_read_as_the_fields_types_and_nested_fields_replaced():
     assert e.physics.impratio == 10.0
     # everything else is the default's, and the inputs are untouched
     assert dataclasses.replace(t.sac, bc_weight=0.0, bc_balanced=TrainConfig().sac.bc_balanced) == TrainConfig().sac
-    assert roots()["train"] == TrainConfig()
+    assert roots().train == TrainConfig() and roots().env == EnvConfig()
 
 
 def test_a_later_override_wins_and_changed_inverts_apply():
@@ -52,14 +53,26 @@ def test_a_later_override_wins_and_changed_inverts_apply():
             "train.net.critic_layer_norm=true",
         ],
     )
-    assert out["train"].batch == 128
-    diff = overrides.changed(out["train"], TrainConfig())
+    assert out.train.batch == 128
+    diff = overrides.changed(out.train, TrainConfig())
     assert sorted(diff) == sorted(
         ["batch=128", "net.decoder=32,16", "net.critic_layer_norm=true", "sac.bc_balanced=none"]
     )
+    # a dict of roots reads the same syntax (the experiments' single configs)
     again = overrides.apply_all({"train": TrainConfig()}, [f"train.{d}" for d in diff])
-    assert again["train"] == out["train"]
+    assert again["train"] == out.train
     assert overrides.changed(TrainConfig(), TrainConfig()) == []
+
+
+def test_the_root_config_sets_and_reports_both_parts_and_its_defaults_are_the_clis():
+    run = RunConfig().set("env.physics.substeps=9", "train.batch=512", "train.sac.tau=0.01")
+    assert run.env.physics.substeps == 9 and run.train.batch == 512 and run.train.sac.tau == 0.01
+    assert run.changed() == ["train.batch=512", "train.sac.tau=0.01", "env.physics.substeps=9"]
+    assert RunConfig().set(*run.changed()) == run and RunConfig().changed() == []
+    # the defaults are the ones `xhand train` / `evaluate` start from (the env at N 1024)
+    from xhand_mjx.cli.loaders import run_env_config
+
+    assert RunConfig().env == run_env_config(1024)
 
 
 @pytest.mark.parametrize(
@@ -101,6 +114,8 @@ def test_the_cli_refuses_a_bad_set_before_slow_work(tmp_path, no_slow_work, item
     assert named in refused("train", "--out", out, "--hands", "shadow", "--set", item)
     assert not out.exists()
     assert "--set" in refused("evaluate", "--expert", "--hand", "shadow", "--out", out, "--set", "env.physics.x=1")
+    # evaluate reads only env.*: a train setting there is refused, not ignored
+    assert "env.*" in refused("evaluate", "--expert", "--hand", "shadow", "--out", out, "--set", "train.batch=4")
 
 
 def test_train_hands_its_set_and_validate_every_to_the_run(tmp_path, monkeypatch):

@@ -9,7 +9,7 @@ import pytest
 
 def test_the_public_names_are_the_library_functions():
     import xhand_mjx
-    from xhand_mjx import GraspEnv, evaluate, hands, load_hand, prepare_objects, train
+    from xhand_mjx import GraspEnv, RunConfig, config, evaluate, hands, load_hand, prepare_objects, train
     from xhand_mjx.env import core
     from xhand_mjx.env import evaluate as evaluation
     from xhand_mjx.learn import train as training
@@ -17,6 +17,7 @@ def test_the_public_names_are_the_library_functions():
 
     assert load_hand is hands.load and prepare_objects is prepare.prepare_builtin
     assert GraspEnv is core.GraspEnv and train is training.train_joint and evaluate is evaluation.evaluate
+    assert RunConfig is config.RunConfig
     assert set(xhand_mjx.__all__) <= set(dir(xhand_mjx))
     with pytest.raises(AttributeError, match="no attribute 'nothing'"):
         xhand_mjx.nothing  # noqa: B018

@@ -33,7 +33,7 @@ def row(table: str, name: str) -> str:
 def test_the_readme_example_and_the_command_print_the_same_expert_row(tmp_path):
     code = readme_expert_part()
     # what the CLI call below must match: one object at N 128 on the validation poses
-    assert 'names=("box_7x7x3",)' in code and "points=128" in code and "validation_angles()" in code, code
+    assert 'names=("box_7x7x3",)' in code and "n_points=128" in code and "validation_angles()" in code, code
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
         exec(compile(code, "README.md", "exec"), {})  # noqa: S102 (the README's own code, the point of the test)

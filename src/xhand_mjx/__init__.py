@@ -5,6 +5,8 @@ The public API, imported on first use (so that `import xhand_mjx` stays light, w
     load_hand(name)          a built-in hand by name, or a saved hand's .xml (hands.load)
     prepare_objects(split)   the built-in object set, prepared (objects.prepare.prepare_builtin)
     GraspEnv(hand, objects, config)   the batched grasping env (env.core.GraspEnv)
+    RunConfig()              the env's and the trainer's settings, the CLI's defaults; .set("a.b=v")
+                             changes one by its path, as `--set` does (config.RunConfig)
     train(envs, config, folder, steps, warmup)   joint training over several hands' envs,
                              resumable in a run folder (learn.train.train_joint)
     evaluate(env, policy, params)   lift success over the grid of start poses (env.evaluate.evaluate)
@@ -37,11 +39,12 @@ _PUBLIC = {
     "load_hand": ("xhand_mjx.hands", "load"),
     "prepare_objects": ("xhand_mjx.objects.prepare", "prepare_builtin"),
     "GraspEnv": ("xhand_mjx.env.core", "GraspEnv"),
+    "RunConfig": ("xhand_mjx.config", "RunConfig"),
     "train": ("xhand_mjx.learn.train", "train_joint"),
     "evaluate": ("xhand_mjx.env.evaluate", "evaluate"),
 }
 
-__all__ = ["GraspEnv", "cache_root", "evaluate", "load_hand", "prepare_objects", "train"]
+__all__ = ["GraspEnv", "RunConfig", "cache_root", "evaluate", "load_hand", "prepare_objects", "train"]
 
 
 def __getattr__(name: str):

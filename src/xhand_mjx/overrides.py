@@ -2,7 +2,7 @@
 
 `xhand train --set train.sac.bc_weight=0.2 --set env.physics.impratio=10` and the experiments
 read their settings through `apply`: the dotted path names nested dataclass fields under a root
-("train": the TrainConfig, "env": the EnvConfig), and the value is read as that field's type:
+(a field of config.RunConfig: "train", the TrainConfig, or "env", the EnvConfig), and the value is read as that field's type:
 
 - bool: true/false, yes/no, on/off, 1/0;
 - int, float, str: as written (an int field refuses "0.5");
@@ -65,9 +65,13 @@ def _read(hint, default, text: str, key: str):
     raise OverrideError(f"{key} is a {getattr(origin, '__name__', origin)}, which --set cannot write")
 
 
-def apply(roots: dict, item: str) -> dict:
-    """`roots` ({"train": TrainConfig, "env": EnvConfig, ...}) with the one override `item`
-    ("root.field.field=value") applied; a new dict, the configs are never changed in place."""
+def apply(roots, item: str):
+    """`roots` with the one override `item` ("root.field.field=value") applied: a dataclass whose
+    fields are the roots (config.RunConfig: env, train), or a dict of them ({"c": SomeConfig});
+    a new one of the same kind, the configs are never changed in place."""
+    if dataclasses.is_dataclass(roots):
+        fields = {f.name: getattr(roots, f.name) for f in dataclasses.fields(roots)}
+        return dataclasses.replace(roots, **apply(fields, item))
     key, eq, text = item.partition("=")
     key = key.strip()
     if not eq or not key:
@@ -104,7 +108,7 @@ def apply(roots: dict, item: str) -> dict:
     return roots | {root: replaced(roots[root], path, root)}
 
 
-def apply_all(roots: dict, items) -> dict:
+def apply_all(roots, items):
     """`apply` of every override in `items`, in order (a later one wins)."""
     for item in items:
         roots = apply(roots, item)

@@ -105,6 +105,7 @@ def evaluate_run(
     """A policy over the 8 x 3 grid of start poses: lift success per object (greedy)."""
     import jax
 
+    from xhand_mjx.config import RunConfig
     from xhand_mjx.env import film as filming
     from xhand_mjx.env.core import GraspEnv
     from xhand_mjx.env.evaluate import default_batch, evaluate
@@ -120,7 +121,7 @@ def evaluate_run(
     saved, points, physics = _run_or_expert(run, expert, hand_name, adapter, points)
     hand = loaders.load_hand(hand_name, None)
     env_config = loaders.run_env_config(points, physics)  # a bad physics record fails here, before the slow work
-    (env_config,) = loaders.overridden(sets, env=env_config)  # --set env.physics.*: e.g. other physics
+    env_config = loaders.overridden(sets, RunConfig(env=env_config), roots=("env",)).env  # e.g. other physics
     out_folder(folder_option, folder)  # the table goes there
     prepared = loaders.prepared_objects(objects)
     n = len(prepared) * len(latitude)

@@ -152,26 +152,28 @@ SET_OPT = typer.Option(
 )
 
 
-def overridden(sets: list[str], train_default=None, **roots):
-    """The configs `roots` (train=TrainConfig, env=EnvConfig) with the `--set` overrides applied
-    (xhand_mjx.overrides), in the order given back; a bad one fails naming it. Of the env only
-    the physics may change: it is what policy.json records, so that evaluate and transfer run
-    the physics the policy trained under. Prints the settings that differ from the defaults
-    (`train_default`: the TrainConfig the CLI's defaults make)."""
+def overridden(sets: list[str], run, roots=("train", "env")):
+    """`run` (a config.RunConfig) with the `--set` overrides applied (xhand_mjx.overrides); a bad
+    one fails naming it, and so does one outside `roots` (the parts the command reads). Of the env
+    only the physics may change: it is what policy.json records, so that evaluate and transfer
+    run the physics the policy trained under. Prints the settings that differ from the defaults
+    (train's from TrainConfig(), env's from `run.env`)."""
     from xhand_mjx import overrides
+    from xhand_mjx.config import RunConfig
 
     try:
-        out = overrides.apply_all(roots, sets)
+        out = run.set(*sets)
     except overrides.OverrideError as e:
         fail(f"--set {e}")
-    if "env" in roots and dataclasses.replace(out["env"], physics=roots["env"].physics) != roots["env"]:
+    for f in dataclasses.fields(run):
+        if f.name not in roots and getattr(out, f.name) != getattr(run, f.name):
+            fail(f"--set {f.name}.*: this command reads only {', '.join(r + '.*' for r in roots)}")
+    if dataclasses.replace(out.env, physics=run.env.physics) != run.env:
         fail("--set env.*: only env.physics.* can be set (policy.json records the physics, nothing else of the env)")
-    changed = [f"env.{c}" for c in overrides.changed(out["env"], roots["env"])] if "env" in roots else []
-    if train_default is not None:
-        changed = [f"train.{c}" for c in overrides.changed(out["train"], train_default)] + changed
+    changed = out.changed(RunConfig(env=run.env))
     if changed:
         typer.echo("settings that differ from the defaults: " + " ".join(changed))
-    return tuple(out.values())
+    return out
 
 
 def warn_cpu_envs(envs: int) -> None:

@@ -179,10 +179,11 @@ def _overridden_configs(config, points: int, sets: list[str], devices: int = 1):
     """(TrainConfig, EnvConfig) of the options with the `--set` items applied (cli.loaders.
     overridden); a buffer the overrides leave below the envs, or sizes that do not split into
     the shards over `devices`, fail here."""
+    from xhand_mjx.config import RunConfig
     from xhand_mjx.learn import sharding
-    from xhand_mjx.learn.train import TrainConfig
 
-    config, env_config = loaders.overridden(sets, TrainConfig(), train=config, env=loaders.run_env_config(points))
+    run = loaders.overridden(sets, RunConfig(env=loaders.run_env_config(points), train=config))
+    config, env_config = run.train, run.env
     if config.buffer < config.envs:
         fail(
             f"train.buffer must be >= train.envs: one env step writes a row per env, got "
