@@ -382,7 +382,7 @@ def test_evaluate_runs_every_pose_to_its_end(env):
     assert recorder.steps == list(range(res.decision_steps + 1)) and recorder.frames[-1]["qpos"].shape[0] == E
     for i in range(E):
         frames, _ = recorder.episode(i)
-        assert frames[-1]["phase"] == lift.DONE and frames[0]["obj"] == env.names.index("box")
+        assert frames[-1]["phase"] == lift.DONE and frames[0]["obj"] == env.object_names.index("box")
     assert np.all(res.stopped | res.truncated | res.unstable)
     assert res.decision_steps <= step_budget(env, E)
     assert not res.success[~res.stopped].any()

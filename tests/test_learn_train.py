@@ -115,7 +115,7 @@ def leaves_equal(a, b) -> bool:
 def warm_up_train_and_transfer(trainer):
     """Three warm-up steps, two training steps and one of transfer, checked for every hand of
     `trainer` (E = 4 envs each); returns the training steps' last metrics."""
-    hands_, b = len(trainer.names), trainer.names.index("b")
+    hands_, b = len(trainer.hand_names), trainer.hand_names.index("b")
     state = trainer.init(jax.random.PRNGKey(0))
     start = jax.tree.map(jnp.copy, state)  # (the step donates its state)
     for _ in range(3):
@@ -164,7 +164,7 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(two_ha
     """The test above over two hands in one program: each hand's rows reach the rings, and the
     IK hand (a) beside the learned one has no adapter parameters and logs no adapter terms."""
     state, metrics = warm_up_train_and_transfer(two_hands)
-    assert state.hands[two_hands.names.index("a")].adapter == {}  # hand a: the IK adapter
+    assert state.hands[two_hands.hand_names.index("a")].adapter == {}  # hand a: the IK adapter
     assert not any(k.startswith("a/") for k in metrics)
 
 
@@ -266,7 +266,7 @@ def test_a_checkpoint_continues_bit_identically(trainer, tmp_path):
     state = trainer.init(jax.random.PRNGKey(1))
     state, _ = trainer.jit_step(state, True)
     state, _ = trainer.jit_step(state, False)
-    run = {"hands": list(trainer.names), "config": repr(CONFIG)}
+    run = {"hands": list(trainer.hand_names), "config": repr(CONFIG)}
     checkpoint.write_run(tmp_path, run)
     checkpoint.save(tmp_path, state, int(state.env_steps))
     path = checkpoint.latest(tmp_path)
@@ -284,7 +284,7 @@ def test_a_checkpoint_continues_bit_identically(trainer, tmp_path):
 
 
 def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tmp_path):
-    run = {"hands": list(trainer.names), "config": repr(CONFIG)}
+    run = {"hands": list(trainer.hand_names), "config": repr(CONFIG)}
     first = fit(trainer, tmp_path, run, steps=3, warmup=2, seed=3, save_every=2, progress=False)
     assert int(first.env_steps) == 3 and int(first.sac.updates) == CONFIG.updates  # one training step
     assert checkpoint.latest(tmp_path).name == "3"
@@ -366,7 +366,7 @@ def test_validation_is_logged_apart_compiles_once_and_leaves_training_as_it_was(
     from xhand_mjx.learn.curve import read_log, read_validation
 
     trainer = two_hands
-    run = {"hands": list(trainer.names), "config": repr(CONFIG)}
+    run = {"hands": list(trainer.hand_names), "config": repr(CONFIG)}
     plain = fit(trainer, tmp_path / "plain", run, steps=4, warmup=2, seed=3, log_every=1, progress=False)
     policies = evaluation.jit_policy.cache_info().misses
     env_steps = {name: env.jit_step._cache_size() for name, env in trainer.envs.items()}
@@ -408,8 +408,8 @@ def test_validation_is_logged_apart_compiles_once_and_leaves_training_as_it_was(
     assert all(t["validation_seconds"] <= t["call_seconds"] for t in trained)
     # compiled at the first validation, reused at the second: one greedy policy per hand (the
     # trainer's), at most one new env step program per hand (the validation's batch)
-    assert evaluation.jit_policy.cache_info().misses - policies <= len(trainer.names)
-    assert all(evaluation.jit_policy(trainer.greedy[name])._cache_size() == 1 for name in trainer.names)
+    assert evaluation.jit_policy.cache_info().misses - policies <= len(trainer.hand_names)
+    assert all(evaluation.jit_policy(trainer.greedy[name])._cache_size() == 1 for name in trainer.hand_names)
     assert all(env.jit_step._cache_size() - env_steps[name] <= 1 for name, env in trainer.envs.items())
     assert trainer.compiles() == 1
     # the scores are env.evaluate's for the policy of that step on the validation poses
@@ -515,7 +515,7 @@ def test_guided_starts_give_the_first_k_steps_of_each_episode_to_the_expert(trai
     ]
     assert int(Trainer(trainer.envs, dataclasses.replace(plain, guide_steps=3)).guide_steps(jnp.asarray(10**6))) == 3
     state = trainer.init(jax.random.PRNGKey(4))
-    name, run = trainer.names[0], state.hands[0]
+    name, run = trainer.hand_names[0], state.hands[0]
     run = run.replace(env=run.env.replace(steps=jnp.array([0, 2, 3, 7], jnp.int32)))
     key = jax.random.PRNGKey(5)
     _, action, _, _, _ = guided._act_hand(name, run, state.sac.actor, key, jnp.asarray(False), jnp.asarray(3))
@@ -567,7 +567,7 @@ def test_a_run_killed_mid_save_continues_from_its_last_whole_checkpoint(trainer,
     and its state and log lines equal a run that was never interrupted."""
     import shutil
 
-    run = {"hands": list(trainer.names), "config": repr(CONFIG)}
+    run = {"hands": list(trainer.hand_names), "config": repr(CONFIG)}
     fit(trainer, tmp_path / "killed", run, steps=3, warmup=2, seed=3, save_every=2, log_every=1, progress=False)
     folder = tmp_path / "killed"
     shutil.rmtree(folder / "checkpoints" / "3")  # the save at 3 was cut before orbax's rename
@@ -596,13 +596,13 @@ def test_a_failed_expert_episode_leaves_the_expert_ring_draw(trainer):
 
     state = trainer.init(jax.random.PRNGKey(11))
     ids = [np.asarray(h.episode_id) for h in state.hands]
-    stride = len(trainer.names) * CONFIG.envs  # the ids of all hands' envs
+    stride = len(trainer.hand_names) * CONFIG.envs  # the ids of all hands' envs
     assert sorted(np.concatenate(ids).tolist()) == list(range(stride))  # unique over the hands
     for _ in range(2):
         state, _ = trainer.jit_step(state, True)
     assert int(state.expert.size) == 2 * stride and int(replay.drawable(state.expert)) == 2 * stride
     run = state.hands[0]
-    limit = trainer.envs[trainer.names[0]].config.rewards.max_steps
+    limit = trainer.envs[trainer.hand_names[0]].config.rewards.max_steps
     steps = run.env.steps.at[:2].set(limit - 1)  # the first hand's envs 0 and 1 hit the step limit next step
     state = state.replace(hands=(run.replace(env=run.env.replace(steps=steps)), *state.hands[1:]))
     state, _ = trainer.jit_step(state, True)

@@ -97,7 +97,7 @@ def bench_matmul(n: int, repeats: int) -> float:
 
 def bench_replay(env: GraspEnv, batch: int, n_points: int, buffer_rows: int, repeats: int) -> dict:
     """Stored observations against recomputed ones, for one sampled batch of B (s, s') pairs."""
-    obj = jnp.arange(batch) % len(env.names)
+    obj = jnp.arange(batch) % len(env.object_names)
     lat, lon, radius, roll = poses.random_angles(jax.random.PRNGKey(0), (batch,))
     state, obs = env.jit_init(env.library, jax.random.PRNGKey(1), obj, lat, lon, radius, roll)
     row = jax.tree.map(lambda x: x[0], tokens_from_obs(obs))

@@ -49,7 +49,7 @@ def parts(args):
     objects = prepare_builtin(names=tuple(args.objects.split(",")), progress=False)
     env = GraspEnv(hands.load(args.hand), objects, train_env_config(args.points))
     key = jax.random.PRNGKey(0)
-    obj = jnp.arange(args.envs, dtype=jnp.int32) % len(env.names)
+    obj = jnp.arange(args.envs, dtype=jnp.int32) % len(env.object_names)
     angles = poses.random_angles(key, obj.shape)
     init_args = (env.library, key, obj, *angles)
     state, _ = jax.eval_shape(env.init, *init_args)

@@ -60,7 +60,7 @@ def timed(fn, *args, repeats: int) -> tuple[float, float]:
 def env_parts(env: GraspEnv, envs: int, capacity: int, repeats: int) -> list[tuple[str, float, float]]:
     """The env's own programs at `envs` envs: step, observe, reset_where, the scripted expert."""
     key = jax.random.PRNGKey(0)
-    obj = jnp.arange(envs, dtype=jnp.int32) % len(env.names)
+    obj = jnp.arange(envs, dtype=jnp.int32) % len(env.object_names)
     lat, lon, radius, roll = poses.random_angles(key, obj.shape)
     state, obs = env.jit_init(env.library, key, obj, lat, lon, radius, roll)
     action = jnp.zeros((envs, ACTION_DIM)).at[:, STOP].set(-1.0)  # nobody stops: every env reaches

@@ -93,7 +93,7 @@ class GraspEnv:
         self.hand, self.config = hand, config
         if not objects or not all(isinstance(o, PreparedObject) for o in objects):
             raise TypeError("GraspEnv needs a non-empty list of PreparedObject (objects.prepare)")
-        self.names = tuple(o.name for o in objects)
+        self.object_names = tuple(o.name for o in objects)
         meshes = [(o.vertices, o.faces) for o in objects]
         grids = [o.sdf for o in objects]
         self.bodies = bodies = object_bodies(objects, config.physics.hull_budget)

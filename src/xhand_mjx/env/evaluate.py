@@ -225,8 +225,8 @@ def evaluate(
     one run (env i is object i // P, pose i % P)."""
     key = jax.random.PRNGKey(0) if key is None else key
     if objects is None:
-        objects = range(len(env.names))
-    index = np.array([env.names.index(o) if isinstance(o, str) else int(o) for o in objects], np.int32)
+        objects = range(len(env.object_names))
+    index = np.array([env.object_names.index(o) if isinstance(o, str) else int(o) for o in objects], np.int32)
     if latitude is None or longitude is None:
         latitude, longitude = poses.grid_angles()
     latitude, longitude = np.asarray(latitude, np.float32), np.asarray(longitude, np.float32)
@@ -263,7 +263,7 @@ def evaluate(
         k: out[k].reshape(b, p) for k in ("success", "q1", "length", "stopped", "truncated", "unstable", "raised")
     }
     return EvalResult(
-        names=tuple(env.names[i] for i in index),
+        names=tuple(env.object_names[i] for i in index),
         latitude=latitude,
         longitude=longitude,
         decision_steps=max(int(part["steps"]) for part in parts),

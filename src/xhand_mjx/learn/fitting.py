@@ -34,7 +34,7 @@ def validate(trainer: Trainer, state: TrainState, key: jax.Array, batch: int | N
     latitude, longitude = poses.validation_angles()
     batch = default_batch() if batch is None else batch
     outcomes = {}
-    for name, hand in zip(trainer.names, state.hands, strict=True):
+    for name, hand in zip(trainer.hand_names, state.hands, strict=True):
         params = {"actor": state.sac.actor} | ({"adapter": hand.adapter} if name in trainer.adapters else {})
         params = jax.device_put(params, jax.devices()[0])  # the evaluation runs on one device
         result = evaluate(
@@ -196,7 +196,7 @@ def _training_line(
     if validation_seconds is not None:
         line["validation_seconds"] = round(validation_seconds, 2)  # within call_seconds
     line |= {m: float(v) for m, v in metrics.items()}
-    for name, hand in zip(trainer.names, state.hands, strict=True):
+    for name, hand in zip(trainer.hand_names, state.hands, strict=True):
         line |= {
             f"{name}/episodes": int(hand.episodes),
             f"{name}/successes": int(hand.successes),
@@ -259,7 +259,7 @@ def save(trainer: Trainer, folder, state: TrainState, steps: int, portable_only:
     from xhand_mjx.learn import checkpoint
 
     checkpoint.save(folder, portable_part(state) if portable_only else state, steps, portable=portable_only)
-    adapters = {n: h.adapter for n, h in zip(trainer.names, state.hands, strict=True) if n in trainer.adapters}
+    adapters = {n: h.adapter for n, h in zip(trainer.hand_names, state.hands, strict=True) if n in trainer.adapters}
     env_config = next(iter(trainer.envs.values())).config
     checkpoint.save_policy(
         folder,
@@ -268,7 +268,7 @@ def save(trainer: Trainer, folder, state: TrainState, steps: int, portable_only:
         adapters,
         {
             "env_steps": int(steps),
-            "hands": list(trainer.names),
+            "hands": list(trainer.hand_names),
             "points": env_config.ibs.n_points,
             "physics": dataclasses.asdict(env_config.physics),  # what the policy trained under
             "adapter": dataclasses.asdict(trainer.config.adapter),

@@ -111,14 +111,14 @@ class Trainer:
         sharding.check_config(config, devices)
         self.envs, self.config = envs, config
         self.mesh = sharding.mesh(devices)
-        self.names = tuple(envs)
+        self.hand_names = tuple(envs)
         self.policy, self.critic = Policy(config.net), CriticEnsemble(config.net)
         self.sac = Sac(config=config.sac, **sac_networks(self.policy, self.critic))  # net.point_sharing's plumbing
         self.kinematics = {n: HandKinematics(envs[n].hand) for n in config.adapters}
         self.adapters = {n: make_adapter(k, config.adapter) for n, k in self.kinematics.items()}
         # each hand's greedy policy in env.evaluate's form, made once: evaluate compiles a policy
         # per function, so every validation of this trainer reuses the first one's program
-        self.greedy = {n: greedy_policy(config.net, envs[n], self.adapters.get(n)) for n in self.names}
+        self.greedy = {n: greedy_policy(config.net, envs[n], self.adapters.get(n)) for n in self.hand_names}
         # one program for all: warming up, training and transfer differ by traced flags, not a
         # recompile; the flags and the recipe always go in as arrays (a default left out would
         # be another trace). The state is donated: the step writes the new state (its replay
@@ -145,9 +145,9 @@ class Trainer:
         c = self.config
         k_net, k_crit, k_env, k_ad, key = jax.random.split(key, 5)
         runs, example = [], None
-        for i, name in enumerate(self.names):
+        for i, name in enumerate(self.hand_names):
             env = self.envs[name]
-            obj = jnp.arange(c.envs, dtype=jnp.int32) % len(env.names)  # objects in turn
+            obj = jnp.arange(c.envs, dtype=jnp.int32) % len(env.object_names)  # objects in turn
             env_state, obs = self._reset_envs(env, jax.random.fold_in(k_env, i), obj)
             tokens = tokens_from_obs(obs)
             if example is None:
@@ -288,7 +288,7 @@ class Trainer:
         env_state, obs = env.reset_where(env.library, env_state, obs, over, k_reset, self.config.reset_capacity)
         episode_id = run.episode_id
         if episode_id is not None:  # a restarted env starts a new episode: a new id (stride: all hands' envs)
-            stride = len(self.names) * self.config.envs
+            stride = len(self.hand_names) * self.config.envs
             episode_id = jnp.where(over & (env_state.phase != DONE), episode_id + stride, episode_id)
         run = run.replace(
             env=env_state,
@@ -311,11 +311,11 @@ class Trainer:
         expert share, the labels' rule and the success bonus as traced values (None: the config's)."""
         expert, frozen = jnp.asarray(expert), ~jnp.asarray(learn_policy)
         recipe = Recipe.of(self.config) if recipe is None else recipe
-        key, k_upd, *k_hands = jax.random.split(state.key, 2 + len(self.names))
+        key, k_upd, *k_hands = jax.random.split(state.key, 2 + len(self.hand_names))
         runs, adapter_data = [], {}
         agent, expert_buf = state.agent, state.expert
         s, e = self.config.shards, self.config.envs
-        for name, run, k in zip(self.names, state.hands, k_hands, strict=True):
+        for name, run, k in zip(self.hand_names, state.hands, k_hands, strict=True):
             old_obs, old_id = run.obs, run.episode_id
             run, rows, keep, (displacements, reaching), failed = self._hand_step(name, run, state, k, expert, recipe)
             # a sharded ring takes each shard's envs' rows in one block (learn.sharding)
@@ -334,7 +334,7 @@ class Trainer:
         # the adapters learn in the warm-up too (their loss needs no policy: no gradient flows
         # between them and the policy), so the expert's finger moves improve as it fills its buffer
         adapter_metrics = {}
-        for i, name in enumerate(self.names):
+        for i, name in enumerate(self.hand_names):
             if name in self.adapters:
                 runs[i], info = self._adapter_updates(name, runs[i], adapter_data)
                 adapter_metrics |= {f"{name}/adapter_{k}": v for k, v in info.items()}
@@ -401,7 +401,7 @@ class Trainer:
 
 def _run_identity(stage: str, envs: dict[str, GraspEnv], config: TrainConfig, seed: int) -> dict:
     env = next(iter(envs.values()))
-    return run_identity(stage, envs, env.names, env.config, config, seed)
+    return run_identity(stage, envs, env.object_names, env.config, config, seed)
 
 
 def train_joint(

@@ -118,7 +118,7 @@ class TrainState:
     sac: SacState
     agent: replay.Replay
     expert: replay.Replay
-    hands: tuple  # HandRun per configured hand, in Trainer.names order
+    hands: tuple  # HandRun per configured hand, in Trainer.hand_names order
     key: jax.Array
     env_steps: jax.Array  # () int32 decision steps per hand so far
 
