@@ -37,6 +37,16 @@ from xhand_mjx.learn.networks import (
 from xhand_mjx.learn.sac import Batch, Sac, SacConfig, SacState
 
 
+def train_step_arguments(parser) -> None:
+    """The sizes of a small Shadow train step that the train-step benchmarks share: --hand,
+    --objects, --envs, --points, --batch."""
+    parser.add_argument("--hand", default="shadow")
+    parser.add_argument("--objects", default="cube_5,box_6x4x2")
+    parser.add_argument("--envs", type=int, default=16)
+    parser.add_argument("--points", type=int, default=256)
+    parser.add_argument("--batch", type=int, default=64)
+
+
 def timed(fn, *args, repeats):
     """(compile + first run s, s per call over `repeats` calls, output) of jitted `fn`."""
     t0 = time.perf_counter()

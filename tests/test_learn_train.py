@@ -168,38 +168,6 @@ def test_warm_up_fills_the_expert_buffer_then_training_updates_every_hand(two_ha
     assert not any(k.startswith("a/") for k in metrics)
 
 
-def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(trainer):
-    """The imitation weight, the expert share, the labels' rule, the success bonus, the acting
-    noise and the entropy target's scale enter the step as traced values (train_state.Recipe): trainers of such recipes lower to the same program text, the
-    persistent compilation cache's key, so a run after the first compiles nothing. The hand
-    without its learned adapter keeps the tracing short. Within one process the first lowering
-    numbers its private functions apart from later ones (each run is a fresh process, which
-    lowers alike), so the compared lowerings come after a first one: the module trainer's step,
-    already lowered (and cached) where the warm-up test ran before on this worker."""
-    one_hand = dataclasses.replace(CONFIG, adapters=())
-    env = {"b": trainer.envs["b"]}
-    state = Trainer(env, one_hand).init(jax.random.PRNGKey(0))
-    flags = (jnp.asarray(False), jnp.asarray(True))
-    trainer.compiled_step.lower(trainer.init(jax.random.PRNGKey(0)), *flags, trainer.recipe)  # the first
-
-    def program(config):
-        t = Trainer(env, config)
-        return jax.jit(t.step).lower(state, *flags, t.recipe).as_text()
-
-    base = program(one_hand)
-    recipe = dataclasses.replace(
-        one_hand,
-        expert_fraction=0.5,
-        imitate_labels=False,
-        success_bonus=300.0,
-        explore_std=0.5,
-        sac=dataclasses.replace(CONFIG.sac, bc_weight=10.0, entropy_scale=0.5),
-    )
-    assert program(recipe) == base
-    # the compared text holds the config's constants (the discount 0.99): a baked knob would show
-    assert "dense<9.900000e-01>" in base and len(base) > 100_000
-
-
 def test_distinct_leaves_copies_an_array_met_twice_so_a_state_can_be_donated():
     x, y = jnp.arange(3.0), jnp.ones(2)
     tree = distinct_leaves({"critic": x, "target": x, "other": y})
@@ -615,3 +583,37 @@ def test_a_failed_expert_episode_leaves_the_expert_ring_draw(trainer):
     np.testing.assert_array_equal(new[:2], ids[0][:2] + stride)  # restarted: new ids
     np.testing.assert_array_equal(new[2:], ids[0][2:])
     assert len(trainer.traces) == 1
+
+
+# last in the module: it clears JAX's in-memory caches, so the trainer's compiled step would be
+# traced again by any test after it
+def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(trainer):
+    """The imitation weight, the expert share, the labels' rule, the success bonus, the acting
+    noise and the entropy target's scale enter the step as traced values (train_state.Recipe):
+    trainers of such recipes lower to the same program text, the persistent compilation cache's
+    key, so a run after the first compiles nothing. The hand without its learned adapter keeps
+    the tracing short. Each lowering starts from empty JAX caches, as a fresh process does: a
+    trace reuses the traces of jitted functions already made in the process (env/reset.py's
+    kinematics, GraspEnv's observation), and which calls share one lowered function follows."""
+    one_hand = dataclasses.replace(CONFIG, adapters=())
+    env = {"b": trainer.envs["b"]}
+    state = Trainer(env, one_hand).init(jax.random.PRNGKey(0))
+    flags = (jnp.asarray(False), jnp.asarray(True))
+
+    def program(config):
+        jax.clear_caches()
+        t = Trainer(env, config)
+        return jax.jit(t.step).lower(state, *flags, t.recipe).as_text()
+
+    base = program(one_hand)
+    recipe = dataclasses.replace(
+        one_hand,
+        expert_fraction=0.5,
+        imitate_labels=False,
+        success_bonus=300.0,
+        explore_std=0.5,
+        sac=dataclasses.replace(CONFIG.sac, bc_weight=10.0, entropy_scale=0.5),
+    )
+    assert program(recipe) == base
+    # the compared text holds the config's constants (the discount 0.99): a baked knob would show
+    assert "dense<9.900000e-01>" in base and len(base) > 100_000

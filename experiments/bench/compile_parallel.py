@@ -91,11 +91,9 @@ def child(args) -> None:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--hand", default="shadow")
-    p.add_argument("--objects", default="cube_5,box_6x4x2")
-    p.add_argument("--envs", type=int, default=16)
-    p.add_argument("--points", type=int, default=256)
-    p.add_argument("--batch", type=int, default=64)
+    from common import train_step_arguments
+
+    train_step_arguments(p)
     p.add_argument("--updates", type=int, default=1)
     p.add_argument("--point-sharing", default="all")
     p.add_argument("--child", choices=("serial", "threads"), help=argparse.SUPPRESS)

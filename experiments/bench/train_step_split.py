@@ -109,11 +109,7 @@ def train_parts(
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--hand", default="shadow")
-    p.add_argument("--objects", default="cube_5,box_6x4x2")
-    p.add_argument("--envs", type=int, default=16)
-    p.add_argument("--points", type=int, default=256)
-    p.add_argument("--batch", type=int, default=64)
+    common.train_step_arguments(p)
     p.add_argument("--updates", type=int, default=1)
     p.add_argument("--buffer", type=int, default=2048)
     p.add_argument("--reset-capacity", type=int, default=32)

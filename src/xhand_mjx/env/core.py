@@ -129,6 +129,9 @@ class GraspEnv:
         # compile per batch size
         self.jit_init = jax.jit(self.init, static_argnames=("joint_noise",))
         self.jit_step = jax.jit(self.step)
+        # one env's observation as one jitted function, vmapped where it is used: init, the step's
+        # observation and its shape (eval_shape) then share one trace of the IBS (seconds each)
+        self._observe_one = jax.jit(self.observe)
         settled = resetting.settle_objects(
             hand, bodies, config.physics, config.settle_seconds, self.hand_qadr, self.obj_qadr
         )
@@ -303,7 +306,7 @@ class GraspEnv:
             length=zeros,
             success=jnp.zeros(n, bool),
         )
-        obs = jax.vmap(self.observe, in_axes=(None, 0, 0, 0))(library, obj, data, jax.random.split(k_obs, n))
+        obs = jax.vmap(self._observe_one, in_axes=(None, 0, 0, 0))(library, obj, data, jax.random.split(k_obs, n))
         return state, obs
 
     def step(self, library: Library, state: EnvState, action: jax.Array, joint_change=None):
@@ -378,7 +381,7 @@ class GraspEnv:
     def _observe_reaching(self, library: Library, obj: jax.Array, data, keys: jax.Array, reaching: jax.Array) -> Obs:
         """The observations of every env (E,), or zeros when no env is `reaching`: envs all in
         their lift tests (the tail of an evaluation) skip the IBS."""
-        observe = jax.vmap(self.observe, in_axes=(None, 0, 0, 0))
+        observe = jax.vmap(self._observe_one, in_axes=(None, 0, 0, 0))
         return jax.lax.cond(
             jnp.any(reaching),
             lambda: observe(library, obj, data, keys),

@@ -136,6 +136,11 @@ def reset_batch(env: GraspEnv, library: Library, key, obj, latitude, longitude, 
     return jax.tree.map(lambda x: x.reshape((n,) + x.shape[2:]), out)
 
 
+# MJX's kinematics as one jitted function: reset_one calls it twice on the same shapes, and JAX
+# traces it once for both (a trace of MJX's kinematics takes seconds)
+_kinematics = jax.jit(mjx.kinematics)
+
+
 def reset_one(env: GraspEnv, library: Library, key, obj, latitude, longitude, radius, roll, joint_noise: bool):
     """The start state of one env (GraspEnv.reset) and its info dict."""
     model = env_model(library.model, env.scene.per_object, obj)
@@ -149,7 +154,7 @@ def reset_one(env: GraspEnv, library: Library, key, obj, latitude, longitude, ra
     qpos = set_fingers(qpos, ctrl, env.act_to_qpos)
     qpos, mocap_pos, mocap_quat = place_hand(qpos, palm, rot, env.root_rest, env.hand_qadr)
     data = mjx.make_data(model, impl="jax").replace(qpos=qpos, ctrl=ctrl, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
-    data = mjx.kinematics(model, data)
+    data = _kinematics(model, data)
     prim_pos, prim_rot = pose_primitives(env.prims, data.geom_xpos, data.geom_xmat)
     lift, clear = clear_lift(env.prims, library, obj, prim_pos, prim_rot, env.config)
     up = jnp.array([0.0, 0.0, 1.0]) * lift
@@ -157,9 +162,7 @@ def reset_one(env: GraspEnv, library: Library, key, obj, latitude, longitude, ra
     # positions and the frames the IK Jacobians read (cdof, subtree_com); the first
     # physics step computes the rest (a full forward here would compile the contact
     # solver a second time for nothing)
-    data = mjx.com_pos(
-        model, mjx.kinematics(model, data.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat))
-    )
+    data = mjx.com_pos(model, _kinematics(model, data.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat)))
     return data, {"lift": lift, "raised": lift > 0, "clear": clear, "palm_target": palm}
 
 

@@ -78,6 +78,12 @@ class HandKinematics:
             [(a, b) for a, b in itertools.combinations(range(len(caps)), 2) if slot[caps[a]] != slot[caps[b]]], np.int32
         ).reshape(-1, 2)
         self.pairs = jnp.asarray(pairs)
+        # the kinematics of a qpos as one jitted function: inside a larger trace (the adapter's
+        # loss reads it four times, under grad) JAX traces MJX's kinematics once and reuses that
+        # trace at every call of the same shapes, instead of tracing it anew each time
+        self._kinematics = jax.jit(
+            lambda qpos: mjx.kinematics(self.model, mjx.make_data(self.model).replace(qpos=qpos))
+        )
         # jitted: op by op, mjx.kinematics dispatches hundreds of small programs (seconds each on a CPU)
         rest = np.asarray(jax.jit(lambda j: self._overlaps(self._data(j)))(jnp.asarray(self.rest_joints())))
         self.pairs = jnp.asarray(pairs[rest <= 0.0])  # built overlapping: not a collision
@@ -91,8 +97,7 @@ class HandKinematics:
         return jnp.clip(joints, self.lo, self.hi)
 
     def _data(self, joints: jax.Array):
-        qpos = jnp.where(self.touched, self.to_qpos @ joints, self.qpos0)
-        return mjx.kinematics(self.model, mjx.make_data(self.model).replace(qpos=qpos))
+        return self._kinematics(jnp.where(self.touched, self.to_qpos @ joints, self.qpos0))
 
     def keypoints(self, joints: jax.Array) -> jax.Array:
         """(12, 3) palm frame, relative to the palm centre (absent fingers' rows: the centre)."""

@@ -340,6 +340,8 @@ class Trainer:
                 adapter_metrics |= {f"{name}/adapter_{k}": v for k, v in info.items()}
         runs = tuple(runs)
 
+        # jitted, so that skip's eval_shape and the cond's branch share one trace of the updates
+        @jax.jit
         def learn(sac_state):
             return self._updates(sac_state, agent, expert_buf, k_upd, recipe)
 
