@@ -31,7 +31,9 @@ quiet() { grep -v -i -E "warp|━"; }
 # EVAL_BEFORE="DIR ...": policy folders already on this machine (an earlier call's runs, or the shipped
 # src/xhand_mjx/data/policies/shadow, whose evaluation also compiles the evaluation's programs for the
 # runs trained here) scored on $EVAL_BEFORE_OBJECTS (default test) while the training runs; their
-# tables come back under results/before_NAME/
+# tables come back under results/before_NAME/. On a cold machine their compiles share the host's
+# cores with the training's (the train step took 323 s beside one, 223 s alone:
+# experiments/results/gpu_seeds_nvidia_h200.md), so use it on a warm one
 for dir in ${EVAL_BEFORE:-}; do
   b=before_$(basename $dir)
   mkdir -p $RES/$b
