@@ -42,7 +42,9 @@ def train(
         "(learn.sac: TD3+BC-style; 0 = the paper's plain SAC).",
     ),
     minutes: float = typer.Option(
-        0.0, help="Stop after this much wall-clock time (saved; run again to continue); 0: no limit."
+        0.0,
+        help="Stop after this much wall-clock time, the train step's compile included (the env build "
+        "before it and the final save after it are not); saved, run again to continue; 0: no limit.",
     ),
     portable: bool = typer.Option(
         False,
