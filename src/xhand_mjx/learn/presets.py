@@ -78,7 +78,8 @@ PRESETS["shadow"] = Preset(
     about="gpu-dagger's recipe on the 71 built-in train objects (Shadow, 512 envs, DAgger, a success bonus of "
     "300): one GPU. Measured on an H200 (experiments/results/gpu_train_set_nvidia_h200.md): 4136 updates in a "
     "7.2-minute run that compiled for 5.5 of them, then the greedy policy lifts 56.0% of the 32 test objects "
-    "(the expert 46.9%); one seed. The package's shipped Shadow policy is that run",
+    "(the expert 46.9%); one seed. The package's shipped Shadow policy is that run. A warm 8-minute run "
+    "(another seed, 14.8k updates: experiments/results/gpu_seeds_nvidia_h200.md) lifted 50.9%",
     options=PRESETS["gpu-dagger"].options | {"objects": "train"},
     sets=PRESETS["gpu-dagger"].sets,
 )
