@@ -143,6 +143,11 @@ def warm_up_train_and_transfer(trainer):
     # the learned adapter's loss terms are logged
     assert float(metrics["b/adapter_point"]) > 0 and float(metrics["b/adapter_self_collision"]) >= 0
     assert int(state.env_steps) == 5
+    np.testing.assert_allclose(float(metrics["bc_weight"]), CONFIG.sac.bc_weight)  # no annealing
+    # an annealed imitation weight (a traced knob: the same compiled step) at env step 5 of 10
+    annealed = trainer.recipe.replace(bc_weight=jnp.asarray(2.0), bc_anneal=jnp.asarray(10.0))
+    state, metrics = trainer.compiled_step(state, jnp.asarray(False), jnp.asarray(True), annealed)
+    np.testing.assert_allclose(float(metrics["bc_weight"]), 2.0 * (1 - 5 / 10), rtol=1e-6)
     # transfer: the policy acts, frozen with its critic; the learned adapter trains on
     trained = jax.tree.map(jnp.copy, state)
     state, _ = trainer.jit_step(state, False, False)
@@ -585,10 +590,22 @@ def test_a_failed_expert_episode_leaves_the_expert_ring_draw(trainer):
     assert len(trainer.traces) == 1
 
 
+def test_the_imitation_weight_falls_linearly_to_zero_at_bc_anneal():
+    """Recipe.imitation_weight: W (1 - t / bc_anneal), clipped at 0; bc_anneal 0 keeps W."""
+    from xhand_mjx.learn.train_state import Recipe
+
+    sac = dataclasses.replace(CONFIG.sac, bc_weight=2.0)
+    annealed = Recipe.of(dataclasses.replace(CONFIG, sac=sac, bc_anneal=100))
+    kept = Recipe.of(dataclasses.replace(CONFIG, sac=sac))
+    for t, w in ((0, 2.0), (25, 1.5), (99, 0.02), (100, 0.0), (250, 0.0)):
+        np.testing.assert_allclose(float(annealed.imitation_weight(jnp.asarray(t, jnp.int32))), w, atol=1e-6)
+        assert float(kept.imitation_weight(jnp.asarray(t, jnp.int32))) == 2.0
+
+
 # last in the module: it clears JAX's in-memory caches, so the trainer's compiled step would be
 # traced again by any test after it
 def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(trainer):
-    """The imitation weight, the expert share, the labels' rule, the success bonus, the acting
+    """The imitation weight and its annealing, the expert share, the labels' rule, the success bonus, the acting
     noise and the entropy target's scale enter the step as traced values (train_state.Recipe):
     trainers of such recipes lower to the same program text, the persistent compilation cache's
     key, so a run after the first compiles nothing. The hand without its learned adapter keeps
@@ -612,6 +629,7 @@ def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(tra
         imitate_labels=False,
         success_bonus=300.0,
         explore_std=0.5,
+        bc_anneal=500,
         sac=dataclasses.replace(CONFIG.sac, bc_weight=10.0, entropy_scale=0.5),
     )
     assert program(recipe) == base

@@ -343,7 +343,7 @@ class Trainer:
         # jitted, so that skip's eval_shape and the cond's branch share one trace of the updates
         @jax.jit
         def learn(sac_state):
-            return self._updates(sac_state, agent, expert_buf, k_upd, recipe)
+            return self._updates(sac_state, agent, expert_buf, k_upd, recipe, recipe.imitation_weight(state.env_steps))
 
         def skip(sac_state):
             metrics = jax.eval_shape(lambda: learn(sac_state)[1])
@@ -360,7 +360,9 @@ class Trainer:
             new = jax.lax.with_sharding_constraint(new, sharding.state_shardings(new, self.mesh, self.config.envs))
         return new, metrics
 
-    def _updates(self, sac_state: SacState, agent: replay.Replay, expert: replay.Replay, key, recipe: Recipe):
+    def _updates(
+        self, sac_state: SacState, agent: replay.Replay, expert: replay.Replay, key, recipe: Recipe, bc_weight
+    ):
         c = self.config
         n_a, n_e = replay.drawable(agent).astype(jnp.float32), replay.drawable(expert).astype(jnp.float32)
         fixed = recipe.expert_fraction
@@ -373,12 +375,10 @@ class Trainer:
             a_rows, e_rows = replay.sample(agent, k_a, c.batch), replay.sample(expert, k_e, c.batch)
             batch = where_rows(from_expert, e_rows, a_rows)
             demo = from_expert.astype(jnp.float32)
-            return self.sac.update(
-                sac_state, batch, k_u, demo, recipe.bc_weight, recipe.label_all, recipe.entropy_scale
-            )
+            return self.sac.update(sac_state, batch, k_u, demo, bc_weight, recipe.label_all, recipe.entropy_scale)
 
         sac_state, metrics = jax.lax.scan(one, sac_state, jax.random.split(key, c.updates))
-        return sac_state, jax.tree.map(jnp.mean, metrics) | {"expert_share": share}
+        return sac_state, jax.tree.map(jnp.mean, metrics) | {"expert_share": share, "bc_weight": bc_weight}
 
     def _adapter_updates(self, name: str, run: HandRun, data):
         adapter, kin = self.adapters[name], self.kinematics[name]

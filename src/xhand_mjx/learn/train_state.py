@@ -59,6 +59,10 @@ class TrainConfig:
     # the object (156) almost as much as a success, and the policy learns to stop early
     # (experiments/results/gpu_dagger_sub5_nvidia_h200.md). 0: the paper's reward. Traced (Recipe).
     success_bonus: float = 0.0
+    # beyond the paper: the imitation term's weight (sac.bc_weight) falls linearly from its value at
+    # env step 0 to 0 at env step bc_anneal, the warm-up included, so that the critic takes over
+    # from the expert (0: the weight stays). Traced (Recipe).
+    bc_anneal: int = 0
     # beyond the paper: the acting policy's noise in training, a multiplier on its std (1: SAC's
     # own sample; 0: its greedy action, tanh of the mean). The critic and actor losses still
     # sample at the policy's own std. Traced (Recipe).
@@ -75,16 +79,23 @@ class Recipe:
     then serves every run after the first). From a TrainConfig with `Recipe.of`."""
 
     bc_weight: jax.Array  # () float32: sac.bc_weight
+    bc_anneal: jax.Array  # () float32: TrainConfig.bc_anneal
     expert_fraction: jax.Array  # () float32: TrainConfig.expert_fraction (< 0: the buffers' ratio)
     label_all: jax.Array  # () bool: TrainConfig.imitate_labels (read where labels are stored)
     success_bonus: jax.Array  # () float32: TrainConfig.success_bonus
     explore_std: jax.Array  # () float32: TrainConfig.explore_std
     entropy_scale: jax.Array  # () float32: sac.entropy_scale
 
+    def imitation_weight(self, env_steps: jax.Array) -> jax.Array:
+        """() float32: bc_weight at that env step, annealed to 0 at bc_anneal (TrainConfig.bc_anneal)."""
+        left = jnp.clip(1.0 - env_steps.astype(jnp.float32) / jnp.maximum(self.bc_anneal, 1.0), 0.0, 1.0)
+        return self.bc_weight * jnp.where(self.bc_anneal > 0, left, 1.0)
+
     @classmethod
     def of(cls, config: TrainConfig) -> Recipe:
         return cls(
             bc_weight=jnp.asarray(config.sac.bc_weight, jnp.float32),
+            bc_anneal=jnp.asarray(config.bc_anneal, jnp.float32),
             expert_fraction=jnp.asarray(config.expert_fraction, jnp.float32),
             label_all=jnp.asarray(config.imitate_labels, jnp.bool_),
             success_bonus=jnp.asarray(config.success_bonus, jnp.float32),
