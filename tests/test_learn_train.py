@@ -28,6 +28,7 @@ from xhand_mjx.learn import checkpoint
 from xhand_mjx.learn.networks import NetConfig
 from xhand_mjx.learn.sac import Batch
 from xhand_mjx.learn.train import (
+    Recipe,
     TrainConfig,
     Trainer,
     completed,
@@ -145,9 +146,10 @@ def warm_up_train_and_transfer(trainer):
     assert int(state.env_steps) == 5
     np.testing.assert_allclose(float(metrics["bc_weight"]), CONFIG.sac.bc_weight)  # no annealing
     # an annealed imitation weight (a traced knob: the same compiled step) at env step 5 of 10
-    annealed = trainer.recipe.replace(bc_weight=jnp.asarray(2.0), bc_anneal=jnp.asarray(10.0))
+    annealed = Recipe.of(dataclasses.replace(CONFIG, bc_anneal=10, sac=dataclasses.replace(CONFIG.sac, bc_weight=2.0)))
     state, metrics = trainer.compiled_step(state, jnp.asarray(False), jnp.asarray(True), annealed)
     np.testing.assert_allclose(float(metrics["bc_weight"]), 2.0 * (1 - 5 / 10), rtol=1e-6)
+    agent_rows += hands_ * CONFIG.envs
     # transfer: the policy acts, frozen with its critic; the learned adapter trains on
     trained = jax.tree.map(jnp.copy, state)
     state, _ = trainer.jit_step(state, False, False)
@@ -592,8 +594,6 @@ def test_a_failed_expert_episode_leaves_the_expert_ring_draw(trainer):
 
 def test_the_imitation_weight_falls_linearly_to_zero_at_bc_anneal():
     """Recipe.imitation_weight: W (1 - t / bc_anneal), clipped at 0; bc_anneal 0 keeps W."""
-    from xhand_mjx.learn.train_state import Recipe
-
     sac = dataclasses.replace(CONFIG.sac, bc_weight=2.0)
     annealed = Recipe.of(dataclasses.replace(CONFIG, sac=sac, bc_anneal=100))
     kept = Recipe.of(dataclasses.replace(CONFIG, sac=sac))
