@@ -74,7 +74,8 @@ def d_bowl(p, inner, outer):
 
 
 def make_bowl(inner=0.06, outer=0.068):
-    shell = trimesh.creation.icosphere(5, outer).difference(trimesh.creation.icosphere(5, inner))
+    # subdivision 4: the facets lie within 0.05 mm of the spheres, far inside the SDF cell (~3 mm)
+    shell = trimesh.creation.icosphere(4, outer).difference(trimesh.creation.icosphere(4, inner))
     cut = trimesh.creation.box(extents=(0.3, 0.3, 0.15))
     cut.apply_translation((0, 0, -0.075))
     return shell.intersection(cut)

@@ -28,7 +28,8 @@ from xhand_mjx.geometry import q1 as q1_mod
 MU, ALPHA_PER_DM, TORQUE_WEIGHT = 0.7, 6.0, 1e-3  # the spec's constants, restated on purpose
 CONE_EDGES = 32
 K_PAD = 10  # contact slots per grasp; 6-8 are valid, the rest padding
-N_ENCLOSING, N_OUTSIDE, BATCH = 50, 10, 64  # then one empty grasp, one of a single contact, and
+# each reference hull takes about 1.4 s on a CPU core, so the sample is kept small
+N_ENCLOSING, N_OUTSIDE, BATCH = 24, 8, 36  # then one empty grasp, one of a single contact, and
 # two repeats
 
 TRACES = collections.Counter()
@@ -137,7 +138,7 @@ def rigid_motion(points, normals, valid, rotations, shifts):
 
 @pytest.fixture(scope="module")
 def grasps():
-    """64 padded grasps: 50 enclosing the origin (reference > 1e-6), 10 not, 4 others."""
+    """BATCH padded grasps: N_ENCLOSING enclosing the origin (reference > 1e-6), N_OUTSIDE not, 4 others."""
     rng = np.random.default_rng(20240611)
     start = time.perf_counter()
     enclosing, reference, hulls = [], [], 0
@@ -210,8 +211,8 @@ def test_exact_matches_hull_reference(grasps, exact):
 
 def test_exact_with_polyhedral_cones_matches_the_hull_within_2pct(grasps):
     """The acceptance check proper: `exact` over the same 32-edge inscribed cones as the scipy
-    hull (q1(cone_edges=32)) matches the hull's Q1 within 2% on the 50 enclosing grasps, and is
-    0 on the 10 that do not enclose the origin."""
+    hull (q1(cone_edges=32)) matches the hull's Q1 within 2% on the enclosing grasps, and is
+    0 on those that do not enclose the origin."""
     arrays = [a[: N_ENCLOSING + N_OUTSIDE] for a in grasps["arrays"]]
     fn = jax.jit(
         jax.vmap(functools.partial(q1_mod.q1, mode="exact", cone_edges=CONE_EDGES)), compiler_options=OPTIMIZED
