@@ -9,7 +9,10 @@ Three checks, each printed as a table row and written to --out:
    model fields): a free body whose one mesh geom is a cube in env 0 and a standing bar in env 1,
    dropped for 300 steps; each env against C MuJoCo stepping that mesh's own model. This is what
    the env's object library would need on the Warp backend (env/scene.py swaps MJX-JAX's convex
-   data per env instead).
+   data per env instead);
+4. per-env objects by parking: the body holds both meshes as geoms, and per env (per-world
+   geom_pos, geom_quat and body mass, inertia and inertial frame) the other object's geom sits
+   10 m above the floor; each env against C MuJoCo stepping a model with its own mesh only.
 
 Needs warp-lang at the version mujoco-mjx's [warp] extra pins (1.18.0 for mujoco-mjx 3.17):
     pip install --target /tmp/warpsite warp-lang==1.18.0
@@ -89,13 +92,15 @@ def box_vertices(hx, hy, hz) -> str:
     return " ".join(f"{x:.4f}" for x in v.ravel())
 
 
-def drop_scene(mesh: str) -> mujoco.MjModel:
+def drop_scene(mesh: str, geoms: str | None = None) -> mujoco.MjModel:
+    """A free body dropped from 10 cm: one geom "slot" of that mesh, or the given geoms."""
+    geoms = geoms or f'<geom name="slot" type="mesh" mesh="{mesh}" mass="0.1"/>'
     return mujoco.MjModel.from_xml_string(
         f"""<mujoco><option timestep="0.002"/><asset>
         <mesh name="cube" vertex="{box_vertices(0.01, 0.01, 0.01)}"/>
         <mesh name="bar" vertex="{box_vertices(0.01, 0.01, 0.03)}"/></asset>
         <worldbody><geom type="plane" size="1 1 0.1"/>
-        <body name="obj" pos="0 0 0.1"><freejoint/><geom name="slot" type="mesh" mesh="{mesh}" mass="0.1"/></body>
+        <body name="obj" pos="0 0 0.1"><freejoint/>{geoms}</body>
         </worldbody></mujoco>"""
     )
 
@@ -126,6 +131,37 @@ def per_env_meshes(impl: str, steps: int = 300) -> str:
     return f"| {impl} | per-env meshes: rest heights {z[0]:.4f}, {z[1]:.4f} m (C: {want[0]:.4f}, {want[1]:.4f}) | {err:.2e} | | |"
 
 
+def parked_meshes(impl: str, steps: int = 300) -> str:
+    """Check 4: both meshes on the body; env k parks the other one 10 m up."""
+    own = [drop_scene(name) for name in ("cube", "bar")]
+    want = [c_steps(m, m.qpos0, np.zeros(0), steps)[:7] for m in own]
+    both = drop_scene(
+        "", '<geom name="g0" type="mesh" mesh="cube" mass="0.1"/><geom name="g1" type="mesh" mesh="bar" mass="0.1"/>'
+    )
+    mx, dx = mjx.put_model(both, impl=impl), mjx.put_data(both, mujoco.MjData(both), impl=impl)
+    slots = [both.geom(f"g{k}").id for k in range(2)]
+    pos, quat = np.stack([np.asarray(mx.geom_pos)] * 2), np.stack([np.asarray(mx.geom_quat)] * 2)
+    for e, m in enumerate(own):
+        pos[e, slots[e]], quat[e, slots[e]] = m.geom_pos[m.geom("slot").id], m.geom_quat[m.geom("slot").id]
+        pos[e, slots[1 - e], 2] += 10.0  # the other object's geom, out of reach
+    fields = {"geom_pos": jnp.asarray(pos, jnp.float32), "geom_quat": jnp.asarray(quat, jnp.float32)}
+    for f in ("body_mass", "body_inertia", "body_ipos", "body_iquat"):
+        fields[f] = jnp.stack([jnp.asarray(getattr(m, f), jnp.float32) for m in own])
+
+    def drop(fields, dx):
+        mxe = mx.replace(**fields)
+        return jax.lax.fori_loop(0, steps, lambda _, x: mjx.step(mxe, x), dx)
+
+    start = time.perf_counter()
+    q = np.asarray(jax.jit(jax.vmap(drop))(fields, jax.vmap(lambda _: dx)(jnp.arange(2))).qpos)
+    compiled = time.perf_counter() - start
+    err = max(np.abs(q[e, :7] - want[e]).max() for e in range(2))
+    return (
+        f"| {impl} | parked meshes: rest heights {q[0, 2]:.4f}, {q[1, 2]:.4f} m (C: {want[0][2]:.4f}, "
+        f"{want[1][2]:.4f}) | {err:.2e} | {compiled:.1f} s | |"
+    )
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--impls", default="warp,jax")
@@ -134,7 +170,12 @@ def main():
     hand = hands.build("shadow")
     rows = []
     for impl in args.impls.split(","):
-        for check, extra in ((bare_hand, (hand,)), (batched_friction, (hand,)), (per_env_meshes, ())):
+        for check, extra in (
+            (bare_hand, (hand,)),
+            (batched_friction, (hand,)),
+            (per_env_meshes, ()),
+            (parked_meshes, ()),
+        ):
             try:
                 rows.append(check(impl, *extra))
             except Exception as e:  # noqa: BLE001
