@@ -50,10 +50,9 @@ from xhand_mjx.env import poses
 from xhand_mjx.env.lift import closing_table
 from xhand_mjx.env.scene import (
     OBJECT_BODY,
-    OBJECT_CONAFFINITY,
-    OBJECT_CONTYPE,
     ObjectBody,
     PhysicsConfig,
+    add_hull_geom,
     compile_scene,
     object_bodies,
     scene_spec,  # the library meshes are added to the scene's spec
@@ -314,20 +313,6 @@ def _add_hull_mesh(spec, b: ObjectBody, o: int, h: int) -> str:
     return f"lib{o}_{h}"
 
 
-def _add_hull_geom(body, physics: PhysicsConfig, b: ObjectBody, name: str, mesh: str, h: int) -> None:
-    """A geom of the object body on `mesh`, as env.scene makes an object's hull slots."""
-    body.add_geom(
-        name=name,
-        type=mujoco.mjtGeom.mjGEOM_MESH,
-        meshname=mesh,
-        contype=OBJECT_CONTYPE,
-        conaffinity=OBJECT_CONAFFINITY,
-        condim=physics.object_condim,
-        friction=[b.friction, 0.005, 0.0001],
-        group=0 if b.hull_valid[h] else 3,
-    )
-
-
 def library_models(hand, bodies: list[ObjectBody], physics: PhysicsConfig, all_geoms: bool) -> list[mujoco.MjModel]:
     """One MjModel per object i, all with every object's hulls as meshes lib{o}_{h} (the same mesh
     ids in every model), the object body with object i's mass, inertia and rest pose.
@@ -346,10 +331,10 @@ def library_models(hand, bodies: list[ObjectBody], physics: PhysicsConfig, all_g
             for h in range(slots):
                 mesh = _add_hull_mesh(spec, b, o, h)
                 if all_geoms:
-                    _add_hull_geom(body, physics, b, mesh, mesh, h)
+                    add_hull_geom(body, b, h, physics, mesh, mesh)
         if not all_geoms:
             for h in range(slots):
-                _add_hull_geom(body, physics, own, f"object_hull{h}", f"lib{i}_{h}", h)
+                add_hull_geom(body, own, h, physics, f"object_hull{h}", f"lib{i}_{h}")
         m = spec.compile()
         if all_geoms:
             m.geom_margin[[m.geom(f"lib{o}_{h}").id for o in range(len(bodies)) if o != i for h in range(slots)]] = (

@@ -244,20 +244,31 @@ def scene_spec(hand: Hand, obj: ObjectBody, physics: PhysicsConfig) -> mujoco.Mj
     body.iquat = quat
     body.inertia = np.maximum(evals, 1e-9)
     for h in range(len(obj.hull_counts)):
-        name = f"hull{h}"
-        spec.add_mesh(name=name, uservert=obj.hull_vertices[h, : obj.hull_counts[h]].reshape(-1).tolist())
-        body.add_geom(
-            name=f"object_{name}",
-            type=mujoco.mjtGeom.mjGEOM_MESH,
-            meshname=name,
-            contype=OBJECT_CONTYPE,
-            conaffinity=OBJECT_CONAFFINITY,
-            condim=physics.object_condim,
-            friction=[obj.friction, 0.005, 0.0001],
-            group=3 if not obj.hull_valid[h] else 0,
-            rgba=[0.8, 0.55, 0.3, 1.0],
-        )
+        add_hull(spec, body, obj, h, physics, f"hull{h}")
     return spec
+
+
+def add_hull(spec: mujoco.MjSpec, body, obj: ObjectBody, h: int, physics: PhysicsConfig, name: str) -> None:
+    """Object `obj`'s hull slot h as mesh `name` and a geom "object_NAME" of `body` (object
+    frame), with the object's collision bits, condim and friction; a spare slot is hidden
+    (group 3)."""
+    spec.add_mesh(name=name, uservert=obj.hull_vertices[h, : obj.hull_counts[h]].reshape(-1).tolist())
+    add_hull_geom(body, obj, h, physics, f"object_{name}", name)
+
+
+def add_hull_geom(body, obj: ObjectBody, h: int, physics: PhysicsConfig, name: str, mesh: str) -> None:
+    """A geom `name` of `body` on `mesh` as object `obj`'s hull slot h (add_hull's geom)."""
+    body.add_geom(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname=mesh,
+        contype=OBJECT_CONTYPE,
+        conaffinity=OBJECT_CONAFFINITY,
+        condim=physics.object_condim,
+        friction=[obj.friction, 0.005, 0.0001],
+        group=3 if not obj.hull_valid[h] else 0,
+        rgba=[0.8, 0.55, 0.3, 1.0],
+    )
 
 
 def compile_scene(hand: Hand, obj: ObjectBody, physics: PhysicsConfig = PhysicsConfig()) -> mujoco.MjModel:
