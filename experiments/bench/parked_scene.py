@@ -88,7 +88,9 @@ def start_data(m, settled_qpos, obj_qadr, hand_above: float = 0.3):
     hand = m.jnt_qposadr[m.joint("hand_free").id]
     d.qpos[hand + 2] += hand_above
     d.mocap_pos[:, 2] += hand_above
-    mujoco.mj_forward(m, d)
+    # positions only: C MuJoCo's collision would count the parked geoms' contacts (it takes the
+    # larger of two margins where Warp adds them), and Warp's put_data sizes its contacts by them
+    mujoco.mj_kinematics(m, d)
     return d
 
 
