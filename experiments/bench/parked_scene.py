@@ -159,13 +159,13 @@ def main():
     print(
         f"{len(bodies)} objects, {len(bodies[0].hull_counts)} hull slots each: the parked model has {m_all.ngeom} geoms"
     )
+    library = build_scene(hand, bodies, PhysicsConfig()) if "library" in args.impls.split(",") else None
     rows, reference = [], {}
     for impl in args.impls.split(","):
         for n in [int(e) for e in args.envs.split(",")]:
             obj = jnp.arange(n, dtype=jnp.int32) % len(bodies)
             if impl == "library":
-                scene = build_scene(hand, bodies, PhysicsConfig())
-                fn, batch = substeps_library(scene, start_data(scene.mj_model, settled, obj_qadr), args.substeps)
+                fn, batch = substeps_library(library, start_data(library.mj_model, settled, obj_qadr), args.substeps)
             else:
                 fn, batch = substeps_parked(impl, m_all, fields, d0, args.substeps, n)
             out, compiled, ran = time_program(fn, batch(obj))

@@ -62,7 +62,7 @@ from xhand_mjx.learn.networks import CriticEnsemble, Policy, sac_networks, token
 from xhand_mjx.learn.policies import greedy_policy, keypoint_displacements, trained_policy
 from xhand_mjx.learn.rows import OpenRows, empty_rows, terminal_reward, transition_rows, where_rows
 from xhand_mjx.learn.sac import Batch, Sac, SacState
-from xhand_mjx.learn.train_state import HandRun, Recipe, TrainConfig, TrainState, distinct_leaves
+from xhand_mjx.learn.train_state import HandRun, Recipe, TrainConfig, TrainState, annealed, distinct_leaves
 
 # the Trainer and the stages are this module's; the rest is re-exported from the modules that
 # took it over, so that the imports of before keep working
@@ -225,10 +225,7 @@ class Trainer:
     def guide_steps(self, env_steps: jax.Array) -> jax.Array:
         """k (int32): the first k decision steps of an episode are the expert's (TrainConfig.guide_steps)."""
         c = self.config
-        if c.guide_anneal <= 0:
-            return jnp.asarray(c.guide_steps, jnp.int32)
-        left = jnp.clip(1.0 - env_steps.astype(jnp.float32) / c.guide_anneal, 0.0, 1.0)
-        return jnp.ceil(c.guide_steps * left).astype(jnp.int32)
+        return jnp.ceil(c.guide_steps * annealed(env_steps, c.guide_anneal)).astype(jnp.int32)
 
     def _act_hand(self, name: str, run: HandRun, actor_params, key, expert: jax.Array, guide: jax.Array, std=1.0):
         """One hand's actions: the expert's (warm-up, or the first `guide` steps of an episode) or

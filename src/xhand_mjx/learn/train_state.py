@@ -72,6 +72,13 @@ class TrainConfig:
     shards: int = 1
 
 
+def annealed(env_steps: jax.Array, horizon) -> jax.Array:
+    """() float32: the share left of a quantity that falls linearly from 1 at env step 0 to 0 at
+    `horizon` (an int or a traced value); a horizon of 0 keeps it at 1."""
+    left = jnp.clip(1.0 - env_steps.astype(jnp.float32) / jnp.maximum(horizon, 1), 0.0, 1.0)
+    return jnp.where(jnp.asarray(horizon) > 0, left, 1.0)
+
+
 @flax.struct.dataclass
 class Recipe:
     """The learning recipe's knobs that enter the train step as traced values, not constants:
@@ -88,8 +95,7 @@ class Recipe:
 
     def imitation_weight(self, env_steps: jax.Array) -> jax.Array:
         """() float32: bc_weight at that env step, annealed to 0 at bc_anneal (TrainConfig.bc_anneal)."""
-        left = jnp.clip(1.0 - env_steps.astype(jnp.float32) / jnp.maximum(self.bc_anneal, 1.0), 0.0, 1.0)
-        return self.bc_weight * jnp.where(self.bc_anneal > 0, left, 1.0)
+        return self.bc_weight * annealed(env_steps, self.bc_anneal)
 
     @classmethod
     def of(cls, config: TrainConfig) -> Recipe:
