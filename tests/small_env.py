@@ -8,6 +8,8 @@ deferral and a whole lift test show within a few steps. One config and one call 
 file reuses (on the same worker) or loads from the persistent compilation cache.
 """
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import trimesh
@@ -16,6 +18,7 @@ from test_env_core import made_object
 from xhand_mjx.env import lift
 from xhand_mjx.env.core import GraspEnv
 from xhand_mjx.env.rewards import RewardConfig
+from xhand_mjx.env.scene import PhysicsConfig
 from xhand_mjx.env.state import EnvConfig
 from xhand_mjx.geometry.ibs import IbsConfig
 
@@ -29,12 +32,13 @@ CFG = EnvConfig(
 )
 
 
-def make_env(hand) -> GraspEnv:
+def make_env(hand, physics: PhysicsConfig | None = None) -> GraspEnv:
+    """The small env; `physics` replaces CFG's (test_env_warp: the same env on MJX's Warp backend)."""
     objects = [
         made_object("cube2", trimesh.creation.box((0.02, 0.02, 0.02))),
         made_object("box", trimesh.creation.box((0.06, 0.04, 0.05))),
     ]
-    return GraspEnv(hand, objects, CFG)
+    return GraspEnv(hand, objects, CFG if physics is None else dataclasses.replace(CFG, physics=physics))
 
 
 def step(env: GraspEnv):

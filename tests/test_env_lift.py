@@ -146,11 +146,9 @@ def _placer(env, obj: int):
     return place
 
 
-def test_a_touching_finger_stops_and_holds_while_the_others_close(env, step, init):
-    """The index tip pressed 1 mm into the top of the 2 cm cube, fingers pointing down, one
-    CLOSE step: the index's joints (j0, j1 and j2, all flexion on this hand) stop (held where
-    they are) and the distal link's own j2 is a contact joint; every other flexion target
-    (middle, thumb) moved on at its closing speed."""
+def index_tip_on_cube(env):
+    """E copies of one env's mjx.Data (JAX backend) with the index tip pressed 1 mm into the top
+    of the 2 cm cube (object 0), fingers pointing down (test_env_warp starts Warp from it too)."""
     m = env.scene.mj_model
     rot = np.diag([1.0, -1.0, -1.0])  # palm normal +x, thumb -y, fingers down
     probe = _hand_at(env, np.zeros(3), rot, 0)
@@ -165,7 +163,16 @@ def test_a_touching_finger_stops_and_holds_while_the_others_close(env, step, ini
     caps = np.asarray(probe.geom_xpos[geom[0]]) + np.array([half, -half])[:, None] * axis
     lowest = caps[np.argmin(caps[:, 2])] - np.array([0.0, 0.0, radius])
     palm = target - lowest
-    data = jax.tree.map(lambda x: jnp.stack([x] * E), _hand_at(env, palm, rot, 0))  # E copies
+    return jax.tree.map(lambda x: jnp.stack([x] * E), _hand_at(env, palm, rot, 0))
+
+
+def test_a_touching_finger_stops_and_holds_while_the_others_close(env, step, init):
+    """The index tip pressed 1 mm into the top of the 2 cm cube, fingers pointing down, one
+    CLOSE step: the index's joints (j0, j1 and j2, all flexion on this hand) stop (held where
+    they are) and the distal link's own j2 is a contact joint; every other flexion target
+    (middle, thumb) moved on at its closing speed."""
+    m = env.scene.mj_model
+    data = index_tip_on_cube(env)
     state, _ = init(env.library, jax.random.PRNGKey(0), jnp.zeros(E, jnp.int32), 0.0, 0.0, joint_noise=False)
     state = state.replace(
         data=data, phase=jnp.full(E, lift.CLOSE, jnp.int32), obj_start=data.qpos[:, env.obj_qadr : env.obj_qadr + 3]

@@ -8,6 +8,12 @@ wheels=$(ls -l .whl)
   --no-compile --no-cache-dir --upgrade --target /tmp/site .whl/*.whl 2>&1 | tail -1; echo "$wheels" > /tmp/site/.installed; }
 export PYTHONPATH=/tmp/site:$PWD/src XHAND_CACHE=$PWD/gpu_carry/cache JAX_COMPILATION_CACHE_DIR=/tmp/jaxcache
 export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the card
+# Warp's kernel cache (MJX's Warp backend compiles its CUDA kernels once per machine, 191 s cold on an
+# H100): gpu_carry/warpcache/warpcache.tgz.partNN from an earlier call (a tar of warpcache/), unpacked
+# into /tmp once per machine; Warp reads and fills WARP_CACHE_PATH
+export WARP_CACHE_PATH=/tmp/warpcache
+[ ! -d $WARP_CACHE_PATH ] && ls gpu_carry/warpcache/warpcache.tgz.part* >/dev/null 2>&1 \
+  && cat gpu_carry/warpcache/warpcache.tgz.part* | tar xzf - -C /tmp && echo "warp cache: $(du -sh $WARP_CACHE_PATH | cut -f1)"
 # a compilation cache from an earlier call (train.sh returns it as jaxcache.tgz): entries are keyed by
 # the program, the card and the versions, so one from another card is simply not hit
 # (or as parts jaxcache.tgz.part00, .part01, ... when over 16 MiB: pack_jax_cache below)

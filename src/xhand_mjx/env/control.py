@@ -67,11 +67,13 @@ def advance(
     contact_joint,
     phase_steps=0,
     joint_change=None,
+    world=0,
 ):
     """One decision step of one env in any phase (module docstring; also GraspEnv.advance):
     `phase_steps` is the step within the phase, `joint_change` (nu,) a learned adapter's
     finger joint-target changes, else the IK adapter's of the action's keypoint
-    displacements. Returns (data, action parts, stopped, contact_joint)."""
+    displacements; `world` the env's index in the vmapped batch (Warp's contacts are tagged
+    with it). Returns (data, action parts, stopped, contact_joint)."""
     model = env_model(library.model, env.scene.per_object, obj)
     parts = split_action(action, env.config.actions)
     cfg, table = env.config.lift, env.closing
@@ -97,7 +99,7 @@ def advance(
         rate = jnp.where(tightening, cfg.squeeze_factor, 1.0) * velocity
         ctrl = jnp.clip(jnp.where(moving, d.ctrl + rate, d.ctrl), lo, hi)
         d = mjx.step(model, d.replace(ctrl=ctrl, mocap_pos=(p0 + frac * (p1 - p0))[None], mocap_quat=quat[None]))
-        touch = touching_bodies(table, d, cfg.contact_distance).astype(jnp.float32)
+        touch = touching_bodies(table, d, cfg.contact_distance, world).astype(jnp.float32)
         newly = closing & flex & ~stopped & ((touch @ jnp.asarray(table.stops, jnp.float32)) > 0)
         d = d.replace(ctrl=jnp.where(newly, d.qpos[joints], d.ctrl))  # held where it stopped
         contact_joint = contact_joint | (closing & flex & ((touch @ jnp.asarray(table.own, jnp.float32)) > 0))

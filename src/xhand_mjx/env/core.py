@@ -40,6 +40,7 @@ from xhand_mjx.env.actions import (
     keypoint_sites,
 )
 from xhand_mjx.env.lift import CLOSE, DONE, LIFT, REACH, SQUEEZE, WAIT_Q1, closing_table, next_phase, q1_batch
+from xhand_mjx.env.parked_scene import build_parked_scene
 from xhand_mjx.env.rewards import (
     reaching_reward,
     step_grasp_reward,
@@ -97,7 +98,8 @@ class GraspEnv:
         meshes = [(o.vertices, o.faces) for o in objects]
         grids = [o.sdf for o in objects]
         self.bodies = bodies = object_bodies(objects, config.physics.hull_budget)
-        self.scene: Scene = build_scene(hand, bodies, config.physics)
+        build = build_parked_scene if config.physics.impl == "warp" else build_scene  # Warp: env.parked_scene
+        self.scene: Scene = build(hand, bodies, config.physics)
         m = self.scene.mj_model
         self.prims = make_hand_primitives(_SceneHand(hand, m))
         side = hand.sidecar
@@ -234,7 +236,7 @@ class GraspEnv:
         return data, parts
 
     # one decision step of one env in any phase under that phase's control law: (library, obj,
-    # data, action, phase, stopped, contact_joint, phase_steps=0, joint_change=None) ->
+    # data, action, phase, stopped, contact_joint, phase_steps=0, joint_change=None, world=0) ->
     # (data, action parts, stopped, contact_joint) (env.control.advance)
     advance = control.advance
 
@@ -361,13 +363,14 @@ class GraspEnv:
         """`advance` of every env (E,) in its own phase: (data, stop value a_s (E,), stopped,
         contact_joint)."""
 
-        def advance(obj, data, phase, since, stopped, contact_joint, action, dj):
+        def advance(world, obj, data, phase, since, stopped, contact_joint, action, dj):
             data, parts, stopped, contact_joint = self.advance(
-                library, obj, data, action, phase, stopped, contact_joint, since, dj
+                library, obj, data, action, phase, stopped, contact_joint, since, dj, world
             )
             return data, parts["stop"], stopped, contact_joint
 
         return jax.vmap(advance)(
+            jnp.arange(state.obj.shape[0]),
             state.obj,
             state.data,
             state.phase,

@@ -44,6 +44,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from xhand_mjx.env.physics_data import contact_rows
 from xhand_mjx.env.scene import DECISION_DT, OBJECT_BODY
 
 REACH, WAIT_Q1, CLOSE, SQUEEZE, LIFT, HOLD, DONE = range(7)
@@ -185,16 +186,15 @@ def lift_rise(config: LiftConfig, step) -> jax.Array:
     return config.lift_height * (smooth(u1) - smooth(u0))
 
 
-def touching_bodies(table: ClosingTable, data, distance: float) -> jax.Array:
+def touching_bodies(table: ClosingTable, data, distance: float, world=0) -> jax.Array:
     """(nbody,) bool: bodies of the hand with a contact nearer than `distance` to the object,
-    from the MJX contact arrays of one env (every candidate contact has a slot; a far one has
-    a large dist)."""
-    con = data._impl.contact
+    from the MJX contact rows of one env (env.physics_data.contact_rows; `world`: the env's
+    index in the physics call's batch, which Warp's shared contact buffer needs)."""
+    g1, g2, dist = contact_rows(data, world)
     obj = jnp.asarray(table.object_geom)
-    g1, g2 = con.geom1, con.geom2
     with_object = obj[g1] ^ obj[g2]
     other = jnp.where(obj[g1], g2, g1)
-    hit = with_object & (con.dist < distance)
+    hit = with_object & (dist < distance)
     body = jnp.asarray(table.geom_body)[other]
     return jnp.zeros(table.stops.shape[0], bool).at[body].max(hit)
 

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from xhand_mjx.env import poses
+from xhand_mjx.env import physics_data, poses
 from xhand_mjx.env.rotations import mat_to_quat, quat_mul, quat_to_mat
 from xhand_mjx.env.scene import ObjectBody, PhysicsConfig, compile_scene, env_model
 from xhand_mjx.env.state import EnvConfig, EnvState, Library, Obs
@@ -119,30 +119,40 @@ def clear_lift(prims, library: Library, obj: jax.Array, prim_pos, prim_rot, conf
 
 
 def reset_batch(env: GraspEnv, library: Library, key, obj, latitude, longitude, radius, roll, joint_noise: bool):
-    """Start states of a batch of envs (E,) (GraspEnv.reset): reset_one vmapped, in chunks of
-    RESET_CHUNK envs when E is a larger multiple of it. Returns (mjx.Data batched, info)."""
+    """Start states of a batch of envs (E,) (GraspEnv.reset): reset_one's start poses vmapped,
+    in chunks of RESET_CHUNK envs when E is a larger multiple of it, then the batch's physics
+    data at once (`start_data`). Returns (mjx.Data batched, info)."""
     n = obj.shape[0]
     keys = jax.random.split(key, n)
     bcast = lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float32), (n,))
     # in chunks of 256 envs: the clearance test of 61 heights x 512 object points x the
     # hand's primitives asked for 103 GiB at 4096 envs at once
     args = (keys, obj, bcast(latitude), bcast(longitude), bcast(radius), bcast(roll))
-    batched = jax.vmap(lambda *a: reset_one(env, library, *a, joint_noise))
     chunk = RESET_CHUNK
     if n <= chunk or n % chunk:
-        return batched(*args)
-    split = lambda x: x.reshape((n // chunk, chunk) + x.shape[1:])
-    out = jax.lax.map(lambda a: batched(*a), jax.tree.map(split, args))
-    return jax.tree.map(lambda x: x.reshape((n,) + x.shape[2:]), out)
+        start, info = jax.vmap(lambda *a: reset_one(env, library, *a, joint_noise, n))(*args)
+    else:
+        batched = jax.vmap(lambda *a: reset_one(env, library, *a, joint_noise, chunk))
+        split = lambda x: x.reshape((n // chunk, chunk) + x.shape[1:])
+        out = jax.lax.map(lambda a: batched(*a), jax.tree.map(split, args))
+        start, info = jax.tree.map(lambda x: x.reshape((n,) + x.shape[2:]), out)
+    return start_data(env, library, obj, *start), info
 
 
-# MJX's kinematics as one jitted function: reset_one calls it twice on the same shapes, and JAX
-# traces it once for both (a trace of MJX's kinematics takes seconds)
+# MJX's kinematics as one jitted function: reset_one and start_data call it on the same shapes,
+# and JAX traces it once for both (a trace of MJX's kinematics takes seconds)
 _kinematics = jax.jit(mjx.kinematics)
 
 
-def reset_one(env: GraspEnv, library: Library, key, obj, latitude, longitude, radius, roll, joint_noise: bool):
-    """The start state of one env (GraspEnv.reset) and its info dict."""
+def _template(env: GraspEnv, model, envs: int):
+    """One env's empty physics data for a vmap over `envs` envs (env.physics_data.template)."""
+    p = env.config.physics
+    return physics_data.template(p.impl, env.scene.mj_model, model, envs, p.contacts_per_env, p.constraints_per_env)
+
+
+def reset_one(env: GraspEnv, library: Library, key, obj, latitude, longitude, radius, roll, joint_noise: bool, envs):
+    """The start pose of one env (GraspEnv.reset), in a vmap over `envs` envs: (qpos, ctrl,
+    mocap_pos, mocap_quat) and its info dict."""
     model = env_model(library.model, env.scene.per_object, obj)
     settled = library.settled_qpos[obj]
     qpos = model.qpos0.at[env.obj_qadr : env.obj_qadr + 7].set(settled)
@@ -153,17 +163,27 @@ def reset_one(env: GraspEnv, library: Library, key, obj, latitude, longitude, ra
         ctrl = poses.joint_noise(key, ctrl, jnp.asarray(env.act_lo), jnp.asarray(env.act_hi))
     qpos = set_fingers(qpos, ctrl, env.act_to_qpos)
     qpos, mocap_pos, mocap_quat = place_hand(qpos, palm, rot, env.root_rest, env.hand_qadr)
-    data = mjx.make_data(model, impl="jax").replace(qpos=qpos, ctrl=ctrl, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
+    data = _template(env, model, envs).replace(qpos=qpos, ctrl=ctrl, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
     data = _kinematics(model, data)
     prim_pos, prim_rot = pose_primitives(env.prims, data.geom_xpos, data.geom_xmat)
     lift, clear = clear_lift(env.prims, library, obj, prim_pos, prim_rot, env.config)
     up = jnp.array([0.0, 0.0, 1.0]) * lift
     qpos, mocap_pos, mocap_quat = place_hand(qpos, palm + up, rot, env.root_rest, env.hand_qadr)
-    # positions and the frames the IK Jacobians read (cdof, subtree_com); the first
-    # physics step computes the rest (a full forward here would compile the contact
-    # solver a second time for nothing)
-    data = mjx.com_pos(model, _kinematics(model, data.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat)))
-    return data, {"lift": lift, "raised": lift > 0, "clear": clear, "palm_target": palm}
+    return (qpos, ctrl, mocap_pos, mocap_quat), {"lift": lift, "raised": lift > 0, "clear": clear, "palm_target": palm}
+
+
+def start_data(env: GraspEnv, library: Library, obj, qpos, ctrl, mocap_pos, mocap_quat):
+    """The batch's physics data (E envs) at the given poses: positions and the frames the IK
+    Jacobians read (cdof, subtree_com); the first physics step computes the rest (a full
+    forward here would compile the contact solver a second time for nothing)."""
+    n = obj.shape[0]
+
+    def one(model, qpos, ctrl, mocap_pos, mocap_quat):
+        data = _template(env, model, n).replace(qpos=qpos, ctrl=ctrl, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
+        return mjx.com_pos(model, _kinematics(model, data))
+
+    models = env_model(library.model, env.scene.per_object, obj)
+    return jax.vmap(one, in_axes=(env.scene.model_axes, 0, 0, 0, 0))(models, qpos, ctrl, mocap_pos, mocap_quat)
 
 
 def reset_where(
@@ -198,7 +218,10 @@ def _reset_masked(env: GraspEnv, library: Library, state: EnvState, obs: Obs, ma
             m = mask.reshape(mask.shape + (1,) * (new.ndim - 1))
             return jnp.where(m, new, old).astype(old.dtype)  # (the cond's branches agree in type)
 
-        return jax.tree.map(pick, fresh, state), jax.tree.map(pick, fresh_obs, obs)
+        # the physics data through physics_data.where: Warp's shared contact buffer has no env axis
+        merged = jax.tree.map(pick, fresh.replace(data=None), state.replace(data=None))
+        data = physics_data.where(mask, fresh.data, state.data)
+        return merged.replace(data=data), jax.tree.map(pick, fresh_obs, obs)
     chosen = mask & (jnp.cumsum(mask) <= capacity)
     index = jnp.nonzero(chosen, size=capacity, fill_value=n)[0]  # n: an empty slot
     lat, lon, radius, roll = poses.random_angles(key, (capacity,))
@@ -209,4 +232,8 @@ def _reset_masked(env: GraspEnv, library: Library, state: EnvState, obs: Obs, ma
     def put(new, old):
         return old.at[index].set(new.astype(old.dtype), mode="drop")
 
-    return jax.tree.map(put, fresh, state), jax.tree.map(put, fresh_obs, obs)
+    merged = jax.tree.map(put, fresh.replace(data=None), state.replace(data=None))
+    slot = jnp.full(n, capacity).at[index].set(jnp.arange(capacity), mode="drop")  # env -> its fresh row
+    fresh_data = physics_data.gather(fresh.data, jnp.minimum(slot, capacity - 1))
+    data = physics_data.where(slot < capacity, fresh_data, state.data)
+    return merged.replace(data=data), jax.tree.map(put, fresh_obs, obs)

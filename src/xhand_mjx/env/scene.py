@@ -30,6 +30,7 @@ Collision bits. Hand geoms (contype 1, conaffinity 1) collide with each other; t
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 
 import jax
 import jax.numpy as jnp
@@ -86,6 +87,12 @@ class PhysicsConfig:
     cone: "pyramidal" (MuJoCo's default) or "elliptic" friction cones.
     merge_slots: collide every hull slot with one traced function per hand-geom type instead of one
       per slot (env.merged_collision), so the compile does not grow with the slots; the same contacts.
+    impl: MJX's backend: "jax" (the object library of `build_scene`) or "warp" (MuJoCo Warp, which
+      needs the optional warp-lang package; the library of env.parked_scene). On Warp the JAX-only
+      options (max_geom_pairs, max_contact_points, merge_slots) do nothing.
+    contacts_per_env, constraints_per_env: Warp's buffers: contact rows per env (one buffer for
+      all envs of a batch) and constraint rows per env; a step with more drops the rest (Warp
+      warns). The JAX backend sizes its own.
     max_hulls, max_hull_vertices: the physics budget of an object's body (objects.physics_hulls):
       its prepared hulls merged to at most this many, each of at most this many vertices. The
       step's work grows with the hull slots (and without merge_slots its compile too: one
@@ -105,6 +112,9 @@ class PhysicsConfig:
     max_hulls: int = 8
     max_hull_vertices: int = 32
     merge_slots: bool = True
+    impl: str = "jax"
+    contacts_per_env: int = 64
+    constraints_per_env: int = 512
 
     def __post_init__(self):
         HullBudget(self.max_hulls, self.max_hull_vertices)  # checks them
@@ -122,6 +132,12 @@ class PhysicsConfig:
             raise ValueError(f"object_condim {self.object_condim}: MuJoCo takes 1, 3, 4 or 6")
         if self.cone not in ("pyramidal", "elliptic"):
             raise ValueError(f"cone {self.cone!r}: want 'pyramidal' or 'elliptic'")
+        if self.impl not in ("jax", "warp"):
+            raise ValueError(f"impl {self.impl!r}: want 'jax' or 'warp'")
+        if self.impl == "warp" and importlib.util.find_spec("warp") is None:
+            raise ValueError("impl 'warp' needs the warp-lang package: pip install 'xhand_mjx[warp]'")
+        if self.contacts_per_env < 1 or self.constraints_per_env < 1:
+            raise ValueError("contacts_per_env and constraints_per_env must be >= 1")
 
     @property
     def timestep(self) -> float:

@@ -1,0 +1,63 @@
+"""What the env's physics data looks like on each of MJX's backends (PhysicsConfig.impl).
+
+JAX backend ("jax"): every field of a batch of mjx.Data carries the env axis, each env has its
+own fixed contact slots (`data._impl.contact`, a far candidate has a large dist), and the env
+treats the batch as any pytree.
+
+Warp backend ("warp"): the contact buffer is one for all worlds (envs) of a physics call:
+`contact__*` rows, `naconmax` of them, the first `nacon` filled, each tagged with its world
+(`contact__worldid`); those fields and a few counts have no env axis. `jax.tree.map` over such a
+Data breaks it (a mask broadcast onto the shared buffer); `Data.where` under `vmap` (a scalar
+mask per env) keeps the shared fields. A Warp Data is made from the C model only, so the env's
+start states come from one template per batch size (`template`), replaced field by field.
+
+Each function here serves both backends, so that the env above it has one code path.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+
+from xhand_mjx.mjx_import import mjx
+
+
+def template(impl: str, mj_model: mujoco.MjModel, model, envs: int, contacts_per_env: int, constraints_per_env: int):
+    """A start Data of one env, to use under `vmap` over `envs` envs: on the JAX backend MJX's
+    make_data of the env's own (traced) `model`; on Warp the C model's, with a contact buffer of
+    `contacts_per_env` x envs rows and `constraints_per_env` constraint rows per env. Its
+    contact rows are traced zeros (not constants baked into the program: 64 x 8192 rows are tens
+    of MB)."""
+    if impl == "jax":
+        return mjx.make_data(model, impl="jax")
+    d = mjx.make_data(mj_model, impl="warp", naconmax=contacts_per_env * envs, njmax=constraints_per_env)
+    buffer = {
+        f"_impl.{name}": jnp.zeros(value.shape, value.dtype)
+        for name, value in vars(d._impl).items()
+        if name.startswith("contact__")
+    }
+    return d.tree_replace(buffer)
+
+
+def where(mask: jax.Array, new, old):
+    """Env e of `new` where mask[e] (E,), else of `old` (batched Data of E envs), on either
+    backend (Warp's shared contact buffer stays `old`'s: the next physics step refills it)."""
+    return jax.vmap(lambda m, n, o: o.where(m, n))(mask, new, old)
+
+
+def gather(data, index: jax.Array):
+    """The envs `index` (K,) of a batched Data (Warp's shared contact buffer as it is)."""
+    return data[index]
+
+
+def contact_rows(data, world) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """One env's contacts (under vmap over envs): (geom1, geom2, dist), one row per contact
+    slot; a slot that is not this env's contact gets dist +inf. `world` is the env's index in
+    the batch of the physics call (Warp's contact__worldid); the JAX backend ignores it."""
+    impl = data._impl
+    if hasattr(impl, "contact"):  # JAX backend: the env's own candidate contacts
+        return impl.contact.geom1, impl.contact.geom2, impl.contact.dist
+    rows = jnp.arange(impl.contact__dist.shape[0])
+    mine = (rows < impl.nacon[0]) & (impl.contact__worldid == world)
+    return impl.contact__geom[:, 0], impl.contact__geom[:, 1], jnp.where(mine, impl.contact__dist, jnp.inf)
