@@ -105,29 +105,30 @@ def test_warp_steps_follow_the_jax_backend(small_env, warp_env):
 
 
 def test_warp_contact_stops_the_touching_finger(small_env, warp_env):
-    """test_env_lift's CLOSE scene (the index tip pressed 1 mm into the cube's top) on both
-    backends, the Warp data made from the JAX one's positions: the same joints stop (Warp's
-    shared contact buffer read per env: every env's own contacts), and the runs agree."""
+    """test_env_lift's CLOSE scene (the index tip pressed 1 mm into the cube's top) in envs 0 and 2,
+    the hand 5 cm higher in env 1, both backends' data made from the same positions: the same joints
+    stop, none in env 1 (Warp's shared contact buffer read per env: each env its own contacts),
+    and the runs agree."""
     data = index_tip_on_cube(small_env)
-    jax_start, _ = _run(small_env, 0)
+    hand_z = small_env.hand_qadr + 2
+    qpos, mocap_pos = data.qpos.at[1, hand_z].add(0.05), data.mocap_pos.at[1, :, 2].add(0.05)
     obj = jnp.zeros(E, jnp.int32)
-    common = {
-        "phase": jnp.full(E, lift.CLOSE, jnp.int32),
-        "obj": obj,
-        "obj_start": data.qpos[:, small_env.obj_qadr : small_env.obj_qadr + 3],
-    }
-    jax_state = jax_start[0].replace(data=data, **common)
-    warp_data = resetting.start_data(
-        warp_env, warp_env.library, obj, data.qpos, data.ctrl, data.mocap_pos, data.mocap_quat
-    )
-    (warp_start,), _ = _run(warp_env, 0)
-    warp_state = warp_start.replace(data=warp_data, **common)
-    jax_run, warp_run = _steps(small_env, jax_state, 1), _steps(warp_env, warp_state, 1)
-    stopped = np.asarray(jax_run[-1].stopped)
+    runs = []
+    for env in (small_env, warp_env):
+        (start,), _ = _run(env, 0)
+        d = resetting.start_data(env, env.library, obj, qpos, data.ctrl, mocap_pos, data.mocap_quat)
+        state = start.replace(
+            data=d,
+            phase=jnp.full(E, lift.CLOSE, jnp.int32),
+            obj=obj,
+            obj_start=d.qpos[:, env.obj_qadr : env.obj_qadr + 3],
+        )
+        runs.append(_steps(env, state, 1))
+    stopped = np.asarray(runs[0][-1].stopped)
     print("stopped:", stopped.astype(int).tolist())
-    assert stopped.any()  # the index stops on the JAX backend (test_env_lift checks which joints)
-    np.testing.assert_array_equal(np.asarray(warp_run[-1].stopped), stopped)
-    _close_enough(jax_run, warp_run, small_env)
+    assert stopped[[0, 2]].any(axis=1).all() and not stopped[1].any()  # the scene: envs 0 and 2 touch
+    np.testing.assert_array_equal(np.asarray(runs[1][-1].stopped), stopped)
+    _close_enough(runs[0], runs[1], small_env)
 
 
 def test_warp_evaluation_runs_every_episode_to_its_end(small_env, warp_env):

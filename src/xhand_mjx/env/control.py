@@ -84,6 +84,7 @@ def advance(
     ctrl0 = jnp.where(reach, target, data.ctrl)
     p0, r0, p1, rotation = wrist_path(env, data, parts, phase, phase_steps)
     n, dt = env.config.physics.substeps, env.config.physics.timestep
+    contacts = env.config.physics.contacts_per_env
     velocity = jnp.asarray(table.velocity()) * dt  # target change per substep
     flex = jnp.asarray(table.flex)
     joints = jnp.asarray(env.act_qadr)
@@ -99,7 +100,7 @@ def advance(
         rate = jnp.where(tightening, cfg.squeeze_factor, 1.0) * velocity
         ctrl = jnp.clip(jnp.where(moving, d.ctrl + rate, d.ctrl), lo, hi)
         d = mjx.step(model, d.replace(ctrl=ctrl, mocap_pos=(p0 + frac * (p1 - p0))[None], mocap_quat=quat[None]))
-        touch = touching_bodies(table, d, cfg.contact_distance, world).astype(jnp.float32)
+        touch = touching_bodies(table, d, cfg.contact_distance, world, contacts).astype(jnp.float32)
         newly = closing & flex & ~stopped & ((touch @ jnp.asarray(table.stops, jnp.float32)) > 0)
         d = d.replace(ctrl=jnp.where(newly, d.qpos[joints], d.ctrl))  # held where it stopped
         contact_joint = contact_joint | (closing & flex & ((touch @ jnp.asarray(table.own, jnp.float32)) > 0))

@@ -186,17 +186,23 @@ def lift_rise(config: LiftConfig, step) -> jax.Array:
     return config.lift_height * (smooth(u1) - smooth(u0))
 
 
-def touching_bodies(table: ClosingTable, data, distance: float, world=0) -> jax.Array:
-    """(nbody,) bool: bodies of the hand with a contact nearer than `distance` to the object,
-    from the MJX contact rows of one env (env.physics_data.contact_rows; `world`: the env's
-    index in the physics call's batch, which Warp's shared contact buffer needs)."""
-    g1, g2, dist = contact_rows(data, world)
+def touching_bodies(table: ClosingTable, data, distance: float, world=0, contacts_per_env: int = 64) -> jax.Array:
+    """(nbody,) bool: bodies of the hand with a contact nearer than `distance` to the object, in
+    one env under a vmap over the envs of a physics call, `world` its index there (Warp's
+    contacts come in one buffer for all envs, `contacts_per_env` rows each: the bodies of every
+    env are found at once, from arrays without the env axis, and this env's row is read; the JAX
+    backend's contacts are the env's own)."""
+    g1, g2, dist, row_world, worlds = contact_rows(data, contacts_per_env)
     obj = jnp.asarray(table.object_geom)
     with_object = obj[g1] ^ obj[g2]
     other = jnp.where(obj[g1], g2, g1)
     hit = with_object & (dist < distance)
     body = jnp.asarray(table.geom_body)[other]
-    return jnp.zeros(table.stops.shape[0], bool).at[body].max(hit)
+    nbody = table.stops.shape[0]
+    if row_world is None:
+        return jnp.zeros(nbody, bool).at[body].max(hit)
+    every = jnp.zeros((worlds, nbody), bool).at[row_world, body].max(hit, mode="drop")
+    return every[world]
 
 
 def next_phase(config: LiftConfig, table: ClosingTable, phase, since, stopped, terminate, truncated):

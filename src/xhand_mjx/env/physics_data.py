@@ -51,13 +51,17 @@ def gather(data, index: jax.Array):
     return data[index]
 
 
-def contact_rows(data, world) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """One env's contacts (under vmap over envs): (geom1, geom2, dist), one row per contact
-    slot; a slot that is not this env's contact gets dist +inf. `world` is the env's index in
-    the batch of the physics call (Warp's contact__worldid); the JAX backend ignores it."""
+def contact_rows(data, contacts_per_env: int):
+    """The contact rows of a physics call's data, read inside a vmap over its envs:
+    (geom1, geom2, dist, world, worlds). JAX backend: the env's own candidate contacts, world
+    None. Warp: the shared buffer's rows (the same arrays in every env of the vmap: work on them
+    is done once for all envs), `world` (rows,) the env each row belongs to (`worlds` for the
+    unfilled rows past nacon), and `worlds` the number of envs (contacts_per_env rows each)."""
     impl = data._impl
-    if hasattr(impl, "contact"):  # JAX backend: the env's own candidate contacts
-        return impl.contact.geom1, impl.contact.geom2, impl.contact.dist
-    rows = jnp.arange(impl.contact__dist.shape[0])
-    mine = (rows < impl.nacon[0]) & (impl.contact__worldid == world)
-    return impl.contact__geom[:, 0], impl.contact__geom[:, 1], jnp.where(mine, impl.contact__dist, jnp.inf)
+    if hasattr(impl, "contact"):  # JAX backend
+        return impl.contact.geom1, impl.contact.geom2, impl.contact.dist, None, 1
+    rows = impl.contact__dist.shape[0]
+    worlds = rows // contacts_per_env
+    filled = jnp.arange(rows) < impl.nacon[0]
+    world = jnp.where(filled, impl.contact__worldid, worlds)
+    return impl.contact__geom[:, 0], impl.contact__geom[:, 1], impl.contact__dist, world, worlds
