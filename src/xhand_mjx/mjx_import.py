@@ -3,7 +3,8 @@
 mujoco-mjx prints two such lines on stdout at import whenever the optional warp-lang package
 is absent, although this project runs MJX's JAX implementation, which needs no Warp. Every
 `xhand` command printed them; where warp is absent the import runs with stdout captured, and
-anything else it printed is passed on. With warp installed nothing is captured."""
+anything else it printed is passed on. With warp installed nothing is captured, and Warp's own
+progress lines (its banner, one per kernel module loaded) are turned off."""
 
 from __future__ import annotations
 
@@ -20,6 +21,11 @@ if importlib.util.find_spec("warp") is None:
         if not _line.startswith(("Failed to import warp:", "Failed to import mujoco_warp:")):
             print(_line, file=sys.stdout)
 else:
+    import warp
+
+    # Warp (MJX's Warp backend, PhysicsConfig.impl="warp") prints its banner and a line per kernel
+    # module it loads; quiet keeps its warnings and errors
+    warp.config.quiet = True
     from mujoco import mjx
 
 __all__ = ["mjx"]

@@ -31,6 +31,8 @@ from xhand_mjx.hands.hand import Hand
 from xhand_mjx.mjx_import import mjx
 
 PARKED_MARGIN = -10.0  # m: a geom with this margin makes a contact only past 10 m of penetration
+# MuJoCo Warp's OverflowType bits for its solver's and line search's iteration caps (opt.warn_overflow)
+_SOLVER_ITERATIONS, _LINESEARCH_ITERATIONS = 1 << 9, 1 << 10
 
 # body- and dof-indexed fields that follow the object's mass and inertia (per-world in Warp);
 # the geom-indexed ones (margin, friction) are mapped geom by geom in `parked_fields`
@@ -98,6 +100,12 @@ def build_parked_scene(hand: Hand, bodies: list[ObjectBody], physics: PhysicsCon
     leaves_with_path = jax.tree_util.tree_flatten_with_path(mx.replace(**{f: marker for f in fields}))[0]
     per_object = tuple(leaf is marker for _, leaf in leaves_with_path)
     model = mx.replace(**{f: jnp.asarray(v, np.asarray(getattr(mx, f)).dtype) for f, v in fields.items()})
+    if impl == "warp":
+        # a step whose solver stops at PhysicsConfig.iterations / ls_iterations is as configured (the
+        # JAX backend stops there silently); Warp would print a line each time. Overflows of the
+        # contact and constraint buffers (dropped contacts) still warn.
+        warn = int(model.opt._impl.warn_overflow) & ~(_SOLVER_ITERATIONS | _LINESEARCH_ITERATIONS)
+        model = model.tree_replace({"opt._impl.warn_overflow": warn})
     return Scene(
         model=model,
         per_object=per_object,
