@@ -26,6 +26,10 @@
 # Name each part path on its own: carrying `gpu_carry` or `gpu_carry/warp` as a whole replaces that
 # folder on the machine and deletes the parts the earlier calls left there. A call that carries
 # nothing else has room for two parts (2 x 27 MiB). The script prints the carry lists it made.
+# The quicker way when the calls need not do their own work (2026-12-25, 10 s each): call 1 carries
+# SHA256SUMS, warp.part00 and Warp's kernel cache (gpu_carry/warpcache/warpcache.tgz.part00, .part01,
+# 22 MB: setup.sh unpacks it), call 2 warp.part01 and warp.part02 (it installs), and the calls after
+# that the regular carry.
 set -euo pipefail
 
 VERSION=1.19.0
