@@ -13,7 +13,7 @@ t0=$SECONDS
 for cfg in "$@"; do
   IFS='|' read -r name args <<< "$cfg"
   ( s=$SECONDS; timeout ${DEADLINE:-540} python3 -m xhand_mjx.cli evaluate ${COMMON:-} $args --out $OUT/results/$name \
-      2>&1 | grep -v -i -E "warp|━|coplanar" > $OUT/results/$name.log; echo "wall: $((SECONDS - s)) s" >> $OUT/results/$name.log ) &
+      2>&1 | grep -v -E "Failed to import|━|coplanar" > $OUT/results/$name.log; echo "wall: $((SECONDS - s)) s" >> $OUT/results/$name.log ) &
 done
 wait
 echo "all: $((SECONDS - t0)) s"

@@ -27,7 +27,7 @@ RES=$WORK/results
 rm -rf $RES  # this call's results only (a lent machine can come with an earlier call's /tmp)
 mkdir -p $RES
 t0=$SECONDS
-quiet() { grep -v -i -E "warp|━"; }
+quiet() { grep -v -E "Failed to import|━"; }
 # EVAL_BEFORE="DIR ...": policy folders already on this machine (an earlier call's runs, or the shipped
 # src/xhand_mjx/data/policies/shadow, whose evaluation also compiles the evaluation's programs for the
 # runs trained here) scored on $EVAL_BEFORE_OBJECTS (default test) while the training runs; their

@@ -31,7 +31,7 @@ RES=$WORK/results
 mkdir -p $RES
 [ -f gpu_carry/run.tgz ] && tar xzf gpu_carry/run.tgz -C $WORK && echo "continuing $(tail -1 $RUN/log.jsonl | cut -c1-60)"
 t0=$SECONDS
-quiet() { grep -v -i -E "warp|━"; }
+quiet() { grep -v -E "Failed to import|━"; }
 pack() { cp $RUN/log.jsonl $RUN/policy.msgpack $RUN/policy.json $RUN/curve.png $RUN/eval_*.md $RES/ 2>/dev/null
          tar czf $OUT/results.tgz -C $WORK results; pack_cache; echo "$1: $((SECONDS - t0)) s"; }
 # the persistent compilation cache (setup.sh's JAX_COMPILATION_CACHE_DIR), if it fits what comes back;
