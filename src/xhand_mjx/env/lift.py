@@ -186,12 +186,14 @@ def lift_rise(config: LiftConfig, step) -> jax.Array:
     return config.lift_height * (smooth(u1) - smooth(u0))
 
 
-def touching_bodies(table: ClosingTable, data, distance: float, world=0, contacts_per_env: int = 64) -> jax.Array:
+def touching_bodies(
+    table: ClosingTable, data, distance: float, world=0, contacts_per_env: int | None = None
+) -> jax.Array:
     """(nbody,) bool: bodies of the hand with a contact nearer than `distance` to the object, in
     one env under a vmap over the envs of a physics call, `world` its index there (Warp's
-    contacts come in one buffer for all envs, `contacts_per_env` rows each: the bodies of every
-    env are found at once, from arrays without the env axis, and this env's row is read; the JAX
-    backend's contacts are the env's own)."""
+    contacts come in one buffer for all envs, `contacts_per_env` rows each (PhysicsConfig's): the
+    bodies of every env are found at once, from arrays without the env axis, and this env's row is
+    read; the JAX backend's contacts are the env's own, and it needs neither argument)."""
     g1, g2, dist, row_world, worlds = contact_rows(data, contacts_per_env)
     obj = jnp.asarray(table.object_geom)
     with_object = obj[g1] ^ obj[g2]

@@ -51,7 +51,7 @@ def gather(data, index: jax.Array):
     return data[index]
 
 
-def contact_rows(data, contacts_per_env: int):
+def contact_rows(data, contacts_per_env: int | None):
     """The contact rows of a physics call's data, read inside a vmap over its envs:
     (geom1, geom2, dist, world, worlds). JAX backend: the env's own candidate contacts, world
     None. Warp: the shared buffer's rows (the same arrays in every env of the vmap: work on them
@@ -60,6 +60,8 @@ def contact_rows(data, contacts_per_env: int):
     impl = data._impl
     if hasattr(impl, "contact"):  # JAX backend
         return impl.contact.geom1, impl.contact.geom2, impl.contact.dist, None, 1
+    if contacts_per_env is None:
+        raise ValueError("Warp's contact rows need contacts_per_env (PhysicsConfig.contacts_per_env)")
     rows = impl.contact__dist.shape[0]
     worlds = rows // contacts_per_env
     filled = jnp.arange(rows) < impl.nacon[0]
