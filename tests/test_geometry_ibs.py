@@ -344,3 +344,47 @@ def test_coarse_to_fine_finds_the_dense_cells(shadow, offset):
     assert int(counted) == int(n_blocks)
     assert not np.any(np.asarray(few) & ~np.asarray(dense_mask))  # never a cell the dense pass lacks
     assert 0 < int(few.sum()) < int(dense_mask.sum())
+
+
+def test_systematic_sample_draws_every_valid_point_equally():
+    """select="rank"'s sampler: n distinct valid indices; each valid one drawn with probability
+    n / V over random keys (within 5 standard deviations); all of them, in order, when V <= n."""
+    rng = np.random.default_rng(7)
+    valid = jnp.asarray(rng.uniform(size=300) < 0.5)
+    v, n = int(valid.sum()), 40
+    draw = jax.jit(jax.vmap(lambda k: ibs_module.systematic_sample(k, valid, n)))
+    index, chosen = (np.asarray(x) for x in draw(jax.random.split(jax.random.PRNGKey(0), 4000)))
+    assert chosen.all() and np.asarray(valid)[index].all()
+    assert all(len(set(row)) == n for row in index[:200])
+    freq = np.bincount(index.ravel(), minlength=300)[np.asarray(valid)] / 4000
+    p = n / v
+    assert np.max(np.abs(freq - p)) < 5 * np.sqrt(p * (1 - p) / 4000), (freq.min(), freq.max(), p)
+    few = jnp.zeros(300, bool).at[jnp.array([3, 50, 299])].set(True)
+    index, chosen = ibs_module.systematic_sample(jax.random.PRNGKey(1), few, n)
+    np.testing.assert_array_equal(np.asarray(index)[np.asarray(chosen)], [3, 50, 299])
+
+
+def test_ranked_selection_finds_the_dense_cells_and_the_same_counts(shadow):
+    """select="rank" (no sort): with enough blocks the same IBS cells as the dense pass, with too
+    few a subset; the same projected points and per-component counts as the sorted selection."""
+    prims, pose, scene = _shadow_scene(shadow, 0.05)
+    scene = scene.replace(floor_z=scene.obj_pos[2] - 0.06)
+    dense_cfg = IbsConfig(n_points=1024, max_cells=4096)
+    dense_mask, _, _ = _cells(dense_cfg, prims, pose, scene)
+    rank_cfg = dataclasses.replace(dense_cfg, blocks=2048, select="rank")
+    mask, _, n_blocks = _cells(rank_cfg, prims, pose, scene)
+    np.testing.assert_array_equal(np.asarray(mask), np.asarray(dense_mask))
+    few, _, _ = _cells(dataclasses.replace(rank_cfg, blocks=int(n_blocks) // 4), prims, pose, scene)
+    assert not np.any(np.asarray(few) & ~np.asarray(dense_mask)) and 0 < int(few.sum()) < int(dense_mask.sum())
+    # N = the capacity: both selections then take every projected point (the sampler's draw when
+    # there are more is test_systematic_sample_...'s)
+    every = dataclasses.replace(rank_cfg, n_points=4096)
+    key = jax.random.PRNGKey(2)
+    a = _sample(dataclasses.replace(every, select="sort"), prims, pose, scene, key)
+    b = _sample(every, prims, pose, scene, key)
+    np.testing.assert_array_equal(np.asarray(a.near_object), np.asarray(b.near_object))
+    np.testing.assert_array_equal(np.asarray(a.penetrating), np.asarray(b.penetrating))
+    assert int(b.valid.sum()) == int(b.n_projected) == int(a.valid.sum()) > 1024
+    points = np.asarray(b.points)[np.asarray(b.valid)]
+    order = lambda p: p[np.lexsort(p.T)]
+    np.testing.assert_allclose(order(points), order(np.asarray(a.points)[np.asarray(a.valid)]), atol=1e-6)

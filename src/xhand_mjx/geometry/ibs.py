@@ -73,12 +73,19 @@ class IbsConfig:
     converged_cells: float = 0.125  # a projected point is valid when |f| < this * cell (1 mm)
     blocks: int = 0  # coarse to fine (module docstring, step 1): 2x2x2 blocks evaluated; 0: every cell
     lipschitz: float = 3.0  # bound on |grad f| for the block test (1 + sqrt(3) inside the object's grid)
+    # how the blocks of step 1 and the N points of step 5 are chosen: "sort" (lax.top_k: the
+    # blocks nearest the surface, N points uniformly without replacement) or "rank" (running
+    # counts, no sort: the qualifying blocks in index order, the nearer half first; N points by
+    # systematic sampling, every valid point drawn with the same probability N / valid)
+    select: str = "sort"
 
     def __post_init__(self):
         if self.max_cells < self.n_points:
             raise ValueError(f"max_cells {self.max_cells} < n_points {self.n_points}")
         if not (0 < self.cell < self.radius):
             raise ValueError(f"need 0 < cell {self.cell} < radius {self.radius}")
+        if self.select not in ("sort", "rank"):
+            raise ValueError(f"select must be 'sort' or 'rank', got {self.select!r}")
 
     @property
     def half_cells(self) -> int:
@@ -171,9 +178,13 @@ def _grid_values(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: S
     reach = cfg.band_cells * cfg.cell + cfg.lipschitz * cfg.cell * np.sqrt(3) / 2  # band + L x half-diagonal
     may_hold = jnp.abs(f_centre) < reach
     k = min(cfg.blocks, len(centres))
-    top, pick = jax.lax.top_k(jnp.where(may_hold, -jnp.abs(f_centre), -jnp.inf), k)
     s = 2 * cfg.half_cells + 1
-    idx = jnp.where((top > -jnp.inf)[:, None], jnp.asarray(flat)[pick], s**3).reshape(-1)
+    if cfg.select == "sort":
+        top, pick = jax.lax.top_k(jnp.where(may_hold, -jnp.abs(f_centre), -jnp.inf), k)
+        found = top > -jnp.inf
+    else:
+        pick, found = ranked(may_hold & (jnp.abs(f_centre) < reach / 2), may_hold, k)
+    idx = jnp.where(found[:, None], jnp.asarray(flat)[pick], s**3).reshape(-1)
     f, d_scene = at(jnp.asarray(offsets)[jnp.minimum(idx, s**3 - 1)])
     return idx, f, d_scene, jnp.sum(may_hold, dtype=jnp.int32)
 
@@ -197,6 +208,35 @@ def ibs_cells(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: Scen
     return mask, mask & near, n_blocks
 
 
+def ranked(first: jax.Array, member: jax.Array, k: int) -> tuple[jax.Array, jax.Array]:
+    """Up to `k` indices of the True entries of `member` (M,), those also in `first` before the
+    rest, each group in index order, by running counts and one scatter (no sort): (index (k,),
+    found (k,) bool; index 0 where not found)."""
+    m = member.shape[0]
+    rest = member & ~first
+    counts = jnp.cumsum(jnp.stack([first, rest]).astype(jnp.int32), axis=1)  # (2, M)
+    n_first = counts[0, -1]
+    rank = jnp.where(first, counts[0] - 1, jnp.where(rest, n_first + counts[1] - 1, k))
+    index = jnp.zeros(k, jnp.int32).at[rank].set(jnp.arange(m, dtype=jnp.int32), mode="drop")
+    return index, jnp.arange(k) < jnp.sum(member)
+
+
+def systematic_sample(key: jax.Array, valid: jax.Array, n: int) -> tuple[jax.Array, jax.Array]:
+    """`n` distinct indices of the True entries of `valid` (M,) without a sort: all of them (in
+    index order) when there are at most n, else the valid entries of rank floor((j + u) V / n),
+    j < n, u ~ U[0, 1), V valid: each drawn with probability n / V, spread evenly over the index
+    order (the grid's raster order, so over the surface). Returns (index (n,), chosen (n,))."""
+    m = valid.shape[0]
+    n_valid = jnp.sum(valid, dtype=jnp.int32)
+    rank = jnp.where(valid, jnp.cumsum(valid.astype(jnp.int32)) - 1, m)
+    compact = jnp.zeros(m, jnp.int32).at[rank].set(jnp.arange(m, dtype=jnp.int32), mode="drop")
+    j = jnp.arange(n)
+    spread = jnp.floor((j + jax.random.uniform(key)) * n_valid / n).astype(jnp.int32)
+    target = jnp.where(n_valid > n, jnp.minimum(spread, n_valid - 1), j)
+    chosen = target < n_valid
+    return compact[jnp.minimum(target, m - 1)], chosen
+
+
 def first_cells(cfg: IbsConfig, mask: jax.Array, first: jax.Array) -> jax.Array:
     """The cells step 3 projects, from the masks `ibs_cells` returns: flat (cube) indices of up
     to max_cells cells of `mask`, those also in `first` before the rest, each group in index
@@ -204,15 +244,10 @@ def first_cells(cfg: IbsConfig, mask: jax.Array, first: jax.Array) -> jax.Array:
     Only the ball's cells can be set, so only they are ranked: one running count over them and
     one scatter (measured: choosing the cells was a quarter of an IBS when it ran two
     `nonzero`s over the whole cube)."""
-    m = cfg.max_cells
     _, ball = cell_grid(cfg)
-    ball = jnp.asarray(ball)
     in_first = first.reshape(-1)[ball]
-    in_rest = mask.reshape(-1)[ball] & ~in_first
-    counts = jnp.cumsum(jnp.stack([in_first, in_rest]).astype(jnp.int32), axis=1)  # (2, ball)
-    n_first = counts[0, -1]
-    rank = jnp.where(in_first, counts[0] - 1, jnp.where(in_rest, n_first + counts[1] - 1, m))
-    return jnp.zeros(m, jnp.int32).at[rank].set(ball, mode="drop")
+    index, found = ranked(in_first, mask.reshape(-1)[ball], cfg.max_cells)
+    return jnp.where(found, jnp.asarray(ball)[index], 0)
 
 
 def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: ScenePose, key: jax.Array) -> Ibs:
@@ -257,10 +292,12 @@ def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: Sce
     near_object = jax.ops.segment_sum(near.astype(jnp.int32), h.slot, N_SLOTS)
     penetrating = jax.ops.segment_sum(inside.astype(jnp.int32), h.slot, N_SLOTS)
 
-    # N points uniformly without replacement among the valid ones: the top N of random scores
-    score = jnp.where(valid, jax.random.uniform(key, (cfg.max_cells,)), -1.0)
-    top, pick = jax.lax.top_k(score, cfg.n_points)
-    chosen = top >= 0
+    if cfg.select == "sort":  # N points uniformly without replacement: the top N of random scores
+        score = jnp.where(valid, jax.random.uniform(key, (cfg.max_cells,)), -1.0)
+        top, pick = jax.lax.top_k(score, cfg.n_points)
+        chosen = top >= 0
+    else:
+        pick, chosen = systematic_sample(key, valid, cfg.n_points)
     to_palm = lambda v: v[pick] @ hand.palm_rot  # world -> palm frame (R^T v, row form)
     slot = h.slot[pick]
     features = jnp.concatenate(
