@@ -73,7 +73,7 @@ OUT_OPT = typer.Option(
     help="Folder of the table without --run (default runs/expert, or runs/shipped_NAME with --shipped).",
 )
 BATCH_OPT = typer.Option(
-    0, help="Envs stepped at once (0: all on a GPU, 16 on a CPU, where jax 0.10.2 can hang at 32 or more)."
+    0, help="Envs stepped at once (0: all on a GPU, 16 on a CPU, where jax 0.10.2 can hang at 24 or more)."
 )
 POSES_OPT = typer.Option(
     "all",

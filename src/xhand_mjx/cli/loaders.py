@@ -184,7 +184,7 @@ def warn_cpu_envs(envs: int) -> None:
 
     if jax.default_backend() == "cpu" and envs > CPU_BATCH:
         typer.echo(
-            f"warning: --envs {envs} on a CPU: jax 0.10.2 can hang for good stepping 32 or more envs "
+            f"warning: --envs {envs} on a CPU: jax 0.10.2 can hang for good stepping 24 or more envs "
             f"at once (README, Tests); {CPU_BATCH} or fewer run safely",
             err=True,
         )

@@ -13,7 +13,7 @@ in place of the env's IK adapter; `params` is any pytree (None for the scripted 
 argument of the compiled policy, so new parameters do not recompile it.
 
 `batch` splits the B x 24 envs into runs of at most that many (the last one padded, so one
-compile serves all): on a CPU, jax 0.10.2 can hang for good stepping 32 or more envs at once
+compile serves all): on a CPU, jax 0.10.2 can hang for good stepping 24 or more envs at once
 (README, Tests), so the CPU default is `CPU_BATCH`; on a GPU all envs run in one batch.
 
 Each episode ends in one of `OUTCOMES` (`EvalResult.outcome`), from the flags the batch already
