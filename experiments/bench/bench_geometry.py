@@ -92,16 +92,19 @@ def bench_ibs(args, hand, sdf, card):
     rows = []
     centre = np.zeros(3)  # the mesh is centred at its centre of mass
     variants = [
-        (cell, n_points, capacity, steps, blocks)
+        (cell, n_points, capacity, steps, blocks, select)
         for cell in args.cells
         for n_points in args.points
         for capacity in args.max_cells
         for steps in args.newton_steps
         for blocks in args.blocks
+        for select in args.select
         if capacity >= n_points
     ]
-    for cell, n_points, capacity, steps, blocks in variants:
-        cfg = IbsConfig(cell=cell, n_points=n_points, max_cells=capacity, newton_steps=steps, blocks=blocks)
+    for cell, n_points, capacity, steps, blocks, select in variants:
+        cfg = IbsConfig(
+            cell=cell, n_points=n_points, max_cells=capacity, newton_steps=steps, blocks=blocks, select=select
+        )
         for envs in args.envs:
             prims, poses = random_hand_poses(hand, envs, centre)
             scene = ScenePose(sdf=sdf, obj_pos=jnp.zeros(3), obj_rot=jnp.eye(3), floor_z=jnp.float32(args.floor_z))
@@ -149,6 +152,7 @@ def bench_ibs(args, hand, sdf, card):
                 "capacity": cfg.max_cells,
                 "newton_steps": cfg.newton_steps,
                 "blocks": cfg.blocks,
+                "select": cfg.select,
                 "ibs_per_s": envs / dt,
                 "mean_blocks": float(np.mean(out.n_blocks)),
                 "block_overflow_envs": int(np.sum(np.asarray(out.n_blocks) > cfg.blocks)) if cfg.blocks else 0,
@@ -239,15 +243,15 @@ def write_table(path: Path, args, device: str, ibs_rows, q1_rows):
         ),
         "",
         (
-            "| cell mm | N | capacity | Newton steps | blocks (mean needed, envs over) | envs | IBS/s | batch ms | grid pass share | hand / scene share | compaction share | "
+            "| cell mm | N | capacity | Newton steps | blocks (mean needed, envs over) | select | envs | IBS/s | batch ms | grid pass share | hand / scene share | compaction share | "
             "cells found (mean / max) | valid of N | GFLOP / IBS | MB / IBS | roofline IBS/s | share of roofline | compile s |"
         ),
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in ibs_rows:
         lines.append(
             f"| {r['cell_mm']:.0f} | {r['N']} | {r['capacity']} | {r['newton_steps']} | {_blocks_cell(r)} "
-            f"| {r['envs']} | {r['ibs_per_s']:,.0f} | {r['batch_ms']:.1f} "
+            f"| {r['select']} | {r['envs']} | {r['ibs_per_s']:,.0f} | {r['batch_ms']:.1f} "
             f"| {r['grid_pass_share']:.0%} | {r['grid_hand_share']:.0%} / {r['grid_scene_share']:.0%} "
             f"| {r['compaction_share']:.0%} "
             f"| {r['mean_cells']:.0f} / {r['max_cells']} | {r['mean_valid']:.0f} | {r['gflop_per_ibs']:.3f} "
@@ -281,6 +285,7 @@ def main() -> None:
     )
     ap.add_argument("--newton-steps", default=str(IbsConfig().newton_steps), help="comma list")
     ap.add_argument("--blocks", default="0", help="comma list of IbsConfig.blocks (0: the dense grid pass)")
+    ap.add_argument("--select", default=IbsConfig().select, help="comma list of IbsConfig.select (sort, rank)")
     ap.add_argument("--chunk", type=int, default=4096, help="envs per lax.map step (bounds memory)")
     ap.add_argument("--budget-s", type=float, default=1.0, help="rough seconds of timing per row")
     ap.add_argument("--floor-z", type=float, default=None)
@@ -296,6 +301,7 @@ def main() -> None:
     args.max_cells = [int(v) for v in args.max_cells.split(",")]
     args.newton_steps = [int(v) for v in args.newton_steps.split(",")]
     args.blocks = [int(v) for v in args.blocks.split(",")]
+    args.select = args.select.split(",")
 
     dev = jax.devices()[0]
     device = dev.device_kind if dev.platform != "cpu" else f"CPU ({__import__('os').cpu_count()} cores)"
