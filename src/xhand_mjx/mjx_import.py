@@ -24,8 +24,9 @@ else:
     import warp
 
     # Warp (MJX's Warp backend, PhysicsConfig.impl="warp") prints its banner and a line per kernel
-    # module it loads; quiet keeps its warnings and errors
-    warp.config.quiet = True
+    # module it loads at its default log level (INFO); WARNING keeps its warnings and errors.
+    # (warp-lang 1.18 replaced `config.quiet`, which it no longer reads, by `config.log_level`.)
+    warp.config.log_level = warp.LOG_WARNING
     from mujoco import mjx
 
 __all__ = ["mjx"]
