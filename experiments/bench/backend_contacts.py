@@ -35,6 +35,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 
@@ -121,7 +122,7 @@ def warp_forward(m: mujoco.MjModel, rows: int = 256):
     def run(qpos):
         d = mjx.forward(mx, d0.replace(qpos=qpos))._impl
         filled = np.arange(rows) < d.nacon[0]
-        return d.contact__geom[:, 0], d.contact__geom[:, 1], jax.numpy.where(filled, d.contact__dist, 1.0)
+        return d.contact__geom[:, 0], d.contact__geom[:, 1], jnp.where(filled, d.contact__dist, 1.0)
 
     return run
 

@@ -46,11 +46,6 @@ def where(mask: jax.Array, new, old):
     return jax.vmap(lambda m, n, o: o.where(m, n))(mask, new, old)
 
 
-def gather(data, index: jax.Array):
-    """The envs `index` (K,) of a batched Data (Warp's shared contact buffer as it is)."""
-    return data[index]
-
-
 def contact_rows(data, contacts_per_env: int | None):
     """The contact rows of a physics call's data, read inside a vmap over its envs:
     (geom1, geom2, dist, world, worlds). JAX backend: the env's own candidate contacts, world

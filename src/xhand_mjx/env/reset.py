@@ -234,6 +234,6 @@ def _reset_masked(env: GraspEnv, library: Library, state: EnvState, obs: Obs, ma
 
     merged = jax.tree.map(put, fresh.replace(data=None), state.replace(data=None))
     slot = jnp.full(n, capacity).at[index].set(jnp.arange(capacity), mode="drop")  # env -> its fresh row
-    fresh_data = physics_data.gather(fresh.data, jnp.minimum(slot, capacity - 1))
+    fresh_data = fresh.data[jnp.minimum(slot, capacity - 1)]  # (a Warp Data keeps its shared contact rows)
     data = physics_data.where(slot < capacity, fresh_data, state.data)
     return merged.replace(data=data), jax.tree.map(put, fresh_obs, obs)
