@@ -104,6 +104,26 @@ def test_warp_steps_follow_the_jax_backend(small_env, warp_env):
     _close_enough(_steps(small_env, jax_start, 3), _steps(warp_env, warp_start, 3), small_env)
 
 
+def test_warp_reset_with_a_capacity_restarts_as_the_jax_backend(small_env, warp_env):
+    """reset_where with a capacity under the batch (training's reset_capacity): the fresh envs come
+    from a physics call of fewer envs, whose Warp contact buffer is shorter than the batch's. Env 1
+    restarts at the JAX backend's start (the same key), env 2 waits, envs 0 and 2 keep their
+    physics, and the merged batch steps on."""
+    mask, restarted = jnp.array([False, True, True]), {}
+    for name, env in (("jax", small_env), ("warp", warp_env)):
+        (start,), _ = _run(env, 0)
+        state, obs, _, _ = shared.step(env)(env.library, start, jnp.zeros((E, ACTION_DIM)))
+        reset = jax.jit(env.reset_where, static_argnames="capacity")
+        new, _ = reset(env.library, state, obs, mask, jax.random.PRNGKey(9), capacity=1)
+        np.testing.assert_array_equal(np.asarray(new.steps), [1, 0, 1])
+        for field in ("qpos", "qvel", "mocap_pos", "ctrl"):
+            kept, before = np.asarray(getattr(new.data, field)), np.asarray(getattr(state.data, field))
+            np.testing.assert_array_equal(kept[[0, 2]], before[[0, 2]])
+        restarted[name] = np.asarray(new.data.qpos[1])
+        _steps(env, new, 1)
+    np.testing.assert_allclose(restarted["warp"], restarted["jax"], atol=1e-5)
+
+
 def test_warp_contact_stops_the_touching_finger(small_env, warp_env):
     """test_env_lift's CLOSE scene (the index tip pressed 1 mm into the cube's top) in envs 0 and 2,
     the hand 5 cm higher in env 1, both backends' data made from the same positions: the same joints

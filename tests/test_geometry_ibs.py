@@ -245,6 +245,32 @@ def test_static_kinds_give_the_same_distances(shadow):
     np.testing.assert_array_equal(g_static, g_free)
 
 
+def test_hand_sdf_is_the_minimum_and_the_first_nearest_primitive():
+    """hand_sdf equals the minimum and the first argmin (the lowest index among ties) of the
+    primitives' distances taken one at a time, for 1 to 7 primitives, several of them the same
+    sphere (exact ties)."""
+    rng = np.random.default_rng(5)
+    points = jnp.asarray(rng.uniform(-0.05, 0.05, (400, 3)), jnp.float32)
+    centres = np.array(
+        [[0.01, 0, 0], [0.01, 0, 0], [-0.02, 0.01, 0], [0.01, 0, 0], [0, 0, 0.02], [0, -0.02, 0], [-0.02, 0.01, 0]]
+    )
+    for g in range(1, 8):
+        prims = HandPrimitives(
+            kind=jnp.full(g, SPHERE),
+            size=jnp.tile(jnp.array([[0.01, 0.0, 0.0]], jnp.float32), (g, 1)),
+            geom_id=jnp.arange(g),
+            slot=jnp.ones(g, jnp.int32),
+            palmar=jnp.tile(jnp.array([[1.0, 0, 0]]), (g, 1)),
+        )
+        pos, rot = jnp.asarray(centres[:g], jnp.float32), jnp.tile(jnp.eye(3), (g, 1, 1))
+        dist, nearest = hand_sdf(prims, pos, rot, points)
+        each = np.stack([np.asarray(hand_sdf(*one_primitive(SPHERE, [0.01, 0, 0], c), points)[0]) for c in centres[:g]])
+        np.testing.assert_array_equal(np.asarray(dist), each.min(axis=0))
+        np.testing.assert_array_equal(np.asarray(nearest), each.argmin(axis=0))
+        if g >= 2:
+            assert not np.any(np.asarray(nearest) == 1)  # the copy of sphere 0: never the first nearest
+
+
 def test_first_cells_match_a_numpy_ranking():
     """Up to capacity cells of the mask, those of `first` first, each group in index order."""
     cfg = IbsConfig(radius=0.05, cell=0.01, n_points=8, max_cells=40)

@@ -7,10 +7,14 @@ program for an evaluation (joint_noise off) compiled in 18.8-27.7 s; on a CPU bo
 targets), with the start poses and objects as arguments (as training passes them), and prints
 lowering and compile seconds. With `--fusion NAME --dump DIR` (XLA_FLAGS set to dump into DIR
 before JAX starts) it prints the optimized HLO of the named fusion's computation afterwards.
+The slow fusion was `hand_sdf`'s nearest-primitive index, a running minimum unrolled into a chain of
+18 dependent selects; `--nearest tournament` swaps in the same minimum taken pairwise (log2 G deep)
+to tell whether the chain's depth is what XLA's GPU compiler is slow on.
 
     python experiments/bench/init_compile.py --impl warp --envs 512 --objects train --noise 1,0
     XLA_FLAGS="--xla_dump_to=/tmp/dump --xla_dump_hlo_as_text" python experiments/bench/init_compile.py \
         --impl warp --envs 512 --objects train --noise 1 --dump /tmp/dump --fusion loop_select_fusion.14
+    python experiments/bench/init_compile.py --impl warp --noise 1 --nearest tournament
 """
 
 from __future__ import annotations
@@ -26,8 +30,10 @@ import jax.numpy as jnp
 
 from xhand_mjx import hands, overrides
 from xhand_mjx.env import poses
+from xhand_mjx.env import reset as resetting
 from xhand_mjx.env.core import GraspEnv
 from xhand_mjx.env.state import train_env_config
+from xhand_mjx.geometry import hand_distance, ibs
 from xhand_mjx.objects.prepare import prepare_builtin
 
 
@@ -50,6 +56,26 @@ def fusion_text(dump: Path, name: str, limit: int = 120) -> str:
     return f"no fusion {name} in {dump}"
 
 
+def tournament_hand_sdf(prims, prim_pos, prim_rot, points):
+    """`hand_distance.hand_sdf`'s (dist, nearest) with the minimum taken pairwise: the same selects,
+    log2(G) deep instead of G; ties keep the lower index, as the running minimum does."""
+    level = []
+    for g in range(prims.kind.shape[0]):
+        q = jnp.sum((points - prim_pos[g])[..., :, None] * prim_rot[g], axis=-2)
+        if prims.kinds is None:
+            d = hand_distance._local_sdf(prims.kind[g], prims.size[g], q, with_grad=False)
+        else:
+            d = hand_distance._static_local_dist(prims.kinds[g], prims.size[g], q)
+        level.append((d, jnp.full(d.shape, g, jnp.int32)))
+    while len(level) > 1:
+        pairs = []
+        for (d0, g0), (d1, g1) in zip(level[0::2], level[1::2]):
+            closer = d1 < d0
+            pairs.append((jnp.where(closer, d1, d0), jnp.where(closer, g1, g0)))
+        level = pairs + level[len(pairs) * 2 :]
+    return level[0]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--hand", default="shadow")
@@ -59,7 +85,11 @@ def main(argv=None):
     ap.add_argument("--noise", default="1,0", help="comma list of joint_noise values (1 training, 0 evaluation)")
     ap.add_argument("--dump", type=Path, default=None)
     ap.add_argument("--fusion", default=None)
+    ap.add_argument("--nearest", default="chain", choices=("chain", "tournament"), help="hand_sdf's minimum")
     args = ap.parse_args(argv)
+    if args.nearest == "tournament":
+        for module in (hand_distance, ibs, resetting):
+            module.hand_sdf = tournament_hand_sdf
 
     split = args.objects in ("train", "test")
     names = () if split else tuple(args.objects.split(","))
@@ -77,7 +107,7 @@ def main(argv=None):
         lowered.compile()
         compile_s = time.perf_counter() - t - lower_s
         print(
-            f"{jax.devices()[0].device_kind}, {args.impl}, {args.envs} envs, joint_noise {noise}: "
+            f"{jax.devices()[0].device_kind}, {args.impl}, {args.envs} envs, joint_noise {noise}, {args.nearest}: "
             f"lower {lower_s:.1f} s, compile {compile_s:.1f} s",
             flush=True,
         )

@@ -42,8 +42,22 @@ def template(impl: str, mj_model: mujoco.MjModel, model, envs: int, contacts_per
 
 def where(mask: jax.Array, new, old):
     """Env e of `new` where mask[e] (E,), else of `old` (batched Data of E envs), on either
-    backend (Warp's shared contact buffer stays `old`'s: the next physics step refills it)."""
-    return jax.vmap(lambda m, n, o: o.where(m, n))(mask, new, old)
+    backend (Warp's shared contact buffer stays `old`'s: the next physics step refills it).
+    `new` may come from a physics call of another batch size (reset_where's fresh envs, gathered
+    to E rows): on Warp its contact buffer then has another length, which is also part of the
+    Data's static metadata, so `old`'s buffer and metadata are taken before the merge."""
+    return jax.vmap(lambda m, n, o: o.where(m, n))(mask, _like(new, old), old)
+
+
+def _like(new, old):
+    """`new`'s leaves in `old`'s pytree structure, with `old`'s leaf wherever the shapes differ
+    (only Warp's shared contact rows can: every per-env field has the same (E, ...) shape)."""
+    new_leaves, _ = jax.tree_util.tree_flatten(new)
+    old_leaves, structure = jax.tree_util.tree_flatten(old)
+    if len(new_leaves) != len(old_leaves):
+        raise ValueError(f"physics data of different layouts: {len(new_leaves)} against {len(old_leaves)} fields")
+    leaves = [n if n.shape == o.shape else o for n, o in zip(new_leaves, old_leaves)]
+    return jax.tree_util.tree_unflatten(structure, leaves)
 
 
 def contact_rows(data, contacts_per_env: int | None):
