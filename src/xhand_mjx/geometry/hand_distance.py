@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from xhand_mjx.geometry.frames import to_local
 from xhand_mjx.hands.errors import HandError
 
 SPHERE, CAPSULE, BOX = 0, 1, 2  # our kind codes (not MuJoCo's)
@@ -173,7 +174,7 @@ def hand_sdf(prims: HandPrimitives, prim_pos: jax.Array, prim_rot: jax.Array, po
     best_d = jnp.full(points.shape[:-1], jnp.inf, points.dtype)
     best_g = jnp.zeros(points.shape[:-1], jnp.int32)
     for g in range(prims.kind.shape[0]):
-        q = jnp.sum((points - prim_pos[g])[..., :, None] * prim_rot[g], axis=-2)  # R^T (p - x)
+        q = to_local(points - prim_pos[g], prim_rot[g])  # R^T (p - x)
         if prims.kinds is None:
             d = _local_sdf(prims.kind[g], prims.size[g], q, with_grad=False)
         else:

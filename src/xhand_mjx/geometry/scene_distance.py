@@ -12,6 +12,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
+from xhand_mjx.geometry.frames import to_local
 from xhand_mjx.objects.sdf import SdfGrid, query, query_distance
 
 
@@ -39,8 +40,8 @@ class SceneDistance:
 
 
 def _to_object(scene: ScenePose, points: jax.Array) -> jax.Array:
-    """World points (..., 3) in the object frame, R^T (p - x), as a broadcast sum (not a dot)."""
-    return jnp.sum((points - scene.obj_pos)[..., :, None] * scene.obj_rot, axis=-2)
+    """World points (..., 3) in the object frame, R^T (p - x) (elementwise, not a dot)."""
+    return to_local(points - scene.obj_pos, scene.obj_rot)
 
 
 def object_sdf(scene: ScenePose, points: jax.Array):
