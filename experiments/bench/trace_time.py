@@ -2,6 +2,7 @@
 cache does not save), and which of the project's functions the tracing spends it in.
 
     python experiments/bench/trace_time.py --hand shadow --objects cube_5,box_6x4x2 --envs 16 --points 256
+    python experiments/bench/trace_time.py --set env.physics.impl=warp    # MJX's Warp backend (warp-lang)
 
 A warm start (the train step's program from the compilation cache) still traces and lowers the
 step: on an H200's host that was 42.8 s of the train step's 70.2 s (experiments/results/
@@ -27,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import common
 import jax
 
-from xhand_mjx import hands
+from xhand_mjx import hands, overrides
 from xhand_mjx.env.core import GraspEnv
 from xhand_mjx.env.state import train_env_config
 from xhand_mjx.learn.train import TrainConfig, Trainer
@@ -42,10 +43,12 @@ def main() -> int:
     common.train_step_arguments(p)
     p.add_argument("--buffer", type=int, default=2048)
     p.add_argument("--min-seconds", type=float, default=1.0)
+    p.add_argument("--set", dest="sets", action="append", default=[], help="env.key=value, e.g. env.physics.impl=warp")
     args = p.parse_args()
 
     objects = prepare_builtin(names=tuple(args.objects.split(",")))
-    env = GraspEnv(hands.load(args.hand), objects, train_env_config(args.points))
+    env_config = overrides.apply_all({"env": train_env_config(args.points)}, args.sets)["env"]
+    env = GraspEnv(hands.load(args.hand), objects, env_config)
     config = TrainConfig(envs=args.envs, batch=args.batch, buffer=args.buffer, expert_buffer=args.buffer)
     trainer = Trainer({args.hand: env}, config)
     state = trainer.init(jax.random.PRNGKey(0), pretrain_adapters=False)
@@ -60,7 +63,7 @@ def main() -> int:
     t0 = time.perf_counter()
     lowered = traced.lower()
     lower_s = time.perf_counter() - t0
-    print(f"{args.hand}, objects {args.objects}, {args.envs} envs, N {args.points}, jax {jax.__version__}")
+    print(f"{args.hand}, objects {args.objects}, {args.envs} envs, N {args.points}, jax {jax.__version__}, {args.sets}")
     print(f"trace {trace_s:.1f} s (under cProfile), lower {lower_s:.1f} s, {len(lowered.as_text()) / 1e6:.1f} M chars")
 
     stats = pstats.Stats(profile).stats  # (file, line, name) -> (calls, prim calls, tottime, cumtime, callers)
