@@ -146,3 +146,38 @@ def test_a_large_set_gets_the_bounded_slot_count(all_hands):
     convex = scene.model._impl.mesh_convex
     assert len(convex) == 4 and all(c.vert.shape[-2] <= 16 for c in convex)
     assert sum(scene.mj_model.geom_bodyid == scene.mj_model.body("object").id) == 4
+
+
+def test_physics_body_is_computed_once_then_read_from_the_cache(tmp_path, monkeypatch):
+    """body_cache.physics_body: the budget's hulls and their rest orientation as computed fresh;
+    a second call reads the file (with the computations made to fail); an unreadable file is
+    computed again; another budget is another entry."""
+    from xhand_mjx.objects import body_cache
+    from xhand_mjx.objects.rest import rest_rotation
+
+    monkeypatch.setenv("XHAND_CACHE", str(tmp_path))
+    hulls = [cube(0.02), cube(0.01, (0.03, 0.0, -0.01)), prism(0.012, 0.02, 10) + [0.0, 0.03, 0.0]]
+    budget = HullBudget(max_hulls=2, max_vertices=12)
+    want = physics_hulls(hulls, budget)
+    body, rest = body_cache.physics_body(hulls, budget)
+    assert len(body) == len(want) == 2
+    for got, ref in zip(body, want, strict=True):
+        np.testing.assert_array_equal(got, ref)
+    np.testing.assert_array_equal(rest, rest_rotation(np.concatenate(want)))
+    (path,) = (tmp_path / "physics").glob("*.npz")
+
+    def fail(*_):
+        raise AssertionError("computed again")
+
+    with monkeypatch.context() as m:
+        m.setattr(body_cache, "physics_hulls", fail)
+        m.setattr(body_cache, "rest_rotation", fail)
+        again, rest_again = body_cache.physics_body(hulls, budget)
+    for got, ref in zip(again, want, strict=True):
+        np.testing.assert_array_equal(got, ref)
+    np.testing.assert_array_equal(rest_again, rest)
+    path.write_bytes(b"not an npz")
+    body, _ = body_cache.physics_body(hulls, budget)
+    np.testing.assert_array_equal(body[0], want[0])
+    body_cache.physics_body(hulls, HullBudget(max_hulls=1, max_vertices=12))
+    assert len(list((tmp_path / "physics").glob("*.npz"))) == 2

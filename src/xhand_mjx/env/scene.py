@@ -41,8 +41,9 @@ import trimesh
 from xhand_mjx.env import merged_collision
 from xhand_mjx.hands.hand import Hand
 from xhand_mjx.mjx_import import mjx
+from xhand_mjx.objects.body_cache import physics_body
 from xhand_mjx.objects.decompose import pad_hulls
-from xhand_mjx.objects.physics_hulls import HullBudget, physics_hulls
+from xhand_mjx.objects.physics_hulls import HullBudget
 from xhand_mjx.objects.prepare import PreparedObject, deepest_grid_point
 from xhand_mjx.objects.rest import rest_rotation
 
@@ -171,17 +172,21 @@ class ObjectBody:
         """From a prepared object: its hulls, or with `budget` its physics hulls within that
         budget (objects.physics_hulls), in `slots` hull slots (default: as many as it has; the
         extra slots hold a tiny tetrahedron buried at the object's deepest point)."""
-        hulls = obj.hulls.hulls if budget is None else physics_hulls(obj.hulls.hulls, budget)
-        return cls.from_hulls(obj, hulls, slots)
+        hulls, rest = physics_body(obj.hulls.hulls, budget)
+        return cls.from_hulls(obj, hulls, slots, rest)
 
     @classmethod
-    def from_hulls(cls, obj: PreparedObject, hulls: list[np.ndarray], slots: int | None = None) -> ObjectBody:
-        """From a prepared object's mass, friction and mesh with `hulls` as its collision hulls."""
+    def from_hulls(
+        cls, obj: PreparedObject, hulls: list[np.ndarray], slots: int | None = None, rest: np.ndarray | None = None
+    ) -> ObjectBody:
+        """From a prepared object's mass, friction and mesh with `hulls` as its collision hulls
+        (and `rest`, their rest orientation, when known)."""
         n = len(hulls) if slots is None else slots
         if n < len(hulls):
             raise ValueError(f"object {obj.name!r}: {len(hulls)} hulls do not fit {n} slots")
         h = pad_hulls(hulls, n, max(len(p) for p in hulls), deepest_grid_point(obj.sdf))
-        rest = rest_rotation(np.concatenate(hulls))  # on the hulls the simulator collides, not the mesh
+        if rest is None:
+            rest = rest_rotation(np.concatenate(hulls))  # on the hulls the simulator collides, not the mesh
         return cls(
             obj.name,
             h.vertices,
@@ -197,9 +202,9 @@ class ObjectBody:
 def object_bodies(objects: list[PreparedObject], budget: HullBudget | None = None) -> list[ObjectBody]:
     """The physics bodies of an object set (within `budget`, if given), all with the set's
     largest hull count as their slot count (what build_scene needs)."""
-    hulls = [o.hulls.hulls if budget is None else physics_hulls(o.hulls.hulls, budget) for o in objects]
-    slots = max(len(h) for h in hulls)
-    return [ObjectBody.from_hulls(o, h, slots) for o, h in zip(objects, hulls)]
+    bodies = [physics_body(o.hulls.hulls, budget) for o in objects]  # (hulls, rest), from the disk cache
+    slots = max(len(hulls) for hulls, _ in bodies)
+    return [ObjectBody.from_hulls(o, hulls, slots, rest) for o, (hulls, rest) in zip(objects, bodies)]
 
 
 def mesh_inertia(vertices: np.ndarray, faces: np.ndarray, mass: float) -> np.ndarray:
