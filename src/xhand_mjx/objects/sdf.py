@@ -62,13 +62,16 @@ def make_grid(values: np.ndarray, origin: np.ndarray, spacing: float) -> SdfGrid
     fallback /= np.maximum(np.linalg.norm(fallback, axis=-1, keepdims=True), 1e-12)
     unit = np.where(norm > 1e-3, grad / np.maximum(norm, 1e-12), fallback)
     closest = points - values[..., None] * unit
+    # float32 in numpy, then device_put: jnp.asarray runs an eager conversion op, which JAX compiles
+    # anew for every grid shape (2.3 of 3.7 s of loading the 71 train objects)
+    f32 = lambda x: jax.device_put(np.asarray(x, np.float32))
     return SdfGrid(
-        values=jnp.asarray(values),
-        origin=jnp.asarray(origin, jnp.float32),
-        spacing=jnp.asarray(spacing, jnp.float32),
-        extent_max=jnp.asarray(origin + (shape - 1) * spacing, jnp.float32),
-        closest=jnp.asarray(closest, jnp.float32),
-        row0=jnp.asarray(0, jnp.int32),
+        values=f32(values),
+        origin=f32(origin),
+        spacing=f32(spacing),
+        extent_max=f32(origin + (shape - 1) * spacing),
+        closest=f32(closest),
+        row0=jax.device_put(np.int32(0)),
     )
 
 
