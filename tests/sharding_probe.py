@@ -104,7 +104,10 @@ def train(out: Path):
             state, metrics = trainer.jit_step(state, expert=True)
             record(devices, f"warmup_{i}", (state, metrics))
         # K updates on those rings alone (the SAC math, apart from the physics' sensitivity)
-        updates = jax.jit(trainer._updates)(state.sac, state.agent, state.expert, jax.random.PRNGKey(5), trainer.recipe)
+        bc_weight = trainer.recipe.imitation_weight(state.env_steps)
+        updates = jax.jit(trainer._updates)(
+            state.sac, state.agent, state.expert, jax.random.PRNGKey(5), trainer.recipe, bc_weight
+        )
         record(devices, "updates", updates)
         state, metrics = trainer.jit_step(state, expert=False)  # a training step: the policy acts
         record(devices, "training", (state.agent.size, metrics))

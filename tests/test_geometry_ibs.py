@@ -343,19 +343,13 @@ def test_ibs_vmaps_over_envs_and_traces_once(shadow):
     # one env alone: the program of test_counts_do_not_depend_on_n_... (same config and shapes)
     single = _sample(IbsConfig(n_points=1024), prims, pose, scene.replace(obj_pos=scene.obj_pos + shift[1]), keys[1])
     np.testing.assert_array_equal(np.asarray(out.near_object[1]), np.asarray(single.near_object))
-    # the same features to float32 round-off, but for a cell equidistant from two fingers (two
-    # differently compiled programs may project it towards either: one row of 1024 seen)
-    batched, alone = np.asarray(out.features[1]), np.asarray(single.features)
-    same = np.all(np.abs(batched - alone) <= 1e-5, axis=-1)
-    assert np.sum(~same) <= 2, np.flatnonzero(~same)
-    np.testing.assert_allclose(batched[same], alone[same], atol=1e-5)
+    np.testing.assert_allclose(np.asarray(out.features[1]), np.asarray(single.features), atol=1e-5)
 
 
 @pytest.mark.parametrize("offset", [0.03, 0.05, 0.09])
 def test_coarse_to_fine_finds_the_dense_cells(shadow, offset):
     """With enough blocks, the coarse-to-fine grid pass finds exactly the dense pass's IBS cells
-    (so the whole sample is the same, for the same key, to the float32 round-off of two programs
-    XLA fuses differently); with too few, a subset, and the count
+    (so the whole sample is the same, for the same key); with too few, a subset, and the count
     of qualifying blocks says so. The floor is 2 cm below the ball, so it bounds cells too."""
     prims, pose, scene = _shadow_scene(shadow, offset)
     scene = scene.replace(floor_z=scene.obj_pos[2] - 0.06)
@@ -369,9 +363,7 @@ def test_coarse_to_fine_finds_the_dense_cells(shadow, offset):
     np.testing.assert_array_equal(np.asarray(near), np.asarray(dense_near))
     key = jax.random.PRNGKey(2)
     a, b = _sample(dense_cfg, prims, pose, scene, key), _sample(coarse_cfg, prims, pose, scene, key)
-    np.testing.assert_array_equal(np.asarray(a.valid), np.asarray(b.valid))
-    np.testing.assert_array_equal(np.asarray(a.slot), np.asarray(b.slot))
-    np.testing.assert_allclose(np.asarray(a.features), np.asarray(b.features), rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(a.features), np.asarray(b.features))
     np.testing.assert_array_equal(np.asarray(a.near_object), np.asarray(b.near_object))
     few_cfg = dataclasses.replace(dense_cfg, blocks=int(n_blocks) // 4)
     few, _, counted = _cells(few_cfg, prims, pose, scene)

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from xhand_mjx.geometry.frames import to_local, to_world
+from xhand_mjx.geometry.frames import to_local
 from xhand_mjx.hands.errors import HandError
 
 SPHERE, CAPSULE, BOX = 0, 1, 2  # our kind codes (not MuJoCo's)
@@ -189,9 +189,9 @@ def hand_distance(prims: HandPrimitives, prim_pos: jax.Array, prim_rot: jax.Arra
     all in the points' frame."""
     _, g = hand_sdf(prims, prim_pos, prim_rot, points)
     rot = prim_rot[g]  # (..., 3, 3)
-    q = to_local(points - prim_pos[g], rot)
+    q = jnp.einsum("...j,...jk->...k", points - prim_pos[g], rot)
     dist, grad_local = _local_sdf(prims.kind[g], prims.size[g], q, with_grad=True)
-    normal = to_world(grad_local, rot)
+    normal = jnp.einsum("...jk,...k->...j", rot, grad_local)
     # the nearest surface point is p - dist * normal: toward it is -normal outside, +normal inside
     toward = jnp.where((dist >= 0)[..., None], -normal, normal)
     inner = jnp.sum(grad_local * prims.palmar[g], axis=-1)

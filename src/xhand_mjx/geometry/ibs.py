@@ -50,7 +50,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from xhand_mjx.geometry.frames import to_local, to_world
 from xhand_mjx.geometry.hand_distance import SLOTS, HandPrimitives, hand_distance, hand_sdf
 from xhand_mjx.geometry.scene_distance import ScenePose, scene_distance, scene_sdf
 
@@ -168,7 +167,7 @@ def _grid_values(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: S
     offsets, ball = cell_grid(cfg)
 
     def at(local):  # palm-frame offsets -> (f, d_scene)
-        world = hand.palm_centre + to_world(jnp.asarray(local), hand.palm_rot)
+        world = hand.palm_centre + jnp.asarray(local) @ hand.palm_rot.T
         d_scene = scene_sdf(scene, world)
         return hand_sdf(prims, hand.prim_pos, hand.prim_rot, world)[0] - d_scene, d_scene
 
@@ -259,7 +258,7 @@ def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: Sce
     idx = first_cells(cfg, mask, near)
     in_capacity = jnp.arange(cfg.max_cells) < n_cells
     offsets, _ = cell_grid(cfg)
-    x = hand.palm_centre + to_world(jnp.asarray(offsets)[idx], hand.palm_rot)
+    x = hand.palm_centre + jnp.asarray(offsets)[idx] @ hand.palm_rot.T
 
     def evaluate(x):
         return x, hand_distance(prims, hand.prim_pos, hand.prim_rot, x), scene_distance(scene, x)
@@ -299,7 +298,7 @@ def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: Sce
         chosen = top >= 0
     else:
         pick, chosen = systematic_sample(key, valid, cfg.n_points)
-    to_palm = lambda v: to_local(v[pick], hand.palm_rot)  # world -> palm frame
+    to_palm = lambda v: v[pick] @ hand.palm_rot  # world -> palm frame (R^T v, row form)
     slot = h.slot[pick]
     features = jnp.concatenate(
         [

@@ -12,7 +12,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from xhand_mjx.geometry.frames import to_local, to_world
+from xhand_mjx.geometry.frames import to_local
 from xhand_mjx.objects.sdf import SdfGrid, query, query_distance
 
 
@@ -47,7 +47,7 @@ def _to_object(scene: ScenePose, points: jax.Array) -> jax.Array:
 def object_sdf(scene: ScenePose, points: jax.Array):
     """Object signed distance (...) and unit outward gradient (..., 3) at world points (..., 3)."""
     dist, grad_local = query(scene.sdf, _to_object(scene, points))
-    return dist, to_world(grad_local, scene.obj_rot)
+    return dist, jnp.sum(scene.obj_rot * grad_local[..., None, :], axis=-1)  # R g
 
 
 def scene_sdf(scene: ScenePose, points: jax.Array) -> jax.Array:
