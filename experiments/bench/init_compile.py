@@ -61,11 +61,7 @@ def tournament_hand_sdf(prims, prim_pos, prim_rot, points):
     log2(G) deep instead of G; ties keep the lower index, as the running minimum does."""
     level = []
     for g in range(prims.kind.shape[0]):
-        q = jnp.sum((points - prim_pos[g])[..., :, None] * prim_rot[g], axis=-2)
-        if prims.kinds is None:
-            d = hand_distance._local_sdf(prims.kind[g], prims.size[g], q, with_grad=False)
-        else:
-            d = hand_distance._static_local_dist(prims.kinds[g], prims.size[g], q)
+        d = hand_distance.primitive_distance(prims, g, prim_pos, prim_rot, points)
         level.append((d, jnp.full(d.shape, g, jnp.int32)))
     while len(level) > 1:
         pairs = []

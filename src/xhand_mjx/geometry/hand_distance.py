@@ -174,14 +174,18 @@ def hand_sdf(prims: HandPrimitives, prim_pos: jax.Array, prim_rot: jax.Array, po
     best_d = jnp.full(points.shape[:-1], jnp.inf, points.dtype)
     best_g = jnp.zeros(points.shape[:-1], jnp.int32)
     for g in range(prims.kind.shape[0]):
-        q = to_local(points - prim_pos[g], prim_rot[g])  # R^T (p - x)
-        if prims.kinds is None:
-            d = _local_sdf(prims.kind[g], prims.size[g], q, with_grad=False)
-        else:
-            d = _static_local_dist(prims.kinds[g], prims.size[g], q)
+        d = primitive_distance(prims, g, prim_pos, prim_rot, points)
         closer = d < best_d
         best_d, best_g = jnp.where(closer, d, best_d), jnp.where(closer, g, best_g)
     return best_d, best_g
+
+
+def primitive_distance(prims: HandPrimitives, g: int, prim_pos: jax.Array, prim_rot: jax.Array, points: jax.Array):
+    """Signed distance (...) from points (..., 3) to primitive `g` alone (hand_sdf's arguments)."""
+    q = to_local(points - prim_pos[g], prim_rot[g])  # R^T (p - x)
+    if prims.kinds is None:
+        return _local_sdf(prims.kind[g], prims.size[g], q, with_grad=False)
+    return _static_local_dist(prims.kinds[g], prims.size[g], q)
 
 
 def hand_distance(prims: HandPrimitives, prim_pos: jax.Array, prim_rot: jax.Array, points: jax.Array) -> HandDistance:
