@@ -92,18 +92,25 @@ def bench_ibs(args, hand, sdf, card):
     rows = []
     centre = np.zeros(3)  # the mesh is centred at its centre of mass
     variants = [
-        (cell, n_points, capacity, steps, blocks, select)
+        (cell, n_points, capacity, steps, blocks, select, kernels)
         for cell in args.cells
         for n_points in args.points
         for capacity in args.max_cells
         for steps in args.newton_steps
         for blocks in args.blocks
         for select in args.select
+        for kernels in args.kernels
         if capacity >= n_points
     ]
-    for cell, n_points, capacity, steps, blocks, select in variants:
+    for cell, n_points, capacity, steps, blocks, select, kernels in variants:
         cfg = IbsConfig(
-            cell=cell, n_points=n_points, max_cells=capacity, newton_steps=steps, blocks=blocks, select=select
+            cell=cell,
+            n_points=n_points,
+            max_cells=capacity,
+            newton_steps=steps,
+            blocks=blocks,
+            select=select,
+            kernels=kernels,
         )
         for envs in args.envs:
             prims, poses = random_hand_poses(hand, envs, centre)
@@ -153,6 +160,7 @@ def bench_ibs(args, hand, sdf, card):
                 "newton_steps": cfg.newton_steps,
                 "blocks": cfg.blocks,
                 "select": cfg.select,
+                "kernels": cfg.kernels,
                 "ibs_per_s": envs / dt,
                 "mean_blocks": float(np.mean(out.n_blocks)),
                 "block_overflow_envs": int(np.sum(np.asarray(out.n_blocks) > cfg.blocks)) if cfg.blocks else 0,
@@ -243,15 +251,15 @@ def write_table(path: Path, args, device: str, ibs_rows, q1_rows):
         ),
         "",
         (
-            "| cell mm | N | capacity | Newton steps | blocks (mean needed, envs over) | select | envs | IBS/s | batch ms | grid pass share | hand / scene share | compaction share | "
+            "| cell mm | N | capacity | Newton steps | blocks (mean needed, envs over) | select | kernels | envs | IBS/s | batch ms | grid pass share | hand / scene share | compaction share | "
             "cells found (mean / max) | valid of N | GFLOP / IBS | MB / IBS | roofline IBS/s | share of roofline | compile s |"
         ),
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in ibs_rows:
         lines.append(
             f"| {r['cell_mm']:.0f} | {r['N']} | {r['capacity']} | {r['newton_steps']} | {_blocks_cell(r)} "
-            f"| {r['select']} | {r['envs']} | {r['ibs_per_s']:,.0f} | {r['batch_ms']:.1f} "
+            f"| {r['select']} | {r.get('kernels', 'jax')} | {r['envs']} | {r['ibs_per_s']:,.0f} | {r['batch_ms']:.1f} "
             f"| {r['grid_pass_share']:.0%} | {r['grid_hand_share']:.0%} / {r['grid_scene_share']:.0%} "
             f"| {r['compaction_share']:.0%} "
             f"| {r['mean_cells']:.0f} / {r['max_cells']} | {r['mean_valid']:.0f} | {r['gflop_per_ibs']:.3f} "
@@ -286,6 +294,7 @@ def main() -> None:
     ap.add_argument("--newton-steps", default=str(IbsConfig().newton_steps), help="comma list")
     ap.add_argument("--blocks", default="0", help="comma list of IbsConfig.blocks (0: the dense grid pass)")
     ap.add_argument("--select", default=IbsConfig().select, help="comma list of IbsConfig.select (sort, rank)")
+    ap.add_argument("--kernels", default=IbsConfig().kernels, help="comma list of IbsConfig.kernels (jax, warp)")
     ap.add_argument("--chunk", type=int, default=4096, help="envs per lax.map step (bounds memory)")
     ap.add_argument("--budget-s", type=float, default=1.0, help="rough seconds of timing per row")
     ap.add_argument("--floor-z", type=float, default=None)
@@ -302,6 +311,7 @@ def main() -> None:
     args.newton_steps = [int(v) for v in args.newton_steps.split(",")]
     args.blocks = [int(v) for v in args.blocks.split(",")]
     args.select = args.select.split(",")
+    args.kernels = args.kernels.split(",")
 
     dev = jax.devices()[0]
     device = dev.device_kind if dev.platform != "cpu" else f"CPU ({__import__('os').cpu_count()} cores)"

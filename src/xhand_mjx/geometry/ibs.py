@@ -44,14 +44,15 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import importlib.util
 
 import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from xhand_mjx.geometry.hand_distance import SLOTS, HandPrimitives, hand_distance, hand_sdf
-from xhand_mjx.geometry.scene_distance import ScenePose, scene_distance, scene_sdf
+from xhand_mjx.geometry.hand_distance import SLOTS, HandDistance, HandPrimitives, hand_distance, hand_sdf
+from xhand_mjx.geometry.scene_distance import SceneDistance, ScenePose, scene_distance, scene_sdf
 
 CHANNELS = 18
 N_SLOTS = len(SLOTS)
@@ -78,6 +79,10 @@ class IbsConfig:
     # counts, no sort: the qualifying blocks in index order, the nearer half first; N points by
     # systematic sampling, every valid point drawn with the same probability N / valid)
     select: str = "sort"
+    # how f and the distances are evaluated: "jax" (XLA's fused loops) or "warp" (one Warp kernel
+    # per pass, geometry.ibs_warp: nothing per primitive or grid corner goes through memory; needs
+    # warp-lang, and an object library's grid shared by the batch)
+    kernels: str = "jax"
 
     def __post_init__(self):
         if self.max_cells < self.n_points:
@@ -86,6 +91,10 @@ class IbsConfig:
             raise ValueError(f"need 0 < cell {self.cell} < radius {self.radius}")
         if self.select not in ("sort", "rank"):
             raise ValueError(f"select must be 'sort' or 'rank', got {self.select!r}")
+        if self.kernels not in ("jax", "warp"):
+            raise ValueError(f"kernels must be 'jax' or 'warp', got {self.kernels!r}")
+        if self.kernels == "warp" and importlib.util.find_spec("warp") is None:
+            raise ValueError("IbsConfig(kernels='warp') needs the warp-lang package: pip install 'xhand_mjx[warp]'")
 
     @property
     def half_cells(self) -> int:
@@ -166,15 +175,19 @@ def _grid_values(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: S
     and the count of blocks that could hold a band cell (0 when dense)."""
     offsets, ball = cell_grid(cfg)
 
-    def at(local):  # palm-frame offsets -> (f, d_scene)
-        world = hand.palm_centre + jnp.asarray(local) @ hand.palm_rot.T
+    def at(table, rows):  # palm-frame positions table[rows] -> (f, d_scene); rows past the end: any
+        if cfg.kernels == "warp":
+            from xhand_mjx.geometry import ibs_warp
+
+            return ibs_warp.grid_pass(table, prims, hand, scene, rows)
+        world = hand.palm_centre + jnp.asarray(table)[jnp.minimum(rows, len(table) - 1)] @ hand.palm_rot.T
         d_scene = scene_sdf(scene, world)
         return hand_sdf(prims, hand.prim_pos, hand.prim_rot, world)[0] - d_scene, d_scene
 
     if cfg.blocks <= 0:
-        return jnp.asarray(ball), *at(offsets[ball]), jnp.int32(0)
+        return jnp.asarray(ball), *at(offsets, jnp.asarray(ball)), jnp.int32(0)
     centres, flat = _blocks(cfg)
-    f_centre, _ = at(centres)
+    f_centre, _ = at(centres, jnp.arange(len(centres), dtype=jnp.int32))
     reach = cfg.band_cells * cfg.cell + cfg.lipschitz * cfg.cell * np.sqrt(3) / 2  # band + L x half-diagonal
     may_hold = jnp.abs(f_centre) < reach
     k = min(cfg.blocks, len(centres))
@@ -185,7 +198,7 @@ def _grid_values(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: S
     else:
         pick, found = ranked(may_hold & (jnp.abs(f_centre) < reach / 2), may_hold, k)
     idx = jnp.where(found[:, None], jnp.asarray(flat)[pick], s**3).reshape(-1)
-    f, d_scene = at(jnp.asarray(offsets)[jnp.minimum(idx, s**3 - 1)])
+    f, d_scene = at(offsets, idx)
     return idx, f, d_scene, jnp.sum(may_hold, dtype=jnp.int32)
 
 
@@ -250,23 +263,28 @@ def first_cells(cfg: IbsConfig, mask: jax.Array, first: jax.Array) -> jax.Array:
     return jnp.where(found, jnp.asarray(ball)[index], 0)
 
 
-def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: ScenePose, key: jax.Array) -> Ibs:
-    """The IBS of one hand pose in one scene (module docstring). Jittable with `cfg` static;
-    vmap over envs (hand, scene, key batched; prims shared or batched)."""
-    mask, near, n_blocks = ibs_cells(cfg, prims, hand, scene)
-    n_cells = jnp.sum(mask, dtype=jnp.int32)
-    idx = first_cells(cfg, mask, near)
-    in_capacity = jnp.arange(cfg.max_cells) < n_cells
+def project(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: ScenePose, idx: jax.Array):
+    """Step 3: the cells `idx` (flat cube indices) moved onto f = 0 by Newton steps, each at most
+    one cell long; every point keeps its best iterate (smallest |f|): where the scene distance
+    has a kink (the axis above a bowl's rim, equidistant from the whole rim) the steps can
+    overshoot, and the cell itself is then the better answer. Returns the points (M, 3) and the
+    HandDistance and SceneDistance there."""
     offsets, _ = cell_grid(cfg)
-    x = hand.palm_centre + jnp.asarray(offsets)[idx] @ hand.palm_rot.T
+    if cfg.kernels == "warp":
+        from xhand_mjx.geometry import ibs_warp
+
+        x, hd, ht, hslot, hinner, sd, sn, sobj = ibs_warp.project(
+            offsets, cfg.newton_steps, cfg.cell, prims, hand, scene, idx
+        )
+        h = HandDistance(dist=hd, toward=ht, slot=hslot, normal=jnp.where((hd >= 0)[:, None], -ht, ht), inner=hinner)
+        is_object = sobj > 0
+        sc = SceneDistance(dist=sd, toward=jnp.where((sd >= 0)[:, None], -sn, sn), normal=sn, is_object=is_object)
+        return x, h, sc
 
     def evaluate(x):
         return x, hand_distance(prims, hand.prim_pos, hand.prim_rot, x), scene_distance(scene, x)
 
-    # Newton steps, each at most one cell long; every point keeps its best iterate (smallest
-    # |f|): where the scene distance has a kink (the axis above a bowl's rim, equidistant from
-    # the whole rim) the steps can overshoot, and the cell itself is then the better answer.
-    best = evaluate(x)
+    best = evaluate(hand.palm_centre + jnp.asarray(offsets)[idx] @ hand.palm_rot.T)
     current = best
     for _ in range(cfg.newton_steps):
         x, h, sc = current
@@ -281,7 +299,17 @@ def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: Sce
             current,
             best,
         )
-    x, h, sc = best
+    return best
+
+
+def sample_ibs(cfg: IbsConfig, prims: HandPrimitives, hand: HandPose, scene: ScenePose, key: jax.Array) -> Ibs:
+    """The IBS of one hand pose in one scene (module docstring). Jittable with `cfg` static;
+    vmap over envs (hand, scene, key batched; prims shared or batched)."""
+    mask, near, n_blocks = ibs_cells(cfg, prims, hand, scene)
+    n_cells = jnp.sum(mask, dtype=jnp.int32)
+    idx = first_cells(cfg, mask, near)
+    in_capacity = jnp.arange(cfg.max_cells) < n_cells
+    x, h, sc = project(cfg, prims, hand, scene, idx)
 
     in_ball = jnp.sum((x - hand.palm_centre) ** 2, axis=-1) <= cfg.radius**2
     converged = jnp.abs(h.dist - sc.dist) < cfg.converged_cells * cfg.cell
