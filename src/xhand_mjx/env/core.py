@@ -20,6 +20,8 @@ env's phase moves on (env.lift).
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -91,6 +93,9 @@ class GraspEnv:
     """
 
     def __init__(self, hand: Hand, objects: list[PreparedObject], config: EnvConfig = EnvConfig()):
+        if config.ibs.kernels == "auto":  # the IBS's kernels follow the physics backend
+            kernels = "warp" if config.physics.impl == "warp" else "jax"
+            config = dataclasses.replace(config, ibs=dataclasses.replace(config.ibs, kernels=kernels))
         self.hand, self.config = hand, config
         if not objects or not all(isinstance(o, PreparedObject) for o in objects):
             raise TypeError("GraspEnv needs a non-empty list of PreparedObject (objects.prepare)")

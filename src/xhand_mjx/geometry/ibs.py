@@ -79,10 +79,11 @@ class IbsConfig:
     # counts, no sort: the qualifying blocks in index order, the nearer half first; N points by
     # systematic sampling, every valid point drawn with the same probability N / valid)
     select: str = "sort"
-    # how f and the distances are evaluated: "jax" (XLA's fused loops) or "warp" (one Warp kernel
+    # how f and the distances are evaluated: "jax" (XLA's fused loops), "warp" (one Warp kernel
     # per pass, geometry.ibs_warp: nothing per primitive or grid corner goes through memory; needs
-    # warp-lang, and an object library's grid shared by the batch)
-    kernels: str = "jax"
+    # warp-lang, and an object library's grid shared by the batch) or "auto": the env's physics
+    # backend's (GraspEnv: "warp" under PhysicsConfig(impl="warp"); "jax" elsewhere)
+    kernels: str = "auto"
 
     def __post_init__(self):
         if self.max_cells < self.n_points:
@@ -91,8 +92,8 @@ class IbsConfig:
             raise ValueError(f"need 0 < cell {self.cell} < radius {self.radius}")
         if self.select not in ("sort", "rank"):
             raise ValueError(f"select must be 'sort' or 'rank', got {self.select!r}")
-        if self.kernels not in ("jax", "warp"):
-            raise ValueError(f"kernels must be 'jax' or 'warp', got {self.kernels!r}")
+        if self.kernels not in ("auto", "jax", "warp"):
+            raise ValueError(f"kernels must be 'auto', 'jax' or 'warp', got {self.kernels!r}")
         if self.kernels == "warp" and importlib.util.find_spec("warp") is None:
             raise ValueError("IbsConfig(kernels='warp') needs the warp-lang package: pip install 'xhand_mjx[warp]'")
 

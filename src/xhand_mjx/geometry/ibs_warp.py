@@ -45,7 +45,7 @@ def _prim_dist(kind: int, size: wp.vec3, q: wp.vec3) -> float:
         if deepest > 0.0:
             return wp.length(wp.vec3(wp.max(over[0], 0.0), wp.max(over[1], 0.0), wp.max(over[2], 0.0)))
         return deepest
-    z = 0.0
+    z = float(0.0)
     if kind == CAPSULE:
         z = wp.clamp(q[2], -size[1], size[1])
     return wp.length(wp.vec3(q[0], q[1], q[2] - z)) - size[0]
@@ -64,7 +64,7 @@ def _prim_normal(kind: int, size: wp.vec3, q: wp.vec3) -> wp.vec3:
     """The unit outward gradient of `_prim_dist` at q (primitive frame)."""
     if kind == BOX:
         over = wp.vec3(wp.abs(q[0]) - size[0], wp.abs(q[1]) - size[1], wp.abs(q[2]) - size[2])
-        face = 0  # argmax, the first of equal maxima
+        face = int(0)  # argmax, the first of equal maxima
         if over[1] > over[face]:
             face = 1
         if over[2] > over[face]:
@@ -81,7 +81,7 @@ def _prim_normal(kind: int, size: wp.vec3, q: wp.vec3) -> wp.vec3:
             )
             return _safe_unit(out, face_dir)
         return face_dir
-    z = 0.0
+    z = float(0.0)
     if kind == CAPSULE:
         z = wp.clamp(q[2], -size[1], size[1])
     return _safe_unit(wp.vec3(q[0], q[1], q[2] - z), wp.vec3(0.0, 0.0, 1.0))
@@ -98,7 +98,7 @@ def _nearest_prim(
 ) -> int:
     """hand_sdf's nearest primitive: the first of the smallest distances."""
     best_d = float(_BIG)
-    best_g = 0
+    best_g = int(0)  # a variable: Warp refuses to change a constant in a dynamic loop
     for g in range(kind.shape[0]):
         q = wp.transpose(prim_rot[e, g]) * (p - prim_pos[e, g])
         d = _prim_dist(kind[g], size[g], q)
@@ -145,7 +145,7 @@ def _w(f: float, end: int) -> float:
 
 @wp.func
 def _trilinear_value(values: wp.array3d(dtype=float), row0: int, c: _Cell) -> float:
-    v = 0.0
+    v = float(0.0)
     for a in range(2):
         for b in range(2):
             for k in range(2):
