@@ -31,6 +31,11 @@ once, which needs no data-dependent loop and vmaps over envs (docs/method.md §4
    §4.4 in the hand's canonical palm frame (the same grasp looks the same whatever the wrist
    orientation), and a validity mask where fewer than N exist (padded rows are zeros).
 
+Steps 1 and 3 evaluate the distances at ~17k and 4 x 2k points per env; `IbsConfig.kernels`
+chooses how: XLA's fused loops ("jax") or one Warp kernel per step ("warp", geometry.ibs_warp:
+the same formulas, nothing per primitive or grid corner written to memory; the env's default
+under MJX's Warp physics). The selection, the mask, the counts and the sampling stay in JAX.
+
 Channels of `Ibs.features` (N, 18), palm frame, metres:
   0-2 position relative to the palm centre; 3-5 unit direction to the nearest hand point;
   6-8 unit direction to the nearest scene point; 9 signed hand distance; 10 signed scene
