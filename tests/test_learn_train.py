@@ -98,9 +98,9 @@ class CountingTrainer(Trainer):
         self.traces = []
         super().__init__(*args)
 
-    def step(self, state, expert=False, learn_policy=True, recipe=None):
+    def step(self, state, expert=False, learn_policy=True, recipe=None, libraries=None):
         self.traces.append(1)
-        return super().step(state, expert, learn_policy, recipe)
+        return super().step(state, expert, learn_policy, recipe, libraries)
 
     def compiles(self) -> int:
         return self.compiled_step._cache_size()  # (private jax API) programs compiled for the jit
@@ -147,7 +147,7 @@ def warm_up_train_and_transfer(trainer):
     np.testing.assert_allclose(float(metrics["bc_weight"]), CONFIG.sac.bc_weight)  # no annealing
     # an annealed imitation weight (a traced knob: the same compiled step) at env step 5 of 10
     annealed = Recipe.of(dataclasses.replace(CONFIG, bc_anneal=10, sac=dataclasses.replace(CONFIG.sac, bc_weight=2.0)))
-    state, metrics = trainer.compiled_step(state, jnp.asarray(False), jnp.asarray(True), annealed)
+    state, metrics = trainer.compiled_step(state, jnp.asarray(False), jnp.asarray(True), annealed, trainer.libraries)
     np.testing.assert_allclose(float(metrics["bc_weight"]), 2.0 * (1 - 5 / 10), rtol=1e-6)
     agent_rows += hands_ * CONFIG.envs
     # transfer: the policy acts, frozen with its critic; the learned adapter trains on

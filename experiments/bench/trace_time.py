@@ -43,6 +43,14 @@ def main() -> int:
     common.train_step_arguments(p)
     p.add_argument("--buffer", type=int, default=2048)
     p.add_argument("--min-seconds", type=float, default=1.0)
+    p.add_argument(
+        "--closed-library",
+        action="store_true",
+        help="the object library closed over (embedded as constants), as the train step did before 2026-12-25",
+    )
+    p.add_argument(
+        "--compile", action="store_true", help="also compile the lowered step (no persistent cache) and time it"
+    )
     p.add_argument("--set", dest="sets", action="append", default=[], help="env.key=value, e.g. env.physics.impl=warp")
     args = p.parse_args()
 
@@ -53,6 +61,7 @@ def main() -> int:
     trainer = Trainer({args.hand: env}, config)
     state = trainer.init(jax.random.PRNGKey(0), pretrain_adapters=False)
     step_args = (state, jax.numpy.asarray(False), jax.numpy.asarray(True), trainer.recipe)
+    step_args += () if args.closed_library else (trainer.libraries,)
 
     profile = cProfile.Profile()
     t0 = time.perf_counter()
@@ -63,8 +72,18 @@ def main() -> int:
     t0 = time.perf_counter()
     lowered = traced.lower()
     lower_s = time.perf_counter() - t0
-    print(f"{args.hand}, objects {args.objects}, {args.envs} envs, N {args.points}, jax {jax.__version__}, {args.sets}")
+    library = "closed over" if args.closed_library else "an argument"
+    print(
+        f"{args.hand}, objects {args.objects}, {args.envs} envs, N {args.points}, jax {jax.__version__}, "
+        f"{args.sets}, the library {library}"
+    )
     print(f"trace {trace_s:.1f} s (under cProfile), lower {lower_s:.1f} s, {len(lowered.as_text()) / 1e6:.1f} M chars")
+
+    if args.compile:
+        jax.config.update("jax_enable_compilation_cache", False)
+        t0 = time.perf_counter()
+        lowered.compile()
+        print(f"compile {time.perf_counter() - t0:.1f} s (XLA, no persistent cache)")
 
     stats = pstats.Stats(profile).stats  # (file, line, name) -> (calls, prim calls, tottime, cumtime, callers)
     rows = []

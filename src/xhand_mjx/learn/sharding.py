@@ -74,6 +74,13 @@ def state_shardings(state, mesh: Mesh, envs: int):
     return everywhere.replace(agent=ring(state.agent), expert=ring(state.expert), hands=hands)
 
 
+def replicated(tree, mesh: Mesh):
+    """`tree` copied on every device of `mesh` (as is on one device: no copy of its arrays)."""
+    if mesh.devices.size == 1:
+        return tree
+    return jax.device_put(tree, NamedSharding(mesh, PartitionSpec()))
+
+
 def shard_major(x: jax.Array, shards: int, envs: int) -> jax.Array:
     """Rows ordered slot-major over the envs ((k E, ...): slot j of env e at j E + e) reordered
     shard by shard (shard s's envs, all their slots, first), as a sharded ring's `add` takes them."""

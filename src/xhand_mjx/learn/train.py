@@ -125,13 +125,17 @@ class Trainer:
         # rings of gigabytes above all) into the old one's buffers instead of copying them.
         self.compiled_step = jax.jit(self.step, donate_argnums=0)
         self.recipe = Recipe.of(config)
+        # each hand's object library (SDF grids, the physics model: ~300 MB for the 71 train
+        # objects) goes into the step as an argument: closed over, JAX embeds it in the program
+        # as constants, which the compile, the cache key and the cache entry then all carry
+        self.libraries = {n: sharding.replicated(envs[n].library, self.mesh) for n in self.hand_names}
 
     def jit_step(self, state: TrainState, expert=False, learn_policy=True):
         """The jitted `step`, with the config's recipe as traced values (train_state.Recipe).
         `state` is donated: its arrays are deleted by the call, so keep only the state it
         returns (copy one to keep it, `jax.tree.map(jnp.copy, state)`). A state made outside
         `init`, a restore or a step must hold each buffer once (`distinct_leaves`)."""
-        return self.compiled_step(state, jnp.asarray(expert), jnp.asarray(learn_policy), self.recipe)
+        return self.compiled_step(state, jnp.asarray(expert), jnp.asarray(learn_policy), self.recipe, self.libraries)
 
     # --- state -----------------------------------------------------------------------------
 
@@ -251,14 +255,15 @@ class Trainer:
             dj = self.adapters[name].apply(run.adapter, run.obs.joints, run.obs.keypoints, displacements)
         return tokens, action, dj, displacements, scripted
 
-    def _hand_step(self, name: str, run: HandRun, state: TrainState, key, expert: jax.Array, recipe: Recipe):
-        """One env step of one hand: (new HandRun, rows (n_step E,) and their mask, adapter data)."""
+    def _hand_step(self, name: str, run: HandRun, state: TrainState, key, expert: jax.Array, recipe: Recipe, library):
+        """One env step of one hand in its object `library`: (new HandRun, rows (n_step E,) and
+        their mask, adapter data)."""
         env = self.envs[name]
         k_act, k_reset = jax.random.split(key)
         tokens, action, dj, displacements, scripted = self._act_hand(
             name, run, state.sac.actor, k_act, expert, self.guide_steps(state.env_steps), recipe.explore_std
         )
-        env_state, obs, rewards, flags = env.step(env.library, run.env, action, dj)
+        env_state, obs, rewards, flags = env.step(library, run.env, action, dj)
         next_tokens = tokens_from_obs(obs)
         step_rows = Batch(
             obs=tokens,
@@ -282,7 +287,7 @@ class Trainer:
         # every env whose episode is over (this step or, over the reset capacity, before) restarts
         over = env_state.phase == DONE
         ended_well = lift_done & env_state.success
-        env_state, obs = env.reset_where(env.library, env_state, obs, over, k_reset, self.config.reset_capacity)
+        env_state, obs = env.reset_where(library, env_state, obs, over, k_reset, self.config.reset_capacity)
         episode_id = run.episode_id
         if episode_id is not None:  # a restarted env starts a new episode: a new id (stride: all hands' envs)
             stride = len(self.hand_names) * self.config.envs
@@ -299,22 +304,26 @@ class Trainer:
         )
         return run, rows, keep, (displacements, flags["reaching"]), ended & ~ended_well
 
-    def step(self, state: TrainState, expert=False, learn_policy=True, recipe: Recipe | None = None):
+    def step(self, state: TrainState, expert=False, learn_policy=True, recipe: Recipe | None = None, libraries=None):
         """One env step for every hand and K updates (module docstring). With `expert` (a bool,
         traced under jit), the scripted expert acts and its rows fill the expert buffer, and
         policy and critic are not updated. Without `learn_policy` (traced too: transfer, where
         the policy is frozen) the policy acts but only the learned adapters train. Warm-up,
         training and transfer are one compiled program. `recipe`: the imitation weight, the
-        expert share, the labels' rule and the success bonus as traced values (None: the config's)."""
+        expert share, the labels' rule and the success bonus as traced values (None: the config's).
+        `libraries`: each hand's object library (None: the envs' own, closed over as constants)."""
         expert, frozen = jnp.asarray(expert), ~jnp.asarray(learn_policy)
         recipe = Recipe.of(self.config) if recipe is None else recipe
+        libraries = {n: self.envs[n].library for n in self.hand_names} if libraries is None else libraries
         key, k_upd, *k_hands = jax.random.split(state.key, 2 + len(self.hand_names))
         runs, adapter_data = [], {}
         agent, expert_buf = state.agent, state.expert
         s, e = self.config.shards, self.config.envs
         for name, run, k in zip(self.hand_names, state.hands, k_hands, strict=True):
             old_obs, old_id = run.obs, run.episode_id
-            run, rows, keep, (displacements, reaching), failed = self._hand_step(name, run, state, k, expert, recipe)
+            run, rows, keep, (displacements, reaching), failed = self._hand_step(
+                name, run, state, k, expert, recipe, libraries[name]
+            )
             # a sharded ring takes each shard's envs' rows in one block (learn.sharding)
             rows, keep = jax.tree.map(lambda x: sharding.shard_major(x, s, e), (rows, keep))
             if old_id is None:
