@@ -14,7 +14,8 @@ profiler's "XLA Ops" line (a Warp FFI call is one custom call there); on a CPU, 
 row names the instruction's JAX op (its `op_name` metadata) and the innermost project source
 lines of its stack (the module's StackFrames table). GPU kernels of no instruction (Warp's own)
 are listed apart. The program's wall time per call, timed without the profiler, is in the header.
-Writes a markdown table to --out and prints it.
+The same time is summed per step part (PARTS: the IBS, Q1, the physics, the rest), from the
+files and functions on each op's stack. Writes a markdown table to --out and prints it.
 """
 
 from __future__ import annotations
@@ -127,6 +128,25 @@ def per_instruction(events, processes, threads, names: dict[str, dict], repeats:
     return rows, {k: v / repeats for k, v in other.items()}
 
 
+# The decision step's parts, by the files and functions on an op's stack (its frames "file:line
+# function", innermost first); the first part that matches wins, anything else is "rest".
+PARTS = (
+    ("IBS (the observation)", ("geometry/ibs.py", "geometry/ibs_warp.py"), ("observe",)),
+    ("Q1 (the stop's grasp quality)", ("geometry/q1",), ()),
+    ("physics (IK adapter, substeps)", ("env/control.py", "mujoco/mjx/"), ()),
+)
+
+
+def part_of(chain: list[str]) -> str:
+    """The step part an op belongs to (PARTS)."""
+    for part, files, functions in PARTS:
+        for frame in chain:
+            file, _, function = frame.partition(" ")
+            if any(f in file for f in files) or any(f in function for f in functions):
+                return part
+    return "rest"
+
+
 def project_frames(chain: list[str], keep: int = 2) -> str:
     """The innermost `keep` frames of the project (or MJX), short file names."""
     mine = [f for f in chain if any(p in f.split(":")[0] for p in PROJECT_FILES)]
@@ -213,6 +233,14 @@ def main(argv=None) -> int:
         lines.append(
             f"| `{name}` | {info['op']} | {us / 1e3:.2f} | {us / total:.1%} | {calls:g} | {op_name} | {where} |"
         )
+    by_part = defaultdict(float)
+    for name, (us, _) in leaves.items():
+        frame = names[name]["frame"]
+        by_part[part_of(frames.get(frame, [])) if frame is not None else "rest"] += us
+    lines += ["", "The same time by the step's part (the functions on each op's stack):", ""]
+    lines += ["| part | ms a call | share |", "|---|---|---|"]
+    for part, us in sorted(by_part.items(), key=lambda kv: -kv[1]):
+        lines.append(f"| {part} | {us / 1e3:.2f} | {us / total:.1%} |")
     by_source = defaultdict(float)
     for name, (us, _) in leaves.items():
         frame = names[name]["frame"]
