@@ -179,3 +179,27 @@ def test_settled_pose_matches_c_mujoco(scene, batched):
         print(f"{obj.name}: z mjx {q_mjx[2]:.4f} C {q_c[2]:.4f}, up-axis angle {angle:.2f} deg")
         assert abs(q_mjx[2] - q_c[2]) < 1e-3
         assert angle < 2.0
+
+
+def test_auto_impl_is_this_machines_backend_and_old_records_read_as_jax(all_hands, monkeypatch):
+    """impl "auto" is "jax" on this CPU (warp-lang installed or not) and "warp" where warp-lang is
+    there and JAX's backend is a GPU (both checks patched); GraspEnv records the concrete backend
+    and the IBS kernels that follow it; a run's physics record without impl, written before the
+    field existed, reads as "jax" whatever the default."""
+    from small_env import make_env
+
+    from xhand_mjx.cli.loaders import run_env_config
+    from xhand_mjx.env import scene as scene_module
+
+    assert PhysicsConfig(impl="auto").resolved().impl == "jax"
+    env = make_env(all_hands["urdf_hand"], PhysicsConfig(impl="auto"))
+    assert (env.config.physics.impl, env.config.ibs.kernels) == ("jax", "jax")
+    assert run_env_config(128, {"substeps": 5}).physics.impl == "jax"
+    assert run_env_config(128, {"substeps": 5, "impl": "auto"}).physics.impl == "auto"  # GraspEnv resolves it
+    real_find_spec = scene_module.importlib.util.find_spec
+    monkeypatch.setattr(
+        scene_module.importlib.util, "find_spec", lambda name: object() if name == "warp" else real_find_spec(name)
+    )
+    monkeypatch.setattr(scene_module.jax, "default_backend", lambda: "gpu")
+    assert PhysicsConfig(impl="auto").resolved().impl == "warp"
+    assert PhysicsConfig(impl="jax").resolved().impl == "jax"

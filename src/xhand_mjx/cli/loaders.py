@@ -137,6 +137,8 @@ def run_env_config(points: int, physics: dict | None = None):
     from xhand_mjx.env.core import train_env_config
     from xhand_mjx.env.scene import PhysicsConfig
 
+    if physics is not None:  # a record without impl predates the field: the JAX backend, then the only one
+        physics = {"impl": "jax", **physics}
     try:
         return train_env_config(points, None if physics is None else PhysicsConfig(**physics))
     except (TypeError, ValueError) as e:

@@ -93,6 +93,7 @@ class GraspEnv:
     """
 
     def __init__(self, hand: Hand, objects: list[PreparedObject], config: EnvConfig = EnvConfig()):
+        config = dataclasses.replace(config, physics=config.physics.resolved())  # impl "auto": the machine's
         if config.ibs.kernels == "auto":  # the IBS's kernels follow the physics backend
             kernels = "warp" if config.physics.impl == "warp" else "jax"
             config = dataclasses.replace(config, ibs=dataclasses.replace(config.ibs, kernels=kernels))

@@ -88,8 +88,10 @@ class PhysicsConfig:
     cone: "pyramidal" (MuJoCo's default) or "elliptic" friction cones.
     merge_slots: collide every hull slot with one traced function per hand-geom type instead of one
       per slot (env.merged_collision), so the compile does not grow with the slots; the same contacts.
-    impl: MJX's backend: "jax" (the object library of `build_scene`) or "warp" (MuJoCo Warp, which
-      needs the optional warp-lang package; the library of env.parked_scene). On Warp the JAX-only
+    impl: MJX's backend: "jax" (the object library of `build_scene`), "warp" (MuJoCo Warp, which
+      needs the optional warp-lang package; the library of env.parked_scene) or "auto" ("warp"
+      where warp-lang is installed and JAX's default backend is a GPU, else "jax"; GraspEnv
+      resolves it, so a run's policy.json records the backend it ran). On Warp the JAX-only
       options (max_geom_pairs, max_contact_points, merge_slots) do nothing.
     contacts_per_env, constraints_per_env: Warp's buffers: contact rows per env (one buffer for
       all envs of a batch) and constraint rows per env; a step with more drops the rest (Warp
@@ -133,8 +135,8 @@ class PhysicsConfig:
             raise ValueError(f"object_condim {self.object_condim}: MuJoCo takes 1, 3, 4 or 6")
         if self.cone not in ("pyramidal", "elliptic"):
             raise ValueError(f"cone {self.cone!r}: want 'pyramidal' or 'elliptic'")
-        if self.impl not in ("jax", "warp"):
-            raise ValueError(f"impl {self.impl!r}: want 'jax' or 'warp'")
+        if self.impl not in ("auto", "jax", "warp"):
+            raise ValueError(f"impl {self.impl!r}: want 'jax', 'warp' or 'auto'")
         if self.impl == "warp" and importlib.util.find_spec("warp") is None:
             raise ValueError("impl 'warp' needs the warp-lang package: pip install 'xhand_mjx[warp]'")
         if self.contacts_per_env < 1 or self.constraints_per_env < 1:
@@ -147,6 +149,14 @@ class PhysicsConfig:
     @property
     def hull_budget(self) -> HullBudget:
         return HullBudget(self.max_hulls, self.max_hull_vertices)
+
+    def resolved(self) -> PhysicsConfig:
+        """This config with impl "auto" made concrete ("warp" where warp-lang is installed and
+        JAX's default backend is a GPU, else "jax"); any other impl as it is."""
+        if self.impl != "auto":
+            return self
+        on_warp = importlib.util.find_spec("warp") is not None and jax.default_backend() == "gpu"
+        return dataclasses.replace(self, impl="warp" if on_warp else "jax")
 
 
 @dataclasses.dataclass(frozen=True)
