@@ -26,6 +26,9 @@
 # Name each part path on its own: carrying `gpu_carry` or `gpu_carry/warp` as a whole replaces that
 # folder on the machine and deletes the parts the earlier calls left there. A call that carries
 # nothing else has room for two parts (2 x 27 MiB). The script prints the carry lists it made.
+# Since the working tree grew to ~8.5 MiB (2026-12-25), .whl + the whole cache + one part no longer fit:
+# trim the cache to the objects the calls use (experiments/gpu/trim_cache.py; the 71 train objects'
+# are 11 MiB) and rename it on the machine (rm -rf gpu_carry/cache; mv gpu_carry/cache_train gpu_carry/cache).
 # The quicker way when the calls need not do their own work (2026-12-25, 10 s each): call 1 carries
 # SHA256SUMS, warp.part00 and Warp's kernel cache (gpu_carry/warpcache/warpcache.tgz.part00, .part01,
 # 22 MB: setup.sh unpacks it), call 2 warp.part01 and warp.part02 (it installs), and the calls after
