@@ -136,5 +136,5 @@ def test_a_grid_per_env_is_refused_with_a_clear_error(setting):
     stacked = jax.tree.map(lambda x: jnp.stack([x] * 3), library_grid(library, 0))
     cfg = dataclasses.replace(CFG, kernels="warp")
     fn = jax.vmap(lambda hp, sdf, p, key: sample_ibs(cfg, prims, hp, ScenePose(sdf, p, jnp.eye(3), floor[0]), key))
-    with pytest.raises(NotImplementedError, match="SDF values differs per env"):
+    with pytest.raises(ValueError, match="SDF values differs per env"):
         fn(pose, stacked, pos, jax.random.split(jax.random.PRNGKey(0), 3))

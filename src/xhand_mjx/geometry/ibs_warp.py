@@ -323,23 +323,26 @@ def _scene(
 
 @wp.kernel
 def grid_pass_kernel(
+    # per env (the order of _split)
     cell: wp.array2d(dtype=wp.int32),
-    offsets: wp.array(dtype=wp.vec3),
     palm_centre: wp.array(dtype=wp.vec3),
     palm_rot: wp.array(dtype=wp.mat33),
     prim_pos: wp.array2d(dtype=wp.vec3),
     prim_rot: wp.array2d(dtype=wp.mat33),
-    kind: wp.array(dtype=wp.int32),
-    size: wp.array(dtype=wp.vec3),
     obj_pos: wp.array(dtype=wp.vec3),
     obj_rot: wp.array(dtype=wp.mat33),
     floor_z: wp.array(dtype=float),
-    values: wp.array3d(dtype=float),
-    closest: wp.array3d(dtype=wp.vec3),
     origin: wp.array(dtype=wp.vec3),
     spacing: wp.array(dtype=float),
     extent: wp.array(dtype=wp.vec3),
     row0: wp.array(dtype=wp.int32),
+    # shared by the batch
+    offsets: wp.array(dtype=wp.vec3),
+    kind: wp.array(dtype=wp.int32),
+    size: wp.array(dtype=wp.vec3),
+    values: wp.array3d(dtype=float),
+    closest: wp.array3d(dtype=wp.vec3),
+    # outputs
     f_out: wp.array2d(dtype=float),
     d_scene_out: wp.array2d(dtype=float),
 ):
@@ -410,27 +413,31 @@ def _evaluate(
 
 @wp.kernel
 def project_kernel(
+    # per env (the order of _split)
     cell: wp.array2d(dtype=wp.int32),
-    offsets: wp.array(dtype=wp.vec3),
     palm_centre: wp.array(dtype=wp.vec3),
     palm_rot: wp.array(dtype=wp.mat33),
     prim_pos: wp.array2d(dtype=wp.vec3),
     prim_rot: wp.array2d(dtype=wp.mat33),
-    kind: wp.array(dtype=wp.int32),
-    size: wp.array(dtype=wp.vec3),
-    slot: wp.array(dtype=wp.int32),
-    palmar: wp.array(dtype=wp.vec3),
     obj_pos: wp.array(dtype=wp.vec3),
     obj_rot: wp.array(dtype=wp.mat33),
     floor_z: wp.array(dtype=float),
-    values: wp.array3d(dtype=float),
-    closest: wp.array3d(dtype=wp.vec3),
     origin: wp.array(dtype=wp.vec3),
     spacing: wp.array(dtype=float),
     extent: wp.array(dtype=wp.vec3),
     row0: wp.array(dtype=wp.int32),
+    # shared by the batch
+    offsets: wp.array(dtype=wp.vec3),
+    kind: wp.array(dtype=wp.int32),
+    size: wp.array(dtype=wp.vec3),
+    values: wp.array3d(dtype=float),
+    closest: wp.array3d(dtype=wp.vec3),
+    slot: wp.array(dtype=wp.int32),
+    palmar: wp.array(dtype=wp.vec3),
+    # static
     newton_steps: int,
     cell_size: float,
+    # outputs
     x_out: wp.array2d(dtype=wp.vec3),
     h_dist_out: wp.array2d(dtype=float),
     h_toward_out: wp.array2d(dtype=wp.vec3),
@@ -473,22 +480,24 @@ def project_kernel(
 
 
 @functools.cache
-def _grid_pass_call():
-    return wp.jax_kernel(grid_pass_kernel, num_outputs=2)
+def _kernel_call(kernel, n_out: int):
+    return wp.jax_kernel(kernel, num_outputs=n_out)
 
 
-@functools.cache
-def _project_call():
-    return wp.jax_kernel(project_kernel, num_outputs=8)
+# The kernels' shared inputs, named for the error below; the projection reads the last two too.
+_SHARED = ("the cell table", "the primitive kinds", "the primitive sizes", "the SDF values", "the SDF's nearest points")
+_SHARED_PROJECTION = (*_SHARED, "the primitive slots", "the palmar axes")
 
 
-def _split(prims, hand, scene, cells, offsets):
-    """The kernels' inputs: the per-env arrays (a leading env axis once batched), then the arrays
-    every env shares."""
+def _split(prims, hand, scene, cells, offsets, projection: bool):
+    """The kernels' array inputs in their order: the per-env arrays (a leading env axis once
+    batched), then the arrays every env shares. (Warp's JAX calls take arrays and scalars
+    only, so the scene goes in field by field.)"""
     g = scene.sdf
     f32 = lambda x: jnp.asarray(x, jnp.float32)
+    i32 = lambda x: jnp.asarray(x, jnp.int32)
     per_env = (
-        jnp.asarray(cells, jnp.int32),
+        i32(cells),
         f32(hand.palm_centre),
         f32(hand.palm_rot),
         f32(hand.prim_pos),
@@ -499,45 +508,30 @@ def _split(prims, hand, scene, cells, offsets):
         f32(g.origin),
         f32(g.spacing),
         f32(g.extent_max),
-        jnp.asarray(g.row0, jnp.int32),
+        i32(g.row0),
     )
-    shared = (f32(offsets), jnp.asarray(prims.kind, jnp.int32), f32(prims.size), jnp.asarray(prims.slot, jnp.int32),
-              f32(prims.palmar), f32(g.values), f32(g.closest))  # fmt: skip
+    shared = (f32(offsets), i32(prims.kind), f32(prims.size), f32(g.values), f32(g.closest))
+    if projection:
+        shared += (i32(prims.slot), f32(prims.palmar))
     return per_env, shared
 
 
-def _batched(axis_size, in_batched, per_env, shared, shared_names):
-    """The per-env arrays with a leading env axis (broadcast where not batched); the shared
-    ones must not be batched (the kernels read one primitive table and one grid library)."""
-    n_env = len(per_env)
-    for name, b in zip(shared_names, in_batched[n_env:]):
-        if b:
-            raise NotImplementedError(
-                f"IbsConfig(kernels='warp'): {name} differs per env; the Warp kernels read one table "
-                "shared by the batch (use the JAX kernels, or an object library's grid)"
-            )
-    return [a if b else jnp.broadcast_to(a, (axis_size, *a.shape)) for a, b in zip(per_env, in_batched[:n_env])]
-
-
-_SHARED = (
-    "the cell table",
-    "the primitive kinds",
-    "the primitive sizes",
-    "the primitive slots",
-    "the palmar axes",
-    "the SDF values",
-    "the SDF's nearest points",
-)
-
-
-def _call(kernel_call, n_out: int, per_env: tuple, shared: tuple, names: tuple, statics: tuple = ()):
-    """One env's kernel outputs (each (M, ...)) from its per-env inputs; under vmap the rule
-    below runs the kernel once for the batch. Every array is an argument (none closed over)."""
+def _call(kernel, n_out: int, per_env: tuple, shared: tuple, names: tuple, statics: tuple = ()):
+    """One env's kernel outputs (each (M, ...)) from its inputs; under vmap the rule below runs
+    the kernel once for the whole batch: the per-env inputs with a leading env axis (broadcast
+    where not batched), the shared ones as they are (they must not be batched: the kernels
+    read one primitive table and one grid library). Every array is an argument (none closed over)."""
     n_env = len(per_env)
 
     def run_batch(axis_size, in_batched, *args):
-        per = _batched(axis_size, in_batched, args[:n_env], args[n_env:], names)
-        out = kernel_call(per, args[n_env:], statics)
+        for name, batched in zip(names, in_batched[n_env:], strict=True):
+            if batched:
+                raise ValueError(
+                    f"IbsConfig(kernels='warp'): {name} differs per env; the Warp kernels read one table "
+                    "shared by the batch (use kernels='jax', or an object library's grid)"
+                )
+        per = [a if b else jnp.broadcast_to(a, (axis_size, *a.shape)) for a, b in zip(args[:n_env], in_batched)]
+        out = _kernel_call(kernel, n_out)(*per, *args[n_env:], *statics)
         return tuple(out), (True,) * n_out
 
     @jax.custom_batching.custom_vmap
@@ -549,34 +543,17 @@ def _call(kernel_call, n_out: int, per_env: tuple, shared: tuple, names: tuple, 
     return run(*per_env, *shared)
 
 
-def _grid_pass_kernel_call(per, shared, statics):
-    cells, palm_c, palm_r, pp, pr, op, orot, fz, orig, sp, ext, r0 = per
-    offsets, kind, size, _slot, _palmar, values, closest = shared
-    return _grid_pass_call()(
-        cells, offsets, palm_c, palm_r, pp, pr, kind, size, op, orot, fz, values, closest, orig, sp, ext, r0
-    )
-
-
-def _project_kernel_call(per, shared, statics):
-    cells, palm_c, palm_r, pp, pr, op, orot, fz, orig, sp, ext, r0 = per
-    offsets, kind, size, slot, palmar, values, closest = shared
-    newton_steps, cell_size = statics
-    return _project_call()(
-        cells, offsets, palm_c, palm_r, pp, pr, kind, size, slot, palmar, op, orot, fz,
-        values, closest, orig, sp, ext, r0, newton_steps, cell_size,
-    )  # fmt: skip
-
-
 def grid_pass(offsets: np.ndarray, prims, hand, scene, cells: jax.Array):
     """f and d_scene (M,) of one env at `cells` (M,) int32, indices into `offsets` (K, 3) palm-frame
     cell positions (an index >= K gives a large value); vmap over envs."""
-    per_env, shared = _split(prims, hand, scene, cells, offsets)
-    return _call(_grid_pass_kernel_call, 2, per_env, shared, _SHARED)
+    per_env, shared = _split(prims, hand, scene, cells, offsets, projection=False)
+    return _call(grid_pass_kernel, 2, per_env, shared, _SHARED)
 
 
 def project(offsets: np.ndarray, newton_steps: int, cell_size: float, prims, hand, scene, cells: jax.Array):
     """sample_ibs's projection of one env's cells (M,) (indices into `offsets`): the points x
     (M, 3) and at x the hand's dist, toward, slot and inner and the scene's dist, normal and
     is_object (each (M, ...)); vmap over envs."""
-    per_env, shared = _split(prims, hand, scene, cells, offsets)
-    return _call(_project_kernel_call, 8, per_env, shared, _SHARED, (int(newton_steps), float(cell_size)))
+    per_env, shared = _split(prims, hand, scene, cells, offsets, projection=True)
+    statics = (int(newton_steps), float(cell_size))
+    return _call(project_kernel, 8, per_env, shared, _SHARED_PROJECTION, statics)
