@@ -10,13 +10,17 @@ script imports another script.
   xhand_mjx.overrides), and the scripted expert's config from them;
 - `synthetic_tokens`, `net_variant`, `update_setup`: the networks' inputs, a NetConfig variant
   and an SAC update's setup at given sizes, for the learning benchmarks and probes;
-- `xla_flops`, `point_passes`: an update's flops as XLA counts them, and its per-point passes.
+- `xla_flops`, `point_passes`: an update's flops as XLA counts them, and its per-point passes;
+- `YCB`, `ycb_meshes`, `ycb_settings`: the 25 YCB test objects (meshes outside the repo, for the
+  experiments only) and the preparation settings each gets.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -35,6 +39,34 @@ from xhand_mjx.learn.networks import (
     sac_networks,
 )
 from xhand_mjx.learn.sac import Batch, Sac, SacConfig, SacState
+
+# The YCB test objects' meshes live beside the repo (../shared/assets/ycb), for the experiments
+# only: nothing in the package or its tests reads them.
+YCB = Path(__file__).resolve().parents[2] / "shared" / "assets" / "ycb"
+# The paper's YCB test table keeps the colored wood blocks although its box exceeds 1.5 dm^3.
+YCB_KEEP = ("070-a_colored_wood_blocks",)
+# Objects allowed more hulls than the settings' max_hulls. 073-g (a 30 cm assembly of duplo
+# bricks, studs, wheels and a figure, 247 cm^3 in a 2.4 dm^3 box) does not fit in 64: its union is
+# 1.27 x the mesh at 64 hulls, 1.22 at 80, 1.17 at 96, 1.14 at 112, and fits at 120 (4.6 min to
+# prepare). A set that holds it pads every object to its hull count (env/core.py), so this is a
+# setting of the reports, not of the library.
+YCB_MAX_HULLS = {"073-g_lego_duplo": 128}
+
+
+def ycb_meshes(folder: Path = YCB):
+    """(meshes, skipped) of the YCB folder (objects.meshio.load_folder, YCB_KEEP kept)."""
+    from xhand_mjx.objects.meshio import load_folder
+
+    return load_folder(folder, keep=YCB_KEEP if folder.name == "ycb" else ())
+
+
+def ycb_settings(settings, name: str, ceilings: dict | None = None):
+    """The PrepareSettings of one object: `settings` with its hull ceiling (YCB_MAX_HULLS, or
+    `ceilings`) where it has one."""
+    ceilings = YCB_MAX_HULLS if ceilings is None else ceilings
+    if name not in ceilings:
+        return settings
+    return dataclasses.replace(settings, decompose=dataclasses.replace(settings.decompose, max_hulls=ceilings[name]))
 
 
 def train_step_arguments(parser) -> None:

@@ -27,25 +27,20 @@ import os
 import sys
 from pathlib import Path
 
+# experiments/ on the path (whether run from the repo root or from this folder): the helpers the
+# scripts share are in experiments/common.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 import jax.numpy as jnp
 import numpy as np
 import trimesh
+from common import YCB, YCB_MAX_HULLS, ycb_meshes, ycb_settings
 
 from xhand_mjx.objects.decompose import SolidSamples, inside_union
-from xhand_mjx.objects.meshio import load_folder
 from xhand_mjx.objects.prepare import PrepareSettings, prepare_loaded
 from xhand_mjx.objects.sdf import mesh_sdf, query, sdf_distance
 
 REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
-YCB = REPO.parent / "shared" / "assets" / "ycb"
-# The paper's YCB test table keeps the colored wood blocks although its box exceeds 1.5 dm^3.
-YCB_KEEP = ("070-a_colored_wood_blocks",)
-# Objects allowed more hulls than --max-hulls. 073-g (a 30 cm assembly of duplo bricks, studs,
-# wheels and a figure, 247 cm^3 in a 2.4 dm^3 box) does not fit in 64: its union is 1.27 x the
-# mesh at 64 hulls, 1.22 at 80, 1.17 at 96, 1.14 at 112, and fits at 120 (4.6 min to prepare).
-# A set that holds it pads every object to its hull count (env/core.py), so this is a setting of
-# this report, not of the library.
-YCB_MAX_HULLS = {"073-g_lego_duplo": 128}
 
 
 def sdf_errors(obj, seed: int = 0) -> dict:
@@ -130,17 +125,12 @@ def main() -> int:
         if not folder.is_dir():
             print(f"error: no folder {folder} (the YCB meshes live in ../shared/assets/ycb)", file=sys.stderr)
             return 1
-        meshes, skipped = load_folder(folder, keep=YCB_KEEP if folder.name == "ycb" else ())
+        meshes, skipped = ycb_meshes(folder)
         label = folder.name
     out = args.out or REPO / "experiments" / "results" / f"objects_{label}.md"
     rows, n_failed = [], 0
     for mesh in meshes:  # one at a time, the report rewritten after each: a long run keeps its work
-        own = settings
-        if mesh.name in ceilings:
-            own = dataclasses.replace(
-                settings, decompose=dataclasses.replace(settings.decompose, max_hulls=ceilings[mesh.name])
-            )
-        done, failed = prepare_loaded([mesh], own, progress=False)
+        done, failed = prepare_loaded([mesh], ycb_settings(settings, mesh.name, ceilings), progress=False)
         skipped += failed
         n_failed += len(failed)
         for o in done:
@@ -192,7 +182,7 @@ def write_report(
             f"samples on the longest side, margin 2 cm; jax {jax.__version__} on {jax.devices()[0].device_kind}, "
             f"{os.cpu_count()} CPU cores (times: wall clock, with whatever else the machine ran)"
             + (
-                "; max_hulls for single objects (YCB_MAX_HULLS in the script says why): "
+                "; max_hulls for single objects (YCB_MAX_HULLS in experiments/common.py says why): "
                 + ", ".join(f"{k} {v}" for k, v in ceilings.items())
                 if ceilings
                 else ""

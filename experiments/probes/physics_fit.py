@@ -2,13 +2,16 @@
 
     python experiments/probes/physics_fit.py                      # the built-in set, budget 8 x 32
     python experiments/probes/physics_fit.py --budgets 8x32,4x32  # several budgets side by side
+    python experiments/probes/physics_fit.py --set ycb            # the 25 YCB test objects (../shared/assets/ycb)
 
 Per object: the prepared (geometric) hulls; per budget, the physics hulls, their largest vertex
 count and largest merged face (MJX's polygon, capped at 20), the union's volume over the mesh's
 (Monte Carlo, 100k points; above 1 where a cavity or a gap was filled) and the share of 10k
 surface samples within 2 and 3 mm of the union (exact distance to the hulls' triangles). The SDF
-columns (p95 error near the surface, mm) come from experiments/results/objects_builtin.json, made
-with the same preparation settings. Writes experiments/results/physics_fit_builtin.md.
+columns (p95 error near the surface, mm) come from experiments/results/objects_<set>.json, made
+with the same preparation settings (experiments/prep/prepare_objects.py; for YCB, the same hull
+ceilings, common.YCB_MAX_HULLS, so that the prepared objects come from the same cache entries).
+Writes experiments/results/physics_fit_<set>.md.
 """
 
 from __future__ import annotations
@@ -16,12 +19,18 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import sys
 from pathlib import Path
 
+# experiments/ on the path (whether run from the repo root or from this folder): the helpers the
+# scripts share are in experiments/common.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 import trimesh
+from common import YCB, ycb_meshes, ycb_settings
 
 from xhand_mjx.objects.physics_hulls import HullBudget, physics_fit, physics_hulls
-from xhand_mjx.objects.prepare import prepare_builtin
+from xhand_mjx.objects.prepare import PrepareSettings, prepare_builtin, prepare_loaded
 
 REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
 RESULTS = REPO / "experiments" / "results"
@@ -30,11 +39,22 @@ RESULTS = REPO / "experiments" / "results"
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--budgets", default="8x32", help="HxV,... physics budgets")
-    ap.add_argument("--out", type=Path, default=RESULTS / "physics_fit_builtin.md")
+    ap.add_argument("--set", default="builtin", choices=("builtin", "ycb"), help="the built-in set or the YCB test set")
+    ap.add_argument("--out", type=Path, default=None, help="default experiments/results/physics_fit_<set>.md")
     args = ap.parse_args()
+    out = args.out or RESULTS / f"physics_fit_{args.set}.md"
     budgets = [HullBudget(*map(int, b.split("x"))) for b in args.budgets.split(",")]
-    sdf = {r["name"]: r for r in json.loads((RESULTS / "objects_builtin.json").read_text())}
-    objects = prepare_builtin(progress=False)
+    sdf = {r["name"]: r for r in json.loads((RESULTS / f"objects_{args.set}.json").read_text())}
+    if args.set == "builtin":
+        objects = prepare_builtin(progress=False)
+    else:
+        if not YCB.is_dir():
+            print(f"error: no folder {YCB} (the YCB meshes live in ../shared/assets/ycb)", file=sys.stderr)
+            return 1
+        meshes, _ = ycb_meshes()
+        objects = [
+            o for m in meshes for o in prepare_loaded([m], ycb_settings(PrepareSettings(), m.name), progress=False)[0]
+        ]
     head = "| object | split | hulls (geometric) |"
     rule = "|---|---|---|"
     for b in budgets:
@@ -46,7 +66,7 @@ def main() -> int:
     lines, summary = [head, rule], {b: {"filled": 0, "cov3": 0} for b in budgets}
     for obj in objects:
         mesh = trimesh.Trimesh(obj.vertices, obj.faces, process=False)
-        split = "test" if "/test/" in obj.source else "train"
+        split = "test" if args.set == "ycb" or "/test/" in obj.source else "train"
         row = f"| {obj.name} | {split} | {int(obj.hulls.valid.sum())} |"
         for b in budgets:
             fit = physics_fit(mesh, physics_hulls(obj.hulls.hulls, b))
@@ -66,11 +86,19 @@ def main() -> int:
         for b in budgets
     ]
     doc = [
-        f"# Physics hulls of the built-in objects ({', '.join(f'{b.max_hulls}x{b.max_vertices}' for b in budgets)})",
-        "",
-        f"- date {datetime.date.today()}, command `python experiments/probes/physics_fit.py --budgets {args.budgets}`",
         (
-            "- the geometric hulls are the prepared ones (objects.decompose: up to 64 x 64, fitted within "
+            f"# Physics hulls of the {'built-in' if args.set == 'builtin' else 'YCB test'} objects "
+            f"({', '.join(f'{b.max_hulls}x{b.max_vertices}' for b in budgets)})"
+        ),
+        "",
+        (
+            f"- date {datetime.date.today()}, command `python experiments/probes/physics_fit.py --budgets "
+            f"{args.budgets} --set {args.set}`"
+        ),
+        (
+            "- the geometric hulls are the prepared ones (objects.decompose: up to 64 x 64"
+            + (", 073-g_lego_duplo up to 128 x 64" if args.set == "ycb" else "")
+            + ", fitted within "
             "[0.9, 1.15] x the volume and 99% of the surface within 2 mm); the IBS, rewards and clearance read "
             "the SDF, not these"
         ),
@@ -78,7 +106,7 @@ def main() -> int:
         "",
         *lines,
     ]
-    args.out.write_text("\n".join(doc) + "\n")
+    out.write_text("\n".join(doc) + "\n")
     print("\n".join(notes))
     return 0
 
