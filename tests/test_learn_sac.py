@@ -91,17 +91,58 @@ def test_multi_head_targets_and_actor_loss_equal_a_hand_computation():
     demo = jnp.array([1.0, 0.0, 1.0])
     err = (np.tanh(0.7 * x) - a) ** 2
     imitation = (err[0] + err[2]) / 2
-    got, (_, _, got_imitation) = bc.actor_loss(actor, critic, state.log_alpha, obs, key, demo, batch.action)
+    got, (_, _, got_imitation, _) = bc.actor_loss(actor, critic, state.log_alpha, obs, key, demo, batch.action)
     np.testing.assert_allclose(float(got_imitation), imitation, rtol=1e-5)
     np.testing.assert_allclose(float(got), expect + 0.3 * np.mean(np.abs(q_min.sum(-1))) * imitation, rtol=1e-5)
     # bc_balanced: the rows where the expert's entry is > 0 (rows 0 and 2) weigh as much in all as
     # the others (row 1): each class makes half the term ...
     bal = Sac(linear_actor, linear_critic, SacConfig(gamma=0.9, init_alpha=0.5, bc_weight=0.3, bc_balanced=0))
-    _, (_, _, got_bal) = bal.actor_loss(actor, critic, state.log_alpha, obs, key, jnp.ones(3), batch.action)
+    _, (_, _, got_bal, _) = bal.actor_loss(actor, critic, state.log_alpha, obs, key, jnp.ones(3), batch.action)
     np.testing.assert_allclose(float(got_bal), 0.5 * (err[0] + err[2]) / 2 + 0.5 * err[1], rtol=1e-5)
     # ... and a class absent from the batch's expert rows leaves the other at half weight
-    _, (_, _, got_one) = bal.actor_loss(actor, critic, state.log_alpha, obs, key, demo, batch.action)
+    _, (_, _, got_one, _) = bal.actor_loss(actor, critic, state.log_alpha, obs, key, demo, batch.action)
     np.testing.assert_allclose(float(got_one), 0.5 * imitation, rtol=1e-5)
+
+
+def test_the_q_filter_imitates_only_the_rows_whose_expert_action_the_critic_rates_higher():
+    """With the Q-filter on, the imitation term is the mean error over the demo rows where
+    sum_heads min_e Q(s, a_expert) > sum_heads min_e Q(s, ã) (a hand computation with the linear
+    networks), and the term's gradient reaches the actor only through those rows; off, every demo row."""
+    actor = {"w": jnp.array(0.7), "b": jnp.array(-0.3)}
+    critic = {"k": jnp.array([[1.0, 0.5, -0.2], [0.8, 0.6, -0.1]])}
+    bc = Sac(linear_actor, linear_critic, SacConfig(init_alpha=0.5, bc_weight=0.3))
+    log_alpha = jnp.log(0.5)
+    obs = jnp.array([[0.2], [-0.5], [0.9], [0.4]])
+    expert_a = jnp.array([[0.9], [-0.8], [-0.6], [0.3]])
+    demo = jnp.ones(4)
+    key = jax.random.PRNGKey(4)
+    x = np.asarray(obs)[:, 0]
+    a1, _ = tanh_gauss(0.7 * np.asarray(obs), -0.3, np.asarray(jax.random.normal(key, (4, 1))))
+
+    def q_sum(a):  # sum over heads of the min over the two critics, (B,)
+        f = np.stack([x + a, x * a, a**2], axis=-1)
+        return np.minimum(np.asarray(critic["k"])[0] * f, np.asarray(critic["k"])[1] * f).sum(-1)
+
+    better = q_sum(np.asarray(expert_a)[:, 0]) > q_sum(a1[:, 0])
+    assert better.any() and not better.all()  # the case shows both kinds of row
+    err = (np.tanh(0.7 * x) - np.asarray(expert_a)[:, 0]) ** 2
+
+    def imitation(q_filter, params=actor):
+        _, (_, _, got, kept) = bc.actor_loss(params, critic, log_alpha, obs, key, demo, expert_a, q_filter=q_filter)
+        return got, kept
+
+    got, kept = imitation(jnp.asarray(True))
+    np.testing.assert_allclose(float(got), err[better].mean(), rtol=1e-5)
+    np.testing.assert_allclose(float(kept), better.mean(), rtol=1e-6)
+    got, kept = imitation(jnp.asarray(False))
+    np.testing.assert_allclose(float(got), err.mean(), rtol=1e-5)
+    assert float(kept) == 1.0
+    # through the kept rows alone: d(term)/dw = mean over kept of 2 (tanh(w x) - a) (1 - tanh^2) x
+    grad = jax.grad(lambda w: imitation(jnp.asarray(True), {**actor, "w": w})[0])(actor["w"])
+    t = np.tanh(0.7 * x)
+    np.testing.assert_allclose(
+        float(grad), np.mean((2 * (t - np.asarray(expert_a)[:, 0]) * (1 - t**2) * x)[better]), rtol=1e-5
+    )
 
 
 def test_n_step_rows_discount_by_their_horizon_and_the_reward_scale_multiplies_every_reward():
@@ -174,7 +215,7 @@ def test_imitation_skips_absent_entries_and_its_scale_carries_no_gradient():
 
     def losses(w):
         p = {"w": w}
-        total, (_, _, imitation) = bc.actor_loss(p, critic_params, log_alpha, obs, key, demo, expert_a)
+        total, (_, _, imitation, _) = bc.actor_loss(p, critic_params, log_alpha, obs, key, demo, expert_a)
         base, _ = plain.actor_loss(p, critic_params, log_alpha, obs, key)
         return total, base, imitation
 
@@ -439,7 +480,7 @@ def test_the_balanced_entry_alone_is_reweighted():
     expert_a = jnp.array([[0.3, 1.0], [-0.6, -1.0], [0.1, 1.0]])
     params, critic_params = {"w": jnp.array(0.7), "v": jnp.array(-0.4)}, {"k": jnp.array([[1.0, -0.2], [0.8, -0.1]])}
     sac = Sac(actor, critic, SacConfig(init_alpha=0.5, bc_weight=0.3, bc_balanced=1))
-    _, (_, _, got) = sac.actor_loss(params, critic_params, jnp.log(0.5), obs, key, jnp.ones(3), expert_a)
+    _, (_, _, got, _) = sac.actor_loss(params, critic_params, jnp.log(0.5), obs, key, jnp.ones(3), expert_a)
     x, a = np.asarray(obs)[:, 0], np.asarray(expert_a)
     e0, e1 = (np.tanh(0.7 * x) - a[:, 0]) ** 2, (np.tanh(-0.4 * x) - a[:, 1]) ** 2
     weight = np.array([3 / 4, 3 / 2, 3 / 4])  # rows 0, 2: a_1 > 0 (n 2 of 3); row 1: the other class

@@ -606,7 +606,7 @@ def test_the_imitation_weight_falls_linearly_to_zero_at_bc_anneal():
 # traced again by any test after it
 def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(trainer):
     """The imitation weight and its annealing, the expert share, the labels' rule, the success bonus, the acting
-    noise and the entropy target's scale enter the step as traced values (train_state.Recipe):
+    noise, the entropy target's scale and the imitation's Q-filter enter the step as traced values (train_state.Recipe):
     trainers of such recipes lower to the same program text, the persistent compilation cache's
     key, so a run after the first compiles nothing. The hand without its learned adapter keeps
     the tracing short. Each lowering starts from empty JAX caches, as a fresh process does: a
@@ -630,6 +630,7 @@ def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(tra
         success_bonus=300.0,
         explore_std=0.5,
         bc_anneal=500,
+        imitation_q_filter=True,
         sac=dataclasses.replace(CONFIG.sac, bc_weight=10.0, entropy_scale=0.5),
     )
     assert program(recipe) == base

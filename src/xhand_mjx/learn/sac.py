@@ -29,6 +29,11 @@ It is a mean over the batch's expert rows, so it does not fade as agent rows gro
 Rows that carry a `label` (the expert's action at s, whoever acted: DAgger's relabelling, Ross
 et al. 2011) are all imitation rows, with the label as the target: the policy then learns the
 expert's answer on the states it visits itself, not only on the expert's own.
+With the Q-filter on (`q_filter`, a traced knob of `update`; Nair et al. 2018, "Overcoming
+exploration in reinforcement learning with demonstrations") a row imitates only where the critic
+rates the expert's action above the policy's own: min_e sum_heads Q(s, a) > the same of Q(s, ã),
+both behind a stop-gradient, so that a teacher's move the critic has learned to be worse (a
+grasp it fails with) stops pulling the policy there; the mean is then over the kept rows.
 With `bc_balanced` = i, entry i's error is class-balanced: the expert rows where a_i > 0 weigh
 n_expert / (2 n_positive) and the others n_expert / (2 n_negative) (a class absent from the batch
 leaves the other at 1/2). For the stop value: the expert stops in about one reaching row of 100
@@ -202,21 +207,29 @@ class Sac:
         demo_action=None,
         features=None,
         bc_weight=None,
+        q_filter=None,
     ):
         """L_pi. `features`: the shared encoder's features of obs, read by actor and critic
         behind a stop-gradient (the actor loss trains no encoder parameter). `bc_weight`: a
-        traced imitation weight in place of the config's (`update`)."""
+        traced imitation weight in place of the config's (`update`). `q_filter` (a traced ()
+        bool): imitate only the rows whose expert action the critic rates above ã (module
+        docstring); None: every demo row."""
         if features is not None:
             features = jax.lax.stop_gradient(features)
         mean, log_std, mask = self._actor(actor_params, obs, features)
         action, logp = sample_action(mean, log_std, mask, key)
-        q = jnp.sum(
-            jnp.min(self._critic(critic_params, obs, action, features), axis=0), axis=-1
-        )  # min per head, summed
+        q_value = lambda a: jnp.sum(jnp.min(self._critic(critic_params, obs, a, features), axis=0), axis=-1)
+        q = q_value(action)  # min per head, summed
         alpha = jnp.exp(log_alpha)
         loss = jnp.mean(alpha * logp - q)
         imitation = jnp.zeros(())
+        kept = jnp.ones(())
         if demo is not None and (bc_weight is not None or self.config.bc_weight > 0):
+            if q_filter is not None:  # the rows where the expert's action beats the policy's, by the critic
+                better = q_value(demo_action) > jax.lax.stop_gradient(q)  # a bool: no gradient either way
+                filtered = demo * jnp.where(q_filter, better, True)
+                kept = jnp.sum(filtered) / jnp.maximum(jnp.sum(demo), 1.0)
+                demo = filtered
             sq = jnp.where(mask, jnp.tanh(mean) - demo_action, 0.0) ** 2  # (B, D)
             n_demo = jnp.maximum(jnp.sum(demo), 1.0)
             err = jnp.sum(sq, axis=-1)  # (B,)
@@ -232,10 +245,18 @@ class Sac:
             scale = jax.lax.stop_gradient(jnp.mean(jnp.abs(q)))
             weight = self.config.bc_weight if bc_weight is None else bc_weight
             loss = loss + weight * scale * imitation
-        return loss, (logp, mask, imitation)
+        return loss, (logp, mask, imitation, kept)
 
     def update(
-        self, state: SacState, batch: Batch, key, demo=None, bc_weight=None, label_all=None, entropy_scale=None
+        self,
+        state: SacState,
+        batch: Batch,
+        key,
+        demo=None,
+        bc_weight=None,
+        label_all=None,
+        entropy_scale=None,
+        q_filter=None,
     ) -> tuple[SacState, dict]:
         """One gradient update of critic, actor and temperature, then the target critics.
         `demo` (B,) float: 1 on the batch's scripted-expert rows (the imitation term's, when
@@ -243,7 +264,8 @@ class Sac:
         `bc_weight` (a traced () float) and `label_all` (a traced () bool: whether a labelled
         batch imitates its labels on every row, or only its expert rows' actions) and
         `entropy_scale` (a traced () float) replace the config's weight, the labels' rule and
-        the entropy target's scale where given: knobs of one compiled program, so that
+        the entropy target's scale where given, and `q_filter` (a traced () bool) turns the
+        imitation's Q-filter on (module docstring): knobs of one compiled program, so that
         runs that differ only in them share it (learn.train's `Recipe`)."""
         c = self.config
         demo_action = batch.action
@@ -261,8 +283,8 @@ class Sac:
         (_, (info, features)), grads = jax.value_and_grad(self.critic_loss, has_aux=True)(state.critic, batch, y_g)
         upd, critic_opt = c_opt.update(grads, state.critic_opt, state.critic)
         critic = optax.apply_updates(state.critic, upd)
-        (a_loss, (logp, mask, imitation)), grads = jax.value_and_grad(self.actor_loss, has_aux=True)(
-            state.actor, critic, state.log_alpha, batch.obs, k_actor, demo, demo_action, features, bc_weight
+        (a_loss, (logp, mask, imitation, kept)), grads = jax.value_and_grad(self.actor_loss, has_aux=True)(
+            state.actor, critic, state.log_alpha, batch.obs, k_actor, demo, demo_action, features, bc_weight, q_filter
         )
         upd, actor_opt = a_opt.update(grads, state.actor_opt, state.actor)
         actor = optax.apply_updates(state.actor, upd)
@@ -281,6 +303,8 @@ class Sac:
             "entropy": -jnp.mean(logp),
             "imitation": imitation,
         }
+        if q_filter is not None:
+            info["imitation_kept"] = kept  # the demo rows' share that the Q-filter kept (1 where it is off)
         return SacState(
             actor=actor,
             critic=critic,

@@ -381,7 +381,9 @@ class Trainer:
             a_rows, e_rows = replay.sample(agent, k_a, c.batch), replay.sample(expert, k_e, c.batch)
             batch = where_rows(from_expert, e_rows, a_rows)
             demo = from_expert.astype(jnp.float32)
-            return self.sac.update(sac_state, batch, k_u, demo, bc_weight, recipe.label_all, recipe.entropy_scale)
+            return self.sac.update(
+                sac_state, batch, k_u, demo, bc_weight, recipe.label_all, recipe.entropy_scale, recipe.q_filter
+            )
 
         sac_state, metrics = jax.lax.scan(one, sac_state, jax.random.split(key, c.updates))
         return sac_state, jax.tree.map(jnp.mean, metrics) | {"expert_share": share, "bc_weight": bc_weight}

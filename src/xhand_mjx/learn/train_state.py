@@ -63,6 +63,11 @@ class TrainConfig:
     # env step 0 to 0 at env step bc_anneal, the warm-up included, so that the critic takes over
     # from the expert (0: the weight stays). Traced (Recipe).
     bc_anneal: int = 0
+    # beyond the paper: the imitation term's Q-filter (Nair et al. 2018; learn.sac): a row is imitated
+    # only where the critic rates the expert's action (the label, or the expert row's own) above the
+    # policy's sample, so that a teacher's move the critic has learned to be worse stops pulling the
+    # policy. Traced (Recipe).
+    imitation_q_filter: bool = False
     # beyond the paper: the acting policy's noise in training, a multiplier on its std (1: SAC's
     # own sample; 0: its greedy action, tanh of the mean). The critic and actor losses still
     # sample at the policy's own std. Traced (Recipe).
@@ -92,6 +97,7 @@ class Recipe:
     success_bonus: jax.Array  # () float32: TrainConfig.success_bonus
     explore_std: jax.Array  # () float32: TrainConfig.explore_std
     entropy_scale: jax.Array  # () float32: sac.entropy_scale
+    q_filter: jax.Array  # () bool: TrainConfig.imitation_q_filter
 
     def imitation_weight(self, env_steps: jax.Array) -> jax.Array:
         """() float32: bc_weight at that env step, annealed to 0 at bc_anneal (TrainConfig.bc_anneal)."""
@@ -107,6 +113,7 @@ class Recipe:
             success_bonus=jnp.asarray(config.success_bonus, jnp.float32),
             explore_std=jnp.asarray(config.explore_std, jnp.float32),
             entropy_scale=jnp.asarray(config.sac.entropy_scale, jnp.float32),
+            q_filter=jnp.asarray(config.imitation_q_filter, jnp.bool_),
         )
 
 
