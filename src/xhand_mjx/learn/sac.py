@@ -226,8 +226,13 @@ class Sac:
         kept = jnp.ones(())
         if demo is not None and (bc_weight is not None or self.config.bc_weight > 0):
             if q_filter is not None:  # the rows where the expert's action beats the policy's, by the critic
-                better = q_value(demo_action) > jax.lax.stop_gradient(q)  # a bool: no gradient either way
-                filtered = demo * jnp.where(q_filter, better, True)
+                # (a branch: with the filter off the critic's extra pass is not run; bools carry no gradient)
+                better = jax.lax.cond(
+                    q_filter,
+                    lambda: q_value(demo_action) > jax.lax.stop_gradient(q),
+                    lambda: jnp.ones(q.shape, bool),
+                )
+                filtered = demo * better
                 kept = jnp.sum(filtered) / jnp.maximum(jnp.sum(demo), 1.0)
                 demo = filtered
             sq = jnp.where(mask, jnp.tanh(mean) - demo_action, 0.0) ** 2  # (B, D)
