@@ -106,8 +106,9 @@ def test_multi_head_targets_and_actor_loss_equal_a_hand_computation():
 
 def test_the_q_filter_imitates_only_the_rows_whose_expert_action_the_critic_rates_higher():
     """With the Q-filter on, the imitation term is the mean error over the demo rows where
-    sum_heads min_e Q(s, a_expert) > sum_heads min_e Q(s, ã) (a hand computation with the linear
-    networks), and the term's gradient reaches the actor only through those rows; off, every demo row."""
+    sum_heads min_e Q(s, a_expert) > sum_heads min_e Q(s, ã) times their share (a hand computation
+    with the linear networks), and the term's gradient reaches the actor only through those rows;
+    off, every demo row."""
     actor = {"w": jnp.array(0.7), "b": jnp.array(-0.3)}
     critic = {"k": jnp.array([[1.0, 0.5, -0.2], [0.8, 0.6, -0.1]])}
     bc = Sac(linear_actor, linear_critic, SacConfig(init_alpha=0.5, bc_weight=0.3))
@@ -132,16 +133,16 @@ def test_the_q_filter_imitates_only_the_rows_whose_expert_action_the_critic_rate
         return got, kept
 
     got, kept = imitation(jnp.asarray(True))
-    np.testing.assert_allclose(float(got), err[better].mean(), rtol=1e-5)
+    np.testing.assert_allclose(float(got), err[better].sum() / len(err), rtol=1e-5)  # kept mean x kept share
     np.testing.assert_allclose(float(kept), better.mean(), rtol=1e-6)
     got, kept = imitation(jnp.asarray(False))
     np.testing.assert_allclose(float(got), err.mean(), rtol=1e-5)
     assert float(kept) == 1.0
-    # through the kept rows alone: d(term)/dw = mean over kept of 2 (tanh(w x) - a) (1 - tanh^2) x
+    # through the kept rows alone: d(term)/dw = sum over kept of 2 (tanh(w x) - a) (1 - tanh^2) x / B
     grad = jax.grad(lambda w: imitation(jnp.asarray(True), {**actor, "w": w})[0])(actor["w"])
     t = np.tanh(0.7 * x)
     np.testing.assert_allclose(
-        float(grad), np.mean((2 * (t - np.asarray(expert_a)[:, 0]) * (1 - t**2) * x)[better]), rtol=1e-5
+        float(grad), np.sum((2 * (t - np.asarray(expert_a)[:, 0]) * (1 - t**2) * x)[better]) / len(x), rtol=1e-5
     )
 
 

@@ -3,6 +3,7 @@ so that a lent-GPU call carries only the objects its runs use (the whole built-i
 17 MB; 14 objects' are 1.4 MB), leaving room in the call's 64 MiB for the JAX compilation cache.
 
     python experiments/gpu/trim_cache.py gpu_carry/cache gpu_carry/cache_small cube_5,box_6x4x2,...
+    python experiments/gpu/trim_cache.py gpu_carry/cache gpu_carry/cache_train train   # a built-in split
 
 The command on the GPU machine then renames the folder to what setup.sh reads:
 `rm -rf gpu_carry/cache; mv gpu_carry/cache_small gpu_carry/cache`. Fails naming an object that
@@ -24,6 +25,8 @@ def main() -> int:
         return 2
     source, target, names = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3].split(",")
     entries = {e["name"]: e for e in builtin_manifest()}
+    if names in (["train"], ["test"]):  # a split: its objects
+        names = [n for n, e in entries.items() if e["split"] == names[0]]
     unknown = [n for n in names if n not in entries]
     if unknown:
         raise SystemExit(f"not built-in objects: {', '.join(unknown)}")

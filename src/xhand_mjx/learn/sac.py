@@ -33,7 +33,9 @@ With the Q-filter on (`q_filter`, a traced knob of `update`; Nair et al. 2018, "
 exploration in reinforcement learning with demonstrations") a row imitates only where the critic
 rates the expert's action above the policy's own: min_e sum_heads Q(s, a) > the same of Q(s, ã),
 both behind a stop-gradient, so that a teacher's move the critic has learned to be worse (a
-grasp it fails with) stops pulling the policy there; the mean is then over the kept rows.
+grasp it fails with) stops pulling the policy there. The term is then the mean over the kept
+rows times their share of the demo rows, so that it fades as the critic parts from the teacher
+rather than pulling the few rows left as hard as all of them.
 With `bc_balanced` = i, entry i's error is class-balanced: the expert rows where a_i > 0 weigh
 n_expert / (2 n_positive) and the others n_expert / (2 n_negative) (a class absent from the batch
 leaves the other at 1/2). For the stop value: the expert stops in about one reaching row of 100
@@ -246,7 +248,7 @@ class Sac:
                     positive, n_demo / (2 * jnp.maximum(n_pos, 1.0)), n_demo / (2 * jnp.maximum(n_demo - n_pos, 1.0))
                 )
                 err = err + (weight - 1.0) * sq[:, i]
-            imitation = jnp.sum(demo * err) / n_demo
+            imitation = jnp.sum(demo * err) / n_demo * kept  # (with the Q-filter: fades with the kept share)
             scale = jax.lax.stop_gradient(jnp.mean(jnp.abs(q)))
             weight = self.config.bc_weight if bc_weight is None else bc_weight
             loss = loss + weight * scale * imitation
