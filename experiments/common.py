@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from pathlib import Path
 
@@ -40,9 +41,10 @@ from xhand_mjx.learn.networks import (
 )
 from xhand_mjx.learn.sac import Batch, Sac, SacConfig, SacState
 
-# The YCB test objects' meshes live beside the repo (../shared/assets/ycb), for the experiments
-# only: nothing in the package or its tests reads them.
-YCB = Path(__file__).resolve().parents[2] / "shared" / "assets" / "ycb"
+# The YCB test objects' meshes: a folder outside the repo (XHAND_YCB_DIR, by default the team's
+# reference assets beside the checkout), read by the experiments only; nothing in the package or
+# its tests reads them, and the scripts also take any folder of meshes instead.
+YCB = Path(os.environ.get("XHAND_YCB_DIR", Path(__file__).resolve().parents[2] / "shared" / "assets" / "ycb"))
 # The paper's YCB test table keeps the colored wood blocks although its box exceeds 1.5 dm^3.
 YCB_KEEP = ("070-a_colored_wood_blocks",)
 # Objects allowed more hulls than the settings' max_hulls. 073-g (a 30 cm assembly of duplo
@@ -57,7 +59,7 @@ def ycb_meshes(folder: Path = YCB):
     """(meshes, skipped) of the YCB folder (objects.meshio.load_folder, YCB_KEEP kept)."""
     from xhand_mjx.objects.meshio import load_folder
 
-    return load_folder(folder, keep=YCB_KEEP if folder.name == "ycb" else ())
+    return load_folder(folder, keep=YCB_KEEP if folder == YCB or folder.name == "ycb" else ())
 
 
 def ycb_settings(settings, name: str, ceilings: dict | None = None):

@@ -1,6 +1,6 @@
 """Prepare an object set and report, per object, how well hulls and SDF grid fit the mesh.
 
-    python experiments/prep/prepare_objects.py --set ycb        # ../shared/assets/ycb, the 25 test objects
+    python experiments/prep/prepare_objects.py --set ycb        # the 25 YCB test objects (common.YCB)
     python experiments/prep/prepare_objects.py --set builtin    # the built-in set in src/xhand_mjx/data/objects/
     python experiments/prep/prepare_objects.py --set DIR        # any folder of meshes
 
@@ -123,7 +123,7 @@ def main() -> int:
     else:
         folder = YCB if args.set == "ycb" else Path(args.set)
         if not folder.is_dir():
-            print(f"error: no folder {folder} (the YCB meshes live in ../shared/assets/ycb)", file=sys.stderr)
+            print(f"error: no folder {folder}", file=sys.stderr)
             return 1
         meshes, skipped = ycb_meshes(folder)
         label = folder.name

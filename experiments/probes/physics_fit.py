@@ -2,16 +2,17 @@
 
     python experiments/probes/physics_fit.py                      # the built-in set, budget 8 x 32
     python experiments/probes/physics_fit.py --budgets 8x32,4x32  # several budgets side by side
-    python experiments/probes/physics_fit.py --set ycb            # the 25 YCB test objects (../shared/assets/ycb)
+    python experiments/probes/physics_fit.py --set ycb            # the 25 YCB test objects (common.YCB)
+    python experiments/probes/physics_fit.py --set DIR            # any folder of meshes, as prepare_objects.py
 
 Per object: the prepared (geometric) hulls; per budget, the physics hulls, their largest vertex
 count and largest merged face (MJX's polygon, capped at 20), the union's volume over the mesh's
 (Monte Carlo, 100k points; above 1 where a cavity or a gap was filled) and the share of 10k
 surface samples within 2 and 3 mm of the union (exact distance to the hulls' triangles). The SDF
-columns (p95 error near the surface, mm) come from experiments/results/objects_<set>.json, made
-with the same preparation settings (experiments/prep/prepare_objects.py; for YCB, the same hull
-ceilings, common.YCB_MAX_HULLS, so that the prepared objects come from the same cache entries).
-Writes experiments/results/physics_fit_<set>.md.
+columns (p95 error near the surface, mm) come from experiments/results/objects_<set>.json where
+prepare_objects.py wrote one, with the same preparation settings (a folder's objects get the
+same hull ceilings there and here, common.ycb_settings, so both read the same cache entries).
+Writes experiments/results/physics_fit_<set>.md (<set>: builtin, or the folder's name).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import trimesh
-from common import YCB, ycb_meshes, ycb_settings
+from common import YCB, YCB_MAX_HULLS, ycb_meshes, ycb_settings
 
 from xhand_mjx.objects.physics_hulls import HullBudget, physics_fit, physics_hulls
 from xhand_mjx.objects.prepare import PrepareSettings, prepare_builtin, prepare_loaded
@@ -39,19 +40,22 @@ RESULTS = REPO / "experiments" / "results"
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--budgets", default="8x32", help="HxV,... physics budgets")
-    ap.add_argument("--set", default="builtin", choices=("builtin", "ycb"), help="the built-in set or the YCB test set")
+    ap.add_argument("--set", default="builtin", help="builtin, ycb (common.YCB) or a folder of meshes")
     ap.add_argument("--out", type=Path, default=None, help="default experiments/results/physics_fit_<set>.md")
     args = ap.parse_args()
-    out = args.out or RESULTS / f"physics_fit_{args.set}.md"
+    folder = None if args.set == "builtin" else YCB if args.set == "ycb" else Path(args.set)
+    label = "builtin" if folder is None else folder.name
+    out = args.out or RESULTS / f"physics_fit_{label}.md"
     budgets = [HullBudget(*map(int, b.split("x"))) for b in args.budgets.split(",")]
-    sdf = {r["name"]: r for r in json.loads((RESULTS / f"objects_{args.set}.json").read_text())}
-    if args.set == "builtin":
+    sdf_file = RESULTS / f"objects_{label}.json"
+    sdf = {r["name"]: r for r in json.loads(sdf_file.read_text())} if sdf_file.exists() else {}
+    if folder is None:
         objects = prepare_builtin(progress=False)
     else:
-        if not YCB.is_dir():
-            print(f"error: no folder {YCB} (the YCB meshes live in ../shared/assets/ycb)", file=sys.stderr)
+        if not folder.is_dir():
+            print(f"error: no folder {folder}", file=sys.stderr)
             return 1
-        meshes, _ = ycb_meshes()
+        meshes, _ = ycb_meshes(folder)
         objects = [
             o for m in meshes for o in prepare_loaded([m], ycb_settings(PrepareSettings(), m.name), progress=False)[0]
         ]
@@ -66,7 +70,7 @@ def main() -> int:
     lines, summary = [head, rule], {b: {"filled": 0, "cov3": 0} for b in budgets}
     for obj in objects:
         mesh = trimesh.Trimesh(obj.vertices, obj.faces, process=False)
-        split = "test" if args.set == "ycb" or "/test/" in obj.source else "train"
+        split = "test" if folder is not None or "/test/" in obj.source else "train"
         row = f"| {obj.name} | {split} | {int(obj.hulls.valid.sum())} |"
         for b in budgets:
             fit = physics_fit(mesh, physics_hulls(obj.hulls.hulls, b))
@@ -87,7 +91,7 @@ def main() -> int:
     ]
     doc = [
         (
-            f"# Physics hulls of the {'built-in' if args.set == 'builtin' else 'YCB test'} objects "
+            f"# Physics hulls of the {'built-in' if folder is None else label} objects "
             f"({', '.join(f'{b.max_hulls}x{b.max_vertices}' for b in budgets)})"
         ),
         "",
@@ -97,7 +101,7 @@ def main() -> int:
         ),
         (
             "- the geometric hulls are the prepared ones (objects.decompose: up to 64 x 64"
-            + (", 073-g_lego_duplo up to 128 x 64" if args.set == "ycb" else "")
+            + "".join(f", {n} up to {h} x 64" for n, h in YCB_MAX_HULLS.items() if folder is not None)
             + ", fitted within "
             "[0.9, 1.15] x the volume and 99% of the surface within 2 mm); the IBS, rewards and clearance read "
             "the SDF, not these"
