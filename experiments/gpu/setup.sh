@@ -30,4 +30,14 @@ pack_jax_cache() { local tmp=$(mktemp -d)
   rm -f $OUT/jaxcache.tgz.part*
   if [ "$n" -ge 1 ] && [ "$n" -le "${1:-4}" ]; then cp $tmp/jaxcache.tgz.part* $OUT/; echo "jax cache: $n part(s) returned"
   else echo "jax cache: $n parts of 15 MiB, over ${1:-4}: not returned"; fi; rm -rf $tmp; }
+# pack_warp_cache N: Warp's kernel cache ($WARP_CACHE_PATH) into $OUT as warpcache.tgz.partNN files of
+# 15 MiB, at most N of them; a later call carries them as gpu_carry/warpcache/ (unpacked above)
+pack_warp_cache() { local tmp=$(mktemp -d)
+  [ -d $WARP_CACHE_PATH ] || { echo "warp cache: none at $WARP_CACHE_PATH"; return 0; }
+  tar czf $tmp/warpcache.tgz -C "$(dirname $WARP_CACHE_PATH)" "$(basename $WARP_CACHE_PATH)" \
+    && split -b 15M -d $tmp/warpcache.tgz $tmp/warpcache.tgz.part
+  local n=$(ls $tmp/warpcache.tgz.part* 2>/dev/null | wc -l)
+  if [ "$n" -ge 1 ] && [ "$n" -le "${1:-2}" ]; then cp $tmp/warpcache.tgz.part* $OUT/
+    echo "warp cache: $(du -sh $WARP_CACHE_PATH | cut -f1), $n part(s) returned"
+  else echo "warp cache: $n parts of 15 MiB, over ${1:-2}: not returned"; fi; rm -rf $tmp; }
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader

@@ -111,6 +111,11 @@ def fit(
                 end = k  # out of time: saved below, continued next time
                 break
             state, metrics = trainer.jit_step(state, k < expert_until, learn_policy)
+            if k == done and progress:  # when the run got going: restore, init and compiles included
+                jax.block_until_ready(metrics)
+                bar.console.print(
+                    f"first step done after {time.monotonic() - start:.1f} s (init and compiles included)"
+                )
             bar.update(task, advance=1, description="training" if k + 1 >= expert_until else "expert warm-up")
             if (k + 1) % log_every == 0 or k + 1 == steps:
                 seconds_so_far = time.monotonic() - start
