@@ -29,6 +29,10 @@ import warp as wp
 
 from xhand_mjx.geometry import hand_distance
 
+# nothing differentiates through the IBS (it is the observation): no adjoint kernels, which would
+# double the code that Warp compiles the first time on each machine (NVRTC on a GPU)
+wp.set_module_options({"enable_backward": False})
+
 BOX = wp.constant(hand_distance.BOX)
 CAPSULE = wp.constant(hand_distance.CAPSULE)
 _BIG = wp.constant(1.0e30)  # f and d_scene at a cell index past the cube's end (dropped by the caller)
