@@ -3,6 +3,7 @@ cache does not save), and which of the project's functions the tracing spends it
 
     python experiments/bench/trace_time.py --hand shadow --objects cube_5,box_6x4x2 --envs 16 --points 256
     python experiments/bench/trace_time.py --set env.physics.impl=warp    # MJX's Warp backend (warp-lang)
+    python experiments/bench/trace_time.py --set train.updates=4 --set train.expert_labels=true   # a recipe's knobs
 
 A warm start (the train step's program from the compilation cache) still traces and lowers the
 step: on an H200's host that was 42.8 s of the train step's 70.2 s (experiments/results/
@@ -51,13 +52,20 @@ def main() -> int:
     p.add_argument(
         "--compile", action="store_true", help="also compile the lowered step (no persistent cache) and time it"
     )
-    p.add_argument("--set", dest="sets", action="append", default=[], help="env.key=value, e.g. env.physics.impl=warp")
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        help="env.* or train.* overrides, e.g. env.physics.impl=warp, train.updates=4",
+    )
     args = p.parse_args()
 
     objects = prepare_builtin(names=tuple(args.objects.split(",")))
-    env_config = overrides.apply_all({"env": train_env_config(args.points)}, args.sets)["env"]
-    env = GraspEnv(hands.load(args.hand), objects, env_config)
     config = TrainConfig(envs=args.envs, batch=args.batch, buffer=args.buffer, expert_buffer=args.buffer)
+    roots = overrides.apply_all({"env": train_env_config(args.points), "train": config}, args.sets)
+    env_config, config = roots["env"], roots["train"]
+    env = GraspEnv(hands.load(args.hand), objects, env_config)
     trainer = Trainer({args.hand: env}, config)
     state = trainer.init(jax.random.PRNGKey(0), pretrain_adapters=False)
     step_args = (state, jax.numpy.asarray(False), jax.numpy.asarray(True), trainer.recipe)
