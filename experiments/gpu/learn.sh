@@ -73,7 +73,7 @@ for cfg in "$@"; do
   cp $WORK/$name/log.jsonl $WORK/$name/curve.png $WORK/$name/eval_*.md $WORK/$name/eval_*.json $WORK/$name/policy.json \
     $WORK/$name/policy.msgpack $RES/$name/ 2>/dev/null
   echo "== $name: $args"
-  grep -E "settings that differ|episodes|updates;|stopped at|error|Error" $RES/train_$name.log | tail -5
+  grep -E "settings that differ|compiled jit|compilation cache|first step done|episodes|updates;|stopped at|error|Error" $RES/train_$name.log | tail -8
   tail -1 $WORK/$name/log.jsonl 2>/dev/null | cut -c1-600
   grep -E "\*\*mean\*\*|Error|error" $RES/eval_$name.log 2>/dev/null | tail -2
 done
