@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 
 from xhand_mjx.env.scene import compile_scene
+from xhand_mjx.hands.render import add_sphere
 
 # one colour per component slot: palm, pinky, ring, middle, index, thumb
 SLOT_RGBA = np.array(
@@ -25,20 +26,6 @@ SLOT_RGBA = np.array(
     ],
     np.float32,
 )
-
-
-def _add_sphere(scene: mujoco.MjvScene, pos, radius: float, rgba) -> None:
-    if scene.ngeom >= scene.maxgeom:
-        return
-    mujoco.mjv_initGeom(
-        scene.geoms[scene.ngeom],
-        mujoco.mjtGeom.mjGEOM_SPHERE,
-        np.array([radius, 0, 0]),
-        np.asarray(pos, float),
-        np.eye(3).reshape(9),
-        np.asarray(rgba, np.float32),
-    )
-    scene.ngeom += 1
 
 
 def env_arrays(state, obs, index: int) -> dict:
@@ -104,6 +91,6 @@ def draw_arrays(
             renderer.update_scene(data, camera)
             if points:
                 for p, s in zip(a["points"][a["valid"]], a["slot"][a["valid"]]):
-                    _add_sphere(renderer.scene, p, 0.0015, SLOT_RGBA[s])
+                    add_sphere(renderer.scene, p, 0.0015, SLOT_RGBA[s])
             tiles.append(renderer.render().copy())
     return np.concatenate(tiles, axis=1)

@@ -19,7 +19,8 @@ KEYPOINT_RGBA = np.array([0.95, 0.05, 0.05, 1.0], np.float32)
 CONTACT_RGBA = np.array([0.1, 0.3, 0.95, 1.0], np.float32)
 
 
-def _add_sphere(scene: mujoco.MjvScene, pos: np.ndarray, radius: float, rgba: np.ndarray) -> None:
+def add_sphere(scene: mujoco.MjvScene, pos, radius: float, rgba) -> None:
+    """A marker sphere (world position `pos`, m; RGBA) added to a renderer's scene, while it has room."""
     if scene.ngeom >= scene.maxgeom:
         return
     mujoco.mjv_initGeom(
@@ -28,7 +29,7 @@ def _add_sphere(scene: mujoco.MjvScene, pos: np.ndarray, radius: float, rgba: np
         np.array([radius, 0, 0]),
         np.asarray(pos, float),
         np.eye(3).reshape(9),
-        rgba,
+        np.asarray(rgba, np.float32),
     )
     scene.ngeom += 1
 
@@ -64,11 +65,11 @@ def render_hand(
         renderer.update_scene(data, camera)
         if markers:
             for sid in hand.keypoint_site_ids:
-                _add_sphere(renderer.scene, data.site_xpos[sid], 0.005, KEYPOINT_RGBA)
+                add_sphere(renderer.scene, data.site_xpos[sid], 0.005, KEYPOINT_RGBA)
             for cp in hand.sidecar["contact_points"]:
                 bid = model.body(cp["body"]).id
                 pos = data.xpos[bid] + data.xmat[bid].reshape(3, 3) @ np.asarray(cp["pos"])
-                _add_sphere(renderer.scene, pos, 0.0025, CONTACT_RGBA)
+                add_sphere(renderer.scene, pos, 0.0025, CONTACT_RGBA)
         image = renderer.render().copy()
     image[background] = 255  # white background reads better in docs than MuJoCo's black
     return image
