@@ -105,8 +105,9 @@ def train(out: Path):
             record(devices, f"warmup_{i}", (state, metrics))
         # K updates on those rings alone (the SAC math, apart from the physics' sensitivity)
         bc_weight = trainer.recipe.imitation_weight(state.env_steps)
+        q_filter = trainer.recipe.q_filter_at(state.env_steps)
         updates = jax.jit(trainer._updates)(
-            state.sac, state.agent, state.expert, jax.random.PRNGKey(5), trainer.recipe, bc_weight
+            state.sac, state.agent, state.expert, jax.random.PRNGKey(5), trainer.recipe, bc_weight, q_filter
         )
         record(devices, "updates", updates)
         state, metrics = trainer.jit_step(state, expert=False)  # a training step: the policy acts

@@ -602,6 +602,17 @@ def test_the_imitation_weight_falls_linearly_to_zero_at_bc_anneal():
         assert float(kept.imitation_weight(jnp.asarray(t, jnp.int32))) == 2.0
 
 
+def test_the_q_filter_applies_from_its_env_step():
+    """Recipe.q_filter_at: off unless imitation_q_filter, then from imitation_q_filter_from on."""
+    late = Recipe.of(dataclasses.replace(CONFIG, imitation_q_filter=True, imitation_q_filter_from=100))
+    at_once = Recipe.of(dataclasses.replace(CONFIG, imitation_q_filter=True))
+    off = Recipe.of(dataclasses.replace(CONFIG, imitation_q_filter_from=100))
+    for t, applies in ((0, False), (99, False), (100, True), (250, True)):
+        step = jnp.asarray(t, jnp.int32)
+        assert bool(late.q_filter_at(step)) is applies
+        assert bool(at_once.q_filter_at(step)) and not bool(off.q_filter_at(step))
+
+
 # last in the module: it clears JAX's in-memory caches, so the trainer's compiled step would be
 # traced again by any test after it
 def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(trainer):
@@ -631,6 +642,7 @@ def test_recipes_that_differ_only_in_their_traced_knobs_lower_to_one_program(tra
         explore_std=0.5,
         bc_anneal=500,
         imitation_q_filter=True,
+        imitation_q_filter_from=1000,
         sac=dataclasses.replace(CONFIG.sac, bc_weight=10.0, entropy_scale=0.5),
     )
     assert program(recipe) == base

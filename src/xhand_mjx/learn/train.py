@@ -349,7 +349,15 @@ class Trainer:
         # jitted, so that skip's eval_shape and the cond's branch share one trace of the updates
         @jax.jit
         def learn(sac_state):
-            return self._updates(sac_state, agent, expert_buf, k_upd, recipe, recipe.imitation_weight(state.env_steps))
+            return self._updates(
+                sac_state,
+                agent,
+                expert_buf,
+                k_upd,
+                recipe,
+                recipe.imitation_weight(state.env_steps),
+                recipe.q_filter_at(state.env_steps),
+            )
 
         def skip(sac_state):
             metrics = jax.eval_shape(lambda: learn(sac_state)[1])
@@ -367,8 +375,17 @@ class Trainer:
         return new, metrics
 
     def _updates(
-        self, sac_state: SacState, agent: replay.Replay, expert: replay.Replay, key, recipe: Recipe, bc_weight
+        self,
+        sac_state: SacState,
+        agent: replay.Replay,
+        expert: replay.Replay,
+        key,
+        recipe: Recipe,
+        bc_weight,
+        q_filter,
     ):
+        """K SAC updates on batches mixing expert and agent rows; `bc_weight` and `q_filter` (traced)
+        are the imitation's weight and whether its Q-filter applies at this step."""
         c = self.config
         n_a, n_e = replay.drawable(agent).astype(jnp.float32), replay.drawable(expert).astype(jnp.float32)
         fixed = recipe.expert_fraction
@@ -382,7 +399,7 @@ class Trainer:
             batch = where_rows(from_expert, e_rows, a_rows)
             demo = from_expert.astype(jnp.float32)
             return self.sac.update(
-                sac_state, batch, k_u, demo, bc_weight, recipe.label_all, recipe.entropy_scale, recipe.q_filter
+                sac_state, batch, k_u, demo, bc_weight, recipe.label_all, recipe.entropy_scale, q_filter
             )
 
         sac_state, metrics = jax.lax.scan(one, sac_state, jax.random.split(key, c.updates))

@@ -68,6 +68,10 @@ class TrainConfig:
     # policy's sample, so that a teacher's move the critic has learned to be worse stops pulling the
     # policy. Traced (Recipe).
     imitation_q_filter: bool = False
+    # the Q-filter applies from this env step on (the warm-up included), so that the critic has
+    # learned from the rewards before it judges the teacher (a fresh critic's ratings are noise, and
+    # the filter would then drop about half of the imitation at random); 0: from the start. Traced (Recipe).
+    imitation_q_filter_from: int = 0
     # beyond the paper: the acting policy's noise in training, a multiplier on its std (1: SAC's
     # own sample; 0: its greedy action, tanh of the mean). The critic and actor losses still
     # sample at the policy's own std. Traced (Recipe).
@@ -98,6 +102,11 @@ class Recipe:
     explore_std: jax.Array  # () float32: TrainConfig.explore_std
     entropy_scale: jax.Array  # () float32: sac.entropy_scale
     q_filter: jax.Array  # () bool: TrainConfig.imitation_q_filter
+    q_filter_from: jax.Array  # () int32: TrainConfig.imitation_q_filter_from
+
+    def q_filter_at(self, env_steps: jax.Array) -> jax.Array:
+        """() bool: whether the Q-filter applies at that env step (TrainConfig.imitation_q_filter_from)."""
+        return self.q_filter & (env_steps >= self.q_filter_from)
 
     def imitation_weight(self, env_steps: jax.Array) -> jax.Array:
         """() float32: bc_weight at that env step, annealed to 0 at bc_anneal (TrainConfig.bc_anneal)."""
@@ -114,6 +123,7 @@ class Recipe:
             explore_std=jnp.asarray(config.explore_std, jnp.float32),
             entropy_scale=jnp.asarray(config.sac.entropy_scale, jnp.float32),
             q_filter=jnp.asarray(config.imitation_q_filter, jnp.bool_),
+            q_filter_from=jnp.asarray(config.imitation_q_filter_from, jnp.int32),
         )
 
 
