@@ -25,7 +25,8 @@ for cfg in "$@"; do
       | grep --line-buffered -v -E "Failed to import|━" \
       | while IFS= read -r line; do echo "[$((SECONDS - s)) s] $line"; done > $WORK/train_${name}_$phase.log
     echo "== $name $phase ($args): $((SECONDS - s)) s (limit $limit), at $((SECONDS - t0)) s"
-    grep -E "compiled|compilation cache|first step|Very slow|Error|error" $WORK/train_${name}_$phase.log | grep -v "^\*" | head -8
+    grep -E "compiled|compilation cache|first step|Very slow|Error|error" $WORK/train_${name}_$phase.log \
+      | grep -v -E "Module .* load on" | head -8
     # Warp's kernel modules built (not found in WARP_CACHE_PATH) or loaded from it during the run
     echo "warp modules: $(grep -c -E 'Module .* load on' $WORK/train_${name}_$phase.log) loaded," \
       "$(grep -E 'Module .* load on' $WORK/train_${name}_$phase.log | grep -c -v cached) of them compiled"
