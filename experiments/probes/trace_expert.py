@@ -79,8 +79,11 @@ def main() -> int:
         for i in np.flatnonzero(logged):
             z = float(state.data.xpos[i, env.obj_body, 2])
             palm = float(state.data.xpos[i, env.palm_body, 2])
-            one = jax.tree.map(lambda x, i=i: x[i], state.data)
-            touch = np.flatnonzero(np.asarray(touching_bodies(env.closing, one, 0.001)))
+            if env.config.physics.impl == "warp":  # one contact buffer for all envs: this env's rows
+                touching = touching_bodies(env.closing, state.data, 0.001, i, env.config.physics.contacts_per_env)
+            else:
+                touching = touching_bodies(env.closing, jax.tree.map(lambda x, i=i: x[i], state.data), 0.001)
+            touch = np.flatnonzero(np.asarray(touching))
             names = ",".join(env.scene.mj_model.body(int(b)).name for b in touch)
             tips = np.asarray(obs.keypoints[i, 3::2]) * 100  # palm frame, cm: pinky .. thumb tips
             shown = " ".join(
