@@ -270,9 +270,10 @@ def test_fit_continues_a_run_from_its_checkpoint_and_refuses_another(trainer, tm
     # the continued run equals one that ran straight through
     straight = fit(trainer, tmp_path / "straight", run, steps=4, warmup=2, seed=3, progress=False)
     assert leaves_equal(more, straight)
-    # a wall-clock budget that has run out stops before the next step, saved where it stopped
+    # a wall-clock budget that has run out stops before the next step, saved where it stopped; a
+    # call takes one step at least (else a run whose init outlasts the budget would never move on)
     timed = fit(trainer, tmp_path / "timed", run, steps=4, warmup=2, seed=3, progress=False, seconds=0.0)
-    assert int(timed.env_steps) == 0 and checkpoint.latest(tmp_path / "timed").name == "0"
+    assert int(timed.env_steps) == 1 and checkpoint.latest(tmp_path / "timed").name == "1"
     resumed = fit(trainer, tmp_path / "timed", run, steps=4, warmup=2, seed=3, progress=False)
     assert leaves_equal(resumed, straight)  # and the same command then continues it exactly
     # portable checkpoints: the networks and counters only; continuing restarts envs and rings,

@@ -44,7 +44,8 @@ def train(
     minutes: float = typer.Option(
         0.0,
         help="Stop after this much wall-clock time, the train step's compile included (the env build "
-        "before it and the final save after it are not); saved, run again to continue; 0: no limit.",
+        "before it and the final save after it are not); saved, run again to continue (each run takes one "
+        "step at least); 0: no limit.",
     ),
     portable: bool = typer.Option(
         False,

@@ -71,7 +71,7 @@ def fit(
     parameters to start from instead of fresh ones; with `learn_policy` False they stay frozen
     and only the learned adapters train (transfer). `seconds`: a wall-clock budget (compile
     and init included, the final save not); when it runs out the run stops early, saved, and
-    continues on the next call. `portable`: checkpoints of `portable_part(state)` only (a few MB
+    continues on the next call (each call takes one step at least). `portable`: checkpoints of `portable_part(state)` only (a few MB
     at any size, so that a run moves between machines); continuing from one restarts the envs
     and the replay, and the first `warmup` steps after it are the expert's again, refilling its
     ring (they count as env steps; a full checkpoint saved during such a refill continues
@@ -107,8 +107,10 @@ def fit(
     with (folder / "log.jsonl").open("a") as log, Progress(disable=not progress, transient=False) as bar:
         task = bar.add_task("training" if done >= expert_until else "expert warm-up", total=steps, completed=done)
         for k in range(done, steps):
-            if seconds is not None and time.monotonic() - start >= seconds:
-                end = k  # out of time: saved below, continued next time
+            # out of time: saved below, continued next time; but each call takes one step at least,
+            # so that a run whose restore and init alone outlast the budget still moves on
+            if seconds is not None and k > done and time.monotonic() - start >= seconds:
+                end = k
                 break
             state, metrics = trainer.jit_step(state, k < expert_until, learn_policy)
             if k == done and progress:  # when the run got going: restore, init and compiles included
