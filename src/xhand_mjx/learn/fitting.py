@@ -71,11 +71,11 @@ def fit(
     parameters to start from instead of fresh ones; with `learn_policy` False they stay frozen
     and only the learned adapters train (transfer). `seconds`: a wall-clock budget (compile
     and init included, the final save not); when it runs out the run stops early, saved, and
-    continues on the next call (each call takes one step at least). `portable`: checkpoints of `portable_part(state)` only (a few MB
-    at any size, so that a run moves between machines); continuing from one restarts the envs
-    and the replay, and the first `warmup` steps after it are the expert's again, refilling its
-    ring (they count as env steps; a full checkpoint saved during such a refill continues
-    without the rest of it).
+    continues on the next call (each call takes one step at least). `portable`: checkpoints of
+    `portable_part(state)` only (a few MB at any size, so that a run moves between machines);
+    continuing from one restarts the envs and the replay, and the first `warmup` steps after it
+    are the expert's again, refilling its ring (they count as env steps; a full checkpoint saved
+    during such a refill continues without the rest of it).
     `validate_every` > 0: every that many env steps (counted from step 0, warm-up included), the
     greedy success on the validation grid (`validate`, with a key of `seed`: the same episodes'
     starts each time) goes into log.jsonl as a line of its own: env_steps, its scores,
