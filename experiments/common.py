@@ -11,8 +11,8 @@ script imports another script.
 - `synthetic_tokens`, `net_variant`, `update_setup`: the networks' inputs, a NetConfig variant
   and an SAC update's setup at given sizes, for the learning benchmarks and probes;
 - `xla_flops`, `point_passes`: an update's flops as XLA counts them, and its per-point passes;
-- `YCB`, `ycb_meshes`, `ycb_settings`: the 25 YCB test objects (meshes outside the repo, for the
-  experiments only) and the preparation settings each gets.
+- `YCB`, `ycb_folder`, `ycb_meshes`, `ycb_settings`: the 25 YCB test objects (meshes outside the
+  repo, XHAND_YCB_DIR, for the experiments only) and the preparation settings each gets.
 """
 
 from __future__ import annotations
@@ -41,10 +41,19 @@ from xhand_mjx.learn.networks import (
 )
 from xhand_mjx.learn.sac import Batch, Sac, SacConfig, SacState
 
-# The YCB test objects' meshes: a folder outside the repo (XHAND_YCB_DIR, by default the team's
-# reference assets beside the checkout), read by the experiments only; nothing in the package or
-# its tests reads them, and the scripts also take any folder of meshes instead.
-YCB = Path(os.environ.get("XHAND_YCB_DIR", Path(__file__).resolve().parents[2] / "shared" / "assets" / "ycb"))
+# The YCB test objects' meshes: a folder outside the repo that the experiments' `--set ycb` reads,
+# named by XHAND_YCB_DIR (the YCB models, one folder per object); nothing in the package or its
+# tests reads them, and the scripts also take any folder of meshes instead.
+YCB = Path(os.environ["XHAND_YCB_DIR"]) if os.environ.get("XHAND_YCB_DIR") else None
+
+
+def ycb_folder() -> Path:
+    """The YCB folder (XHAND_YCB_DIR); SystemExit naming the variable where it is unset."""
+    if YCB is None:
+        raise SystemExit("error: --set ycb reads the YCB meshes from XHAND_YCB_DIR; set it to their folder")
+    return YCB
+
+
 # The paper's YCB test table keeps the colored wood blocks although its box exceeds 1.5 dm^3.
 YCB_KEEP = ("070-a_colored_wood_blocks",)
 # Objects allowed more hulls than the settings' max_hulls. 073-g (a 30 cm assembly of duplo
@@ -55,8 +64,8 @@ YCB_KEEP = ("070-a_colored_wood_blocks",)
 YCB_MAX_HULLS = {"073-g_lego_duplo": 128}
 
 
-def ycb_meshes(folder: Path = YCB):
-    """(meshes, skipped) of the YCB folder (objects.meshio.load_folder, YCB_KEEP kept)."""
+def ycb_meshes(folder: Path):
+    """(meshes, skipped) of a mesh folder (objects.meshio.load_folder), YCB_KEEP kept in the YCB one."""
     from xhand_mjx.objects.meshio import load_folder
 
     return load_folder(folder, keep=YCB_KEEP if folder == YCB or folder.name == "ycb" else ())

@@ -1,6 +1,6 @@
 """Prepare an object set and report, per object, how well hulls and SDF grid fit the mesh.
 
-    python experiments/prep/prepare_objects.py --set ycb        # the 25 YCB test objects (common.YCB)
+    python experiments/prep/prepare_objects.py --set ycb        # the 25 YCB test objects (XHAND_YCB_DIR)
     python experiments/prep/prepare_objects.py --set builtin    # the built-in set in src/xhand_mjx/data/objects/
     python experiments/prep/prepare_objects.py --set DIR        # any folder of meshes
 
@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import jax.numpy as jnp
 import numpy as np
 import trimesh
-from common import YCB, YCB_MAX_HULLS, ycb_meshes, ycb_settings
+from common import YCB_MAX_HULLS, ycb_folder, ycb_meshes, ycb_settings
 
 from xhand_mjx.objects.decompose import SolidSamples, inside_union
 from xhand_mjx.objects.prepare import PrepareSettings, prepare_loaded
@@ -121,7 +121,7 @@ def main() -> int:
         meshes = [dataclasses.replace(load_mesh(BUILTIN_DIR / e["file"], units="m"), name=e["name"]) for e in entries]
         skipped, label = [], "builtin"
     else:
-        folder = YCB if args.set == "ycb" else Path(args.set)
+        folder = ycb_folder() if args.set == "ycb" else Path(args.set)
         if not folder.is_dir():
             print(f"error: no folder {folder}", file=sys.stderr)
             return 1

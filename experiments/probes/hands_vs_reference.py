@@ -1,6 +1,6 @@
 """Compare the built-in hands' link lengths and joint ranges with the reference models behind them.
 
-    .venv/bin/python experiments/probes/hands_vs_reference.py [--assets DIR] [--out FILE] [--hands a,b]
+    .venv/bin/python experiments/probes/hands_vs_reference.py --assets DIR [--out FILE] [--hands a,b]
 
 Ours: `hands.build(name)` at the rest pose. Reference: the MJCF/URDF compiled with MuJoCo at qpos=0,
 or, for Rutgers, the GraspIt DH chains of Rutgers.xml (mm) at all DOFs = 0. Prints the markdown
@@ -26,7 +26,6 @@ import trimesh
 from xhand_mjx import hands
 
 REPO = Path(__file__).resolve().parents[2]  # the repo root: experiments/<room>/<script>.py
-DEFAULT_ASSETS = REPO.parent / "shared/assets/hands"
 
 
 def _shown(path: Path) -> str:
@@ -273,7 +272,10 @@ def md_table(header: list[str], rows: list[list]) -> list[str]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
-        "--assets", type=Path, default=DEFAULT_ASSETS, help="folder of the reference hand models (default: %(default)s)"
+        "--assets",
+        type=Path,
+        required=True,
+        help="folder of the reference hand models (shadow_hand/, schunk_svh/, ...)",
     )
     ap.add_argument("--out", type=Path, default=REPO / "experiments/results/hands_vs_reference.md")
     ap.add_argument("--hands", default=",".join(REFERENCES), help="comma-separated hand names")

@@ -2,7 +2,7 @@
 
     python experiments/probes/physics_fit.py                      # the built-in set, budget 8 x 32
     python experiments/probes/physics_fit.py --budgets 8x32,4x32  # several budgets side by side
-    python experiments/probes/physics_fit.py --set ycb            # the 25 YCB test objects (common.YCB)
+    python experiments/probes/physics_fit.py --set ycb            # the 25 YCB test objects (XHAND_YCB_DIR)
     python experiments/probes/physics_fit.py --set DIR            # any folder of meshes, as prepare_objects.py
 
 Per object: the prepared (geometric) hulls; per budget, the physics hulls, their largest vertex
@@ -28,7 +28,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import trimesh
-from common import YCB, YCB_MAX_HULLS, ycb_meshes, ycb_settings
+from common import YCB_MAX_HULLS, ycb_folder, ycb_meshes, ycb_settings
 
 from xhand_mjx.objects.physics_hulls import HullBudget, physics_fit, physics_hulls
 from xhand_mjx.objects.prepare import PrepareSettings, prepare_builtin, prepare_loaded
@@ -40,10 +40,10 @@ RESULTS = REPO / "experiments" / "results"
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--budgets", default="8x32", help="HxV,... physics budgets")
-    ap.add_argument("--set", default="builtin", help="builtin, ycb (common.YCB) or a folder of meshes")
+    ap.add_argument("--set", default="builtin", help="builtin, ycb (XHAND_YCB_DIR) or a folder of meshes")
     ap.add_argument("--out", type=Path, default=None, help="default experiments/results/physics_fit_<set>.md")
     args = ap.parse_args()
-    folder = None if args.set == "builtin" else YCB if args.set == "ycb" else Path(args.set)
+    folder = None if args.set == "builtin" else ycb_folder() if args.set == "ycb" else Path(args.set)
     label = "builtin" if folder is None else folder.name
     out = args.out or RESULTS / f"physics_fit_{label}.md"
     budgets = [HullBudget(*map(int, b.split("x"))) for b in args.budgets.split(",")]
